@@ -1,0 +1,3 @@
+from cueball.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,471 @@
+"""The exact, batched, event-driven billiards simulator (the physics contract of DESIGN.md).
+
+Balls move in straight lines between collisions. Instead of stepping frames, each world jumps
+from one collision to the next at its exact time of impact (ball-edge, ball-vertex, ball-ball),
+so nothing tunnels at any speed and any number of collisions can happen within a frame. All worlds
+of a batch advance together in one vectorised loop whose length is the largest number of
+collisions in any world; a world leaves the active set once it has no collision left before the
+end. Positions at integer frames are filled in afterwards from the recorded straight segments.
+
+Friction is linear drag with one coefficient for all balls: velocities decay by ``(1 - friction)``
+per frame. Under a common drag, trajectories are straight lines in the warped time
+``s(t) = (1 - exp(-k t)) / k`` (``k = -log(1 - friction)``), so the very same exact event search
+runs in ``s`` and friction stays exact too.
+
+Dot products are written out component by component (never BLAS), so a world's result does not
+depend on what else is in its batch: a batched run equals one-world-at-a-time runs bit for bit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from cueball.world import World
+
+TOUCH_TOL = 1e-6
+"""px. A contact this close and approaching counts as happening now (absorbs rounding)."""
+APPROACH_EPS = 1e-12
+"""Relative normal speed below which a contact is grazing and exchanges nothing."""
+
+
+class SimulationError(RuntimeError):
+    """Raised when a simulation cannot finish (e.g. an inelastic collapse of endless collisions)."""
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Physics options. The defaults are the paper's: elastic, frictionless."""
+
+    restitution: float = 1.0
+    """Ball-ball coefficient of restitution in (0, 1]."""
+    wall_restitution: float = 1.0
+    """Ball-wall coefficient of restitution in (0, 1]."""
+    friction: float = 0.0
+    """Fraction of velocity lost per frame by linear drag, in [0, 1)."""
+    max_events: int = 100_000
+    """Upper bound on collisions in one world over one call, a guard against inelastic collapse."""
+
+    def __post_init__(self) -> None:
+        for name in ("restitution", "wall_restitution"):
+            value = getattr(self, name)
+            if not (0.0 < value <= 1.0):
+                raise ValueError(f"{name} must lie in (0, 1], got {value}")
+        if not (0.0 <= self.friction < 1.0):
+            raise ValueError(f"friction must lie in [0, 1), got {self.friction}")
+        if self.max_events < 1:
+            raise ValueError(f"max_events must be >= 1, got {self.max_events}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @property
+    def drag(self) -> float:
+        """The drag rate ``k`` (per frame); 0 without friction."""
+        return -float(np.log1p(-self.friction))
+
+    def warped_time(self, t) -> np.ndarray:
+        """``s(t)``: time in which trajectories are straight (``s = t`` without friction)."""
+        t = np.asarray(t, dtype=np.float64)
+        k = self.drag
+        return t.copy() if k == 0.0 else -np.expm1(-k * t) / k
+
+    def velocity_scale(self, t) -> np.ndarray:
+        """``ds/dt = exp(-k t)``: real velocity = warped velocity times this."""
+        t = np.asarray(t, dtype=np.float64)
+        return np.exp(-self.drag * t)
+
+
+@dataclass(frozen=True)
+class PackedWorlds:
+    """B worlds padded to common ball and vertex counts, as arrays the simulator reads.
+
+    Build it with :func:`pack`; it can be reused with different initial velocities (the planner
+    simulates many candidate pushes of the same worlds).
+    """
+
+    positions: np.ndarray  # (B, N, 2) initial centres
+    velocities: np.ndarray  # (B, N, 2) v_0: velocities after the pushes
+    radii: np.ndarray  # (B, N)
+    masses: np.ndarray  # (B, N)
+    ball_mask: np.ndarray  # (B, N) bool
+    edge_start: np.ndarray  # (B, V, 2)
+    edge_dir: np.ndarray  # (B, V, 2) unit
+    edge_len: np.ndarray  # (B, V)
+    edge_normal: np.ndarray  # (B, V, 2) unit, inward
+    edge_mask: np.ndarray  # (B, V) bool
+    corners: np.ndarray  # (B, C, 2) vertices a ball can touch (not strictly convex)
+    corner_mask: np.ndarray  # (B, C) bool
+
+    @property
+    def n_worlds(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def n_balls(self) -> int:
+        return self.positions.shape[1]
+
+    def with_velocities(self, velocities: np.ndarray) -> PackedWorlds:
+        """The same worlds started with other ``v_0`` (``(B, N, 2)``, px/frame)."""
+        v = np.asarray(velocities, dtype=np.float64)
+        if v.shape != self.velocities.shape:
+            raise ValueError(f"velocities must have shape {self.velocities.shape}, got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise ValueError("velocities contain non-finite numbers")
+        v = np.where(self.ball_mask[..., None], v, 0.0)
+        return PackedWorlds(**{**self.__dict__, "velocities": v})
+
+
+def _touchable_corners(world: World) -> np.ndarray:
+    """Vertices whose interior angle is at least 180 degrees (convex corners cannot be touched)."""
+    v = world.table.vertices
+    prev = v - np.roll(v, 1, axis=0)
+    nxt = np.roll(v, -1, axis=0) - v
+    cross = prev[:, 0] * nxt[:, 1] - prev[:, 1] * nxt[:, 0]
+    scale = np.linalg.norm(prev, axis=1) * np.linalg.norm(nxt, axis=1)
+    return v[cross <= 1e-9 * scale]
+
+
+def pack(worlds: Sequence[World]) -> PackedWorlds:
+    """Pad ``worlds`` (any ball and vertex counts) into one :class:`PackedWorlds`."""
+    worlds = list(worlds)
+    if not worlds:
+        raise ValueError("need at least one world")
+    for i, w in enumerate(worlds):
+        if not isinstance(w, World):
+            raise ValueError(f"item {i} is a {type(w).__name__}, not a World")
+    b = len(worlds)
+    n = max(w.n_balls for w in worlds)
+    nv = max(w.table.n_vertices for w in worlds)
+    corners = [_touchable_corners(w) for w in worlds]
+    nc = max(len(c) for c in corners)
+    out = {
+        "positions": np.zeros((b, n, 2)),
+        "velocities": np.zeros((b, n, 2)),
+        "radii": np.ones((b, n)),
+        "masses": np.ones((b, n)),
+        "ball_mask": np.zeros((b, n), bool),
+        "edge_start": np.zeros((b, nv, 2)),
+        "edge_dir": np.zeros((b, nv, 2)),
+        "edge_len": np.zeros((b, nv)),
+        "edge_normal": np.zeros((b, nv, 2)),
+        "edge_mask": np.zeros((b, nv), bool),
+        "corners": np.zeros((b, nc, 2)),
+        "corner_mask": np.zeros((b, nc), bool),
+    }
+    for i, w in enumerate(worlds):
+        k, v = w.n_balls, w.table.n_vertices
+        start, end = w.table.edges
+        d = end - start
+        length = np.linalg.norm(d, axis=1)
+        out["positions"][i, :k] = w.positions
+        out["velocities"][i, :k] = w.initial_velocities()
+        out["radii"][i, :k] = w.radii
+        out["masses"][i, :k] = w.masses
+        out["ball_mask"][i, :k] = True
+        out["edge_start"][i, :v] = start
+        out["edge_dir"][i, :v] = d / length[:, None]
+        out["edge_len"][i, :v] = length
+        out["edge_normal"][i, :v] = w.table.inward_normals
+        out["edge_mask"][i, :v] = True
+        out["corners"][i, : len(corners[i])] = corners[i]
+        out["corner_mask"][i, : len(corners[i])] = True
+    return PackedWorlds(**out)
+
+
+@dataclass(frozen=True)
+class Rollout:
+    """Simulated states at integer frames ``t = 0..T`` of B worlds (padded balls are zero)."""
+
+    positions: np.ndarray  # (B, T+1, N, 2) px
+    velocities: np.ndarray  # (B, T+1, N, 2) px/frame, instantaneous, after collisions up to t
+    ball_mask: np.ndarray  # (B, N) bool
+    events: np.ndarray  # (E, 4) int64 rows (world, frame, ball_i, ball_j); ball_j = -1: a wall
+    config: PhysicsConfig
+
+    @property
+    def n_frames(self) -> int:
+        return self.positions.shape[1] - 1
+
+    @property
+    def displacements(self) -> np.ndarray:
+        """``u_t = p_t - p_{t-1}`` for ``t = 1..T``: (B, T, N, 2)."""
+        return np.diff(self.positions, axis=1)
+
+    def world(self, i: int) -> Rollout:
+        """The rollout of world ``i`` alone (unpadded), as a batch of one."""
+        k = int(self.ball_mask[i].sum())
+        ev = self.events[self.events[:, 0] == i].copy()
+        ev[:, 0] = 0
+        return Rollout(self.positions[i : i + 1, :, :k], self.velocities[i : i + 1, :, :k],
+                       self.ball_mask[i : i + 1, :k], ev, self.config)
+
+    def near_collision(self, window: int = 4) -> np.ndarray:
+        """``(B, T+1, N)`` bool: the ball has an event within ``[t - window, t + window]``."""
+        b, t1, n = self.positions.shape[:3]
+        hit = np.zeros((b, t1 + 2 * window + 1, n), dtype=np.int64)
+        ev = self.events
+        for col in (2, 3):
+            sel = ev[:, col] >= 0
+            np.add.at(hit, (ev[sel, 0], ev[sel, 1], ev[sel, col]), 1)
+        # An event at frame e marks frames e-window..e+window: a sliding window sum.
+        c = np.cumsum(hit, axis=1)
+        c = np.concatenate([np.zeros((b, 1, n), np.int64), c], axis=1)
+        idx = np.arange(t1)
+        lo = np.clip(idx - window, 0, None)
+        hi = np.clip(idx + window + 1, None, t1 + 2 * window + 1)
+        return (c[:, hi] - c[:, lo]) > 0
+
+
+def simulate_packed(packed: PackedWorlds, frames: int,
+                    config: PhysicsConfig | None = None) -> Rollout:
+    """Simulate ``packed`` worlds for ``frames`` frames; see the module docstring."""
+    config = config or PhysicsConfig()
+    if int(frames) != frames or frames < 0:
+        raise ValueError(f"frames must be a non-negative integer, got {frames!r}")
+    frames = int(frames)
+    B, N = packed.n_worlds, packed.n_balls
+    s_grid = config.warped_time(np.arange(frames + 1))  # (T+1,)
+    s_end = float(s_grid[-1])
+    pi, pj = np.triu_indices(N, k=1)
+    e_wall, e_ball = config.wall_restitution, config.restitution
+    n_corners = packed.corners.shape[1]
+
+    # Active state (compacted as worlds finish).
+    ids = np.arange(B)
+    p = packed.positions.copy()
+    w = packed.velocities * packed.ball_mask[..., None]
+    s_now = np.zeros(B)
+    geo = _Geometry.take(packed, ids)
+    n_events = np.zeros(B, dtype=np.int64)
+
+    seg_world, seg_s, seg_p, seg_w = [ids.copy()], [s_now.copy()], [p.copy()], [w.copy()]
+    ev_world, ev_s, ev_i, ev_j = [], [], [], []
+
+    while len(ids):
+        t_wall, t_corner, t_pair = _event_times(p, w, geo, pi, pj)
+        cand = [t_wall.reshape(len(ids), -1)]
+        if n_corners:
+            cand.append(t_corner.reshape(len(ids), -1))
+        if len(pi):
+            cand.append(t_pair)
+        times = np.concatenate(cand, axis=1)  # (A, N*V + N*C + P)
+        k = np.argmin(times, axis=1)
+        dt = times[np.arange(len(ids)), k]
+        hit = s_now + dt <= s_end
+        if not hit.all():  # finished worlds leave the active set
+            keep = np.flatnonzero(hit)
+            ids, p, w, s_now, k, dt = ids[keep], p[keep], w[keep], s_now[keep], k[keep], dt[keep]
+            geo = geo.subset(keep)
+            if not len(ids):
+                break
+        # Advance to the collision.
+        p = p + w * dt[:, None, None]
+        s_now = s_now + dt
+        ball_i, ball_j = _resolve(k, p, w, geo, pi, pj, e_wall, e_ball)
+        ev_world.append(ids)
+        ev_s.append(s_now)
+        ev_i.append(ball_i)
+        ev_j.append(ball_j)
+        n_events[ids] += 1
+        if n_events[ids].max() > config.max_events:
+            bad = ids[n_events[ids] > config.max_events]
+            raise SimulationError(
+                f"world(s) {bad.tolist()[:10]} exceeded {config.max_events} collisions "
+                "(inelastic collapse?); raise PhysicsConfig.max_events or use restitution 1"
+            )
+        seg_world.append(ids.copy())
+        seg_s.append(s_now.copy())
+        seg_p.append(p.copy())
+        seg_w.append(w.copy())
+
+    return _assemble(packed, config, s_grid, seg_world, seg_s, seg_p, seg_w,
+                     ev_world, ev_s, ev_i, ev_j)
+
+
+@dataclass
+class _Geometry:
+    """Per-world static arrays of the active set, gathered once per shrink."""
+
+    radii: np.ndarray
+    masses: np.ndarray
+    ball_mask: np.ndarray
+    edge_start: np.ndarray
+    edge_dir: np.ndarray
+    edge_len: np.ndarray
+    edge_normal: np.ndarray
+    edge_mask: np.ndarray
+    corners: np.ndarray
+    corner_mask: np.ndarray
+
+    @classmethod
+    def take(cls, packed: PackedWorlds, idx: np.ndarray) -> _Geometry:
+        return cls(**{f: getattr(packed, f)[idx] for f in cls.__dataclass_fields__})
+
+    def subset(self, keep: np.ndarray) -> _Geometry:
+        return _Geometry(**{f: getattr(self, f)[keep] for f in self.__dataclass_fields__})
+
+
+def _event_times(p, w, geo: _Geometry, pi, pj):
+    """Time to each candidate collision (inf: none): walls (A,N,V), corners (A,N,C), pairs (A,P)."""
+    inf = np.inf
+    r = geo.radii[:, :, None]  # (A, N, 1)
+    live = geo.ball_mask[:, :, None]
+    # Ball-edge: signed distance of the centre to the edge's line, along the inward normal.
+    nx, ny = geo.edge_normal[:, None, :, 0], geo.edge_normal[:, None, :, 1]  # (A, 1, V)
+    rx = p[:, :, None, 0] - geo.edge_start[:, None, :, 0]  # (A, N, V)
+    ry = p[:, :, None, 1] - geo.edge_start[:, None, :, 1]
+    wx, wy = w[:, :, None, 0], w[:, :, None, 1]  # (A, N, 1)
+    dn = rx * nx + ry * ny
+    vn = wx * nx + wy * ny
+    slow = APPROACH_EPS * (np.abs(wx) + np.abs(wy))
+    approaching = (vn < -slow) & (dn >= r - TOUCH_TOL) & live & geo.edge_mask[:, None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.maximum((r - dn) / vn, 0.0)
+    t = np.where(approaching, t, inf)
+    # The contact point must lie on the segment.
+    dx, dy = geo.edge_dir[:, None, :, 0], geo.edge_dir[:, None, :, 1]
+    tt = np.where(np.isfinite(t), t, 0.0)
+    along = (rx + wx * tt) * dx + (ry + wy * tt) * dy
+    on_seg = (along >= 0) & (along <= geo.edge_len[:, None, :])
+    t_wall = np.where(on_seg, t, inf)
+
+    # Ball-corner: |p + w t - q| = r.
+    if geo.corners.shape[1]:
+        qx = p[:, :, None, 0] - geo.corners[:, None, :, 0]  # (A, N, C)
+        qy = p[:, :, None, 1] - geo.corners[:, None, :, 1]
+        t_corner = _contact_time(qx, qy, wx, wy, r, live & geo.corner_mask[:, None, :])
+    else:
+        t_corner = None
+
+    # Ball-ball, over pairs i < j.
+    if len(pi):
+        dpx = p[:, pj, 0] - p[:, pi, 0]  # (A, P)
+        dpy = p[:, pj, 1] - p[:, pi, 1]
+        dwx = w[:, pj, 0] - w[:, pi, 0]
+        dwy = w[:, pj, 1] - w[:, pi, 1]
+        rr = geo.radii[:, pi] + geo.radii[:, pj]
+        t_pair = _contact_time(dpx, dpy, dwx, dwy, rr, geo.ball_mask[:, pi] & geo.ball_mask[:, pj])
+    else:
+        t_pair = None
+    return t_wall, t_corner, t_pair
+
+
+def _contact_time(dx, dy, vx, vy, radius, valid):
+    """Earliest ``t >= 0`` with ``|d + v t| = radius`` while approaching; inf if never."""
+    b = dx * vx + dy * vy  # half the linear coefficient
+    a = vx * vx + vy * vy
+    c = dx * dx + dy * dy - radius * radius
+    disc = b * b - a * c
+    approaching = (b < -APPROACH_EPS * radius * (np.abs(vx) + np.abs(vy))) & valid
+    touching = c <= 2 * radius * TOUCH_TOL
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = c / (-b + np.sqrt(np.maximum(disc, 0.0)))  # stable root of a t^2 + 2 b t + c = 0
+    t = np.where(touching, 0.0, t)
+    ok = approaching & (touching | (disc >= 0))
+    return np.where(ok, np.maximum(t, 0.0), np.inf)
+
+
+def _reflect(w, a_idx, b_idx, nx, ny, e):
+    """Reflect velocity ``w[a_idx, b_idx]`` off the unit normal ``(nx, ny)`` with restitution."""
+    vx, vy = w[a_idx, b_idx, 0], w[a_idx, b_idx, 1]
+    vn = vx * nx + vy * ny
+    w[a_idx, b_idx, 0] = vx - (1 + e) * vn * nx
+    w[a_idx, b_idx, 1] = vy - (1 + e) * vn * ny
+
+
+def _resolve(k, p, w, geo: _Geometry, pi, pj, e_wall, e_ball):
+    """Apply collision ``k`` (a flat candidate index) of each active world to ``w`` in place.
+
+    Returns the ball ids ``(i, j)`` of each collision, ``j = -1`` for a wall or corner.
+    """
+    n_balls, n_edges, n_corners = p.shape[1], geo.edge_start.shape[1], geo.corners.shape[1]
+    n_wall, n_corner = n_balls * n_edges, n_balls * n_corners
+    ball_i = np.empty(len(k), dtype=np.int64)
+    ball_j = np.full(len(k), -1, dtype=np.int64)
+
+    sel = np.flatnonzero(k < n_wall)
+    if len(sel):
+        ball, edge = np.divmod(k[sel], n_edges)
+        n = geo.edge_normal[sel, edge]
+        _reflect(w, sel, ball, n[:, 0], n[:, 1], e_wall)
+        ball_i[sel] = ball
+
+    sel = np.flatnonzero((k >= n_wall) & (k < n_wall + n_corner))
+    if len(sel):
+        ball, corner = np.divmod(k[sel] - n_wall, n_corners)
+        d = p[sel, ball] - geo.corners[sel, corner]
+        norm = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+        _reflect(w, sel, ball, d[:, 0] / norm, d[:, 1] / norm, e_wall)
+        ball_i[sel] = ball
+
+    sel = np.flatnonzero(k >= n_wall + n_corner)
+    if len(sel):
+        pair = k[sel] - n_wall - n_corner
+        i, j = pi[pair], pj[pair]
+        d = p[sel, j] - p[sel, i]
+        norm = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
+        nx, ny = d[:, 0] / norm, d[:, 1] / norm
+        rel = (w[sel, j, 0] - w[sel, i, 0]) * nx + (w[sel, j, 1] - w[sel, i, 1]) * ny
+        mi, mj = geo.masses[sel, i], geo.masses[sel, j]
+        jmp = (1 + e_ball) * rel / (mi + mj)  # impulse / (mi * mj)
+        w[sel, i, 0] += jmp * mj * nx
+        w[sel, i, 1] += jmp * mj * ny
+        w[sel, j, 0] -= jmp * mi * nx
+        w[sel, j, 1] -= jmp * mi * ny
+        ball_i[sel], ball_j[sel] = i, j
+    return ball_i, ball_j
+
+
+def _assemble(packed, config, s_grid, seg_world, seg_s, seg_p, seg_w,
+              ev_world, ev_s, ev_i, ev_j) -> Rollout:
+    """Evaluate the recorded straight segments at the integer frames; tidy the event list."""
+    B = packed.n_worlds
+    T1 = len(s_grid)
+    sw = np.concatenate(seg_world)
+    ss = np.concatenate(seg_s)
+    sp = np.concatenate(seg_p)
+    sv = np.concatenate(seg_w)
+    # First frame at or after each segment's start: the segment owns it (a collision exactly at
+    # frame t belongs to frame t, and v_t is taken after it).
+    first = np.searchsorted(s_grid, ss, side="left")
+    owner = np.full((B, T1 + 1), -1, dtype=np.int64)
+    np.maximum.at(owner, (sw, np.minimum(first, T1)), np.arange(len(sw)))
+    owner = np.maximum.accumulate(owner[:, :T1], axis=1)  # (B, T+1): segment index per frame
+    dt = s_grid[None, :] - ss[owner]  # (B, T+1)
+    positions = sp[owner] + sv[owner] * dt[..., None, None]  # (B, T+1, N, 2)
+    velocities = sv[owner] * config.velocity_scale(np.arange(T1))[None, :, None, None]
+    mask = packed.ball_mask[:, None, :, None]
+    positions = np.where(mask, positions, 0.0)
+    velocities = np.where(mask, velocities, 0.0)
+
+    if ev_world:
+        ew = np.concatenate(ev_world)
+        ef = np.searchsorted(s_grid, np.concatenate(ev_s), side="left")
+        events = np.stack([ew, ef, np.concatenate(ev_i), np.concatenate(ev_j)], axis=1)
+        events = np.unique(events.astype(np.int64), axis=0)
+    else:
+        events = np.zeros((0, 4), dtype=np.int64)
+    return Rollout(positions, velocities, packed.ball_mask.copy(), events, config)
+
+
+def simulate(worlds: World | Sequence[World], frames: int,
+             config: PhysicsConfig | None = None) -> Rollout:
+    """Simulate one world or a batch for ``frames`` frames (states at ``t = 0..frames``)."""
+    if isinstance(worlds, World):
+        worlds = [worlds]
+    return simulate_packed(pack(worlds), frames, config)
+
+
+def kinetic_energy(rollout: Rollout, masses: np.ndarray) -> np.ndarray:
+    """``(B, T+1)`` total kinetic energy ``sum 0.5 m |v|^2`` (``masses`` is ``(B, N)``)."""
+    v = rollout.velocities
+    return 0.5 * np.sum(masses[:, None, :] * (v[..., 0] ** 2 + v[..., 1] ** 2), axis=-1)
+
+
+def momentum(rollout: Rollout, masses: np.ndarray) -> np.ndarray:
+    """``(B, T+1, 2)`` total momentum."""
+    return np.sum(masses[:, None, :, None] * rollout.velocities, axis=2)
+

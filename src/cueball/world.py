@@ -1,0 +1,478 @@
+"""Worlds: tables (simple polygons), balls, appearance, validation and the sampling families.
+
+Everything random is drawn from an explicit ``np.random.Generator``; nothing here touches global
+random state. Worlds round-trip exactly through plain dicts (and so JSON: Python writes floats with
+``repr``, which is exact).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cueball.geometry import (
+    distance_to_boundary,
+    points_in_polygon,
+    segment_segment_distance,
+    segments_intersect,
+    signed_area,
+)
+
+DEFAULT_RADIUS = 25.0
+"""Ball radius in px (paper)."""
+WALL_BAND = 30.0
+"""Walls are drawn as bands this thick outside the table interior."""
+FORCE_RANGE = (30_000.0, 80_000.0)
+"""Force magnitude range in newtons (paper)."""
+SIDE_RANGES = {"rect": (300.0, 550.0), "rect-large": (800.0, 1200.0), "polygon": (300.0, 550.0)}
+FAMILIES = tuple(SIDE_RANGES)
+_TOL = 1e-9
+
+
+def mass_for_radius(radius) -> np.ndarray:
+    """The contract's mass: ``8000 * (r / 25)**2`` kg (uniform density)."""
+    return 8000.0 * (np.asarray(radius, dtype=np.float64) / DEFAULT_RADIUS) ** 2
+
+
+def _as_float_array(value, shape_tail: tuple[int, ...], name: str) -> np.ndarray:
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be numeric, got {value!r}") from exc
+    if arr.ndim != 1 + len(shape_tail) or arr.shape[1:] != shape_tail:
+        want = "(n, " + ", ".join(map(str, shape_tail)) + ")" if shape_tail else "(n,)"
+        raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} contains non-finite numbers")
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Table:
+    """A simple polygon whose edges are the walls.
+
+    Vertices are stored with positive signed area, so the interior lies to the left of every
+    directed edge ``v[i] -> v[i+1]`` (with y pointing down this is visually clockwise).
+    ``clearance`` is the smallest edge length and corridor width allowed: a ball of diameter up to
+    ``clearance`` can reach every part of the table.
+    """
+
+    vertices: np.ndarray
+    clearance: float = 2 * DEFAULT_RADIUS
+
+    def __post_init__(self) -> None:
+        v = _as_float_array(self.vertices, (2,), "table vertices")
+        if len(v) < 3:
+            raise ValueError(f"a table needs at least 3 vertices, got {len(v)}")
+        if not np.isfinite(self.clearance) or self.clearance < 0:
+            raise ValueError(f"table clearance must be a finite number >= 0, got {self.clearance}")
+        n = len(v)
+        for i in range(n):
+            for j in range(i + 1, n):
+                if np.all(np.abs(v[i] - v[j]) <= _TOL * max(1.0, float(np.abs(v[i]).max()))):
+                    raise ValueError(f"table has repeated vertices: {i} and {j} are both {v[i]}")
+        a, b = v, np.roll(v, -1, axis=0)
+        for i in range(n):
+            for j in range(i + 1, n):
+                adjacent = j == i + 1 or (i == 0 and j == n - 1)
+                if adjacent:
+                    continue
+                if segments_intersect(a[i], b[i], a[j], b[j]):
+                    raise ValueError(f"table is self-intersecting: edges {i} and {j} cross")
+        # Adjacent edges must not fold back onto each other (a zero-angle spike).
+        d = b - a
+        for i in range(n):
+            k = (i + 1) % n
+            cos = float(np.dot(d[i], d[k]) / (np.linalg.norm(d[i]) * np.linalg.norm(d[k])))
+            if cos < -1 + 1e-12:
+                raise ValueError(f"table is self-intersecting: edges {i} and {k} overlap")
+        area = signed_area(v)
+        if abs(area) <= _TOL:
+            raise ValueError("table has zero area")
+        if area < 0:
+            v = v[::-1].copy()
+        v.setflags(write=False)
+        object.__setattr__(self, "vertices", v)
+        object.__setattr__(self, "clearance", float(self.clearance))
+        self.check_clearance(self.clearance)
+
+    # -- geometry ---------------------------------------------------------------------------
+    @classmethod
+    def rectangle(cls, width: float, height: float, **kwargs) -> Table:
+        """The axis-aligned rectangle ``[0, width] x [0, height]``."""
+        return cls(np.array([[0, 0], [width, 0], [width, height], [0, height]], float), **kwargs)
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.vertices)
+
+    @property
+    def edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Edge start and end points, each ``(V, 2)``."""
+        return self.vertices, np.roll(self.vertices, -1, axis=0)
+
+    @property
+    def inward_normals(self) -> np.ndarray:
+        """Unit normals pointing into the table, ``(V, 2)``."""
+        a, b = self.edges
+        d = b - a
+        n = np.stack([-d[:, 1], d[:, 0]], axis=1)
+        return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+    @property
+    def reflex(self) -> np.ndarray:
+        """``(V,)`` bool: vertices whose interior angle exceeds 180 degrees (inward corners)."""
+        prev = self.vertices - np.roll(self.vertices, 1, axis=0)
+        nxt = np.roll(self.vertices, -1, axis=0) - self.vertices
+        return (prev[:, 0] * nxt[:, 1] - prev[:, 1] * nxt[:, 0]) < 0
+
+    @property
+    def is_convex(self) -> bool:
+        return not bool(self.reflex.any())
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding box ``(min_xy, max_xy)`` of the interior."""
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
+    @property
+    def area(self) -> float:
+        return signed_area(self.vertices)
+
+    def contains(self, points) -> np.ndarray:
+        """Inside test for points ``(..., 2)``."""
+        return points_in_polygon(points, self.vertices)
+
+    def distance_to_walls(self, points) -> np.ndarray:
+        """Distance from points ``(..., 2)`` to the nearest wall."""
+        return distance_to_boundary(points, self.vertices)
+
+    def check_clearance(self, clearance: float) -> None:
+        """Raise ``ValueError`` if an edge or a corridor is shorter/narrower than ``clearance``."""
+        a, b = self.edges
+        lengths = np.linalg.norm(b - a, axis=1)
+        n = self.n_vertices
+        for i in range(n):
+            if lengths[i] < clearance - _TOL:
+                raise ValueError(
+                    f"table edge {i} is {lengths[i]:.3f} px long, too short for a ball "
+                    f"(needs >= {clearance:g} px)"
+                )
+        for i in range(n):
+            for j in range(i + 2, n):
+                if i == 0 and j == n - 1:
+                    continue
+                gap = segment_segment_distance(a[i], b[i], a[j], b[j])
+                if gap < clearance - _TOL:
+                    raise ValueError(
+                        f"table corridor between edges {i} and {j} is {gap:.3f} px wide, too "
+                        f"narrow for a ball (needs >= {clearance:g} px)"
+                    )
+
+    # -- serialisation ----------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {"vertices": self.vertices.tolist(), "clearance": self.clearance}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Table:
+        if not isinstance(d, dict) or "vertices" not in d:
+            raise ValueError("a table dict needs a 'vertices' list")
+        clearance = d.get("clearance", 2 * DEFAULT_RADIUS)
+        return cls(np.asarray(d["vertices"], dtype=np.float64), clearance)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Table):
+            return NotImplemented
+        return self.clearance == other.clearance and np.array_equal(self.vertices, other.vertices)
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+@dataclass(frozen=True, eq=False)
+class World:
+    """One billiards world: a table, N balls and their appearance, initial velocities and forces.
+
+    ``velocities`` are in px/frame before the push; ``forces`` (newtons) are applied at frame 0
+    and add ``F / m`` to the velocity (see :meth:`initial_velocities`). Colours are RGB in [0, 1];
+    the background is white.
+    """
+
+    table: Table
+    positions: np.ndarray
+    radii: np.ndarray | None = None
+    masses: np.ndarray | None = None
+    velocities: np.ndarray | None = None
+    forces: np.ndarray | None = None
+    ball_colors: np.ndarray | None = None
+    wall_color: np.ndarray = field(default_factory=lambda: np.array([0.3, 0.3, 0.3]))
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.table, Table):
+            raise ValueError(f"world table must be a Table, got {type(self.table).__name__}")
+        pos = _as_float_array(self.positions, (2,), "ball positions")
+        n = len(pos)
+        if n == 0:
+            raise ValueError("a world needs at least one ball")
+
+        def per_ball(value, default, tail, name):
+            arr = default if value is None else value
+            arr = _as_float_array(np.broadcast_to(np.asarray(arr, float), (n, *tail)), tail, name)
+            if len(arr) != n:
+                raise ValueError(f"{name} has {len(arr)} entries for {n} balls")
+            return arr
+
+        radii = per_ball(self.radii, np.full(n, DEFAULT_RADIUS), (), "ball radii")
+        if np.any(radii <= 0):
+            raise ValueError(f"ball radii must be > 0, got {radii.tolist()}")
+        masses = per_ball(self.masses, mass_for_radius(radii), (), "ball masses")
+        if np.any(masses <= 0):
+            raise ValueError(f"ball masses must be > 0, got {masses.tolist()}")
+        vel = per_ball(self.velocities, np.zeros((n, 2)), (2,), "ball velocities")
+        forces = per_ball(self.forces, np.zeros((n, 2)), (2,), "ball forces")
+        colors = per_ball(self.ball_colors, np.full((n, 3), 0.2), (3,), "ball colors")
+        wall = np.asarray(self.wall_color, dtype=np.float64).reshape(-1)
+        if wall.shape != (3,) or not np.all(np.isfinite(wall)):
+            raise ValueError(f"wall color must be 3 finite numbers, got {self.wall_color!r}")
+        if np.any(colors < 0) or np.any(colors > 1) or np.any(wall < 0) or np.any(wall > 1):
+            raise ValueError("colors must lie in [0, 1]")
+        for name, arr in [("positions", pos), ("radii", radii), ("masses", masses),
+                          ("velocities", vel), ("forces", forces), ("ball_colors", colors),
+                          ("wall_color", wall)]:
+            arr = np.array(arr, dtype=np.float64)
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        self._check_placement()
+
+    def _check_placement(self) -> None:
+        table = self.table
+        diameter = 2 * float(self.radii.max())
+        if diameter > table.clearance + _TOL:
+            table.check_clearance(diameter)
+        inside = table.contains(self.positions)
+        wall_gap = table.distance_to_walls(self.positions) - self.radii
+        scale = max(1.0, float(np.abs(table.vertices).max()))
+        for i in range(self.n_balls):
+            if not inside[i]:
+                raise ValueError(f"ball {i} at {self.positions[i].tolist()} lies outside the table")
+            if wall_gap[i] < -_TOL * scale:
+                raise ValueError(
+                    f"ball {i} overlaps a wall by {-wall_gap[i]:.6g} px "
+                    f"(centre {self.positions[i].tolist()}, radius {self.radii[i]:g})"
+                )
+        for i in range(self.n_balls):
+            for j in range(i + 1, self.n_balls):
+                gap = np.linalg.norm(self.positions[i] - self.positions[j])
+                gap -= self.radii[i] + self.radii[j]
+                if gap < -_TOL * scale:
+                    raise ValueError(f"balls {i} and {j} overlap by {-gap:.6g} px")
+
+    @property
+    def n_balls(self) -> int:
+        return len(self.positions)
+
+    def initial_velocities(self) -> np.ndarray:
+        """``v_0`` before any collision: the velocities plus the pushes ``F / m`` (px/frame)."""
+        return self.velocities + self.forces / self.masses[:, None]
+
+    def replace(self, **changes) -> World:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    # -- serialisation ----------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "table": self.table.to_dict(),
+            "positions": self.positions.tolist(),
+            "radii": self.radii.tolist(),
+            "masses": self.masses.tolist(),
+            "velocities": self.velocities.tolist(),
+            "forces": self.forces.tolist(),
+            "ball_colors": self.ball_colors.tolist(),
+            "wall_color": self.wall_color.tolist(),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> World:
+        if not isinstance(d, dict):
+            raise ValueError(f"a world must be a JSON object, got {type(d).__name__}")
+        missing = {"table", "positions"} - set(d)
+        if missing:
+            raise ValueError(f"world is missing {sorted(missing)}")
+        unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
+        if unknown:
+            raise ValueError(f"world has unknown fields {sorted(unknown)}")
+        kwargs = {k: v for k, v in d.items() if k != "table"}
+        return cls(table=Table.from_dict(d["table"]), **kwargs)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict())
+
+    @classmethod
+    def from_json(cls, text: str) -> World:
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"not valid JSON: {exc}") from exc
+        return cls.from_dict(data)
+
+    @classmethod
+    def load(cls, path: str | Path) -> World:
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"world file {path} does not exist")
+        return cls.from_json(path.read_text())
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, World):
+            return NotImplemented
+        return self.table == other.table and all(
+            np.array_equal(getattr(self, f), getattr(other, f))
+            for f in ("positions", "radii", "masses", "velocities", "forces", "ball_colors",
+                      "wall_color")
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+# ------------------------------------------------------------------------------------------
+# Sampling families
+# ------------------------------------------------------------------------------------------
+POLYGON_SHAPES = ("convex", "L", "T", "U", "notch", "vnotch")
+
+
+def _sides(family: str, rng: np.random.Generator) -> tuple[float, float]:
+    lo, hi = SIDE_RANGES[family]
+    return float(rng.uniform(lo, hi)), float(rng.uniform(lo, hi))
+
+
+def _convex(w: float, h: float, rng: np.random.Generator) -> np.ndarray:
+    n = int(rng.integers(5, 9))
+    step = 2 * np.pi / n
+    angles = rng.uniform(0, 2 * np.pi) + step * (np.arange(n) + rng.uniform(-0.3, 0.3, n))
+    pts = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return (pts - lo) / (hi - lo) * np.array([w, h])
+
+
+def _l_shape(w, h, rng):
+    cw, ch = rng.uniform(0.35, 0.6) * w, rng.uniform(0.35, 0.6) * h
+    return np.array([[0, 0], [w, 0], [w, h - ch], [w - cw, h - ch], [w - cw, h], [0, h]])
+
+
+def _t_shape(w, h, rng):
+    bar = rng.uniform(0.35, 0.55) * h
+    stem = rng.uniform(0.3, 0.5) * w
+    x0 = rng.uniform(60.0, w - stem - 60.0)
+    return np.array([[0, 0], [w, 0], [w, bar], [x0 + stem, bar], [x0 + stem, h], [x0, h],
+                     [x0, bar], [0, bar]])
+
+
+def _u_shape(w, h, rng):
+    gap = rng.uniform(0.25, 0.4) * w
+    depth = rng.uniform(0.35, 0.6) * h
+    x0 = rng.uniform(80.0, w - gap - 80.0)
+    return np.array([[0, 0], [x0, 0], [x0, depth], [x0 + gap, depth], [x0 + gap, 0], [w, 0],
+                     [w, h], [0, h]])
+
+
+def _notch(w, h, rng):
+    nw, nd = rng.uniform(70.0, 150.0), rng.uniform(60.0, 120.0)
+    x0 = rng.uniform(60.0, w - nw - 60.0)
+    return np.array([[0, 0], [x0, 0], [x0, nd], [x0 + nw, nd], [x0 + nw, 0], [w, 0], [w, h],
+                     [0, h]])
+
+
+def _vnotch(w, h, rng):
+    nw, nd = rng.uniform(120.0, min(220.0, w - 140.0)), rng.uniform(50.0, 0.35 * h)
+    x0 = rng.uniform(60.0, w - nw - 60.0)
+    xm = x0 + nw * rng.uniform(0.3, 0.7)
+    return np.array([[0, 0], [x0, 0], [xm, nd], [x0 + nw, 0], [w, 0], [w, h], [0, h]])
+
+
+_SHAPES = {"convex": _convex, "L": _l_shape, "T": _t_shape, "U": _u_shape, "notch": _notch,
+           "vnotch": _vnotch}
+
+
+def sample_table(family: str, rng: np.random.Generator, shape: str | None = None) -> Table:
+    """Draw a table of a named family (``rect``, ``rect-large`` or ``polygon``).
+
+    ``polygon`` picks uniformly among convex 5-8-gons and L, T, U, notched and V-notched
+    rectangles, each randomly rotated by a multiple of 90 degrees and mirrored; ``shape`` forces
+    one of :data:`POLYGON_SHAPES`.
+    """
+    if family not in SIDE_RANGES:
+        raise ValueError(f"unknown world family {family!r}; choose from {', '.join(FAMILIES)}")
+    if family != "polygon":
+        if shape is not None:
+            raise ValueError(f"shape applies only to the polygon family, not {family!r}")
+        return Table.rectangle(*_sides(family, rng))
+    if shape is None:
+        shape = POLYGON_SHAPES[int(rng.integers(len(POLYGON_SHAPES)))]
+    if shape not in _SHAPES:
+        raise ValueError(f"unknown polygon shape {shape!r}; choose from {POLYGON_SHAPES}")
+    for _ in range(100):
+        w, h = _sides(family, rng)
+        verts = _SHAPES[shape](w, h, rng).astype(np.float64)
+        k = int(rng.integers(4))
+        mirror = bool(rng.integers(2))
+        if mirror:
+            verts[:, 0] = -verts[:, 0]
+        for _ in range(k):
+            verts = np.stack([-verts[:, 1], verts[:, 0]], axis=1)
+        verts = verts - verts.min(axis=0)
+        try:
+            return Table(verts)
+        except ValueError:
+            continue
+    raise RuntimeError(f"could not sample a valid {shape!r} polygon in 100 tries")
+
+
+def sample_positions(table: Table, radii: np.ndarray, rng: np.random.Generator,
+                     max_tries: int = 10_000) -> np.ndarray:
+    """Uniform non-overlapping ball centres inside ``table`` (rejection sampling)."""
+    radii = np.asarray(radii, dtype=np.float64)
+    lo, hi = table.bounds
+    placed: list[np.ndarray] = []
+    for i, r in enumerate(radii):
+        for _ in range(max_tries // 64 + 1):
+            cand = rng.uniform(lo + r, hi - r, size=(64, 2))
+            ok = table.contains(cand) & (table.distance_to_walls(cand) >= r)
+            for q, rq in zip(placed, radii[: len(placed)], strict=True):
+                ok &= np.linalg.norm(cand - q, axis=1) >= r + rq
+            if ok.any():
+                placed.append(cand[int(np.argmax(ok))])
+                break
+        else:
+            raise ValueError(f"could not place ball {i} of radius {r:g}: table too crowded")
+    return np.array(placed)
+
+
+def sample_forces(n: int, rng: np.random.Generator,
+                  force_range: tuple[float, float] = FORCE_RANGE) -> np.ndarray:
+    """``(n, 2)`` forces with uniform direction and magnitude uniform in ``force_range``."""
+    angle = rng.uniform(0, 2 * np.pi, n)
+    mag = rng.uniform(*force_range, n)
+    return np.stack([mag * np.cos(angle), mag * np.sin(angle)], axis=1)
+
+
+def sample_world(family: str, n_balls: int, rng: np.random.Generator,
+                 radius: float = DEFAULT_RADIUS, shape: str | None = None,
+                 force_range: tuple[float, float] = FORCE_RANGE) -> World:
+    """A world of the named family with ``n_balls`` pushed balls and randomised shades."""
+    if not isinstance(n_balls, int | np.integer) or n_balls < 1:
+        raise ValueError(f"n_balls must be a positive integer, got {n_balls!r}")
+    if not radius > 0:
+        raise ValueError(f"ball radius must be > 0, got {radius}")
+    table = sample_table(family, rng, shape)
+    radii = np.full(n_balls, float(radius))
+    positions = sample_positions(table, radii, rng)
+    forces = sample_forces(n_balls, rng, force_range)
+    ball_colors = rng.uniform(0.0, 0.75, size=(n_balls, 3))
+    wall_color = rng.uniform(0.0, 0.6, size=3)
+    return World(table, positions, radii=radii, forces=forces, ball_colors=ball_colors,
+                 wall_color=wall_color)
