@@ -435,17 +435,27 @@ def _assemble(packed, config, s_grid, seg_world, seg_s, seg_p, seg_w,
     np.maximum.at(owner, (sw, np.minimum(first, T1)), np.arange(len(sw)))
     owner = np.maximum.accumulate(owner[:, :T1], axis=1)  # (B, T+1): segment index per frame
     dt = s_grid[None, :] - ss[owner]  # (B, T+1)
-    positions = sp[owner] + sv[owner] * dt[..., None, None]  # (B, T+1, N, 2)
-    velocities = sv[owner] * config.velocity_scale(np.arange(T1))[None, :, None, None]
-    mask = packed.ball_mask[:, None, :, None]
-    positions = np.where(mask, positions, 0.0)
-    velocities = np.where(mask, velocities, 0.0)
+    sv = sv[owner]  # (B, T+1, N, 2)
+    positions = sp[owner]
+    positions += sv * dt[..., None, None]
+    velocities = sv if config.friction == 0 else sv * config.velocity_scale(np.arange(T1))[
+        None, :, None, None]
+    if not packed.ball_mask.all():
+        mask = packed.ball_mask[:, None, :, None]
+        positions = np.where(mask, positions, 0.0)
+        velocities = np.where(mask, velocities, 0.0)
 
     if ev_world:
         ew = np.concatenate(ev_world)
         ef = np.searchsorted(s_grid, np.concatenate(ev_s), side="left")
-        events = np.stack([ew, ef, np.concatenate(ev_i), np.concatenate(ev_j)], axis=1)
-        events = np.unique(events.astype(np.int64), axis=0)
+        # One row per (world, frame, i, j): encode as one int64 key, sort, de-duplicate, decode.
+        n, t2 = packed.n_balls + 1, T1 + 1
+        key = ((ew * t2 + ef) * n + np.concatenate(ev_i)) * n + np.concatenate(ev_j) + 1
+        key = np.unique(key)
+        key, j = np.divmod(key, n)
+        key, i = np.divmod(key, n)
+        ew, ef = np.divmod(key, t2)
+        events = np.stack([ew, ef, i, j - 1], axis=1).astype(np.int64)
     else:
         events = np.zeros((0, 4), dtype=np.int64)
     return Rollout(positions, velocities, packed.ball_mask.copy(), events, config)

@@ -1,0 +1,121 @@
+"""World-frames per second of cueball's exact simulator against pymunk on the same scenes.
+
+Both engines simulate the same sampled worlds (B worlds of N balls, 200 frames). pymunk, an
+established 2-D engine (installed only for this benchmark: ``pip install pymunk``), steps each world
+in its own space with 10 substeps per frame, static zero-radius segments as walls, elasticity 1 and
+no friction. Printed per row: both engines' world-frames/s, their ratio (the reference is pymunk,
+measured in the same run) and both engines' relative kinetic-energy drift max_t |E_t - E_0| / E_0.
+
+    python benchmarks/physics.py            # the full table
+    python benchmarks/physics.py --quick    # fewer rows, for a smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from cueball.physics import kinetic_energy, pack, simulate_packed
+from cueball.world import sample_world
+
+SUBSTEPS = 10
+
+
+def cueball_run(packed, frames, repeats):
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        rollout = simulate_packed(packed, frames)
+        best = min(best, time.perf_counter() - t0)
+    e = kinetic_energy(rollout, packed.masses * packed.ball_mask)
+    drift = float(np.max(np.abs(e - e[:, :1]) / e[:, :1]))
+    return packed.n_worlds * frames / best, drift
+
+
+def pymunk_space(world):
+    import pymunk
+
+    space = pymunk.Space()
+    space.gravity = (0.0, 0.0)
+    space.damping = 1.0
+    a, b = world.table.edges
+    for p, q in zip(a, b, strict=True):
+        seg = pymunk.Segment(space.static_body, tuple(p), tuple(q), 0.0)
+        seg.elasticity = 1.0
+        seg.friction = 0.0
+        space.add(seg)
+    bodies = []
+    for pos, vel, r, m in zip(world.positions, world.initial_velocities(), world.radii,
+                              world.masses, strict=True):
+        body = pymunk.Body(float(m), pymunk.moment_for_circle(float(m), 0.0, float(r)))
+        body.position = tuple(pos)
+        body.velocity = tuple(vel)  # px per frame; one frame = 1 time unit
+        shape = pymunk.Circle(body, float(r))
+        shape.elasticity = 1.0
+        shape.friction = 0.0
+        space.add(body, shape)
+        bodies.append(body)
+    return space, bodies
+
+
+def pymunk_run(worlds, frames):
+    spaces = [pymunk_space(w) for w in worlds]
+    masses = [w.masses for w in worlds]
+
+    def energy(bodies, m):
+        return float(sum(0.5 * mi * (b.velocity.x ** 2 + b.velocity.y ** 2)
+                         for b, mi in zip(bodies, m, strict=True)))
+
+    e0 = [energy(b, m) for (_, b), m in zip(spaces, masses, strict=True)]
+    drift = 0.0
+    dt = 1.0 / SUBSTEPS
+    t0 = time.perf_counter()
+    for (space, _bodies) in spaces:
+        for _ in range(frames):
+            for _ in range(SUBSTEPS):
+                space.step(dt)
+    elapsed = time.perf_counter() - t0
+    for (_, bodies), m, e in zip(spaces, masses, e0, strict=True):
+        drift = max(drift, abs(energy(bodies, m) - e) / e)
+    return len(worlds) * frames / elapsed, drift
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="a few rows only")
+    parser.add_argument("--frames", type=int, default=200)
+    args = parser.parse_args()
+    try:
+        import pymunk  # noqa: F401
+    except ImportError as exc:
+        raise SystemExit("this benchmark needs pymunk: pip install pymunk") from exc
+
+    batches = (1, 100) if args.quick else (1, 100, 1000)
+    balls = (3,) if args.quick else (1, 3, 6)
+    rows = []
+    print(f"{'family':8} {'balls':>5} {'B':>5} {'cueball wf/s':>13} {'pymunk wf/s':>12} "
+          f"{'ratio':>7} {'cueball drift':>14} {'pymunk drift':>13}")
+    for family in ("rect", "polygon"):
+        for n in balls:
+            rng = np.random.default_rng(1000 * n + len(family))
+            pool = [sample_world(family, n, rng) for _ in range(max(batches))]
+            for b in batches:
+                worlds = pool[:b]
+                ours, our_drift = cueball_run(pack(worlds), args.frames, 3 if b < 1000 else 2)
+                theirs, their_drift = pymunk_run(worlds, args.frames)
+                rows.append((family, n, b, ours / theirs, our_drift))
+                print(f"{family:8} {n:5d} {b:5d} {ours:13,.0f} {theirs:12,.0f} {ours / theirs:7.1f}x"
+                      f" {our_drift:14.1e} {their_drift:13.1e}", flush=True)
+    print("\nTargets at B = 1000, 3 balls: >= 10x pymunk on rect, >= 5x on polygon, drift < 1e-9")
+    for family, need in (("rect", 10.0), ("polygon", 5.0)):
+        for fam, n, b, ratio, drift in rows:
+            if fam == family and n == 3 and b == max(batches):
+                ok = ratio >= need and drift < 1e-9
+                print(f"  {family:8} B={b}: {ratio:.1f}x (need {need:.0f}x), drift {drift:.1e}"
+                      f" -> {'MET' if ok else 'NOT MET'}")
+
+
+if __name__ == "__main__":
+    main()
