@@ -342,11 +342,11 @@ def test_bad_arguments():
 
 
 # -- the property test --------------------------------------------------------------------------
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 2**32 - 1), family=st.sampled_from(FAMILIES),
-       n_balls=st.integers(1, 6))
-def test_property_no_escape_no_overlap(seed, family, n_balls):
-    """64 random worlds per example, 25 examples: thousands of worlds over all families."""
+@pytest.mark.parametrize("family", FAMILIES)
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**32 - 1), n_balls=st.integers(1, 6))
+def test_property_no_escape_no_overlap(family, seed, n_balls):
+    """64 random worlds per example, 20 examples: 1280 worlds per family, every frame checked."""
     rng = np.random.default_rng(seed)
     worlds = [sample_world(family, int(rng.integers(1, n_balls + 1)), rng) for _ in range(64)]
     check_valid_states(simulate(worlds, 200), worlds)

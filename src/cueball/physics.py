@@ -231,27 +231,20 @@ def simulate_packed(packed: PackedWorlds, frames: int,
     s_end = float(s_grid[-1])
     pi, pj = np.triu_indices(N, k=1)
     e_wall, e_ball = config.wall_restitution, config.restitution
-    n_corners = packed.corners.shape[1]
 
     # Active state (compacted as worlds finish).
     ids = np.arange(B)
     p = packed.positions.copy()
     w = packed.velocities * packed.ball_mask[..., None]
     s_now = np.zeros(B)
-    geo = _Geometry.take(packed, ids)
-    n_events = np.zeros(B, dtype=np.int64)
+    geo = _Geometry.take(packed)
 
-    seg_world, seg_s, seg_p, seg_w = [ids.copy()], [s_now.copy()], [p.copy()], [w.copy()]
+    seg_world, seg_s, seg_p, seg_w = [ids], [s_now], [p], [w.copy()]
     ev_world, ev_s, ev_i, ev_j = [], [], [], []
 
+    n_iter = 0
     while len(ids):
-        t_wall, t_corner, t_pair = _event_times(p, w, geo, pi, pj)
-        cand = [t_wall.reshape(len(ids), -1)]
-        if n_corners:
-            cand.append(t_corner.reshape(len(ids), -1))
-        if len(pi):
-            cand.append(t_pair)
-        times = np.concatenate(cand, axis=1)  # (A, N*V + N*C + P)
+        times = _event_times(p, w, geo, pi, pj)  # (A, N*V + N*C + P)
         k = np.argmin(times, axis=1)
         dt = times[np.arange(len(ids)), k]
         hit = s_now + dt <= s_end
@@ -261,7 +254,14 @@ def simulate_packed(packed: PackedWorlds, frames: int,
             geo = geo.subset(keep)
             if not len(ids):
                 break
-        # Advance to the collision.
+        # Every active world has one collision per pass, so passes count collisions.
+        n_iter += 1
+        if n_iter > config.max_events:
+            raise SimulationError(
+                f"world(s) {ids.tolist()[:10]} exceeded {config.max_events} collisions "
+                "(inelastic collapse?); raise PhysicsConfig.max_events or use restitution 1"
+            )
+        # Advance to the collision and apply it.
         p = p + w * dt[:, None, None]
         s_now = s_now + dt
         ball_i, ball_j = _resolve(k, p, w, geo, pi, pj, e_wall, e_ball)
@@ -269,16 +269,9 @@ def simulate_packed(packed: PackedWorlds, frames: int,
         ev_s.append(s_now)
         ev_i.append(ball_i)
         ev_j.append(ball_j)
-        n_events[ids] += 1
-        if n_events[ids].max() > config.max_events:
-            bad = ids[n_events[ids] > config.max_events]
-            raise SimulationError(
-                f"world(s) {bad.tolist()[:10]} exceeded {config.max_events} collisions "
-                "(inelastic collapse?); raise PhysicsConfig.max_events or use restitution 1"
-            )
-        seg_world.append(ids.copy())
-        seg_s.append(s_now.copy())
-        seg_p.append(p.copy())
+        seg_world.append(ids)
+        seg_s.append(s_now)
+        seg_p.append(p)
         seg_w.append(w.copy())
 
     return _assemble(packed, config, s_grid, seg_world, seg_s, seg_p, seg_w,
@@ -287,58 +280,69 @@ def simulate_packed(packed: PackedWorlds, frames: int,
 
 @dataclass
 class _Geometry:
-    """Per-world static arrays of the active set, gathered once per shrink."""
+    """Per-world static arrays of the active set, as contiguous components for fast ufuncs."""
 
-    radii: np.ndarray
-    masses: np.ndarray
-    ball_mask: np.ndarray
-    edge_start: np.ndarray
-    edge_dir: np.ndarray
-    edge_len: np.ndarray
-    edge_normal: np.ndarray
-    edge_mask: np.ndarray
-    corners: np.ndarray
-    corner_mask: np.ndarray
+    radii: np.ndarray  # (A, N)
+    masses: np.ndarray  # (A, N)
+    ball_mask: np.ndarray  # (A, N)
+    nx: np.ndarray  # (A, 1, V) inward edge normal
+    ny: np.ndarray
+    na: np.ndarray  # (A, 1, V) normal . edge start
+    dx: np.ndarray  # (A, 1, V) unit edge direction
+    dy: np.ndarray
+    da: np.ndarray  # (A, 1, V) direction . edge start
+    edge_len: np.ndarray  # (A, 1, V)
+    edge_mask: np.ndarray  # (A, 1, V)
+    cx: np.ndarray  # (A, 1, C) touchable corners
+    cy: np.ndarray
+    corner_mask: np.ndarray  # (A, 1, C)
 
     @classmethod
-    def take(cls, packed: PackedWorlds, idx: np.ndarray) -> _Geometry:
-        return cls(**{f: getattr(packed, f)[idx] for f in cls.__dataclass_fields__})
+    def take(cls, packed: PackedWorlds) -> _Geometry:
+        n, d, a = packed.edge_normal, packed.edge_dir, packed.edge_start
+        col = np.ascontiguousarray
+        return cls(
+            radii=packed.radii, masses=packed.masses, ball_mask=packed.ball_mask,
+            nx=col(n[:, None, :, 0]), ny=col(n[:, None, :, 1]),
+            na=(a[..., 0] * n[..., 0] + a[..., 1] * n[..., 1])[:, None, :],
+            dx=col(d[:, None, :, 0]), dy=col(d[:, None, :, 1]),
+            da=(a[..., 0] * d[..., 0] + a[..., 1] * d[..., 1])[:, None, :],
+            edge_len=packed.edge_len[:, None, :], edge_mask=packed.edge_mask[:, None, :],
+            cx=col(packed.corners[:, None, :, 0]), cy=col(packed.corners[:, None, :, 1]),
+            corner_mask=packed.corner_mask[:, None, :],
+        )
 
     def subset(self, keep: np.ndarray) -> _Geometry:
         return _Geometry(**{f: getattr(self, f)[keep] for f in self.__dataclass_fields__})
 
 
-def _event_times(p, w, geo: _Geometry, pi, pj):
-    """Time to each candidate collision (inf: none): walls (A,N,V), corners (A,N,C), pairs (A,P)."""
-    inf = np.inf
+def _event_times(p, w, geo: _Geometry, pi, pj) -> np.ndarray:
+    """Time to every candidate collision (inf: none), ``(A, N*V + N*C + P)``.
+
+    Columns: ball-edge ``(ball, edge)``, then ball-corner ``(ball, corner)``, then pairs ``i < j``.
+    """
+    n_active = len(p)
     r = geo.radii[:, :, None]  # (A, N, 1)
     live = geo.ball_mask[:, :, None]
-    # Ball-edge: signed distance of the centre to the edge's line, along the inward normal.
-    nx, ny = geo.edge_normal[:, None, :, 0], geo.edge_normal[:, None, :, 1]  # (A, 1, V)
-    rx = p[:, :, None, 0] - geo.edge_start[:, None, :, 0]  # (A, N, V)
-    ry = p[:, :, None, 1] - geo.edge_start[:, None, :, 1]
-    wx, wy = w[:, :, None, 0], w[:, :, None, 1]  # (A, N, 1)
-    dn = rx * nx + ry * ny
-    vn = wx * nx + wy * ny
+    px, py = p[:, :, 0:1], p[:, :, 1:2]  # (A, N, 1)
+    wx, wy = w[:, :, 0:1], w[:, :, 1:2]
+    out = []
+    # Ball-edge: distance of the centre to the edge's line along the inward normal.
+    dn = px * geo.nx + py * geo.ny - geo.na  # (A, N, V)
+    vn = wx * geo.nx + wy * geo.ny
     slow = APPROACH_EPS * (np.abs(wx) + np.abs(wy))
-    approaching = (vn < -slow) & (dn >= r - TOUCH_TOL) & live & geo.edge_mask[:, None, :]
+    approaching = (vn < -slow) & (dn >= r - TOUCH_TOL) & live & geo.edge_mask
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.maximum((r - dn) / vn, 0.0)
-    t = np.where(approaching, t, inf)
+        t = np.where(approaching, np.maximum((r - dn) / vn, 0.0), 0.0)
     # The contact point must lie on the segment.
-    dx, dy = geo.edge_dir[:, None, :, 0], geo.edge_dir[:, None, :, 1]
-    tt = np.where(np.isfinite(t), t, 0.0)
-    along = (rx + wx * tt) * dx + (ry + wy * tt) * dy
-    on_seg = (along >= 0) & (along <= geo.edge_len[:, None, :])
-    t_wall = np.where(on_seg, t, inf)
+    along = px * geo.dx + py * geo.dy - geo.da + t * (wx * geo.dx + wy * geo.dy)
+    ok = approaching & (along >= 0) & (along <= geo.edge_len)
+    out.append(np.where(ok, t, np.inf).reshape(n_active, -1))
 
     # Ball-corner: |p + w t - q| = r.
-    if geo.corners.shape[1]:
-        qx = p[:, :, None, 0] - geo.corners[:, None, :, 0]  # (A, N, C)
-        qy = p[:, :, None, 1] - geo.corners[:, None, :, 1]
-        t_corner = _contact_time(qx, qy, wx, wy, r, live & geo.corner_mask[:, None, :])
-    else:
-        t_corner = None
+    if geo.cx.shape[2]:
+        t = _contact_time(px - geo.cx, py - geo.cy, wx, wy, r, live & geo.corner_mask)
+        out.append(t.reshape(n_active, -1))
 
     # Ball-ball, over pairs i < j.
     if len(pi):
@@ -347,10 +351,9 @@ def _event_times(p, w, geo: _Geometry, pi, pj):
         dwx = w[:, pj, 0] - w[:, pi, 0]
         dwy = w[:, pj, 1] - w[:, pi, 1]
         rr = geo.radii[:, pi] + geo.radii[:, pj]
-        t_pair = _contact_time(dpx, dpy, dwx, dwy, rr, geo.ball_mask[:, pi] & geo.ball_mask[:, pj])
-    else:
-        t_pair = None
-    return t_wall, t_corner, t_pair
+        out.append(_contact_time(dpx, dpy, dwx, dwy, rr,
+                                 geo.ball_mask[:, pi] & geo.ball_mask[:, pj]))
+    return np.concatenate(out, axis=1) if len(out) > 1 else out[0]
 
 
 def _contact_time(dx, dy, vx, vy, radius, valid):
@@ -381,7 +384,7 @@ def _resolve(k, p, w, geo: _Geometry, pi, pj, e_wall, e_ball):
 
     Returns the ball ids ``(i, j)`` of each collision, ``j = -1`` for a wall or corner.
     """
-    n_balls, n_edges, n_corners = p.shape[1], geo.edge_start.shape[1], geo.corners.shape[1]
+    n_balls, n_edges, n_corners = p.shape[1], geo.nx.shape[2], geo.cx.shape[2]
     n_wall, n_corner = n_balls * n_edges, n_balls * n_corners
     ball_i = np.empty(len(k), dtype=np.int64)
     ball_j = np.full(len(k), -1, dtype=np.int64)
@@ -389,16 +392,16 @@ def _resolve(k, p, w, geo: _Geometry, pi, pj, e_wall, e_ball):
     sel = np.flatnonzero(k < n_wall)
     if len(sel):
         ball, edge = np.divmod(k[sel], n_edges)
-        n = geo.edge_normal[sel, edge]
-        _reflect(w, sel, ball, n[:, 0], n[:, 1], e_wall)
+        _reflect(w, sel, ball, geo.nx[sel, 0, edge], geo.ny[sel, 0, edge], e_wall)
         ball_i[sel] = ball
 
     sel = np.flatnonzero((k >= n_wall) & (k < n_wall + n_corner))
     if len(sel):
         ball, corner = np.divmod(k[sel] - n_wall, n_corners)
-        d = p[sel, ball] - geo.corners[sel, corner]
-        norm = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])
-        _reflect(w, sel, ball, d[:, 0] / norm, d[:, 1] / norm, e_wall)
+        ddx = p[sel, ball, 0] - geo.cx[sel, 0, corner]
+        ddy = p[sel, ball, 1] - geo.cy[sel, 0, corner]
+        norm = np.sqrt(ddx * ddx + ddy * ddy)
+        _reflect(w, sel, ball, ddx / norm, ddy / norm, e_wall)
         ball_i[sel] = ball
 
     sel = np.flatnonzero(k >= n_wall + n_corner)

@@ -1,0 +1,90 @@
+"""Writing frame stacks to MP4 (imageio-ffmpeg) or GIF (pillow), atomically."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import numpy as np
+
+VIDEO_SUFFIXES = (".mp4", ".gif")
+
+
+def check_video_path(path: str | Path) -> Path:
+    """The path as a ``Path``; ``ValueError`` unless it ends in .mp4 or .gif."""
+    path = Path(path)
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        want = " or ".join(VIDEO_SUFFIXES)
+        raise ValueError(f"video output must end in {want}, got {path.name!r}")
+    return path
+
+
+def to_uint8(frames) -> np.ndarray:
+    """Float images in [0, 1] (``(T, H, W, C)``, C = 1 or 3) to RGB uint8."""
+    arr = np.asarray(frames, dtype=np.float32)
+    if arr.ndim != 4 or arr.shape[-1] not in (1, 3):
+        raise ValueError(f"frames must be (T, H, W, 1|3), got {arr.shape}")
+    if arr.shape[-1] == 1:
+        arr = np.repeat(arr, 3, axis=-1)
+    return np.round(np.clip(arr, 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
+def _pad_to_multiple(frames: np.ndarray, k: int) -> np.ndarray:
+    t, h, w, c = frames.shape
+    ph, pw = (-h) % k, (-w) % k
+    if ph == 0 and pw == 0:
+        return frames
+    return np.pad(frames, ((0, 0), (0, ph), (0, pw), (0, 0)), constant_values=255)
+
+
+def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
+    """Call ``write(tmp)`` on a temporary file beside ``path`` (same suffix), then rename.
+
+    An interrupted write leaves no file under the final name.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}",
+                               dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def write_json(path: str | Path, data) -> Path:
+    """Write ``data`` as indented JSON, atomically."""
+    return atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2) + "\n"))
+
+
+def write_video(path: str | Path, frames: Iterable[np.ndarray] | np.ndarray,
+                fps: float = 30.0) -> Path:
+    """Write float frames in [0, 1] (``(T, H, W, C)``) to an .mp4 (H.264) or .gif, atomically."""
+    import imageio.v2 as imageio
+
+    path = check_video_path(path)
+    if not fps > 0:
+        raise ValueError(f"fps must be > 0, got {fps}")
+    data = to_uint8(np.asarray(list(frames) if not isinstance(frames, np.ndarray) else frames))
+    if len(data) == 0:
+        raise ValueError("no frames to write")
+
+    def write(tmp: Path) -> None:
+        if path.suffix.lower() == ".mp4":
+            padded = _pad_to_multiple(data, 16)
+            with imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
+                                    quality=7, pixelformat="yuv420p", macro_block_size=16) as w:
+                for frame in padded:
+                    w.append_data(frame)
+        else:
+            imageio.mimsave(tmp, list(data), format="GIF", duration=1000.0 / fps, loop=0)
+
+    return atomic_write(path, write)
