@@ -106,7 +106,8 @@ def main() -> None:
                 ours, our_drift = cueball_run(pack(worlds), args.frames, 3 if b < 1000 else 2)
                 theirs, their_drift = pymunk_run(worlds, args.frames)
                 rows.append((family, n, b, ours / theirs, our_drift))
-                print(f"{family:8} {n:5d} {b:5d} {ours:13,.0f} {theirs:12,.0f} {ours / theirs:7.1f}x"
+                ratio = ours / theirs
+                print(f"{family:8} {n:5d} {b:5d} {ours:13,.0f} {theirs:12,.0f} {ratio:7.1f}x"
                       f" {our_drift:14.1e} {their_drift:13.1e}", flush=True)
     print("\nTargets at B = 1000, 3 balls: >= 10x pymunk on rect, >= 5x on polygon, drift < 1e-9")
     for family, need in (("rect", 10.0), ("polygon", 5.0)):

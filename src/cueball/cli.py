@@ -1,2 +1,143 @@
-def main(argv=None):
+"""The ``cueball`` command line (also ``python -m cueball``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from cueball import __version__
+
+
+class CLIError(Exception):
+    """A user-facing error: printed as ``cueball <command>: error: ...``, exit status 2."""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _nonneg_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {value}")
+    return value
+
+
+def _add_simulate(sub) -> None:
+    from cueball.world import FAMILIES
+
+    p = sub.add_parser(
+        "simulate",
+        help="simulate one world and render it to a video",
+        description="Sample a world (or load one with --world), simulate it exactly and write a "
+        "video with fading trajectory trails, plus a JSON sidecar with the world, forces, events "
+        "and configuration.",
+    )
+    p.add_argument("--worlds", choices=FAMILIES, default="rect", help="world family (default rect)")
+    p.add_argument("--balls", type=_positive_int, default=3, help="number of balls (default 3)")
+    p.add_argument("--frames", type=_positive_int, default=200, help="frames to simulate")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    p.add_argument("--world", type=Path, metavar="FILE.json",
+                   help="simulate this world (World.to_dict JSON, forces included) instead")
+    p.add_argument("--out", type=Path, default=Path("sim.mp4"), help="output .mp4 or .gif")
+    p.add_argument("--fps", type=_positive_float, default=30.0)
+    p.add_argument("--scale", type=_positive_float, default=1.0,
+                   help="output pixels per world pixel (default 1)")
+    p.add_argument("--trail", type=_nonneg_int, default=40, help="trail length in frames")
+    p.add_argument("--grey", action="store_true", help="render in greyscale")
+    p.add_argument("--friction", type=float, default=0.0, help="velocity lost per frame, [0, 1)")
+    p.add_argument("--restitution", type=float, default=1.0, help="(0, 1], balls and walls")
+    p.set_defaults(func=_cmd_simulate)
+
+
+def _cmd_simulate(args) -> int:
+    import numpy as np
+    from tqdm import tqdm
+
+    from cueball.physics import PhysicsConfig, simulate
+    from cueball.video import check_video_path, rollout_frames, write_json, write_video
+    from cueball.world import World, sample_world
+
+    try:
+        out = check_video_path(args.out)
+        config = PhysicsConfig(restitution=args.restitution, wall_restitution=args.restitution,
+                               friction=args.friction)
+        if args.world is not None:
+            world = World.load(args.world)
+        else:
+            world = sample_world(args.worlds, args.balls, np.random.default_rng(args.seed))
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
+    rollout = simulate(world, args.frames, config)
+    bar = tqdm(total=args.frames + 1, desc="render", unit="frame", disable=None)
+    frames = rollout_frames(world, rollout.positions[0], trail=args.trail,
+                            pixel_size=1.0 / args.scale, color="grey" if args.grey else "rgb",
+                            progress=bar)
+    write_video(out, frames, fps=args.fps)
+    sidecar = out.with_suffix(".json")
+    write_json(sidecar, {
+        "cueball_version": __version__,
+        "command": "simulate",
+        "config": {"worlds": args.worlds if args.world is None else None,
+                   "world_file": str(args.world) if args.world is not None else None,
+                   "balls": world.n_balls, "frames": args.frames, "seed": args.seed,
+                   "fps": args.fps, "scale": args.scale, "trail": args.trail,
+                   "physics": config.to_dict()},
+        "world": world.to_dict(),
+        "events": rollout.events[:, 1:].tolist(),
+        "final_positions": rollout.positions[0, -1].tolist(),
+    })
+    print(f"wrote {out} ({args.frames + 1} frames, {world.n_balls} balls, "
+          f"{len(rollout.events)} collisions) and {sidecar}")
     return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cueball",
+        description="Visual predictive models of physics for billiards (Fragkiadaki et al. 2016).",
+    )
+    parser.add_argument("--version", action="version", version=f"cueball {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    _add_simulate(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except CLIError as exc:
+        print(f"cueball {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -65,6 +65,44 @@ def write_json(path: str | Path, data) -> Path:
     return atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2) + "\n"))
 
 
+def rollout_frames(world, positions, *, trail: int = 40, pixel_size: float = 1.0,
+                   color: str = "rgb", chunk: int = 16, progress=None) -> np.ndarray:
+    """Render a simulated world at every frame with fading trails: ``(T+1, H, W, C)`` floats.
+
+    ``positions`` ``(T+1, N, 2)`` are the ball centres per frame (a ``Rollout`` row); each frame
+    shows the last ``trail`` positions of every ball as a line fading from transparent to 0.6
+    opacity. An adapter over :mod:`cueball.render`; ``progress`` (a tqdm bar) is advanced per frame.
+    """
+    import torch
+
+    from cueball.render import Scene, frame_window, render_frames
+
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.ndim != 3 or pos.shape[1:] != (world.n_balls, 2):
+        raise ValueError(f"positions must be (T+1, {world.n_balls}, 2), got {pos.shape}")
+    n_frames, k = len(pos), int(trail) + 1
+    # Trail points for frame t: positions t-trail .. t, padding before frame 0 hidden (alpha 0).
+    idx = np.arange(n_frames)[:, None] + np.arange(-trail, 1)[None, :]  # (T+1, K)
+    alpha = np.where(idx >= 0, 0.6 * (np.arange(k) + 1) / k, 0.0)  # (T+1, K)
+    pts = pos[np.clip(idx, 0, None)]  # (T+1, K, N, 2)
+    pts = np.transpose(pts, (0, 2, 1, 3))  # (T+1, N, K, 2)
+    alpha = np.repeat(alpha[:, None, :], world.n_balls, axis=1)  # (T+1, N, K)
+    origin, size = frame_window(Scene.from_worlds([world]), pixel_size)  # one window per video
+    out = []
+    for start in range(0, n_frames, chunk):
+        sl = slice(start, min(start + chunk, n_frames))
+        scene = Scene.from_worlds([world] * (sl.stop - sl.start), positions=pos[sl])
+        images = render_frames(scene, pixel_size, origin=origin, size=size, color=color,
+                               trails=torch.as_tensor(pts[sl]),
+                               trail_alpha=torch.as_tensor(alpha[sl]))
+        out.append(images.permute(0, 2, 3, 1).cpu().numpy())
+        if progress is not None:
+            progress.update(sl.stop - sl.start)
+    if progress is not None:
+        progress.close()
+    return np.concatenate(out, axis=0)
+
+
 def write_video(path: str | Path, frames: Iterable[np.ndarray] | np.ndarray,
                 fps: float = 30.0) -> Path:
     """Write float frames in [0, 1] (``(T, H, W, C)``) to an .mp4 (H.264) or .gif, atomically."""

@@ -1,0 +1,171 @@
+"""Glimpses per second of cueball's renderer, against one training step of a proxy OC model.
+
+Workload: 64 px glimpses (600 world px) of 8-wall polygon tables (U, T and notched shapes, whose
+walls are axis-aligned; convex 8-gons for oblique walls) with 3 balls, each glimpse fixating one
+ball, rendered in torch on this machine's CPU, for a few batch sizes and dtypes. Reference,
+measured in the same run: one training step (forward, backward, Adam) of a PROXY of the OC model
+(the real one lands with the models issue): an AlexNet-style CNN on a (1000, 4, 64, 64) greyscale
+input (50 windows x 20 frames, 4 stacked glimpses each), a fully connected encoder that
+concatenates the 2-d force, 2 LSTM layers (hidden 256) over the 20 frames and a decoder to 40
+outputs (20 future displacements x 2). The rendering cost of that step is the time to draw the
+50 x 23 distinct glimpses its batch needs (each (ball, frame) once: 20 frames plus 3 earlier ones
+to fill the first stacks). Target: render time < 20 % of step time.
+
+    python benchmarks/render.py            # the full table
+    python benchmarks/render.py --quick    # fewer rows and repeats, for a smoke run
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+from torch import nn
+
+from cueball.render import Scene, render_glimpses
+from cueball.world import sample_world
+
+WINDOWS, FRAMES, HISTORY, GLIMPSE_PX = 50, 20, 3, 64
+
+
+def polygon_worlds(n: int, rng: np.random.Generator, shapes=("U", "T", "notch")) -> list:
+    """n worlds of 3 balls on 8-vertex polygon tables of the given shapes."""
+    worlds = []
+    while len(worlds) < n:
+        shape = shapes[len(worlds) % len(shapes)]
+        w = sample_world("polygon", 3, rng, shape=shape)
+        if w.table.n_vertices == 8:
+            worlds.append(w)
+    return worlds
+
+
+def glimpse_batch(worlds: list, n: int, rng: np.random.Generator, dtype=torch.float32):
+    """A scene of n items (worlds repeated, balls jittered) and each item's fixated centre."""
+    base = Scene.from_worlds(worlds, dtype=dtype)
+    sc = base.take(np.arange(n) % len(worlds))
+    jitter = torch.from_numpy(rng.uniform(-20, 20, (n, 3, 2))).to(dtype)
+    sc = sc.with_positions(sc.positions + jitter)
+    return sc, sc.positions[torch.arange(n), torch.from_numpy(rng.integers(0, 3, n))]
+
+
+def best_time(fn, repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+class ProxyOC(nn.Module):
+    """Stand-in for the OC model: AlexNet-style CNN -> FC(+force) -> 2 x LSTM(256) -> 40."""
+
+    def __init__(self, in_ch: int = 4, hidden: int = 256, out: int = 40):
+        super().__init__()
+        self.cnn = nn.Sequential(
+            nn.Conv2d(in_ch, 32, 7, stride=2, padding=3), nn.ReLU(),  # 32 x 32
+            nn.MaxPool2d(3, 2, 1),  # 16 x 16
+            nn.Conv2d(32, 64, 5, padding=2), nn.ReLU(),
+            nn.MaxPool2d(3, 2, 1),  # 8 x 8
+            nn.Conv2d(64, 96, 3, padding=1), nn.ReLU(),
+            nn.Conv2d(96, 128, 3, padding=1), nn.ReLU(),
+            nn.MaxPool2d(3, 2, 1),  # 4 x 4
+            nn.Flatten(),
+        )
+        self.encoder = nn.Sequential(nn.Linear(128 * 16 + 2, hidden), nn.ReLU())
+        self.lstm = nn.LSTM(hidden, hidden, num_layers=2, batch_first=True)
+        self.decoder = nn.Linear(hidden, out)
+
+    def forward(self, glimpses, force):  # (W, T, 4, G, G), (W, T, 2) -> (W, T, 40)
+        n_w, n_t = glimpses.shape[:2]
+        feat = self.cnn(glimpses.flatten(0, 1))  # (W * T, 2048)
+        z = self.encoder(torch.cat([feat, force.flatten(0, 1)], 1)).view(n_w, n_t, -1)
+        return self.decoder(self.lstm(z)[0])
+
+
+def proxy_step(repeats: int):
+    """One training step of the proxy model on a fixed random batch, as a closure."""
+    torch.manual_seed(0)
+    model = ProxyOC()
+    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+    x = torch.rand(WINDOWS, FRAMES, 4, GLIMPSE_PX, GLIMPSE_PX)
+    force = torch.randn(WINDOWS, FRAMES, 2)
+    target = torch.randn(WINDOWS, FRAMES, 40)
+
+    def step():
+        opt.zero_grad(set_to_none=True)
+        loss = nn.functional.mse_loss(model(x, force), target)
+        loss.backward()
+        opt.step()
+
+    return step
+
+
+def step_render(worlds: list, rng: np.random.Generator):
+    """Drawing the 50 x 23 distinct glimpses of one training batch (grey, float32), a closure."""
+    n_t = FRAMES + HISTORY
+    base = Scene.from_worlds(worlds[:WINDOWS])
+    vel = torch.from_numpy(np.stack([w.initial_velocities() for w in worlds[:WINDOWS]]))
+    t = torch.arange(n_t, dtype=torch.float64)[None, :, None, None]
+    pos = base.positions[:, None].double() + t * vel[:, None]  # (50, 23, 3, 2), straight lines
+    frames = base.frames(pos)  # 1150 items
+    ball = torch.from_numpy(rng.integers(0, 3, WINDOWS)).repeat_interleave(n_t)
+    centers = frames.positions[torch.arange(len(ball)), ball]
+    return lambda: render_glimpses(frames, centers, 600.0, GLIMPSE_PX, color="grey")
+
+
+def timed(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer rows and repeats")
+    args = parser.parse_args()
+    repeats = 2 if args.quick else 5
+    sizes = (256, 1024) if args.quick else (256, 1024, 4096)
+    rng = np.random.default_rng(0)
+    worlds = polygon_worlds(64, rng)
+    tables = {"axis": worlds, "oblique": polygon_worlds(64, rng, ("convex",))}
+    print(f"cueball renderer, torch {torch.__version__}, {torch.get_num_threads()} threads, "
+          f"CPU; 64 px glimpses of 600 px, 3 balls, 8-wall polygon tables; best of {repeats}")
+    print("tables: axis = U, T, notched (axis-aligned walls, the separable fast path); "
+          "oblique = convex 8-gons")
+    print(f"{'tables':>7} {'batch':>6} {'color':>5} {'dtype':>9} {'ms':>9} {'glimpses/s':>11}")
+    rows = [("axis", b, c, torch.float32) for b in sizes for c in ("grey", "rgb")]
+    rows += [("oblique", 1024, c, torch.float32) for c in ("grey", "rgb")]
+    rows += [("axis", 1024, "grey", torch.float64), ("axis", 1024, "grey", torch.bfloat16)]
+    for kind, n, color, dtype in rows:
+        sc, centers = glimpse_batch(tables[kind], n, rng, dtype)
+        sec = best_time(lambda sc=sc, c=centers, col=color: render_glimpses(
+            sc, c, 600.0, GLIMPSE_PX, color=col), repeats)
+        name = str(dtype).removeprefix("torch.")
+        print(f"{kind:>7} {n:6d} {color:>5} {name:>9} {sec * 1e3:9.1f} {n / sec:11,.0f}",
+              flush=True)
+    print("(bfloat16 is shown for speed only: it cannot place balls to sub-pixel precision)")
+
+    step, render = proxy_step(3), step_render(worlds, rng)
+    fresh = best_time(render, repeats)
+    step()  # warm-up
+    # Interleaved as in training; on a shared or throttled CPU this is the sustained figure.
+    pairs = [(timed(render), timed(step)) for _ in range(2 if args.quick else 4)]
+    r_med, s_med = (float(np.median(x)) for x in zip(*pairs, strict=True))
+    n_g = WINDOWS * (FRAMES + HISTORY)
+    print(f"\nPROXY OC training step (a stand-in until the models issue lands), batch "
+          f"{WINDOWS} windows x {FRAMES} frames = ({WINDOWS * FRAMES}, 4, 64, 64), medians:")
+    print(f"  step (forward + backward + Adam)          {s_med * 1e3:9.1f} ms")
+    print(f"  render {n_g} glimpses, interleaved        {r_med * 1e3:9.1f} ms")
+    print(f"  render {n_g} glimpses, alone (best)       {fresh * 1e3:9.1f} ms")
+    ratio = r_med / s_med
+    verdict = "meets" if ratio < 0.2 else "MISSES"
+    print(f"  render / step = {ratio:.1%} (alone: {fresh / s_med:.1%}): {verdict} the target "
+          f"(< 20 %)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,79 @@
+"""Smoke tests that run the real ``cueball`` entry points."""
+
+import json
+import subprocess
+import sys
+
+import imageio.v2 as imageio
+import numpy as np
+import pytest
+
+from cueball.cli import main
+from cueball.world import Table, World
+
+
+def test_simulate_writes_a_video_and_a_sidecar(tmp_path):
+    out = tmp_path / "sim.mp4"
+    assert main(["simulate", "--worlds", "polygon", "--balls", "3", "--frames", "30",
+                 "--seed", "1", "--out", str(out)]) == 0
+    reader = imageio.get_reader(out)
+    frames = [f for f in reader]
+    assert len(frames) == 31
+    assert frames[0].ndim == 3 and frames[0].shape[2] == 3
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert meta["config"]["seed"] == 1 and meta["config"]["frames"] == 30
+    world = World.from_dict(meta["world"])
+    assert world.n_balls == 3 and world.table.n_vertices >= 5
+    # Nothing else (no temporary files) is left behind.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sim.json", "sim.mp4"]
+
+
+def test_simulate_gif_from_a_world_file(tmp_path):
+    world = World(Table.rectangle(300, 300), [[100.0, 150.0]], forces=[[80000.0, 0.0]],
+                  ball_colors=[[1.0, 0.0, 0.0]])
+    path = tmp_path / "w.json"
+    path.write_text(world.to_json())
+    out = tmp_path / "sim.gif"
+    assert main(["simulate", "--world", str(path), "--frames", "12", "--out", str(out)]) == 0
+    frames = imageio.mimread(out)
+    assert len(frames) == 13
+    meta = json.loads(out.with_suffix(".json").read_text())
+    assert World.from_dict(meta["world"]) == world
+    # 10 px/frame to the right from x = 100: x = 220 at frame 12, no collision yet.
+    assert np.allclose(meta["final_positions"], [[220.0, 150.0]])
+    # The ball is red where it should be in the last frame (world px -> image px: +30 band).
+    last = np.asarray(frames[-1])[..., :3].astype(float)
+    assert last[150 + 30, 220 + 30, 0] > 200 and last[150 + 30, 220 + 30, 1] < 60
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--out", "x.avi"], "must end in"),
+        (["--world", "missing.json"], "does not exist"),
+        (["--friction", "1.5"], "friction"),
+    ],
+)
+def test_simulate_bad_arguments_are_clear_errors(tmp_path, capsys, args, message):
+    assert main(["simulate", "--frames", "2", *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_simulate_bad_world_file(tmp_path, capsys):
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps({"table": {"vertices": [[0, 0], [1, 0]]}, "positions": [[0, 0]]}))
+    assert main(["simulate", "--world", str(path), "--out", str(tmp_path / "o.mp4")]) == 2
+    assert "at least 3 vertices" in capsys.readouterr().err
+
+
+def test_argparse_rejects_bad_numbers(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "--balls", "0"])
+    assert exc.value.code == 2 and "positive integer" in capsys.readouterr().err
+
+
+def test_python_dash_m_entry_point():
+    out = subprocess.run([sys.executable, "-m", "cueball", "--version"], capture_output=True,
+                         text=True, check=True)
+    assert out.stdout.startswith("cueball ")
