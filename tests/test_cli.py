@@ -24,8 +24,9 @@ def test_simulate_writes_a_video_and_a_sidecar(tmp_path):
     assert meta["config"]["seed"] == 1 and meta["config"]["frames"] == 30
     world = World.from_dict(meta["world"])
     assert world.n_balls == 3 and world.table.n_vertices >= 5
-    # Nothing else (no temporary files) is left behind.
+    # Nothing else (no temporary files) is left behind; outputs are not private to root.
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sim.json", "sim.mp4"]
+    assert out.stat().st_mode & 0o044
 
 
 def test_simulate_gif_from_a_world_file(tmp_path):

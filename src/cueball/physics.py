@@ -18,6 +18,7 @@ depend on what else is in its batch: a batched run equals one-world-at-a-time ru
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
@@ -114,8 +115,7 @@ class PackedWorlds:
             raise ValueError(f"velocities must have shape {self.velocities.shape}, got {v.shape}")
         if not np.all(np.isfinite(v)):
             raise ValueError("velocities contain non-finite numbers")
-        v = np.where(self.ball_mask[..., None], v, 0.0)
-        return PackedWorlds(**{**self.__dict__, "velocities": v})
+        return dataclasses.replace(self, velocities=np.where(self.ball_mask[..., None], v, 0.0))
 
 
 def _touchable_corners(world: World) -> np.ndarray:

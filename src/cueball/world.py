@@ -220,8 +220,9 @@ class World:
             raise ValueError("a world needs at least one ball")
 
         def per_ball(value, default, tail, name):
-            arr = default if value is None else value
-            arr = _as_float_array(np.broadcast_to(np.asarray(arr, float), (n, *tail)), tail, name)
+            if value is not None and not tail and np.ndim(value) == 0:  # one value for all
+                value = np.full(n, value, dtype=np.float64)
+            arr = _as_float_array(default if value is None else value, tail, name)
             if len(arr) != n:
                 raise ValueError(f"{name} has {len(arr)} entries for {n} balls")
             return arr
