@@ -13,24 +13,23 @@ class CLIError(Exception):
     """A user-facing error: printed as ``cueball <command>: error: ...``, exit status 2."""
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
+def _int_at_least(lo: int):
+    """An argparse type: an integer >= ``lo``, with a clear message otherwise."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or value < lo:
+            want = "a positive integer" if lo == 1 else f"an integer >= {lo}"
+            raise argparse.ArgumentTypeError(f"expected {want}, got {text!r}")
+        return value
+
+    return parse
 
 
-def _nonneg_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
-    return value
+_positive_int, _nonneg_int = _int_at_least(1), _int_at_least(0)
 
 
 def _positive_float(text: str) -> float:
@@ -74,7 +73,7 @@ def _cmd_simulate(args) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from cueball.physics import PhysicsConfig, simulate
+    from cueball.physics import PhysicsConfig, SimulationError, simulate
     from cueball.video import check_video_path, rollout_frames, write_json, write_video
     from cueball.world import World, sample_world
 
@@ -88,7 +87,10 @@ def _cmd_simulate(args) -> int:
             world = sample_world(args.worlds, args.balls, np.random.default_rng(args.seed))
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
-    rollout = simulate(world, args.frames, config)
+    try:
+        rollout = simulate(world, args.frames, config)
+    except SimulationError as exc:
+        raise CLIError(str(exc)) from exc
     bar = tqdm(total=args.frames + 1, desc="render", unit="frame", disable=None)
     frames = rollout_frames(world, rollout.positions[0], trail=args.trail,
                             pixel_size=1.0 / args.scale, color="grey" if args.grey else "rgb",
