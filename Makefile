@@ -26,13 +26,14 @@ demo: $(STAMP)
 	$(BIN)/cueball simulate --out runs/simulate.mp4
 
 test: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff check src tests benchmarks scripts
 	$(BIN)/python -m pytest -q
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -e ".[bench]"
 	$(BIN)/python benchmarks/physics.py
 	$(BIN)/python benchmarks/render.py
+	$(BIN)/python benchmarks/generate.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis

@@ -64,8 +64,7 @@ def _add_simulate(sub) -> None:
                    help="output pixels per world pixel (default 1)")
     p.add_argument("--trail", type=_nonneg_int, default=40, help="trail length in frames")
     p.add_argument("--grey", action="store_true", help="render in greyscale")
-    p.add_argument("--friction", type=float, default=0.0, help="velocity lost per frame, [0, 1)")
-    p.add_argument("--restitution", type=float, default=1.0, help="(0, 1], balls and walls")
+    _add_physics_options(p)
     p.set_defaults(func=_cmd_simulate)
 
 
@@ -73,14 +72,14 @@ def _cmd_simulate(args) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from cueball.physics import PhysicsConfig, SimulationError, simulate
-    from cueball.video import check_video_path, rollout_frames, write_json, write_video
+    from cueball.fileio import write_json
+    from cueball.physics import SimulationError, simulate
+    from cueball.video import check_video_path, rollout_frames, write_video
     from cueball.world import World, sample_world
 
     try:
         out = check_video_path(args.out)
-        config = PhysicsConfig(restitution=args.restitution, wall_restitution=args.restitution,
-                               friction=args.friction)
+        config = _physics(args)
         if args.world is not None:
             world = World.load(args.world)
         else:
@@ -114,6 +113,79 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
+def _shard(text: str) -> tuple[int, int]:
+    try:
+        i, k = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected i/k (shard i of k), got {text!r}") from None
+    if k < 1 or not 0 <= i < k:
+        raise argparse.ArgumentTypeError(f"need 0 <= i < k in i/k, got {text!r}")
+    return i, k
+
+
+def _add_physics_options(p) -> None:
+    p.add_argument("--friction", type=float, default=0.0, help="velocity lost per frame, [0, 1)")
+    p.add_argument("--restitution", type=float, default=1.0, help="(0, 1], balls and walls")
+
+
+def _physics(args):
+    from cueball.physics import PhysicsConfig
+
+    return PhysicsConfig(restitution=args.restitution, wall_restitution=args.restitution,
+                         friction=args.friction)
+
+
+def _add_generate(sub) -> None:
+    from cueball.world import FAMILIES
+
+    p = sub.add_parser(
+        "generate",
+        help="generate a dataset of simulated sequences (HDF5 shards)",
+        description="Sample worlds of a family, push every ball once at frame 0, simulate each "
+        "sequence exactly and write the states to DIR/shard-i-of-k.h5 (format: "
+        "docs/data-format.md). The output depends on --seed and the sequence index only.",
+    )
+    p.add_argument("--worlds", choices=FAMILIES, default="rect", help="world family")
+    p.add_argument("--balls", type=_positive_int, default=1, help="balls per world")
+    p.add_argument("--sequences", type=_positive_int, default=10_000, help="sequences in all")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="generator seed")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--shard", type=_shard, default=(0, 1), metavar="I/K",
+                   help="write only shard I of K (for job arrays); default 0/1")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="processes (default: the core count)")
+    p.add_argument("--min-frames", type=_int_at_least(2), default=20)
+    p.add_argument("--max-frames", type=_int_at_least(2), default=200)
+    p.add_argument("--overwrite", action="store_true", help="replace an existing shard")
+    _add_physics_options(p)
+    p.set_defaults(func=_cmd_generate)
+
+
+def _cmd_generate(args) -> int:
+    import time
+
+    from tqdm import tqdm
+
+    from cueball.generate import GenerateConfig, generate, shard_range
+
+    try:
+        cfg = GenerateConfig(family=args.worlds, balls=args.balls, sequences=args.sequences,
+                             seed=args.seed, min_frames=args.min_frames,
+                             max_frames=args.max_frames, physics=_physics(args))
+        start, stop = shard_range(cfg.sequences, *args.shard)
+        t0 = time.perf_counter()
+        with tqdm(total=stop - start, desc=f"generate {args.worlds} {args.balls}b", unit="seq",
+                  disable=None) as bar:
+            path = generate(cfg, args.out, workers=args.workers, shard=args.shard,
+                            overwrite=args.overwrite, progress=bar)
+    except (ValueError, FileExistsError) as exc:
+        raise CLIError(str(exc)) from exc
+    dt = time.perf_counter() - t0
+    print(f"wrote {path}: sequences {start}..{stop - 1} of {cfg.sequences} in {dt:.1f} s "
+          f"({(stop - start) / dt:.0f} seq/s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cueball",
@@ -122,6 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"cueball {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_simulate(sub)
+    _add_generate(sub)
     return parser
 
 

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
+
+from cueball.fileio import atomic_write
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -38,34 +37,6 @@ def _pad_to_multiple(frames: np.ndarray, k: int) -> np.ndarray:
     if ph == 0 and pw == 0:
         return frames
     return np.pad(frames, ((0, 0), (0, ph), (0, pw), (0, 0)), constant_values=255)
-
-
-def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary file beside ``path`` (same suffix), then rename.
-
-    An interrupted write leaves no file under the final name.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}",
-                               dir=path.parent)
-    os.close(fd)
-    tmp = Path(tmp)
-    try:
-        write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
-
-
-def write_json(path: str | Path, data) -> Path:
-    """Write ``data`` as indented JSON, atomically."""
-    return atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2) + "\n"))
 
 
 def rollout_frames(world, positions, *, trail: int = 40, pixel_size: float = 1.0,

@@ -1,0 +1,432 @@
+"""The dataset format: sequences of simulated states in HDF5 shards (see docs/data-format.md).
+
+States are stored, not pixels: per sequence the table, balls, colours, forces, every frame's
+positions and velocities, and the collision events. Sequences are concatenated with offset
+indices, one file per shard with a fixed ball count. Readers check the format name and version
+and every field's shape before use and raise :class:`DataFormatError` with a clear message;
+they never let a raw h5py error through.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+from cueball import __version__
+from cueball.fileio import atomic_write
+from cueball.world import Table, World
+
+FORMAT_NAME = "cueball-billiards"
+FORMAT_VERSION = 1
+SHARD_GLOB = "shard-*.h5"
+
+
+class DataFormatError(ValueError):
+    """A dataset file or folder that cannot be read: truncated, wrong version, missing fields."""
+
+
+@dataclass
+class Sequences:
+    """A set of S sequences of N balls as concatenated arrays (the on-disk layout, in memory).
+
+    Sequence ``s`` owns frames ``frame_offsets[s]:frame_offsets[s+1]`` of ``positions`` and
+    ``velocities`` and table vertices ``table_offsets[s]:table_offsets[s+1]``; ``events`` rows are
+    ``(sequence, frame, ball_i, ball_j)`` with ``frame`` counted within the sequence and
+    ``ball_j = -1`` for a wall.
+    """
+
+    positions: np.ndarray  # (F, N, 2) float64 px
+    velocities: np.ndarray  # (F, N, 2) float64 px/frame, instantaneous
+    frame_offsets: np.ndarray  # (S+1,) int64
+    radii: np.ndarray  # (S, N) float64
+    masses: np.ndarray  # (S, N) float64
+    forces: np.ndarray  # (S, N, 2) float64 newtons, applied at frame 0
+    ball_colors: np.ndarray  # (S, N, 3) float64 RGB in [0, 1]
+    wall_colors: np.ndarray  # (S, 3) float64 RGB in [0, 1]
+    table_vertices: np.ndarray  # (V, 2) float64
+    table_offsets: np.ndarray  # (S+1,) int64
+    events: np.ndarray  # (E, 4) int64
+    sequence_seeds: np.ndarray  # (S, 2) int64: (generator seed, sequence index)
+
+    @property
+    def n_sequences(self) -> int:
+        return len(self.frame_offsets) - 1
+
+    @property
+    def n_balls(self) -> int:
+        return self.positions.shape[1]
+
+    @property
+    def lengths(self) -> np.ndarray:
+        """Frames per sequence ``(S,)``."""
+        return np.diff(self.frame_offsets)
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[Sequences]) -> Sequences:
+        """Join parts in order (offsets and event sequence ids are shifted)."""
+        parts = list(parts)
+        if not parts:
+            raise ValueError("nothing to concatenate")
+
+        def offsets(name: str) -> np.ndarray:
+            shift = np.cumsum([0] + [getattr(p, name)[-1] for p in parts[:-1]])
+            tails = [getattr(p, name)[1:] + d for p, d in zip(parts, shift, strict=True)]
+            return np.concatenate([[0], *tails]).astype(np.int64)
+
+        s_shift = np.cumsum([0] + [p.n_sequences for p in parts[:-1]])
+        events = [p.events + np.array([ds, 0, 0, 0]) for p, ds in zip(parts, s_shift, strict=True)]
+        joined = {f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                  for f in fields(cls) if f.name not in ("frame_offsets", "table_offsets")}
+        joined["events"] = np.concatenate(events).astype(np.int64)
+        return cls(frame_offsets=offsets("frame_offsets"), table_offsets=offsets("table_offsets"),
+                   **{k: v for k, v in joined.items()})
+
+
+# Field -> (dtype kind, shape with symbolic dims). Checked on every read.
+SCHEMA: dict[str, tuple[str, tuple]] = {
+    "positions": ("f", ("F", "N", 2)),
+    "velocities": ("f", ("F", "N", 2)),
+    "frame_offsets": ("i", ("S+1",)),
+    "radii": ("f", ("S", "N")),
+    "masses": ("f", ("S", "N")),
+    "forces": ("f", ("S", "N", 2)),
+    "ball_colors": ("f", ("S", "N", 3)),
+    "wall_colors": ("f", ("S", 3)),
+    "table_vertices": ("f", ("V", 2)),
+    "table_offsets": ("i", ("S+1",)),
+    "events": ("i", ("E", 4)),
+    "sequence_seeds": ("i", ("S", 2)),
+}
+REQUIRED_ATTRS = ("format", "format_version", "cueball_version", "family", "n_balls", "physics",
+                  "generator_seed", "n_sequences", "shard_index", "num_shards", "frames_range",
+                  "force_range", "seeding")
+assert set(SCHEMA) == {f.name for f in fields(Sequences)}
+
+
+def shard_name(index: int, count: int) -> str:
+    """File name of shard ``index`` of ``count``."""
+    return f"shard-{index:05d}-of-{count:05d}.h5"
+
+
+def write_shard(path: str | Path, seqs: Sequences, attrs: dict) -> Path:
+    """Write one shard atomically (temporary name, then rename). Dict attributes become JSON."""
+    import h5py
+
+    def write(tmp: Path) -> None:
+        with h5py.File(tmp, "w") as f:
+            for name in SCHEMA:
+                f.create_dataset(name, data=getattr(seqs, name))
+            f.attrs["format"] = FORMAT_NAME
+            f.attrs["format_version"] = FORMAT_VERSION
+            f.attrs["cueball_version"] = __version__
+            for key, value in attrs.items():
+                f.attrs[key] = json.dumps(value) if isinstance(value, dict) else value
+
+    return atomic_write(path, write)
+
+
+def _check_shapes(path: Path, shapes: dict[str, tuple], kinds: dict[str, str]) -> None:
+    """Every field has its dtype kind and a shape consistent with the symbolic SCHEMA dims."""
+    dims: dict[str, int] = {}
+    for name, (kind, spec) in SCHEMA.items():
+        shape = shapes[name]
+        if kinds[name] != kind:
+            raise DataFormatError(f"{path}: field {name!r} has dtype kind {kinds[name]!r}, "
+                                  f"expected {kind!r}")
+        if len(shape) != len(spec):
+            raise DataFormatError(f"{path}: field {name!r} has shape {shape}, expected {spec}")
+        for size, sym in zip(shape, spec, strict=True):
+            if isinstance(sym, int):
+                ok = size == sym
+            else:
+                key, extra = (sym[:-2], 1) if sym.endswith("+1") else (sym, 0)
+                ok = dims.setdefault(key, size - extra) == size - extra
+            if not ok:
+                raise DataFormatError(f"{path}: field {name!r} has shape {shape}, inconsistent "
+                                      f"with the other fields (expected {spec}, with {dims})")
+
+
+class _Field:
+    """A per-sequence shard array, read once when the shard opens (small)."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.name = name
+
+    def __get__(self, obj, objtype=None):
+        return self if obj is None else obj._cache[self.name]
+
+
+class Shard:
+    """One dataset file. Opening checks format, version and fields.
+
+    Per-sequence arrays are read at once. ``in_memory=True`` also reads every frame (fast random
+    access); otherwise frames are read from the file per request through an h5py handle opened
+    lazily and per process, so a ``Shard`` can be handed to ``DataLoader`` workers.
+    """
+
+    frame_offsets = _Field()
+    table_offsets = _Field()
+    radii = _Field()
+    masses = _Field()
+    forces = _Field()
+    ball_colors = _Field()
+    wall_colors = _Field()
+    table_vertices = _Field()
+    events = _Field()
+    sequence_seeds = _Field()
+
+    def __init__(self, path: str | Path, in_memory: bool = True) -> None:
+        self.path = Path(path)
+        self.in_memory = in_memory
+        self._file = None
+        self._pid = None
+        self._cache: dict[str, np.ndarray] = {}
+        try:
+            f = self._handle()
+            self.attrs = self._read_attrs(f)
+            shapes, kinds = {}, {}
+            for name in SCHEMA:
+                if name not in f:
+                    raise DataFormatError(f"{self.path}: missing field {name!r}; not a complete "
+                                          f"cueball dataset (format version {FORMAT_VERSION})")
+                shapes[name], kinds[name] = f[name].shape, f[name].dtype.kind
+            _check_shapes(self.path, shapes, kinds)
+            self.n_sequences = shapes["frame_offsets"][0] - 1
+            self.n_balls = shapes["positions"][1]
+            self.n_frames_total = shapes["positions"][0]
+            frames = ("positions", "velocities")
+            for name in SCHEMA:
+                if name not in frames or in_memory:
+                    self._cache[name] = self._read(name)
+            self._check_offsets()
+        except DataFormatError:
+            self.close()
+            raise
+
+    # -- file access ------------------------------------------------------------------------
+    def _handle(self):
+        import h5py
+
+        if self._file is None or self._pid != os.getpid():
+            if not self.path.is_file():
+                raise DataFormatError(f"{self.path}: no such dataset file")
+            try:
+                self._file = h5py.File(self.path, "r")
+            except OSError as exc:
+                raise DataFormatError(f"{self.path}: not a readable HDF5 file (truncated or "
+                                      f"corrupt?): {exc}") from None
+            self._pid = os.getpid()
+        return self._file
+
+    def _read(self, name: str, index=slice(None)) -> np.ndarray:
+        try:
+            return np.asarray(self._handle()[name][index])
+        except (OSError, KeyError, ValueError, RuntimeError) as exc:
+            raise DataFormatError(f"{self.path}: cannot read field {name!r} (truncated or "
+                                  f"corrupt?): {exc}") from None
+
+    def _read_attrs(self, f) -> dict:
+        try:
+            attrs = dict(f.attrs)
+        except (OSError, RuntimeError) as exc:
+            raise DataFormatError(f"{self.path}: cannot read attributes: {exc}") from None
+        if attrs.get("format") != FORMAT_NAME:
+            raise DataFormatError(f"{self.path}: not a cueball dataset (format attribute "
+                                  f"{attrs.get('format')!r}, expected {FORMAT_NAME!r})")
+        version = attrs.get("format_version")
+        if version != FORMAT_VERSION:
+            raise DataFormatError(f"{self.path}: format version {version}, but this cueball "
+                                  f"({__version__}) reads version {FORMAT_VERSION}; regenerate "
+                                  "the data with `cueball generate`")
+        missing = [k for k in REQUIRED_ATTRS if k not in attrs]
+        if missing:
+            raise DataFormatError(f"{self.path}: missing attributes {missing}")
+        out = {}
+        for k, v in attrs.items():
+            if isinstance(v, bytes):
+                v = v.decode()
+            elif isinstance(v, np.ndarray):
+                v = v.tolist()
+            elif isinstance(v, np.generic):
+                v = v.item()
+            out[k] = v
+        try:
+            out["physics"] = json.loads(out["physics"])
+        except (TypeError, ValueError):
+            raise DataFormatError(f"{self.path}: attribute 'physics' is not JSON") from None
+        return out
+
+    def _check_offsets(self) -> None:
+        for name, total in (("frame_offsets", self.n_frames_total),
+                            ("table_offsets", len(self.table_vertices))):
+            off = self._cache[name]
+            if off[0] != 0 or off[-1] != total or np.any(np.diff(off) < 1):
+                raise DataFormatError(f"{self.path}: {name} do not increase from 0 to {total}")
+        ev = self.events
+        if len(ev) and (ev[:, 0].min() < 0 or ev[:, 0].max() >= self.n_sequences):
+            raise DataFormatError(f"{self.path}: events refer to sequences that do not exist")
+
+    def close(self) -> None:
+        if self._file is not None and self._pid == os.getpid():
+            self._file.close()
+        self._file = None
+
+    def __getstate__(self):  # pickled into DataLoader workers: without the h5py handle
+        state = self.__dict__.copy()
+        state["_file"] = None
+        return state
+
+    # -- per-sequence access ----------------------------------------------------------------
+    @property
+    def lengths(self) -> np.ndarray:
+        """Frames per sequence ``(S,)``."""
+        return np.diff(self.frame_offsets)
+
+    def frames(self, seq: int, start: int = 0, stop: int | None = None,
+               field: str = "positions") -> np.ndarray:
+        """``(T, N, 2)`` positions (or velocities) of frames ``start:stop`` of sequence ``seq``."""
+        lo, hi = int(self.frame_offsets[seq]), int(self.frame_offsets[seq + 1])
+        sl = slice(lo + start, hi if stop is None else lo + stop)
+        if field in self._cache:
+            return self._cache[field][sl]
+        return self._read(field, sl)
+
+    def table(self, seq: int) -> np.ndarray:
+        """``(V, 2)`` table vertices of sequence ``seq``."""
+        return self.table_vertices[self.table_offsets[seq] : self.table_offsets[seq + 1]]
+
+    def seq_events(self, seq: int) -> np.ndarray:
+        """``(E, 3)`` rows ``(frame, ball_i, ball_j)`` of sequence ``seq``."""
+        ev = self.events
+        return ev[ev[:, 0] == seq, 1:]
+
+    def world(self, seq: int) -> World:
+        """Sequence ``seq``'s world at frame 0, forces included: simulating it gives the data."""
+        v0 = self.frames(seq, 0, 1, "velocities")[0]
+        masses = self.masses[seq]
+        return World(
+            Table(self.table(seq)), self.frames(seq, 0, 1)[0], radii=self.radii[seq],
+            masses=masses, velocities=v0 - self.forces[seq] / masses[:, None],
+            forces=self.forces[seq], ball_colors=self.ball_colors[seq],
+            wall_color=self.wall_colors[seq],
+        )
+
+    def load(self) -> Sequences:
+        """Every array of the shard as a :class:`Sequences`."""
+        return Sequences(**{name: self._cache[name] if name in self._cache else self._read(name)
+                            for name in SCHEMA})
+
+
+class BilliardsData:
+    """A dataset: one shard file, a folder of shards, or a list of files, as one sequence list.
+
+    Shards may differ in ball count. A folder must hold every shard its files announce
+    (``shard-i-of-k``), unless ``allow_partial``.
+    """
+
+    def __init__(self, path: str | os.PathLike | Sequence[str | os.PathLike],
+                 in_memory: bool = True, allow_partial: bool = False) -> None:
+        self.shards = [Shard(p, in_memory=in_memory) for p in _resolve(path, allow_partial)]
+        counts = [s.n_sequences for s in self.shards]
+        self.offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+
+    @property
+    def n_sequences(self) -> int:
+        return int(self.offsets[-1])
+
+    @property
+    def attrs(self) -> dict:
+        """The first shard's attributes (family, physics, seeds, ...)."""
+        return self.shards[0].attrs
+
+    def locate(self, seq: int) -> tuple[Shard, int]:
+        """The shard holding global sequence ``seq``, and its index there."""
+        if not 0 <= seq < self.n_sequences:
+            raise IndexError(f"sequence {seq} out of range [0, {self.n_sequences})")
+        k = int(np.searchsorted(self.offsets, seq, side="right") - 1)
+        return self.shards[k], seq - int(self.offsets[k])
+
+    def world(self, seq: int) -> World:
+        shard, i = self.locate(seq)
+        return shard.world(i)
+
+
+def _resolve(path, allow_partial: bool) -> list[Path]:
+    if isinstance(path, str | os.PathLike):
+        p = Path(path)
+        if p.is_file():
+            return [p]
+        if not p.is_dir():
+            raise DataFormatError(f"{p}: no such dataset file or folder")
+        files = sorted(f for f in p.glob(SHARD_GLOB) if not f.name.startswith("."))
+        if not files:
+            raise DataFormatError(f"{p}: no dataset shards ({SHARD_GLOB}) in this folder; make "
+                                  "one with `cueball generate`")
+        if not allow_partial:
+            _check_complete(p, files)
+        return files
+    files = [Path(x) for x in path]
+    if not files:
+        raise DataFormatError("no dataset files given")
+    return files
+
+
+def _check_complete(folder: Path, files: list[Path]) -> None:
+    """Every shard ``i`` of the ``k`` that the file names announce is present."""
+    announced, present = set(), set()
+    for f in files:
+        m = re.fullmatch(r"shard-(\d+)-of-(\d+)\.h5", f.name)
+        if m:
+            present.add(int(m.group(1)))
+            announced.add(int(m.group(2)))
+    if len(announced) > 1:
+        raise DataFormatError(f"{folder}: shards of different splits {sorted(announced)} mixed")
+    if announced:
+        k = announced.pop()
+        missing = sorted(set(range(k)) - present)
+        if missing:
+            raise DataFormatError(f"{folder}: shards {missing} of {k} are missing (still being "
+                                  "generated?); pass allow_partial=True to read the others")
+
+
+def fingerprint(seqs: Sequences) -> dict:
+    """A small summary that changes whenever sampling or physics changes (golden tests).
+
+    Integer fields (offsets, events, seeds) are hashed exactly; float fields are summarised by
+    one sum per sequence, compared with a tolerance so harmless rounding does not fail a test.
+    """
+    import hashlib
+
+    h = hashlib.sha256()
+    for name in ("frame_offsets", "table_offsets", "events", "sequence_seeds"):
+        h.update(np.ascontiguousarray(getattr(seqs, name), dtype="<i8").tobytes())
+    f_seq = np.repeat(np.arange(seqs.n_sequences), seqs.lengths)
+    t_seq = np.repeat(np.arange(seqs.n_sequences), np.diff(seqs.table_offsets))
+
+    def per_sequence(values: np.ndarray, owner: np.ndarray | None = None) -> list[float]:
+        flat = values.reshape(len(values), -1).sum(axis=1)
+        if owner is None:
+            return flat.tolist()
+        return np.bincount(owner, weights=flat, minlength=seqs.n_sequences).tolist()
+
+    return {
+        "n_sequences": seqs.n_sequences,
+        "n_balls": seqs.n_balls,
+        "integers_sha256": h.hexdigest(),
+        "sums": {
+            "positions": per_sequence(seqs.positions, f_seq),
+            "velocities": per_sequence(np.abs(seqs.velocities), f_seq),
+            "table_vertices": per_sequence(seqs.table_vertices, t_seq),
+            "radii": per_sequence(seqs.radii),
+            "masses": per_sequence(seqs.masses),
+            "forces": per_sequence(seqs.forces),
+            "ball_colors": per_sequence(seqs.ball_colors),
+            "wall_colors": per_sequence(seqs.wall_colors),
+        },
+    }

@@ -1,0 +1,255 @@
+"""Dataset generation, the HDF5 format, its readers and the golden fingerprints."""
+
+import json
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from cueball.cli import main
+from cueball.dataset import (
+    FORMAT_VERSION,
+    SCHEMA,
+    BilliardsData,
+    DataFormatError,
+    Sequences,
+    Shard,
+    fingerprint,
+    shard_name,
+)
+from cueball.generate import (
+    GenerateConfig,
+    generate,
+    generate_golden,
+    generate_sequences,
+    shard_range,
+)
+from cueball.physics import PhysicsConfig, simulate
+
+CFG = GenerateConfig(family="polygon", balls=2, sequences=30, seed=7, min_frames=20,
+                     max_frames=80)
+GOLDEN = Path(__file__).parent / "golden" / "datasets.json"
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("data")
+    generate(CFG, out, workers=1)
+    return out
+
+
+def arrays(seqs: Sequences) -> dict:
+    return {name: getattr(seqs, name) for name in SCHEMA}
+
+
+def assert_same(a: Sequences, b: Sequences) -> None:
+    for name in SCHEMA:
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and x.shape == y.shape, name
+        assert x.tobytes() == y.tobytes(), f"{name} differs"
+
+
+def test_contents_follow_the_config(data_dir):
+    data = BilliardsData(data_dir)
+    shard = data.shards[0]
+    assert data.n_sequences == 30 and shard.n_balls == 2
+    assert np.all((shard.lengths >= 20) & (shard.lengths <= 80)) and len(set(shard.lengths)) > 5
+    attrs = shard.attrs
+    assert attrs["family"] == "polygon" and attrs["n_balls"] == 2
+    assert attrs["format_version"] == FORMAT_VERSION and attrs["generator_seed"] == 7
+    assert attrs["frames_range"] == [20, 80] and attrs["physics"] == PhysicsConfig().to_dict()
+    assert shard.sequence_seeds.tolist() == [[7, i] for i in range(30)]
+    f = np.linalg.norm(shard.forces, axis=-1)
+    assert np.all((f >= 30000) & (f <= 80000))
+
+
+def test_stored_states_are_the_simulation_of_the_stored_world(data_dir):
+    shard = BilliardsData(data_dir).shards[0]
+    for s in (0, 7, 29):
+        world = shard.world(s)
+        length = int(shard.lengths[s])
+        r = simulate(world, length - 1)
+        assert np.array_equal(r.positions[0], shard.frames(s))
+        assert np.array_equal(r.velocities[0], shard.frames(s, field="velocities"))
+        assert np.array_equal(r.events[:, 1:], shard.seq_events(s))
+        # The initial velocity is exactly the push F / m (balls start at rest).
+        assert np.allclose(world.velocities, 0, atol=1e-12)
+
+
+def test_generation_is_deterministic_whatever_the_workers_or_chunking(tmp_path, data_dir):
+    generate(CFG, tmp_path / "w2", workers=2, chunk=7)  # 5 jobs on a pool of 2
+    one = Shard(data_dir / shard_name(0, 1)).load()
+    two = Shard(tmp_path / "w2" / shard_name(0, 1)).load()
+    assert_same(one, two)
+    # Any subset of indices gives the same sequences as the full run.
+    part = generate_sequences(CFG, np.arange(10, 14))
+    whole = BilliardsData(data_dir).shards[0]
+    assert np.array_equal(part.positions, np.concatenate([whole.frames(s) for s in range(10, 14)]))
+
+
+def test_shards_read_as_one_dataset(tmp_path, data_dir):
+    for i in range(3):
+        generate(CFG, tmp_path, workers=1, shard=(i, 3))
+    data = BilliardsData(tmp_path)
+    assert [s.n_sequences for s in data.shards] == [10, 10, 10]
+    joined = Sequences.concatenate([s.load() for s in data.shards])
+    assert_same(joined, Shard(data_dir / shard_name(0, 1)).load())
+    shard, local = data.locate(25)
+    assert shard is data.shards[2] and local == 5
+    assert data.world(25) == BilliardsData(data_dir).world(25)
+    assert shard_range(10, 2, 3) == (6, 10)
+
+
+def test_missing_shards_are_reported(tmp_path):
+    generate(CFG, tmp_path, workers=1, shard=(0, 3))
+    generate(CFG, tmp_path, workers=1, shard=(2, 3))
+    with pytest.raises(DataFormatError, match=r"shards \[1\] of 3 are missing"):
+        BilliardsData(tmp_path)
+    assert BilliardsData(tmp_path, allow_partial=True).n_sequences == 20
+
+
+def test_existing_output_is_refused_unless_overwrite(tmp_path):
+    small = GenerateConfig(sequences=3, min_frames=5, max_frames=10)
+    path = generate(small, tmp_path, workers=1)
+    with pytest.raises(FileExistsError, match="--overwrite"):
+        generate(small, tmp_path, workers=1)
+    assert generate(small, tmp_path, workers=1, overwrite=True) == path
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary files left
+
+
+def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
+    import cueball.dataset as ds
+
+    def boom(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ds, "SCHEMA", {**ds.SCHEMA, "boom": None})
+    monkeypatch.setattr(ds.Sequences, "boom", property(boom), raising=False)
+    with pytest.raises(KeyboardInterrupt):
+        generate(GenerateConfig(sequences=3, min_frames=5, max_frames=10), tmp_path, workers=1)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_physics_options_are_recorded_and_used(tmp_path):
+    cfg = GenerateConfig(sequences=4, min_frames=30, max_frames=40,
+                         physics=PhysicsConfig(friction=0.01, restitution=0.8,
+                                               wall_restitution=0.9))
+    shard = Shard(generate(cfg, tmp_path, workers=1))
+    assert shard.attrs["physics"]["friction"] == 0.01
+    assert shard.attrs["physics"]["wall_restitution"] == 0.9
+    assert json.loads(shard.attrs["config"])["physics"]["restitution"] == 0.8
+    v = np.linalg.norm(shard.frames(0, field="velocities")[:, 0], axis=-1)
+    assert v[-1] < v[0] * 0.99 ** 28
+
+
+# -- corrupt files ------------------------------------------------------------------------------
+def _copy(src: Path, dst: Path) -> Path:
+    dst.write_bytes(src.read_bytes())
+    return dst
+
+
+def test_truncated_file(tmp_path, data_dir):
+    src = data_dir / shard_name(0, 1)
+    bad = tmp_path / "bad.h5"
+    bad.write_bytes(src.read_bytes()[: src.stat().st_size // 2])
+    with pytest.raises(DataFormatError, match="truncated"):
+        Shard(bad)
+
+
+def test_not_hdf5_and_missing_path(tmp_path):
+    (tmp_path / "x.h5").write_text("hello")
+    with pytest.raises(DataFormatError, match="not a readable HDF5"):
+        Shard(tmp_path / "x.h5")
+    with pytest.raises(DataFormatError, match="no such"):
+        BilliardsData(tmp_path / "nope")
+    with pytest.raises(DataFormatError, match="no dataset shards"):
+        BilliardsData(tmp_path)
+
+
+def test_other_format_version(tmp_path, data_dir):
+    bad = _copy(data_dir / shard_name(0, 1), tmp_path / "v.h5")
+    with h5py.File(bad, "a") as f:
+        f.attrs["format_version"] = FORMAT_VERSION + 1
+    with pytest.raises(DataFormatError, match="format version 2"):
+        Shard(bad)
+    with h5py.File(bad, "a") as f:
+        f.attrs["format"] = "something-else"
+    with pytest.raises(DataFormatError, match="not a cueball dataset"):
+        Shard(bad)
+
+
+@pytest.mark.parametrize("field", ["events", "positions", "table_offsets"])
+def test_missing_field(tmp_path, data_dir, field):
+    bad = _copy(data_dir / shard_name(0, 1), tmp_path / "m.h5")
+    with h5py.File(bad, "a") as f:
+        del f[field]
+    with pytest.raises(DataFormatError, match=f"missing field '{field}'"):
+        Shard(bad)
+
+
+def test_inconsistent_shapes_and_offsets(tmp_path, data_dir):
+    bad = _copy(data_dir / shard_name(0, 1), tmp_path / "s.h5")
+    with h5py.File(bad, "a") as f:
+        radii = f["radii"][:]
+        del f["radii"]
+        f["radii"] = radii[:, :1]
+    with pytest.raises(DataFormatError, match="radii"):
+        Shard(bad)
+    bad = _copy(data_dir / shard_name(0, 1), tmp_path / "o.h5")
+    with h5py.File(bad, "a") as f:
+        f["frame_offsets"][-1] = 5
+    with pytest.raises(DataFormatError, match="frame_offsets"):
+        Shard(bad)
+
+
+def test_lazy_reading_matches_in_memory(data_dir):
+    lazy = Shard(data_dir / shard_name(0, 1), in_memory=False)
+    eager = Shard(data_dir / shard_name(0, 1))
+    assert np.array_equal(lazy.frames(3, 2, 9), eager.frames(3, 2, 9))
+    import pickle
+
+    clone = pickle.loads(pickle.dumps(lazy))  # what a DataLoader worker receives
+    assert np.array_equal(clone.frames(3), eager.frames(3))
+
+
+# -- golden -------------------------------------------------------------------------------------
+def test_golden_fingerprints():
+    """Fails when sampling or physics changes. If the change is intended, run
+    ``python scripts/make_golden.py`` and commit tests/golden/datasets.json."""
+    expected = json.loads(GOLDEN.read_text())
+    for family, seqs in generate_golden().items():
+        got, want = fingerprint(seqs), expected[family]
+        hint = (f"golden {family!r} dataset changed: sampling or physics no longer gives the "
+                "committed data; if intended, run `python scripts/make_golden.py`")
+        assert got["integers_sha256"] == want["integers_sha256"], hint + " (lengths/events)"
+        for name, values in want["sums"].items():
+            assert np.allclose(got["sums"][name], values, rtol=1e-9, atol=1e-9), f"{hint} ({name})"
+
+
+# -- the command --------------------------------------------------------------------------------
+def test_generate_command(tmp_path, capsys):
+    args = ["generate", "--worlds", "rect", "--balls", "3", "--sequences", "12", "--seed", "1",
+            "--out", str(tmp_path), "--min-frames", "10", "--max-frames", "30", "--workers", "1"]
+    assert main(args) == 0
+    assert "sequences 0..11 of 12" in capsys.readouterr().out
+    data = BilliardsData(tmp_path)
+    assert data.n_sequences == 12 and data.shards[0].n_balls == 3
+    assert main(args) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    assert main([*args, "--overwrite", "--shard", "1/2"]) == 0
+    assert (tmp_path / shard_name(1, 2)).exists()
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--shard", "3/2"], "0 <= i < k"),
+    (["--shard", "x"], "i/k"),
+    (["--min-frames", "50", "--max-frames", "30"], "min_frames"),
+])
+def test_generate_bad_arguments(tmp_path, capsys, extra, message):
+    code = None
+    try:
+        code = main(["generate", "--sequences", "2", "--out", str(tmp_path), *extra])
+    except SystemExit as exc:
+        code = exc.code
+    assert code == 2 and message in capsys.readouterr().err
