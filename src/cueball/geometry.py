@@ -31,40 +31,39 @@ def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
     return np.sqrt(dot2(diff, diff))
 
 
-def segments_intersect(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> bool:
-    """True if closed segments ``a-b`` and ``c-d`` share at least one point."""
+def _orientation(p, q, r) -> np.ndarray:
+    """Sign of the turn p -> q -> r (-1, 0, 1), with a relative tolerance for collinearity."""
+    v = cross2(q - p, r - p)
+    scale = np.maximum(1.0, np.maximum(np.abs(q - p).max(-1), np.abs(r - p).max(-1))) ** 2
+    return np.where(np.abs(v) <= 1e-12 * scale, 0, np.sign(v)).astype(np.int8)
 
-    def orient(p, q, r):
-        v = float(cross2(q - p, r - p))
-        scale = max(1.0, float(np.abs(q - p).max()), float(np.abs(r - p).max())) ** 2
-        return 0 if abs(v) <= 1e-12 * scale else (1 if v > 0 else -1)
 
-    def on_segment(p, q, r):  # r collinear with p-q: inside its bounding box?
-        return bool(np.all(np.minimum(p, q) - 1e-12 <= r) and np.all(r <= np.maximum(p, q) + 1e-12))
+def _within_box(p, q, r) -> np.ndarray:
+    """r lies in the bounding box of p-q (for r collinear with p-q: r lies on the segment)."""
+    lo, hi = np.minimum(p, q) - 1e-12, np.maximum(p, q) + 1e-12
+    return np.all((lo <= r) & (r <= hi), axis=-1)
 
-    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
-    if o1 != o2 and o3 != o4:
-        return True
+
+def segments_intersect(a, b, c, d) -> np.ndarray:
+    """Whether closed segments ``a-b`` and ``c-d`` share a point (all ``(..., 2)``, broadcast)."""
+    o1, o2 = _orientation(a, b, c), _orientation(a, b, d)
+    o3, o4 = _orientation(c, d, a), _orientation(c, d, b)
     return (
-        (o1 == 0 and on_segment(a, b, c))
-        or (o2 == 0 and on_segment(a, b, d))
-        or (o3 == 0 and on_segment(c, d, a))
-        or (o4 == 0 and on_segment(c, d, b))
+        ((o1 != o2) & (o3 != o4))
+        | ((o1 == 0) & _within_box(a, b, c))
+        | ((o2 == 0) & _within_box(a, b, d))
+        | ((o3 == 0) & _within_box(c, d, a))
+        | ((o4 == 0) & _within_box(c, d, b))
     )
 
 
-def segment_segment_distance(a, b, c, d) -> float:
-    """Minimum distance between closed segments ``a-b`` and ``c-d``."""
-    if segments_intersect(a, b, c, d):
-        return 0.0
-    return float(
-        min(
-            point_segment_distance(a, c, d),
-            point_segment_distance(b, c, d),
-            point_segment_distance(c, a, b),
-            point_segment_distance(d, a, b),
-        )
+def segment_distances(a, b, c, d) -> np.ndarray:
+    """Minimum distance between closed segments ``a-b`` and ``c-d`` (broadcast)."""
+    gap = np.minimum(
+        np.minimum(point_segment_distance(a, c, d), point_segment_distance(b, c, d)),
+        np.minimum(point_segment_distance(c, a, b), point_segment_distance(d, a, b)),
     )
+    return np.where(segments_intersect(a, b, c, d), 0.0, gap)
 
 
 def points_in_polygon(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:

@@ -18,7 +18,7 @@ import numpy as np
 from cueball.geometry import (
     distance_to_boundary,
     points_in_polygon,
-    segment_segment_distance,
+    segment_distances,
     segments_intersect,
     signed_area,
 )
@@ -52,6 +52,12 @@ def _as_float_array(value, shape_tail: tuple[int, ...], name: str) -> np.ndarray
     return arr
 
 
+def _non_adjacent(n: int) -> np.ndarray:
+    """``(n, n)`` mask of edge pairs ``i < j`` of an n-gon that share no vertex."""
+    i, j = np.ogrid[:n, :n]
+    return (j > i + 1) & ~((i == 0) & (j == n - 1))
+
+
 @dataclass(frozen=True, eq=False)
 class Table:
     """A simple polygon whose edges are the walls.
@@ -72,25 +78,21 @@ class Table:
         if not np.isfinite(self.clearance) or self.clearance < 0:
             raise ValueError(f"table clearance must be a finite number >= 0, got {self.clearance}")
         n = len(v)
-        for i in range(n):
-            for j in range(i + 1, n):
-                if np.all(np.abs(v[i] - v[j]) <= _TOL * max(1.0, float(np.abs(v[i]).max()))):
-                    raise ValueError(f"table has repeated vertices: {i} and {j} are both {v[i]}")
+        pairs = np.triu(np.ones((n, n), bool), k=1)  # i < j
+        same = np.all(np.abs(v[:, None] - v[None]) <= _TOL * max(1.0, float(np.abs(v).max())),
+                      axis=-1)
+        for i, j in np.argwhere(same & pairs)[:1]:
+            raise ValueError(f"table has repeated vertices: {i} and {j} are both {v[i].tolist()}")
         a, b = v, np.roll(v, -1, axis=0)
-        for i in range(n):
-            for j in range(i + 1, n):
-                adjacent = j == i + 1 or (i == 0 and j == n - 1)
-                if adjacent:
-                    continue
-                if segments_intersect(a[i], b[i], a[j], b[j]):
-                    raise ValueError(f"table is self-intersecting: edges {i} and {j} cross")
+        cross = segments_intersect(a[:, None], b[:, None], a[None], b[None])  # (V, V)
+        for i, j in np.argwhere(cross & _non_adjacent(n))[:1]:
+            raise ValueError(f"table is self-intersecting: edges {i} and {j} cross")
         # Adjacent edges must not fold back onto each other (a zero-angle spike).
         d = b - a
-        for i in range(n):
-            k = (i + 1) % n
-            cos = float(np.dot(d[i], d[k]) / (np.linalg.norm(d[i]) * np.linalg.norm(d[k])))
-            if cos < -1 + 1e-12:
-                raise ValueError(f"table is self-intersecting: edges {i} and {k} overlap")
+        dn = np.roll(d, -1, axis=0)
+        cos = (d * dn).sum(1) / (np.linalg.norm(d, axis=1) * np.linalg.norm(dn, axis=1))
+        for i in np.flatnonzero(cos < -1 + 1e-12)[:1]:
+            raise ValueError(f"table is self-intersecting: edges {i} and {(i + 1) % n} overlap")
         area = signed_area(v)
         if abs(area) <= _TOL:
             raise ValueError("table has zero area")
@@ -157,22 +159,17 @@ class Table:
         a, b = self.edges
         lengths = np.linalg.norm(b - a, axis=1)
         n = self.n_vertices
-        for i in range(n):
-            if lengths[i] < clearance - _TOL:
-                raise ValueError(
-                    f"table edge {i} is {lengths[i]:.3f} px long, too short for a ball "
-                    f"(needs >= {clearance:g} px)"
-                )
-        for i in range(n):
-            for j in range(i + 2, n):
-                if i == 0 and j == n - 1:
-                    continue
-                gap = segment_segment_distance(a[i], b[i], a[j], b[j])
-                if gap < clearance - _TOL:
-                    raise ValueError(
-                        f"table corridor between edges {i} and {j} is {gap:.3f} px wide, too "
-                        f"narrow for a ball (needs >= {clearance:g} px)"
-                    )
+        for i in np.flatnonzero(lengths < clearance - _TOL)[:1]:
+            raise ValueError(
+                f"table edge {i} is {lengths[i]:.3f} px long, too short for a ball "
+                f"(needs >= {clearance:g} px)"
+            )
+        gap = segment_distances(a[:, None], b[:, None], a[None], b[None])  # (V, V)
+        for i, j in np.argwhere((gap < clearance - _TOL) & _non_adjacent(n))[:1]:
+            raise ValueError(
+                f"table corridor between edges {i} and {j} is {gap[i, j]:.3f} px wide, too "
+                f"narrow for a ball (needs >= {clearance:g} px)"
+            )
 
     # -- serialisation ----------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
