@@ -4,12 +4,13 @@ Workload: 64 px glimpses (600 world px) of 8-wall polygon tables (U, T and notch
 walls are axis-aligned; convex 8-gons for oblique walls) with 3 balls, each glimpse fixating one
 ball, rendered in torch on this machine's CPU, for a few batch sizes and dtypes. Reference,
 measured in the same run: one training step (forward, backward, Adam) of a PROXY of the OC model
-(the real one lands with the models issue): an AlexNet-style CNN on a (1000, 4, 64, 64) greyscale
-input (50 windows x 20 frames, 4 stacked glimpses each), a fully connected encoder that
-concatenates the 2-d force, 2 LSTM layers (hidden 256) over the 20 frames and a decoder to 40
-outputs (20 future displacements x 2). The rendering cost of that step is the time to draw the
-50 x 23 distinct glimpses its batch needs (each (ball, frame) once: 20 frames plus 3 earlier ones
-to fill the first stacks). Target: render time < 20 % of step time.
+(benchmarks/_proxy.py, shared with benchmarks/loader.py; the real one lands with the models
+issue): an AlexNet-style CNN on a (1000, 4, 64, 64) greyscale input (50 windows x 20 frames, 4
+stacked glimpses each), a fully connected encoder that concatenates the 2-d force, 2 LSTM layers
+(hidden 256) over the 20 frames and a decoder to 40 outputs (20 future displacements x 2). The
+rendering cost of that step is the time to draw the 50 x 23 distinct glimpses its batch needs
+(each (ball, frame) once: 20 frames plus 3 earlier ones to fill the first stacks).
+Target: render time < 20 % of step time.
 
     python benchmarks/render.py            # the full table
     python benchmarks/render.py --quick    # fewer rows and repeats, for a smoke run
@@ -22,12 +23,10 @@ import time
 
 import numpy as np
 import torch
-from torch import nn
 
+from _proxy import FRAMES, GLIMPSE_PX, HISTORY, WINDOWS, proxy_step
 from cueball.render import Scene, render_glimpses
 from cueball.world import sample_world
-
-WINDOWS, FRAMES, HISTORY, GLIMPSE_PX = 50, 20, 3, 64
 
 
 def polygon_worlds(n: int, rng: np.random.Generator, shapes=("U", "T", "notch")) -> list:
@@ -58,50 +57,6 @@ def best_time(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return min(times)
-
-
-class ProxyOC(nn.Module):
-    """Stand-in for the OC model: AlexNet-style CNN -> FC(+force) -> 2 x LSTM(256) -> 40."""
-
-    def __init__(self, in_ch: int = 4, hidden: int = 256, out: int = 40):
-        super().__init__()
-        self.cnn = nn.Sequential(
-            nn.Conv2d(in_ch, 32, 7, stride=2, padding=3), nn.ReLU(),  # 32 x 32
-            nn.MaxPool2d(3, 2, 1),  # 16 x 16
-            nn.Conv2d(32, 64, 5, padding=2), nn.ReLU(),
-            nn.MaxPool2d(3, 2, 1),  # 8 x 8
-            nn.Conv2d(64, 96, 3, padding=1), nn.ReLU(),
-            nn.Conv2d(96, 128, 3, padding=1), nn.ReLU(),
-            nn.MaxPool2d(3, 2, 1),  # 4 x 4
-            nn.Flatten(),
-        )
-        self.encoder = nn.Sequential(nn.Linear(128 * 16 + 2, hidden), nn.ReLU())
-        self.lstm = nn.LSTM(hidden, hidden, num_layers=2, batch_first=True)
-        self.decoder = nn.Linear(hidden, out)
-
-    def forward(self, glimpses, force):  # (W, T, 4, G, G), (W, T, 2) -> (W, T, 40)
-        n_w, n_t = glimpses.shape[:2]
-        feat = self.cnn(glimpses.flatten(0, 1))  # (W * T, 2048)
-        z = self.encoder(torch.cat([feat, force.flatten(0, 1)], 1)).view(n_w, n_t, -1)
-        return self.decoder(self.lstm(z)[0])
-
-
-def proxy_step(repeats: int):
-    """One training step of the proxy model on a fixed random batch, as a closure."""
-    torch.manual_seed(0)
-    model = ProxyOC()
-    opt = torch.optim.Adam(model.parameters(), lr=1e-4)
-    x = torch.rand(WINDOWS, FRAMES, 4, GLIMPSE_PX, GLIMPSE_PX)
-    force = torch.randn(WINDOWS, FRAMES, 2)
-    target = torch.randn(WINDOWS, FRAMES, 40)
-
-    def step():
-        opt.zero_grad(set_to_none=True)
-        loss = nn.functional.mse_loss(model(x, force), target)
-        loss.backward()
-        opt.step()
-
-    return step
 
 
 def step_render(worlds: list, rng: np.random.Generator):
@@ -149,7 +104,7 @@ def main() -> None:
               flush=True)
     print("(bfloat16 is shown for speed only: it cannot place balls to sub-pixel precision)")
 
-    step, render = proxy_step(3), step_render(worlds, rng)
+    step, render = proxy_step(), step_render(worlds, rng)
     fresh = best_time(render, repeats)
     step()  # warm-up
     # Interleaved as in training; on a shared or throttled CPU this is the sustained figure.

@@ -332,8 +332,14 @@ def _colors(scene: Scene, color: str) -> tuple[torch.Tensor, torch.Tensor]:
     """Ball colours ``(B, N, C)`` and wall colours ``(B, C)`` in the output colour space."""
     if color == "rgb":
         return scene.ball_colors, scene.wall_color
-    w = torch.tensor(LUMA, device=scene.device, dtype=scene.dtype)
-    return scene.ball_colors @ w[:, None], scene.wall_color @ w[:, None]
+    return _luma(scene.ball_colors), _luma(scene.wall_color)
+
+
+def _luma(rgb: torch.Tensor) -> torch.Tensor:
+    """Grey ``(..., 1)`` of RGB ``(..., 3)``, elementwise: a matrix product would round
+    differently with the batch size (BLAS kernels), and a batch must equal single renders."""
+    r, g, b = rgb.unbind(-1)
+    return (r * LUMA[0] + g * LUMA[1] + b * LUMA[2])[..., None]
 
 
 def _sorted_edges(scene: Scene) -> tuple[torch.Tensor, torch.Tensor]:
@@ -534,7 +540,7 @@ def _prepare_trails(scene: Scene, ref: torch.Tensor, trails, trail_alpha, trail_
         if cols.shape != (*pts.shape[:2], 3):
             raise ValueError(f"trail_colors must have shape {(*pts.shape[:2], 3)}")
         if color == "grey":
-            cols = cols @ torch.tensor(LUMA, device=dev, dtype=dt)[:, None]
+            cols = _luma(cols)
     points = (pts - ref[:, None, None, :]) / step - 0.5
     return _Trails(points, alpha, cols, 0.5 * width / step)
 

@@ -1,0 +1,353 @@
+"""Training windows rendered on the fly from stored states (paper, section 3.1).
+
+A *window* is W consecutive frames ``t = t0 .. t0+W-1`` of one ball of one sequence. Training
+minibatches are 50 windows of 20 frames drawn uniformly over all (sequence, ball, start) triples
+of a dataset. Pixels are never stored: each window's states (table, every ball's positions,
+radii and shades) are read from the HDF5 shards and drawn by :mod:`cueball.render`, either in
+the dataset item (``render=True``, e.g. in ``DataLoader`` workers) or batched on the model's
+device by :func:`render_inputs` (``render=False``). Both give identical inputs.
+
+Item shapes (W = ``window``, K = ``history``, h = ``horizon``, C = 1 grey or 3 rgb,
+G = ``glimpse_px``, P = ``frame_px``; a DataLoader adds a leading batch dimension B):
+
+``inputs``
+    OC ``(W, K*C, G, G)`` float32: step w holds the glimpses of frames ``t-K+1 .. t`` (oldest
+    first along channels; frames before 0 repeat frame 0), each a ``glimpse_world`` px square
+    centred exactly on the ball's position in its own frame (the agent tracks the ball). The
+    ``W + K - 1`` distinct glimpses of a window are drawn once each and gathered into stacks.
+    FC ``(W, K*C + 1, P, P)`` float32: whole frames (a fixed ``frame_world`` px square centred
+    on the table's bounding-box centre) of frames ``t-K+1 .. t``, then one channel: the
+    queried ball's disc coverage at frame t (1 inside, 0 outside, antialiased rim).
+``forces``
+    ``(W, 2)`` float32 newtons: the force on the ball at frame 0, zero at every other frame.
+``targets``
+    ``(W, h, 2)`` float32: displacements ``u_{t+k} = p_{t+k} - p_{t+k-1}``, k = 1..h, from the
+    stored positions (float64 differences, then rounded), zero where masked.
+``target_mask``
+    ``(W, h)`` bool: False where ``t+k`` runs past the sequence's last frame ``L-1``.
+``velocities``
+    ``(W, 2)`` float32: the stored instantaneous velocity at frame t.
+``index``
+    ``(3,)`` int64: (global sequence, ball, t0).
+``states`` (only with ``render=False``, instead of ``inputs``)
+    A dict, padded to the dataset's largest vertex and ball counts so that ``default_collate``
+    stacks it: ``vertices (V, 2)``, ``vertex_mask (V,)``, ``positions (W+K-1, N, 2)`` every
+    ball at frames ``t0-K+1 .. t0+W-1`` (frames before 0 clipped to frame 0),
+    ``radii (N,)``, ``ball_mask (N,)``, ``ball_colors (N, 3)``, ``wall_color (3,)`` (float64)
+    and ``ball ()`` int64, ``frame_center (2,)`` float64 (the table's bounding-box centre).
+
+Sampling: item i draws from ``np.random.default_rng([seed, epoch, i])``, so a batch depends only
+on (seed, epoch, indices) -- never on the number of workers, their order or torch's per-worker
+seeds (which are therefore irrelevant; no ``worker_init_fn`` is needed). Shards open their HDF5
+handle lazily per process, so the dataset pickles into workers as it is. Call
+:meth:`WindowDataset.set_epoch` before iterating an epoch; with ``persistent_workers=True`` the
+workers keep the epoch they were started with.
+
+Example::
+
+    from torch.utils.data import DataLoader
+    from cueball.windows import WindowConfig, WindowDataset, render_inputs
+
+    cfg = WindowConfig(model="oc")
+    ds = WindowDataset("data/rect-1", cfg, samples=50 * 1000, seed=0, render=False)
+    loader = DataLoader(ds, batch_size=50, shuffle=False, num_workers=2)
+    for epoch in range(epochs):
+        ds.set_epoch(epoch)
+        for batch in loader:
+            x = render_inputs(batch, cfg, device="cuda")   # (50, 20, 4, 64, 64)
+            y, m = batch["targets"].cuda(), batch["target_mask"].cuda()
+
+Which path is faster (``python benchmarks/loader.py``, this 2-core CPU, torch 2.13, OC, 64 px
+grey glimpses, batch 50 = 1150 glimpses, rect tables with 1 and 3 balls): one batched renderer
+call is faster than 50 per-item calls of 23 glimpses -- 83-140 ms against 160-290 ms (1.5-2.1x:
+at 23 glimpses the fixed cost of the renderer's many small torch ops per call weighs). Hence,
+under a DataLoader, ``render=True`` items are drawn a whole batch per call in the worker
+(:meth:`WindowDataset.__getitems__`, ``render_batches=True``, the default): 280-293 windows/s with
+2 workers (~175 ms a batch, ~6 % of the 3.0-3.7 s proxy OC step), against 210-241 windows/s
+item by item with 2 workers, 90-104 with none; ``render=False`` + :func:`render_inputs` in the
+main process gives 263-293 windows/s with 0 workers. On this CPU loading is thus < 10 % of a
+step either way (and workers compete with the step for the two cores). On a GPU, use
+``render=False`` and :func:`render_inputs` on the model's device (not measured here).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from cueball.dataset import BilliardsData
+from cueball.render import COLORS, Scene, render_frames, render_glimpses
+
+MODELS = ("oc", "fc")
+STATE_KEYS = ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "ball_colors",
+              "wall_color", "ball", "frame_center")
+
+
+@dataclass(frozen=True)
+class WindowConfig:
+    """What a training window holds and how its inputs are drawn."""
+
+    model: str = "oc"
+    """``"oc"``: glimpses centred on the ball; ``"fc"``: whole frames plus a ball mask."""
+    window: int = 20
+    """Consecutive frames per window (W)."""
+    horizon: int = 20
+    """Future displacements per frame (h)."""
+    history: int = 4
+    """Images per input stack: the current frame and ``history - 1`` previous ones (K)."""
+    glimpse_world: float = 600.0
+    """Side of a glimpse in world px (OC)."""
+    glimpse_px: int = 64
+    """Side of a glimpse in pixels (OC)."""
+    frame_world: float = 640.0
+    """Side of the square world window of a whole frame, centred on the table (FC)."""
+    frame_px: int = 64
+    """Side of a whole frame in pixels (FC)."""
+    color: str = "grey"
+    """``"grey"`` (1 channel per image) or ``"rgb"`` (3)."""
+
+    def __post_init__(self) -> None:
+        if self.model not in MODELS:
+            raise ValueError(f"model must be one of {MODELS}, got {self.model!r}")
+        if self.color not in COLORS:
+            raise ValueError(f"color must be one of {COLORS}, got {self.color!r}")
+        for name in ("window", "horizon", "history", "glimpse_px", "frame_px"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        for name in ("glimpse_world", "frame_world"):
+            value = getattr(self, name)
+            if (isinstance(value, bool) or not isinstance(value, int | float | np.number)
+                    or not math.isfinite(value) or value <= 0):
+                raise ValueError(f"{name} must be a finite number of world px > 0, got {value!r}")
+
+    @property
+    def channels(self) -> int:
+        """Colour channels per image (1 grey, 3 rgb)."""
+        return 1 if self.color == "grey" else 3
+
+    @property
+    def n_frames(self) -> int:
+        """Distinct frames a window draws: ``window + history - 1``."""
+        return self.window + self.history - 1
+
+    def input_shape(self) -> tuple[int, int, int, int]:
+        """Shape of one item's ``inputs``: ``(W, channels, side, side)``."""
+        if self.model == "oc":
+            return (self.window, self.history * self.channels, self.glimpse_px, self.glimpse_px)
+        return (self.window, self.history * self.channels + 1, self.frame_px, self.frame_px)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class WindowDataset(torch.utils.data.Dataset):
+    """``samples`` random training windows of a dataset; item i is fixed by (seed, epoch, i).
+
+    ``data`` is a :class:`BilliardsData` or a path it opens (in memory). Windows are uniform over
+    all (sequence, ball, start) triples with ``0 <= t0 <= L - window``; sequences shorter than
+    the window have none. ``render=True`` items hold ``inputs`` (drawn on the CPU), ``False``
+    items their ``states`` for :func:`render_inputs`. With ``render_batches`` a DataLoader's
+    batch is drawn in one renderer call (:meth:`__getitems__`), else item by item; the values
+    are the same. See the module docstring for the item layout.
+    """
+
+    def __init__(self, data: BilliardsData | str | os.PathLike, config: WindowConfig,
+                 samples: int, seed: int = 0, render: bool = True,
+                 render_batches: bool = True) -> None:
+        if not isinstance(config, WindowConfig):
+            raise TypeError(f"config must be a WindowConfig, got {type(config).__name__}")
+        if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
+            raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        self.data = data if isinstance(data, BilliardsData) else BilliardsData(data)
+        self.config = config
+        self.samples = int(samples)
+        self.seed = int(seed)
+        self.render = bool(render)
+        self.render_batches = bool(render_batches)
+        self.epoch = 0
+        shards = self.data.shards
+        self.lengths = np.concatenate([s.lengths for s in shards]).astype(np.int64)
+        self.n_balls = np.concatenate([np.full(s.n_sequences, s.n_balls) for s in shards])
+        self.starts = np.maximum(self.lengths - config.window + 1, 0)  # valid t0 per sequence
+        counts = self.starts * self.n_balls
+        self.cumulative = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        if self.cumulative[-1] == 0:
+            raise ValueError(f"no sequence of this dataset is long enough for a window of "
+                             f"{config.window} frames (longest: {int(self.lengths.max())} "
+                             "frames); use a shorter window or longer sequences")
+        self.max_vertices = max(int(np.diff(s.table_offsets).max()) for s in shards)
+        self.max_balls = max(s.n_balls for s in shards)
+
+    @property
+    def n_windows(self) -> int:
+        """Number of distinct (sequence, ball, start) triples the items are drawn from."""
+        return int(self.cumulative[-1])
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draw a fresh set of windows (items depend on (seed, epoch, index))."""
+        if isinstance(epoch, bool) or not isinstance(epoch, int | np.integer) or epoch < 0:
+            raise ValueError(f"epoch must be an integer >= 0, got {epoch!r}")
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return self.samples
+
+    def draw(self, index: int) -> tuple[int, int, int]:
+        """The window (global sequence, ball, t0) of item ``index`` in the current epoch."""
+        rng = np.random.default_rng([self.seed, self.epoch, index])
+        u = int(rng.integers(self.n_windows))
+        seq = int(np.searchsorted(self.cumulative, u, side="right") - 1)
+        local = u - int(self.cumulative[seq])
+        n_starts = int(self.starts[seq])
+        return seq, local // n_starts, local % n_starts
+
+    def __getitem__(self, index: int) -> dict:
+        index = int(index)
+        if not 0 <= index < self.samples:
+            raise IndexError(f"item {index} out of range [0, {self.samples})")
+        return self.window(*self.draw(index))
+
+    def __getitems__(self, indices) -> list[dict]:
+        """A DataLoader batch's items; with ``render`` and ``render_batches`` their inputs are
+        drawn in one renderer call (same values as item by item, less time)."""
+        if not (self.render and self.render_batches):
+            return [self[i] for i in indices]
+        for i in indices:
+            if not 0 <= int(i) < self.samples:
+                raise IndexError(f"item {int(i)} out of range [0, {self.samples})")
+        items = [self.window(*self.draw(int(i)), render=False) for i in indices]
+        states = torch.utils.data.default_collate([it.pop("states") for it in items])
+        inputs = render_inputs(states, self.config, device="cpu")
+        for it, x in zip(items, inputs, strict=True):
+            it["inputs"] = x
+        return items
+
+    def window(self, seq: int, ball: int, t0: int, render: bool | None = None) -> dict:
+        """The item for window (global sequence ``seq``, ``ball``, start ``t0``); ``render``
+        (default: the dataset's) chooses ``inputs`` or ``states``."""
+        cfg = self.config
+        n_w, n_k, n_h = cfg.window, cfg.history, cfg.horizon
+        length = int(self.lengths[seq])
+        if not (0 <= ball < self.n_balls[seq] and 0 <= t0 <= length - n_w):
+            raise IndexError(f"no window (sequence {seq}, ball {ball}, t0 {t0}): the sequence "
+                             f"has {self.n_balls[seq]} balls and {length} frames")
+        shard, j = self.data.locate(seq)
+        frames = np.maximum(t0 - (n_k - 1) + np.arange(cfg.n_frames), 0)  # (F,)
+        lo, hi = int(frames[0]), min(length, t0 + n_w + n_h)
+        pos = shard.frames(j, lo, hi)  # (T, n, 2) float64, frames lo .. hi-1
+        # Targets: disp[m] = u_{lo+m+1}; one zero row past the end for masked look-ups.
+        disp = np.concatenate([np.diff(pos[:, ball], axis=0), np.zeros((1, 2))])
+        tk = t0 + np.arange(n_w)[:, None] + np.arange(1, n_h + 1)[None, :]  # (W, h) = t + k
+        valid = tk <= length - 1
+        targets = np.where(valid[..., None], disp[np.where(valid, tk - lo - 1, -1)], 0.0)
+        forces = np.zeros((n_w, 2))
+        if t0 == 0:
+            forces[0] = shard.forces[j, ball]
+        vel = shard.frames(j, t0, t0 + n_w, "velocities")[:, ball]
+        item = {
+            "forces": torch.from_numpy(forces.astype(np.float32)),
+            "targets": torch.from_numpy(targets.astype(np.float32)),
+            "target_mask": torch.from_numpy(valid),
+            "velocities": torch.from_numpy(vel.astype(np.float32)),
+            "index": torch.tensor([seq, ball, t0], dtype=torch.int64),
+        }
+        states = self._states(shard, j, ball, pos[frames - lo])
+        if self.render if render is None else render:
+            one = {k: v[None] for k, v in states.items()}
+            item["inputs"] = render_inputs(one, cfg, device="cpu")[0]
+        else:
+            item["states"] = states
+        return item
+
+    def _states(self, shard, j: int, ball: int, pos: np.ndarray) -> dict:
+        """What drawing a window needs, padded to the dataset's vertex and ball counts."""
+        n_v, n_n = self.max_vertices, self.max_balls
+        table = shard.table(j)
+        nv, nn = len(table), shard.n_balls
+        verts, vmask = np.zeros((n_v, 2)), np.zeros(n_v, bool)
+        verts[:nv], vmask[:nv] = table, True
+        positions = np.zeros((len(pos), n_n, 2))
+        positions[:, :nn] = pos
+        radii, bmask = np.ones(n_n), np.zeros(n_n, bool)
+        radii[:nn], bmask[:nn] = shard.radii[j], True
+        colors = np.ones((n_n, 3))
+        colors[:nn] = shard.ball_colors[j]
+        center = (table.min(axis=0) + table.max(axis=0)) / 2
+        out = {"vertices": verts, "vertex_mask": vmask, "positions": positions, "radii": radii,
+               "ball_mask": bmask, "ball_colors": colors,
+               "wall_color": np.array(shard.wall_colors[j], dtype=np.float64),
+               "ball": np.array(ball, dtype=np.int64), "frame_center": center}
+        return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}
+
+
+def render_inputs(batch: dict, config: WindowConfig, device=None,
+                  dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Draw the inputs ``(B, *config.input_shape())`` of a collated batch of ``render=False``
+    items (the batch dict, or its ``"states"``) on ``device`` (default: where the states are),
+    in one renderer call. Identical to what ``render=True`` items hold (on the same device)."""
+    st = batch["states"] if "states" in batch else batch
+    missing = [k for k in STATE_KEYS if k not in st]
+    if missing:
+        raise ValueError(f"batch has no window states {missing}; make the dataset with "
+                         "render=False")
+    dev = torch.device(device) if device is not None else st["positions"].device
+
+    def put(x, dt=dtype):
+        return x.to(device=dev, dtype=dt)
+
+    pos64 = st["positions"].to(dev)
+    n_b, n_f, n_n = pos64.shape[:3]
+    n_w, n_k = config.window, config.history
+    if n_f != config.n_frames:
+        raise ValueError(f"states hold {n_f} frames per window, but the config needs "
+                         f"window + history - 1 = {config.n_frames}")
+    positions = put(pos64)  # (B, F, N, 2)
+    ball = st["ball"].to(dev, torch.long).reshape(n_b)
+
+    def per_frame(x, dt=dtype):  # (B, ...) -> (B * F, ...), item b * F + f
+        return put(x, dt).repeat_interleave(n_f, 0)
+
+    scene = Scene(per_frame(st["vertices"]), per_frame(st["vertex_mask"], torch.bool),
+                  positions.reshape(n_b * n_f, n_n, 2), per_frame(st["radii"]),
+                  per_frame(st["ball_mask"], torch.bool),
+                  per_frame(st["ball_colors"]), per_frame(st["wall_color"]))
+
+    def stacks(imgs):  # (B, F, C, H, W) -> (B, W, K * C, H, W): step w holds frames w .. w+K-1
+        return torch.cat([imgs[:, k:k + n_w] for k in range(n_k)], 2)  # (a copy: cat is fastest)
+
+    if config.model == "oc":
+        centers = positions[torch.arange(n_b, device=dev), :, ball]  # (B, F, 2)
+        imgs = render_glimpses(scene, centers.reshape(-1, 2), config.glimpse_world,
+                               config.glimpse_px, color=config.color)
+        return stacks(imgs.view(n_b, n_f, *imgs.shape[1:]))  # (B, W, K * C, G, G)
+    # FC: the F frames of each window, then the queried ball alone (no table) at its W frames.
+    one = torch.zeros((n_b, n_n), dtype=torch.bool, device=dev)
+    one[torch.arange(n_b, device=dev), ball] = True
+    per_step = n_b * n_w
+
+    def per_w(x):  # (B, ...) -> (B * W, ...)
+        return x.repeat_interleave(n_w, 0)
+
+    masks = Scene(per_w(scene.vertices[::n_f]),
+                  torch.zeros((per_step, scene.vertices.shape[1]), dtype=torch.bool, device=dev),
+                  positions[:, n_k - 1:].reshape(per_step, n_n, 2), per_w(scene.radii[::n_f]),
+                  per_w(one), torch.zeros((per_step, n_n, 3), dtype=dtype, device=dev),
+                  torch.ones((per_step, 3), dtype=dtype, device=dev))
+    both = Scene(*(torch.cat([getattr(scene, f), getattr(masks, f)]) for f in
+                   ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "ball_colors",
+                    "wall_color")))
+    half = config.frame_world / 2
+    origin = put(st["frame_center"], torch.float64) - half  # (B, 2)
+    origin = torch.cat([origin.repeat_interleave(n_f, 0), origin.repeat_interleave(n_w, 0)])
+    imgs = render_frames(both, config.frame_world / config.frame_px, origin=origin,
+                         size=(config.frame_world, config.frame_world), color=config.color)
+    frames = stacks(imgs[: n_b * n_f].view(n_b, n_f, *imgs.shape[1:]))
+    mask = 1 - imgs[n_b * n_f:, :1].view(n_b, n_w, 1, *imgs.shape[2:])
+    return torch.cat([frames, mask], 2)  # (B, W, K * C + 1, P, P)

@@ -1,0 +1,265 @@
+"""Training windows: sampling, targets, masks, glimpse centring, loaders and both render paths."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader, default_collate
+
+from cueball.dataset import BilliardsData
+from cueball.generate import GenerateConfig, generate
+from cueball.render import Scene, render_glimpses
+from cueball.windows import WindowConfig, WindowDataset, render_inputs
+
+OC = WindowConfig(model="oc")
+FC = WindowConfig(model="fc")
+
+
+@pytest.fixture(scope="module")
+def dirs(tmp_path_factory):
+    out = {}
+    for name, family, balls, seqs, seed in (("two", "rect", 2, 30, 0), ("one", "rect", 1, 20, 1),
+                                            ("poly", "polygon", 2, 12, 2)):
+        d = tmp_path_factory.mktemp(name)
+        generate(GenerateConfig(family=family, balls=balls, sequences=seqs, seed=seed,
+                                min_frames=20, max_frames=60), d, workers=1)
+        out[name] = d
+    return out
+
+
+@pytest.fixture(scope="module")
+def two(dirs):
+    return BilliardsData(dirs["two"])
+
+
+@pytest.fixture(scope="module")
+def one(dirs):
+    return BilliardsData(dirs["one"])
+
+
+@pytest.fixture(scope="module")
+def mixed(dirs):
+    """One 2-ball shard and one 1-ball shard read as one dataset."""
+    return BilliardsData([next(dirs[k].glob("shard-*.h5")) for k in ("two", "one")])
+
+
+def windows_of(ds: WindowDataset, n: int = 12) -> list[dict]:
+    return [ds[i] for i in range(n)]
+
+
+# -- targets, masks, forces -------------------------------------------------------------------
+def test_targets_are_finite_differences_of_stored_positions(mixed):
+    ds = WindowDataset(mixed, OC, samples=40, seed=3, render=False)
+    for item in windows_of(ds, 40):
+        seq, ball, t0 = item["index"].tolist()
+        shard, j = mixed.locate(seq)
+        length = int(shard.lengths[j])
+        u = np.diff(shard.frames(j)[:, ball], axis=0).astype(np.float32)  # u[m] = u_{m+1}
+        tgt, mask = item["targets"].numpy(), item["target_mask"].numpy()
+        assert tgt.shape == (20, 20, 2) and tgt.dtype == np.float32
+        for w in range(20):
+            for k in range(1, 21):
+                t = t0 + w + k
+                if t <= length - 1:
+                    assert mask[w, k - 1] and np.array_equal(tgt[w, k - 1], u[t - 1])
+                else:
+                    assert not mask[w, k - 1] and np.all(tgt[w, k - 1] == 0)
+        vel = shard.frames(j, t0, t0 + 20, "velocities")[:, ball].astype(np.float32)
+        assert np.array_equal(item["velocities"].numpy(), vel)
+
+
+def test_masks_at_sequence_ends_and_forces(two):
+    ds = WindowDataset(two, OC, samples=1, render=False)
+    shard = two.shards[0]
+    for seq in range(5):
+        length = int(shard.lengths[seq])
+        for t0 in (0, 1, length - 20 - 1, length - 20):
+            if t0 < 0:
+                continue
+            item = ds.window(seq, 1, t0)
+            t = t0 + np.arange(20)[:, None] + np.arange(1, 21)[None, :]
+            assert np.array_equal(item["target_mask"].numpy(), t <= length - 1)
+            forces = item["forces"].numpy()
+            if t0 == 0:
+                assert np.array_equal(forces[0], shard.forces[seq, 1].astype(np.float32))
+                assert np.any(forces[0] != 0)
+                assert np.all(forces[1:] == 0)
+            else:
+                assert np.all(forces == 0)
+    with pytest.raises(IndexError):
+        ds.window(0, 0, int(shard.lengths[0]) - 19)
+
+
+def test_sampling_is_uniform_over_windows(mixed):
+    ds = WindowDataset(mixed, OC, samples=6000, seed=0, render=False)
+    draws = np.array([ds.draw(i) for i in range(len(ds))])
+    lengths, balls = ds.lengths[draws[:, 0]], ds.n_balls[draws[:, 0]]
+    assert np.all((draws[:, 1] >= 0) & (draws[:, 1] < balls))
+    assert np.all((draws[:, 2] >= 0) & (draws[:, 2] <= lengths - 20))
+    expected = ds.starts * ds.n_balls / ds.n_windows  # per sequence
+    freq = np.bincount(draws[:, 0], minlength=len(expected)) / len(draws)
+    # Binomial standard error per sequence; 5 sigma.
+    assert np.all(np.abs(freq - expected) <= 5 * np.sqrt(expected / len(draws)) + 1e-9)
+    one_ball = draws[:, 0] >= mixed.offsets[1]  # the second shard has 1 ball
+    assert 0 < one_ball.mean() < 0.5
+
+
+# -- glimpses -----------------------------------------------------------------------------------
+def ink_centroid(img: np.ndarray) -> tuple[float, np.ndarray]:
+    ink = 1 - img
+    n = ink.shape[0]
+    c = np.arange(n) + 0.5
+    mass = ink.sum()
+    return mass, np.array([(ink.sum(0) * c).sum() / mass, (ink.sum(1) * c).sum() / mass])
+
+
+def test_glimpses_are_centred_on_the_ball_in_their_own_frame(one):
+    ds = WindowDataset(one, OC, samples=1, render=True)
+    shard = one.shards[0]
+    checked = 0
+    for seq in range(6):
+        length = int(shard.lengths[seq])
+        table = shard.table(seq)
+        lo, hi = table.min(0), table.max(0)
+        world = shard.world(seq)
+        for t0 in (0, 2, length - 20):
+            x = ds.window(seq, 0, t0)["inputs"].numpy()  # (20, 4, 64, 64)
+            frames = np.maximum(t0 - 3 + np.arange(23), 0)
+            pos = shard.frames(seq)[frames, 0]  # (23, 2)
+            # Every glimpse, against the renderer on the World at that frame.
+            sc = Scene.from_worlds([world] * 23, positions=pos[:, None])
+            ref = render_glimpses(sc, pos, 600.0, 64, color="grey").numpy()[:, 0]
+            for w in range(20):
+                for k in range(4):
+                    g = x[w, k]
+                    np.testing.assert_allclose(g, ref[w + k], atol=1e-5)
+                    f = w + k
+                    if np.min(np.concatenate([pos[f] - lo, hi - pos[f]])) < 80:
+                        continue  # a wall inside the measured square
+                    mass, c = ink_centroid(g[27:37, 27:37].astype(np.float64))
+                    assert mass > 5
+                    np.testing.assert_allclose(c, [5.0, 5.0], atol=1e-3)
+                    checked += 1
+            # Stacks shift by one glimpse per frame.
+            assert np.array_equal(x[1:, :3], x[:-1, 1:])
+            if t0 == 0:  # history before frame 0 repeats the frame-0 glimpse
+                for k in range(3):
+                    assert np.array_equal(x[0, k], x[0, 3])
+                assert np.array_equal(x[1, 2], x[0, 3]) and not np.array_equal(x[1, 3], x[0, 3])
+    assert checked > 200
+
+
+def test_rgb_glimpses_have_three_channels_per_frame(two):
+    cfg = WindowConfig(color="rgb", window=5, history=2, glimpse_px=32)
+    x = WindowDataset(two, cfg, samples=2)[0]["inputs"]
+    assert x.shape == (5, 6, 32, 32) and x.dtype == torch.float32
+    assert not torch.equal(x[:, 0], x[:, 1])  # colour, not grey
+
+
+# -- loaders and the two render paths ----------------------------------------------------------
+def collect(loader) -> list[dict]:
+    return list(loader)
+
+
+def assert_same_batches(a: list[dict], b: list[dict]) -> None:
+    assert len(a) == len(b)
+    for x, y in zip(a, b, strict=True):
+        assert x.keys() == y.keys()
+        for k in x:
+            assert torch.equal(x[k], y[k]), k
+
+
+def test_loaders_are_deterministic_across_workers(two):
+    small = WindowConfig(window=6, horizon=5, glimpse_px=32)
+    make = lambda seed: WindowDataset(two, small, samples=20, seed=seed)  # noqa: E731
+    a = collect(DataLoader(make(5), batch_size=10, num_workers=0))
+    b = collect(DataLoader(make(5), batch_size=10, num_workers=0))
+    c = collect(DataLoader(make(5), batch_size=10, num_workers=2))
+    assert_same_batches(a, b)
+    assert_same_batches(a, c)
+    assert a[0]["inputs"].shape == (10, 6, 4, 32, 32)
+    d = collect(DataLoader(make(6), batch_size=10, num_workers=0))
+    assert not torch.equal(a[0]["index"], d[0]["index"])
+    ds = make(5)
+    ds.set_epoch(1)
+    e = collect(DataLoader(ds, batch_size=10, num_workers=0))
+    assert not torch.equal(a[0]["index"], e[0]["index"])
+    # A DataLoader batch (rendered in one call) equals the items rendered one by one.
+    single = default_collate([make(5)[i] for i in range(10)])
+    assert_same_batches(a[:1], [single])
+
+
+@pytest.mark.parametrize(("data", "cfg"), [
+    ("mixed", OC), ("mixed", FC), ("mixed", WindowConfig(model="fc", color="rgb", frame_px=48)),
+    ("poly", OC), ("poly", FC),
+], ids=["oc", "fc", "fc-rgb", "polygon-oc", "polygon-fc"])
+def test_render_paths_agree(request, dirs, data, cfg):
+    source = request.getfixturevalue("mixed") if data == "mixed" else BilliardsData(dirs[data])
+    rendered = WindowDataset(source, cfg, samples=8, seed=2, render=True, render_batches=False)
+    states = WindowDataset(source, cfg, samples=8, seed=2, render=False)
+    a = default_collate(windows_of(rendered, 8))
+    b = default_collate(windows_of(states, 8))
+    assert set(b["states"]) >= {"positions", "vertices", "ball"}
+    x = render_inputs(b, cfg, device="cpu")
+    assert x.shape == (8, *cfg.input_shape()) and x.dtype == torch.float32
+    assert torch.equal(a["inputs"], x)
+    for k in ("forces", "targets", "target_mask", "velocities", "index"):
+        assert torch.equal(a[k], b[k])
+    with pytest.raises(ValueError, match="frames per window"):
+        render_inputs(b, WindowConfig(model=cfg.model, history=2), device="cpu")
+
+
+def test_fc_mask_channel(two):
+    cfg = WindowConfig(model="fc", frame_px=128)
+    ds = WindowDataset(two, cfg, samples=4, seed=4)
+    pixel = cfg.frame_world / cfg.frame_px
+    for item in windows_of(ds, 4):
+        seq, ball, t0 = item["index"].tolist()
+        shard, j = two.locate(seq)
+        table = shard.table(j)
+        origin = (table.min(0) + table.max(0)) / 2 - cfg.frame_world / 2
+        pos = shard.frames(j, t0, t0 + 20)[:, ball]
+        r = shard.radii[j, ball]
+        x = item["inputs"].numpy()
+        assert x.shape == (20, 5, 128, 128)
+        for w in range(20):
+            m = x[w, 4].astype(np.float64)
+            assert m.min() >= 0 and m.max() == 1
+            mass, c = ink_centroid(1 - m)
+            assert mass == pytest.approx(np.pi * r**2 / pixel**2, rel=0.01)
+            # Within 5 % of a pixel: the linear coverage ramp biases a 2.5 px disc slightly.
+            np.testing.assert_allclose(origin + c * pixel, pos[w], atol=0.05 * pixel)
+        # The frame channels are the grey whole frames of frames t-3 .. t.
+        assert np.array_equal(x[1:, :3], x[:-1, 1:4])
+
+
+# -- errors --------------------------------------------------------------------------------------
+@pytest.mark.parametrize(("field", "value", "match"), [
+    ("model", "cnn", "model"), ("color", "gray", "color"), ("window", 0, "window"),
+    ("horizon", -1, "horizon"), ("history", 2.5, "history"), ("glimpse_px", 0, "glimpse_px"),
+    ("frame_px", True, "frame_px"), ("glimpse_world", 0.0, "glimpse_world"),
+    ("frame_world", float("nan"), "frame_world"), ("glimpse_world", "600", "glimpse_world"),
+])
+def test_bad_config_values(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        WindowConfig(**{field: value})
+
+
+def test_bad_dataset_arguments(two, dirs, tmp_path):
+    with pytest.raises(ValueError, match="samples"):
+        WindowDataset(two, OC, samples=0)
+    with pytest.raises(ValueError, match="seed"):
+        WindowDataset(two, OC, samples=1, seed=-1)
+    with pytest.raises(ValueError, match="long enough"):
+        WindowDataset(two, WindowConfig(window=61), samples=1)
+    with pytest.raises(TypeError):
+        WindowDataset(two, {"model": "oc"}, samples=1)
+    ds = WindowDataset(dirs["two"], OC, samples=3)  # a path opens the dataset
+    with pytest.raises(IndexError):
+        ds[3]
+    with pytest.raises(ValueError, match="epoch"):
+        ds.set_epoch(-1)
+    with pytest.raises(ValueError, match="render=False"):
+        render_inputs({"targets": torch.zeros(1)}, OC)
+    assert WindowConfig().to_dict()["glimpse_world"] == 600.0
