@@ -34,6 +34,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/physics.py
 	$(BIN)/python benchmarks/render.py
 	$(BIN)/python benchmarks/generate.py
+	$(BIN)/python benchmarks/loader.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis
