@@ -186,6 +186,48 @@ def _cmd_generate(args) -> int:
     return 0
 
 
+def _add_train(sub) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train the object-centric (oc) or frame-centric (fc) model",
+        description="Train a model on a dataset folder (from `cueball generate`) with a named "
+        "preset. The run folder gets config.json, metrics.jsonl, ckpt.pt (latest, for --resume), "
+        "model.pt (final) and TensorBoard scalars in tb/.",
+    )
+    p.add_argument("--model", choices=("oc", "fc"), required=True)
+    p.add_argument("--data", type=Path, required=True, help="dataset folder or shard file")
+    p.add_argument("--preset", choices=("debug", "cpu", "paper"), default="cpu")
+    p.add_argument("--out", type=Path, required=True, help="run folder")
+    p.add_argument("--init", type=Path, help="start from this checkpoint's weights (curriculum)")
+    p.add_argument("--alexnet-weights", type=Path, metavar="FILE",
+                   help="torchvision AlexNet state dict: initialise conv2 and conv3 from it")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out")
+    p.add_argument("--steps", type=_positive_int, help="override the preset's steps")
+    p.add_argument("--seed", type=_nonneg_int, help="override the preset's seed")
+    p.add_argument("--workers", type=_nonneg_int, help="DataLoader worker processes")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
+    p.set_defaults(func=_cmd_train)
+
+
+def _cmd_train(args) -> int:
+    import torch
+
+    from cueball.train import resolve, train
+
+    try:
+        if args.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"--device {args.device}: no CUDA device here")
+        run = resolve(args.model, args.preset, args.data, steps=args.steps, seed=args.seed,
+                      workers=args.workers, device=args.device,
+                      init=str(args.init) if args.init else None,
+                      alexnet_weights=str(args.alexnet_weights) if args.alexnet_weights else None)
+        path = train(run, args.out, resume=args.resume)
+    except (ValueError, FileExistsError) as exc:
+        raise CLIError(str(exc)) from exc
+    print(f"wrote {path} ({run.train.steps} steps; metrics in {args.out / 'metrics.jsonl'})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cueball",
@@ -195,6 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_simulate(sub)
     _add_generate(sub)
+    _add_train(sub)
     return parser
 
 

@@ -150,7 +150,8 @@ class WindowDataset(torch.utils.data.Dataset):
 
     ``data`` is a :class:`BilliardsData` or a path it opens (in memory). Windows are uniform over
     all (sequence, ball, start) triples with ``0 <= t0 <= L - window``; sequences shorter than
-    the window have none. ``render=True`` items hold ``inputs`` (drawn on the CPU), ``False``
+    the window have none; ``sequences`` (global ids) restricts the draw, e.g. to a train or
+    validation split. ``render=True`` items hold ``inputs`` (drawn on the CPU), ``False``
     items their ``states`` for :func:`render_inputs`. With ``render_batches`` a DataLoader's
     batch is drawn in one renderer call (:meth:`__getitems__`), else item by item; the values
     are the same. See the module docstring for the item layout.
@@ -158,7 +159,7 @@ class WindowDataset(torch.utils.data.Dataset):
 
     def __init__(self, data: BilliardsData | str | os.PathLike, config: WindowConfig,
                  samples: int, seed: int = 0, render: bool = True,
-                 render_batches: bool = True) -> None:
+                 render_batches: bool = True, sequences=None) -> None:
         if not isinstance(config, WindowConfig):
             raise TypeError(f"config must be a WindowConfig, got {type(config).__name__}")
         if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
@@ -177,6 +178,10 @@ class WindowDataset(torch.utils.data.Dataset):
         self.n_balls = np.concatenate([np.full(s.n_sequences, s.n_balls) for s in shards])
         self.starts = np.maximum(self.lengths - config.window + 1, 0)  # valid t0 per sequence
         counts = self.starts * self.n_balls
+        if sequences is not None:  # draw from these global sequence ids only (e.g. a split)
+            keep = np.zeros(len(counts), bool)
+            keep[np.asarray(sequences, dtype=np.int64)] = True
+            counts = np.where(keep, counts, 0)
         self.cumulative = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         if self.cumulative[-1] == 0:
             raise ValueError(f"no sequence of this dataset is long enough for a window of "

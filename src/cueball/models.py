@@ -1,0 +1,193 @@
+"""The predictive models: object-centric (OC), frame-centric (FC) and constant velocity (CV).
+
+OC and FC share one network (paper, figure 2), sized entirely by :class:`ModelConfig`:
+
+    images (B, W, C, P, P) --CNN--> features --rescale--> [features, force / force_scale]
+        --encoder (FC layer)--> 2 LSTM layers --decoder--> (B, W, h, 2) future displacements
+
+OC sees the 4-glimpse stack centred on one ball; FC sees whole frames plus a mask channel of
+the queried ball. The same network serves every ball of every world (batch over balls x worlds).
+Displacements are predicted in units of ``velocity_scale`` px/frame (a recorded scale).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import torch
+from torch import nn
+
+
+@dataclass(frozen=True)
+class ConvLayer:
+    """One conv layer: ``out`` channels, ``kernel`` x ``kernel``, then ReLU, optional max-pool."""
+
+    out: int
+    kernel: int
+    stride: int = 1
+    padding: int = 0
+    pool: int = 0
+    """Max-pool kernel after the ReLU (stride 2); 0 for none."""
+
+
+def _alexnet_layers(conv1: int = 64) -> tuple[ConvLayer, ...]:
+    """conv1 adapted to the stack, conv2 and conv3 with AlexNet's shapes, conv4 = 128 3x3."""
+    return (ConvLayer(conv1, 11, 4, 2, pool=3), ConvLayer(192, 5, 1, 2, pool=3),
+            ConvLayer(384, 3, 1, 1), ConvLayer(128, 3, 1, 1, pool=3))
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything that shapes a model; saved in every checkpoint."""
+
+    kind: str = "oc"
+    """``"oc"`` or ``"fc"``."""
+    in_channels: int = 4
+    """Image channels: history x colour channels (+ 1 mask channel for FC)."""
+    image_px: int = 64
+    conv: tuple[ConvLayer, ...] = field(default_factory=_alexnet_layers)
+    encoder: int = 256
+    lstm: int = 256
+    lstm_layers: int = 2
+    horizon: int = 20
+    force_scale: float = 80_000.0
+    """Forces (N) are divided by this: the paper's maximum maps to 1."""
+    velocity_scale: float = 10.0
+    """Displacements (px/frame) are predicted in this unit: the paper's top speed maps to 1."""
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("oc", "fc"):
+            raise ValueError(f"model kind must be 'oc' or 'fc', got {self.kind!r}")
+        conv = tuple(c if isinstance(c, ConvLayer) else ConvLayer(**c) for c in self.conv)
+        object.__setattr__(self, "conv", conv)
+        for name in ("in_channels", "image_px", "encoder", "lstm", "lstm_layers", "horizon"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not conv:
+            raise ValueError("the CNN needs at least one conv layer")
+        if self.force_scale <= 0 or self.velocity_scale <= 0:
+            raise ValueError("force_scale and velocity_scale must be > 0")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        d = dict(d)
+        d["conv"] = tuple(ConvLayer(**c) for c in d.get("conv", ()))
+        return cls(**d)
+
+
+class Backbone(nn.Module):
+    """The CNN: conv layers from the config, flattened, rescaled per sample to [-1, 1].
+
+    The paper rescales conv4's output "to match the value range of the applied forces"; dividing
+    each sample's features by their largest magnitude does that without a learned scale.
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        c = cfg.in_channels
+        for spec in cfg.conv:
+            layers += [nn.Conv2d(c, spec.out, spec.kernel, spec.stride, spec.padding),
+                       nn.ReLU(inplace=True)]
+            if spec.pool:
+                layers.append(nn.MaxPool2d(spec.pool, 2))
+            c = spec.out
+        self.features = nn.Sequential(*layers)
+        try:
+            with torch.no_grad():
+                probe = self.features(torch.zeros(1, cfg.in_channels, cfg.image_px, cfg.image_px))
+        except RuntimeError:
+            probe = torch.zeros(0)
+        if probe.numel() == 0:
+            raise ValueError(f"the conv layers leave nothing of a {cfg.image_px}-px image")
+        self.out_features = probe.numel()
+
+    @property
+    def convs(self) -> list[nn.Conv2d]:
+        return [m for m in self.features if isinstance(m, nn.Conv2d)]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, C, P, P) -> (B, D)
+        f = self.features(x).flatten(1)
+        return f / f.abs().amax(dim=1, keepdim=True).clamp_min(1e-6)
+
+
+class Predictor(nn.Module):
+    """OC or FC: images and forces of W frames -> displacements for h frames at each frame."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        self.config = cfg
+        self.backbone = Backbone(cfg)
+        self.encoder = nn.Sequential(nn.Linear(self.backbone.out_features + 2, cfg.encoder),
+                                     nn.ReLU(inplace=True))
+        self.lstm = nn.LSTM(cfg.encoder, cfg.lstm, cfg.lstm_layers, batch_first=True)
+        self.decoder = nn.Linear(cfg.lstm, 2 * cfg.horizon)
+
+    def forward(self, images: torch.Tensor, forces: torch.Tensor, state=None):
+        """``images`` (B, W, C, P, P), ``forces`` (B, W, 2) newtons, ``state`` the LSTM's
+        ``(h, c)`` or None -> (displacements (B, W, h, 2) px/frame, new state)."""
+        b, w = images.shape[:2]
+        feats = self.backbone(images.flatten(0, 1)).view(b, w, -1)  # (B, W, D)
+        f = (forces / self.config.force_scale).to(feats.dtype)  # (B, W, 2)
+        z = self.encoder(torch.cat([feats, f], dim=-1))  # (B, W, E)
+        out, state = self.lstm(z, state)  # (B, W, L)
+        u = self.decoder(out).view(b, w, self.config.horizon, 2)  # (B, W, h, 2)
+        return u * self.config.velocity_scale, state
+
+
+class ConstantVelocity:
+    """CV: every future displacement equals the last observed one (the paper's baseline)."""
+
+    def __init__(self, horizon: int = 20) -> None:
+        self.horizon = horizon
+
+    def __call__(self, last_displacement: torch.Tensor) -> torch.Tensor:
+        """(..., 2) -> (..., h, 2)."""
+        return last_displacement.unsqueeze(-2).expand(*last_displacement.shape[:-1],
+                                                      self.horizon, 2)
+
+
+def build(cfg: ModelConfig) -> Predictor:
+    """The network for ``cfg`` (OC and FC differ only in their inputs)."""
+    return Predictor(cfg)
+
+
+# torchvision's AlexNet: features.3 is conv2 (192x64x5x5), features.6 is conv3 (384x192x3x3).
+ALEXNET_KEYS = {1: "features.3", 2: "features.6"}
+
+
+def load_alexnet(model: Predictor, path) -> list[str]:
+    """Initialise conv2 and conv3 from a torchvision-format AlexNet state dict on disk.
+
+    Nothing is downloaded: ``path`` is a file saved with ``torch.save(alexnet.state_dict())``.
+    Raises ``ValueError`` if the file lacks the layers or their shapes do not match the model's
+    (the model must use AlexNet's conv2/conv3 shapes, as the ``paper`` preset does).
+    Returns the names of the layers loaded.
+    """
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch.load raises many kinds on a bad file
+        raise ValueError(f"cannot read AlexNet weights from {path}: {exc}") from None
+    if not isinstance(state, dict):
+        raise ValueError(f"{path} is not a state dict")
+    convs = model.backbone.convs
+    loaded = []
+    for index, prefix in ALEXNET_KEYS.items():
+        if index >= len(convs):
+            raise ValueError("the model has no conv2/conv3 to initialise")
+        conv = convs[index]
+        for part in ("weight", "bias"):
+            key = f"{prefix}.{part}"
+            if key not in state:
+                raise ValueError(f"{path} has no {key!r}: not a torchvision AlexNet state dict")
+            src, dst = state[key], getattr(conv, part)
+            if tuple(src.shape) != tuple(dst.shape):
+                raise ValueError(f"AlexNet {key} has shape {tuple(src.shape)} but conv{index + 1} "
+                                 f"of this model has {tuple(dst.shape)}; use the paper preset")
+            with torch.no_grad():
+                dst.copy_(src)
+        loaded.append(f"conv{index + 1}")
+    return loaded

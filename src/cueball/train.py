@@ -1,0 +1,379 @@
+"""Training: presets, the loss, the loop, self-describing checkpoints, exact resume.
+
+A run folder holds ``config.json`` (the resolved run config), ``metrics.jsonl`` (one JSON row per
+log interval and validation), ``ckpt.pt`` (the latest checkpoint, written atomically),
+``model.pt`` (the final one) and, when tensorboard is installed, ``tb/`` scalars.
+
+Exact resume: the windows of step k are items ``k*B .. k*B+B-1`` of a dataset whose items depend
+only on (seed, index), the model starts from ``torch.manual_seed(seed)`` and nothing else draws
+random numbers, so a run killed at any point and resumed from its last checkpoint ends at the
+same weights as an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import signal
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from cueball import __version__
+from cueball.dataset import BilliardsData
+from cueball.fileio import atomic_write, write_json
+from cueball.models import ConvLayer, ModelConfig, Predictor, build, load_alexnet
+from cueball.windows import WindowConfig, WindowDataset, render_inputs
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation and bookkeeping of one run."""
+
+    steps: int = 5000
+    batch: int = 50
+    """Windows per minibatch (paper: 50 windows of 20 frames)."""
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    clip: float = 1.0
+    """Gradient-norm clipping."""
+    warmup: int = 200
+    """Linear warm-up steps, then cosine decay to ``min_lr_ratio * lr``."""
+    min_lr_ratio: float = 0.1
+    val_fraction: float = 0.05
+    """Share of the dataset's sequences held out for validation (the last ones)."""
+    val_every: int = 500
+    val_batches: int = 10
+    ckpt_every: int = 250
+    log_every: int = 25
+    seed: int = 0
+    bf16: bool = False
+    """bfloat16 autocast (CPU and GPU)."""
+    channels_last: bool = False
+    workers: int = 0
+    """DataLoader worker processes."""
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch", "val_every", "val_batches", "ckpt_every", "log_every"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"train {name} must be >= 1, got {getattr(self, name)}")
+        if not (self.lr > 0 and 0 <= self.min_lr_ratio <= 1 and self.clip > 0):
+            raise ValueError("need lr > 0, clip > 0 and 0 <= min_lr_ratio <= 1")
+        if not 0 < self.val_fraction < 1:
+            raise ValueError(f"val_fraction must lie in (0, 1), got {self.val_fraction}")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A named bundle: the window (inputs), the network sizes and the training schedule."""
+
+    window: WindowConfig
+    conv: tuple[ConvLayer, ...]
+    encoder: int
+    lstm: int
+    train: TrainConfig
+    lstm_layers: int = 2
+
+
+PRESETS: dict[str, Preset] = {
+    # Seconds, for tests: tiny images, short windows, a few steps.
+    "debug": Preset(
+        window=WindowConfig(window=6, horizon=5, glimpse_px=16, frame_px=16),
+        conv=(ConvLayer(8, 3, 2, 1), ConvLayer(8, 3, 2, 1)),
+        encoder=16, lstm=16,
+        train=TrainConfig(steps=12, batch=4, warmup=2, val_every=6, val_batches=2, ckpt_every=4,
+                          log_every=2),
+    ),
+    # This 2-core CPU: a strided 32-64-96-128 CNN on 32-px glimpses, 2 x 256 LSTM.
+    "cpu": Preset(
+        window=WindowConfig(glimpse_px=32, frame_px=32),
+        conv=(ConvLayer(32, 5, 2, 2), ConvLayer(64, 3, 2, 1), ConvLayer(96, 3, 2, 1),
+              ConvLayer(128, 3, 2, 1)),
+        encoder=256, lstm=256,
+        train=TrainConfig(steps=2500, bf16=True, channels_last=True),
+    ),
+    # The paper's AlexNet-style layout at 227 px, for a GPU (conv2/conv3 take AlexNet weights).
+    "paper": Preset(
+        window=WindowConfig(glimpse_px=227, frame_px=227),
+        conv=(ConvLayer(64, 11, 4, 2, pool=3), ConvLayer(192, 5, 1, 2, pool=3),
+              ConvLayer(384, 3, 1, 1), ConvLayer(128, 3, 1, 1, pool=3)),
+        encoder=1024, lstm=1024,
+        train=TrainConfig(steps=60_000, lr=3e-4, warmup=1000, val_every=2000,
+                          ckpt_every=2000, log_every=100, workers=4),
+    ),
+}
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The resolved configuration of a run: saved as ``config.json`` and in every checkpoint."""
+
+    model: ModelConfig
+    window: WindowConfig
+    train: TrainConfig
+    preset: str
+    data: str
+    init: str | None = None
+    alexnet_weights: str | None = None
+    device: str = "cpu"
+    cueball_version: str = field(default=__version__)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RunConfig:
+        return cls(model=ModelConfig.from_dict(d["model"]), window=WindowConfig(**d["window"]),
+                   train=TrainConfig(**d["train"]),
+                   **{k: v for k, v in d.items() if k not in ("model", "window", "train")})
+
+
+def resolve(kind: str, preset: str, data: str | os.PathLike, **overrides) -> RunConfig:
+    """The run config of model ``kind`` (``oc``/``fc``) on ``preset``, with ``TrainConfig``
+    field overrides (e.g. ``steps=100``) and run fields (``init``, ``device``, ...)."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
+    p = PRESETS[preset]
+    train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    train_over = {k: v for k, v in overrides.items() if k in train_fields and v is not None}
+    run_over = {k: v for k, v in overrides.items() if k not in train_fields}
+    window = dataclasses.replace(p.window, model=kind)
+    model = ModelConfig(kind=kind, in_channels=window.input_shape()[1],
+                        image_px=window.input_shape()[2], conv=p.conv, encoder=p.encoder,
+                        lstm=p.lstm, lstm_layers=p.lstm_layers, horizon=window.horizon)
+    return RunConfig(model=model, window=window, train=dataclasses.replace(p.train, **train_over),
+                     preset=preset, data=str(data), **run_over)
+
+
+# -- loss ---------------------------------------------------------------------------------------
+def horizon_weights(h: int) -> torch.Tensor:
+    """The paper's ``w_k = exp(-k^(1/4))``, k = 1..h."""
+    k = torch.arange(1, h + 1, dtype=torch.float64)
+    return torch.exp(-k ** 0.25).float()
+
+
+def prediction_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+                    velocity_scale: float) -> torch.Tensor:
+    """``sum_k w_k ||u~ - u||^2`` in units of ``velocity_scale``, a weighted mean over the valid
+    (window, frame, k) entries; ``pred``/``target`` (B, W, h, 2), ``mask`` (B, W, h)."""
+    w = horizon_weights(pred.shape[-2]).to(pred.device)  # (h,)
+    err = ((pred.float() - target) / velocity_scale).square().sum(-1)  # (B, W, h)
+    m = mask.to(err.dtype) * w
+    return (err * m).sum() / m.sum().clamp_min(1e-12)
+
+
+# -- checkpoints --------------------------------------------------------------------------------
+def save_checkpoint(path: Path, model: Predictor, run: RunConfig, step: int,
+                    optimizer=None, scheduler=None, extra: dict | None = None) -> Path:
+    """Write a self-describing checkpoint atomically."""
+    state = {
+        "cueball_version": __version__,
+        "model_config": run.model.to_dict(),
+        "run_config": run.to_dict(),
+        "model": model.state_dict(),
+        "step": step,
+        "optimizer": optimizer.state_dict() if optimizer is not None else None,
+        "scheduler": scheduler.state_dict() if scheduler is not None else None,
+        "rng": {"torch": torch.get_rng_state()},
+        **(extra or {}),
+    }
+    return atomic_write(path, lambda tmp: torch.save(state, tmp))
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises many kinds on a bad file
+        raise ValueError(f"{path} is not a readable cueball checkpoint: {exc}") from None
+    if not isinstance(ckpt, dict) or "model_config" not in ckpt or "model" not in ckpt:
+        raise ValueError(f"{path} is not a cueball checkpoint (no model_config / model)")
+    return ckpt
+
+
+def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> Predictor:
+    """Rebuild the model of a checkpoint from the file alone, in eval mode."""
+    ckpt = read_checkpoint(path)
+    model = build(ModelConfig.from_dict(ckpt["model_config"]))
+    model.load_state_dict(ckpt["model"])
+    return model.to(device).eval()
+
+
+# -- the loop -----------------------------------------------------------------------------------
+def _schedule(cfg: TrainConfig):
+    def factor(step: int) -> float:
+        if step < cfg.warmup:
+            return (step + 1) / cfg.warmup
+        t = (step - cfg.warmup) / max(1, cfg.steps - cfg.warmup)
+        return cfg.min_lr_ratio + (1 - cfg.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * t))
+
+    return factor
+
+
+def split_sequences(n: int, val_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Train and validation sequence ids: the last ``val_fraction`` (at least one) is held out."""
+    if n < 2:
+        raise ValueError("need at least 2 sequences to hold some out for validation")
+    n_val = min(n - 1, max(1, round(n * val_fraction)))
+    ids = np.arange(n)
+    return ids[: n - n_val], ids[n - n_val:]
+
+
+class _Run:
+    """Everything one training run holds; :func:`train` drives it."""
+
+    def __init__(self, run: RunConfig, out: Path, resume: bool) -> None:
+        self.run, self.out = run, out
+        cfg = run.train
+        self.device = torch.device(run.device)
+        self.data = BilliardsData(run.data)
+        train_ids, val_ids = split_sequences(self.data.n_sequences, cfg.val_fraction)
+        self.train_set = WindowDataset(self.data, run.window, cfg.steps * cfg.batch, cfg.seed,
+                                       render=False, sequences=train_ids)
+        self.val_set = WindowDataset(self.data, run.window, cfg.val_batches * cfg.batch,
+                                     cfg.seed + 1, render=False, sequences=val_ids)
+        torch.manual_seed(cfg.seed)
+        self.model = build(run.model).to(self.device)
+        if cfg.channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)
+        self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr,
+                                     weight_decay=cfg.weight_decay)
+        self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, _schedule(cfg))
+        self.step = 0
+        ckpt_path = out / "ckpt.pt"
+        if resume and ckpt_path.exists():
+            ckpt = read_checkpoint(ckpt_path)
+            if ckpt["run_config"] != run.to_dict():
+                raise ValueError(f"{ckpt_path} was made by another configuration; resume with "
+                                 "the same arguments or use a new --out")
+            self.model.load_state_dict(ckpt["model"])
+            self.opt.load_state_dict(ckpt["optimizer"])
+            self.sched.load_state_dict(ckpt["scheduler"])
+            torch.set_rng_state(ckpt["rng"]["torch"])
+            self.step = int(ckpt["step"])
+        else:
+            if run.init:
+                src = read_checkpoint(run.init)
+                if ModelConfig.from_dict(src["model_config"]) != run.model:
+                    raise ValueError(f"--init {run.init}: its model does not match this one "
+                                     "(same --model and --preset needed)")
+                self.model.load_state_dict(src["model"])
+            if run.alexnet_weights:
+                load_alexnet(self.model, run.alexnet_weights)
+
+    def batches(self, dataset: WindowDataset, start: int, stop: int):
+        """Minibatches ``start..stop-1`` of ``dataset`` (item ranges, so exact on resume)."""
+        b = self.run.train.batch
+        loader = torch.utils.data.DataLoader(
+            torch.utils.data.Subset(dataset, range(start * b, stop * b)), batch_size=b,
+            shuffle=False, num_workers=self.run.train.workers)
+        yield from loader
+
+    def forward(self, batch) -> torch.Tensor:
+        cfg = self.run.train
+        x = render_inputs(batch, self.run.window, device=self.device)  # (B, W, C, P, P)
+        if cfg.channels_last:
+            x = x.flatten(0, 1).contiguous(memory_format=torch.channels_last).view(x.shape)
+        forces = batch["forces"].to(self.device)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
+            pred, _ = self.model(x, forces)
+        return prediction_loss(pred, batch["targets"].to(self.device),
+                               batch["target_mask"].to(self.device), self.run.model.velocity_scale)
+
+    @torch.no_grad()
+    def validate(self) -> float:
+        self.model.eval()
+        losses = [float(self.forward(b)) for b in self.batches(self.val_set, 0,
+                                                                self.run.train.val_batches)]
+        self.model.train()
+        return float(np.mean(losses))
+
+    def checkpoint(self, name: str = "ckpt.pt") -> Path:
+        return save_checkpoint(self.out / name, self.model, self.run, self.step, self.opt,
+                               self.sched)
+
+
+def _kill_switch() -> int | None:
+    """Test hook: ``CUEBALL_TEST_SIGKILL_AT=k`` SIGKILLs this process after step k is taken."""
+    value = os.environ.get("CUEBALL_TEST_SIGKILL_AT")
+    return int(value) if value else None
+
+
+def train(run: RunConfig, out: str | os.PathLike, resume: bool = False,
+          progress: bool = True) -> Path:
+    """Train ``run`` into folder ``out``; returns the final checkpoint ``out/model.pt``."""
+    from tqdm import tqdm
+
+    out = Path(out)
+    if (out / "ckpt.pt").exists() and not resume:
+        raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
+                              "choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    r = _Run(run, out, resume)
+    cfg = run.train
+    write_json(out / "config.json", run.to_dict())
+    metrics_path = out / "metrics.jsonl"
+    _truncate_metrics(metrics_path, r.step)
+    tb = _tensorboard(out / "tb")
+    kill_at = _kill_switch()
+    bar = tqdm(total=cfg.steps, initial=r.step, desc=f"train {run.model.kind}", unit="step",
+               disable=None if progress else True)
+    t0, n0 = time.perf_counter(), r.step
+    with metrics_path.open("a") as metrics:
+        for batch in r.batches(r.train_set, r.step, cfg.steps):
+            loss = r.forward(batch)
+            r.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            grad = torch.nn.utils.clip_grad_norm_(r.model.parameters(), cfg.clip)
+            r.opt.step()
+            r.sched.step()
+            r.step += 1
+            bar.update(1)
+            row = None
+            if r.step % cfg.log_every == 0 or r.step == cfg.steps:
+                rate = (r.step - n0) * cfg.batch / (time.perf_counter() - t0)
+                row = {"step": r.step, "loss": loss.item(), "grad_norm": grad.item(),
+                       "lr": r.sched.get_last_lr()[0], "windows_per_s": rate}
+            if r.step % cfg.val_every == 0 or r.step == cfg.steps:
+                row = (row or {"step": r.step}) | {"val_loss": r.validate()}
+            if row is not None:
+                metrics.write(json.dumps(row) + "\n")
+                metrics.flush()
+                bar.set_postfix(loss=f"{row.get('loss', loss.item()):.4f}")
+                if tb is not None:
+                    for k, v in row.items():
+                        if k != "step":
+                            tb.add_scalar(k, v, r.step)
+            if r.step % cfg.ckpt_every == 0 or r.step == cfg.steps:
+                r.checkpoint()
+            if kill_at is not None and r.step == kill_at:
+                os.kill(os.getpid(), signal.SIGKILL)
+    bar.close()
+    if tb is not None:
+        tb.close()
+    r.checkpoint()
+    return save_checkpoint(out / "model.pt", r.model, run, r.step)
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """On resume, drop rows written after the checkpoint (they will be written again)."""
+    if not path.exists():
+        return
+    rows = [line for line in path.read_text().splitlines()
+            if line.strip() and json.loads(line)["step"] <= step]
+    atomic_write(path, lambda tmp: tmp.write_text("".join(r + "\n" for r in rows)))
+
+
+def _tensorboard(folder: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:  # tensorboard not installed: scalars stay in metrics.jsonl only
+        return None
+    return SummaryWriter(str(folder))

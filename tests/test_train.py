@@ -1,0 +1,189 @@
+"""Models and training on the debug preset: the real entry points, a few steps each."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+
+from cueball.cli import main
+from cueball.generate import GenerateConfig, generate
+from cueball.models import ConstantVelocity, ModelConfig, build, load_alexnet
+from cueball.train import (
+    PRESETS,
+    _Run,
+    horizon_weights,
+    load,
+    prediction_loss,
+    read_checkpoint,
+    resolve,
+    split_sequences,
+    train,
+)
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("data")
+    generate(GenerateConfig(family="rect", balls=1, sequences=24, seed=3, min_frames=20,
+                            max_frames=40), out / "1b", workers=1)
+    generate(GenerateConfig(family="rect", balls=2, sequences=24, seed=4, min_frames=20,
+                            max_frames=40), out / "2b", workers=1)
+    return out
+
+
+def weights(model) -> dict:
+    return {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+
+# -- models -------------------------------------------------------------------------------------
+@pytest.mark.parametrize("preset", list(PRESETS))
+@pytest.mark.parametrize("kind", ["oc", "fc"])
+def test_models_have_the_shapes_of_their_preset(preset, kind):
+    run = resolve(kind, preset, "unused")
+    model = build(run.model)
+    w = run.window
+    x = torch.zeros(2, 3, *w.input_shape()[1:])
+    pred, (h, c) = model(x, torch.zeros(2, 3, 2))
+    assert pred.shape == (2, 3, w.horizon, 2)
+    assert h.shape == (run.model.lstm_layers, 2, run.model.lstm)
+    # The recurrent state carries on: two halves equal one whole sequence.
+    x = torch.rand(1, 4, *w.input_shape()[1:])
+    f = torch.rand(1, 4, 2) * 1e4
+    with torch.no_grad():
+        whole, _ = model(x, f)
+        a, state = model(x[:, :2], f[:, :2])
+        b, _ = model(x[:, 2:], f[:, 2:], state)
+    assert torch.allclose(torch.cat([a, b], 1), whole, atol=1e-5)
+
+
+def test_model_config_round_trip_and_errors():
+    cfg = resolve("oc", "cpu", "x").model
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match="kind"):
+        ModelConfig(kind="xx")
+    with pytest.raises(ValueError, match="leave nothing"):
+        build(ModelConfig(image_px=8))
+
+
+def test_constant_velocity_repeats_the_last_displacement():
+    u = torch.tensor([[1.0, 2.0], [3.0, -1.0]])
+    out = ConstantVelocity(20)(u)
+    assert out.shape == (2, 20, 2) and torch.equal(out[:, 7], u)
+
+
+def test_alexnet_weights_load_into_conv2_and_conv3(tmp_path):
+    model = build(resolve("oc", "paper", "x").model)
+    g = torch.Generator().manual_seed(0)
+    state = {  # torchvision's AlexNet layout, written by the test (nothing is downloaded)
+        "features.0.weight": torch.randn(64, 3, 11, 11, generator=g),
+        "features.0.bias": torch.randn(64, generator=g),
+        "features.3.weight": torch.randn(192, 64, 5, 5, generator=g),
+        "features.3.bias": torch.randn(192, generator=g),
+        "features.6.weight": torch.randn(384, 192, 3, 3, generator=g),
+        "features.6.bias": torch.randn(384, generator=g),
+    }
+    path = tmp_path / "alexnet.pth"
+    torch.save(state, path)
+    assert load_alexnet(model, path) == ["conv2", "conv3"]
+    convs = model.backbone.convs
+    assert torch.equal(convs[1].weight, state["features.3.weight"])
+    assert torch.equal(convs[2].bias, state["features.6.bias"])
+    with pytest.raises(ValueError, match="shape"):
+        load_alexnet(build(resolve("oc", "cpu", "x").model), path)
+    torch.save({"features.3.weight": state["features.3.weight"]}, path)
+    with pytest.raises(ValueError, match="features.3.bias"):
+        load_alexnet(model, path)
+    path.write_text("not a state dict")
+    with pytest.raises(ValueError, match="cannot read"):
+        load_alexnet(model, path)
+
+
+# -- loss ---------------------------------------------------------------------------------------
+def test_loss_weights_and_mask():
+    w = horizon_weights(20)
+    assert torch.allclose(w, torch.exp(-torch.arange(1, 21, dtype=torch.float32) ** 0.25))
+    target = torch.zeros(1, 1, 3, 2)
+    pred = torch.zeros(1, 1, 3, 2)
+    mask = torch.tensor([[[True, True, False]]])
+    assert prediction_loss(target, target, mask, 10.0) == 0
+    pred[0, 0, 2] = 100.0  # masked: ignored
+    assert prediction_loss(pred, target, mask, 10.0) == 0
+    pred[0, 0, 1] = torch.tensor([10.0, 0.0])  # error 1 (in units of 10 px) at k = 2
+    expect = w[1] / (w[0] + w[1])
+    assert torch.isclose(prediction_loss(pred, target, mask, 10.0), expect)
+
+
+def test_split_holds_out_the_last_sequences():
+    tr, va = split_sequences(100, 0.05)
+    assert tr.tolist() == list(range(95)) and va.tolist() == list(range(95, 100))
+    assert len(split_sequences(3, 0.05)[1]) == 1
+
+
+# -- training -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("kind", ["oc", "fc"])
+def test_train_command_writes_a_self_describing_run(tmp_path, data, kind):
+    out = tmp_path / kind
+    assert main(["train", "--model", kind, "--data", str(data / "1b"), "--preset", "debug",
+                 "--out", str(out)]) == 0
+    rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
+    assert rows[-1]["step"] == PRESETS["debug"].train.steps and "val_loss" in rows[-1]
+    assert all(np.isfinite(r["loss"]) for r in rows if "loss" in r)
+    config = json.loads((out / "config.json").read_text())
+    assert config["model"]["kind"] == kind and config["preset"] == "debug"
+    model = load(out / "model.pt")  # needs nothing but the file
+    ckpt = read_checkpoint(out / "ckpt.pt")
+    assert ckpt["step"] == 12 and ckpt["optimizer"] is not None
+    assert ckpt["cueball_version"] and ckpt["run_config"]["train"]["seed"] == 0
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, ckpt["model"][k])
+    assert list((out / "tb").iterdir()), "TensorBoard scalars"
+    # A second run into the same folder is refused without --resume.
+    assert main(["train", "--model", kind, "--data", str(data / "1b"), "--preset", "debug",
+                 "--out", str(out)]) == 2
+
+
+def test_sigkilled_run_resumes_to_the_same_weights(tmp_path, data):
+    common = [sys.executable, "-m", "cueball", "train", "--model", "oc", "--data",
+              str(data / "1b"), "--preset", "debug"]
+    env = {**os.environ, "CUEBALL_TEST_SIGKILL_AT": "7"}
+    killed = subprocess.run([*common, "--out", str(tmp_path / "a")], env=env,
+                            capture_output=True, text=True)
+    assert killed.returncode == -9, killed.stderr
+    assert read_checkpoint(tmp_path / "a" / "ckpt.pt")["step"] == 4  # the last one before 7
+    assert not (tmp_path / "a" / "model.pt").exists()
+    subprocess.run([*common, "--out", str(tmp_path / "a"), "--resume"], check=True,
+                   capture_output=True)
+    subprocess.run([*common, "--out", str(tmp_path / "b")], check=True, capture_output=True)
+    a, b = load(tmp_path / "a" / "model.pt"), load(tmp_path / "b" / "model.pt")
+    for k, v in a.state_dict().items():
+        assert torch.equal(v, b.state_dict()[k]), k
+    rows_a = (tmp_path / "a" / "metrics.jsonl").read_text().splitlines()
+    rows_b = (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()
+    strip = [{k: v for k, v in json.loads(r).items() if k != "windows_per_s"} for r in rows_a]
+    assert strip == [{k: v for k, v in json.loads(r).items() if k != "windows_per_s"}
+                     for r in rows_b]
+
+
+def test_init_starts_from_another_checkpoint(tmp_path, data):
+    first = train(resolve("oc", "debug", data / "1b"), tmp_path / "1b", progress=False)
+    run = resolve("oc", "debug", data / "2b", init=str(first))
+    r = _Run(run, tmp_path / "2b", resume=False)
+    src = load(first)
+    for k, v in r.model.state_dict().items():
+        assert torch.equal(v, src.state_dict()[k])
+    bad = resolve("fc", "debug", data / "2b", init=str(first))
+    with pytest.raises(ValueError, match="does not match"):
+        _Run(bad, tmp_path / "bad", resume=False)
+
+
+def test_bad_train_arguments(tmp_path, data, capsys):
+    assert main(["train", "--model", "oc", "--data", str(tmp_path / "nope"), "--preset", "debug",
+                 "--out", str(tmp_path / "o")]) == 2
+    assert "no such dataset" in capsys.readouterr().err
+    assert main(["train", "--model", "oc", "--data", str(data / "1b"), "--preset", "debug",
+                 "--out", str(tmp_path / "o"), "--init", str(tmp_path / "missing.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err
