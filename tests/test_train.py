@@ -187,3 +187,26 @@ def test_bad_train_arguments(tmp_path, data, capsys):
     assert main(["train", "--model", "oc", "--data", str(data / "1b"), "--preset", "debug",
                  "--out", str(tmp_path / "o"), "--init", str(tmp_path / "missing.pt")]) == 2
     assert "does not exist" in capsys.readouterr().err
+
+
+def test_torchrun_two_processes_match_one(tmp_path, data):
+    """DDP on 2 CPU processes (gloo) follows the single-process loss trajectory."""
+    one = train(resolve("oc", "debug", data / "1b"), tmp_path / "one", progress=False)
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
+           "-m", "cueball", "train", "--model", "oc", "--data", str(data / "1b"), "--preset",
+           "debug", "--out", str(tmp_path / "two")]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "GLOO_SOCKET_IFNAME": "lo"}
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+    def losses(folder):
+        rows = [json.loads(x) for x in (folder / "metrics.jsonl").read_text().splitlines()]
+        return [r["loss"] for r in rows if "loss" in r], [r["val_loss"] for r in rows
+                                                         if "val_loss" in r]
+
+    (a, va), (b, vb) = losses(tmp_path / "one"), losses(tmp_path / "two")
+    assert len(a) == len(b) and np.allclose(a, b, rtol=1e-4, atol=1e-6), (a, b)
+    assert np.allclose(va, vb, rtol=1e-4, atol=1e-6)
+    wa, wb = load(one).state_dict(), load(tmp_path / "two" / "model.pt").state_dict()
+    for k in wa:
+        assert torch.allclose(wa[k], wb[k], atol=1e-4), k

@@ -157,14 +157,23 @@ def horizon_weights(h: int) -> torch.Tensor:
     return torch.exp(-k ** 0.25).float()
 
 
-def prediction_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
-                    velocity_scale: float) -> torch.Tensor:
-    """``sum_k w_k ||u~ - u||^2`` in units of ``velocity_scale``, a weighted mean over the valid
-    (window, frame, k) entries; ``pred``/``target`` (B, W, h, 2), ``mask`` (B, W, h)."""
+def prediction_error(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+                     velocity_scale: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The loss's numerator ``sum w_k ||u~ - u||^2`` (units of ``velocity_scale``) over the
+    valid entries, and its denominator ``sum w_k`` over them (summed across processes in DDP);
+    ``pred``/``target`` (B, W, h, 2), ``mask`` (B, W, h)."""
     w = horizon_weights(pred.shape[-2]).to(pred.device)  # (h,)
     err = ((pred.float() - target) / velocity_scale).square().sum(-1)  # (B, W, h)
     m = mask.to(err.dtype) * w
-    return (err * m).sum() / m.sum().clamp_min(1e-12)
+    return (err * m).sum(), m.sum().detach()
+
+
+def prediction_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor,
+                    velocity_scale: float) -> torch.Tensor:
+    """The paper's ``sum_k w_k ||u~_{t+k} - u_{t+k}||^2``, ``w_k = exp(-k^(1/4))``, as a weighted
+    mean over valid (window, frame, k) entries (masked past the sequence end)."""
+    num, den = prediction_error(pred, target, mask, velocity_scale)
+    return num / den.clamp_min(1e-12)
 
 
 # -- checkpoints --------------------------------------------------------------------------------
@@ -226,13 +235,42 @@ def split_sequences(n: int, val_fraction: float) -> tuple[np.ndarray, np.ndarray
     return ids[: n - n_val], ids[n - n_val:]
 
 
+@dataclass(frozen=True)
+class _Dist:
+    """This process's place in a ``torchrun`` job (world 1 when run alone)."""
+
+    rank: int = 0
+    world: int = 1
+    local_rank: int = 0
+
+    @classmethod
+    def from_env(cls) -> _Dist:
+        return cls(int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1)),
+                   int(os.environ.get("LOCAL_RANK", 0)))
+
+    @property
+    def main(self) -> bool:
+        """Rank 0 alone writes files."""
+        return self.rank == 0
+
+    def sum(self, t: torch.Tensor) -> torch.Tensor:
+        if self.world > 1:
+            torch.distributed.all_reduce(t)
+        return t
+
+
 class _Run:
     """Everything one training run holds; :func:`train` drives it."""
 
-    def __init__(self, run: RunConfig, out: Path, resume: bool) -> None:
-        self.run, self.out = run, out
+    def __init__(self, run: RunConfig, out: Path, resume: bool, dist: _Dist = _Dist()) -> None:
+        self.run, self.out, self.dist = run, out, dist
         cfg = run.train
-        self.device = torch.device(run.device)
+        if cfg.batch % dist.world:
+            raise ValueError(f"batch {cfg.batch} does not split over {dist.world} processes")
+        device = run.device
+        if dist.world > 1 and device.startswith("cuda"):
+            device = f"cuda:{dist.local_rank}"
+        self.device = torch.device(device)
         self.data = BilliardsData(run.data)
         train_ids, val_ids = split_sequences(self.data.n_sequences, cfg.val_fraction)
         self.train_set = WindowDataset(self.data, run.window, cfg.steps * cfg.batch, cfg.seed,
@@ -267,31 +305,45 @@ class _Run:
                 self.model.load_state_dict(src["model"])
             if run.alexnet_weights:
                 load_alexnet(self.model, run.alexnet_weights)
+        self.net = self.model  # what forward and backward go through (DDP-wrapped in a job)
+        if dist.world > 1:
+            ids = [dist.local_rank] if self.device.type == "cuda" else None
+            self.net = torch.nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
 
     def batches(self, dataset: WindowDataset, start: int, stop: int):
-        """Minibatches ``start..stop-1`` of ``dataset`` (item ranges, so exact on resume)."""
-        b = self.run.train.batch
+        """Minibatches ``start..stop-1`` of ``dataset``: batch k is items ``k*B .. k*B+B-1``
+        (so resuming is exact), of which this process takes its ``B / world`` share."""
+        b, world, rank = self.run.train.batch, self.dist.world, self.dist.rank
+        part = b // world
+        items = [k * b + rank * part + j for k in range(start, stop) for j in range(part)]
         loader = torch.utils.data.DataLoader(
-            torch.utils.data.Subset(dataset, range(start * b, stop * b)), batch_size=b,
-            shuffle=False, num_workers=self.run.train.workers)
+            torch.utils.data.Subset(dataset, items), batch_size=part, shuffle=False,
+            num_workers=self.run.train.workers)
         yield from loader
 
-    def forward(self, batch) -> torch.Tensor:
+    def forward(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """(loss to backpropagate, the whole batch's loss for logging), equal in all processes:
+        each holds its share of the numerator over the whole batch's denominator, times the
+        world size (DDP averages gradients), so the gradient is the whole batch's."""
         cfg = self.run.train
         x = render_inputs(batch, self.run.window, device=self.device)  # (B, W, C, P, P)
         if cfg.channels_last:
             x = x.flatten(0, 1).contiguous(memory_format=torch.channels_last).view(x.shape)
         forces = batch["forces"].to(self.device)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
-            pred, _ = self.model(x, forces)
-        return prediction_loss(pred, batch["targets"].to(self.device),
-                               batch["target_mask"].to(self.device), self.run.model.velocity_scale)
+            pred, _ = self.net(x, forces)
+        num, den = prediction_error(pred, batch["targets"].to(self.device),
+                                    batch["target_mask"].to(self.device),
+                                    self.run.model.velocity_scale)
+        den = self.dist.sum(den.clone()).clamp_min(1e-12)
+        whole = self.dist.sum(num.detach().clone()) / den
+        return num / den * self.dist.world, whole
 
     @torch.no_grad()
     def validate(self) -> float:
         self.model.eval()
-        losses = [float(self.forward(b)) for b in self.batches(self.val_set, 0,
-                                                                self.run.train.val_batches)]
+        losses = [float(self.forward(b)[1])
+                  for b in self.batches(self.val_set, 0, self.run.train.val_batches)]
         self.model.train()
         return float(np.mean(losses))
 
@@ -308,54 +360,75 @@ def _kill_switch() -> int | None:
 
 def train(run: RunConfig, out: str | os.PathLike, resume: bool = False,
           progress: bool = True) -> Path:
-    """Train ``run`` into folder ``out``; returns the final checkpoint ``out/model.pt``."""
-    from tqdm import tqdm
+    """Train ``run`` into folder ``out``; returns the final checkpoint ``out/model.pt``.
 
+    Under ``torchrun`` (``WORLD_SIZE > 1``) the processes split every minibatch
+    (DistributedDataParallel; gloo on CPU, nccl on GPU) and rank 0 alone writes.
+    """
+    dist = _Dist.from_env()
     out = Path(out)
     if (out / "ckpt.pt").exists() and not resume:
         raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
                               "choose another --out")
-    out.mkdir(parents=True, exist_ok=True)
-    r = _Run(run, out, resume)
+    if dist.world > 1:
+        backend = "nccl" if run.device.startswith("cuda") else "gloo"
+        torch.distributed.init_process_group(backend)
+    try:
+        return _loop(run, out, resume, progress, dist)
+    finally:
+        if dist.world > 1:
+            torch.distributed.destroy_process_group()
+
+
+def _loop(run: RunConfig, out: Path, resume: bool, progress: bool, dist: _Dist) -> Path:
+    from tqdm import tqdm
+
+    if dist.main:
+        out.mkdir(parents=True, exist_ok=True)
+    r = _Run(run, out, resume, dist)
     cfg = run.train
-    write_json(out / "config.json", run.to_dict())
-    metrics_path = out / "metrics.jsonl"
-    _truncate_metrics(metrics_path, r.step)
-    tb = _tensorboard(out / "tb")
+    metrics = tb = None
+    if dist.main:
+        write_json(out / "config.json", run.to_dict())
+        _truncate_metrics(out / "metrics.jsonl", r.step)
+        metrics = (out / "metrics.jsonl").open("a")
+        tb = _tensorboard(out / "tb")
     kill_at = _kill_switch()
     bar = tqdm(total=cfg.steps, initial=r.step, desc=f"train {run.model.kind}", unit="step",
-               disable=None if progress else True)
+               disable=None if progress and dist.main else True)
     t0, n0 = time.perf_counter(), r.step
-    with metrics_path.open("a") as metrics:
-        for batch in r.batches(r.train_set, r.step, cfg.steps):
-            loss = r.forward(batch)
-            r.opt.zero_grad(set_to_none=True)
-            loss.backward()
-            grad = torch.nn.utils.clip_grad_norm_(r.model.parameters(), cfg.clip)
-            r.opt.step()
-            r.sched.step()
-            r.step += 1
-            bar.update(1)
-            row = None
-            if r.step % cfg.log_every == 0 or r.step == cfg.steps:
-                rate = (r.step - n0) * cfg.batch / (time.perf_counter() - t0)
-                row = {"step": r.step, "loss": loss.item(), "grad_norm": grad.item(),
-                       "lr": r.sched.get_last_lr()[0], "windows_per_s": rate}
-            if r.step % cfg.val_every == 0 or r.step == cfg.steps:
-                row = (row or {"step": r.step}) | {"val_loss": r.validate()}
-            if row is not None:
-                metrics.write(json.dumps(row) + "\n")
-                metrics.flush()
-                bar.set_postfix(loss=f"{row.get('loss', loss.item()):.4f}")
-                if tb is not None:
-                    for k, v in row.items():
-                        if k != "step":
-                            tb.add_scalar(k, v, r.step)
-            if r.step % cfg.ckpt_every == 0 or r.step == cfg.steps:
-                r.checkpoint()
-            if kill_at is not None and r.step == kill_at:
-                os.kill(os.getpid(), signal.SIGKILL)
+    for batch in r.batches(r.train_set, r.step, cfg.steps):
+        loss, whole = r.forward(batch)
+        r.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        grad = torch.nn.utils.clip_grad_norm_(r.model.parameters(), cfg.clip)
+        r.opt.step()
+        r.sched.step()
+        r.step += 1
+        bar.update(1)
+        row = None
+        if r.step % cfg.log_every == 0 or r.step == cfg.steps:
+            rate = (r.step - n0) * cfg.batch / (time.perf_counter() - t0)
+            row = {"step": r.step, "loss": whole.item(), "grad_norm": grad.item(),
+                   "lr": r.sched.get_last_lr()[0], "windows_per_s": rate}
+        if r.step % cfg.val_every == 0 or r.step == cfg.steps:
+            row = (row or {"step": r.step}) | {"val_loss": r.validate()}
+        if row is not None and dist.main:
+            metrics.write(json.dumps(row) + "\n")
+            metrics.flush()
+            bar.set_postfix(loss=f"{row.get('loss', whole.item()):.4f}")
+            if tb is not None:
+                for k, v in row.items():
+                    if k != "step":
+                        tb.add_scalar(k, v, r.step)
+        if dist.main and (r.step % cfg.ckpt_every == 0 or r.step == cfg.steps):
+            r.checkpoint()
+        if kill_at is not None and r.step == kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)
     bar.close()
+    if not dist.main:
+        return out / "model.pt"
+    metrics.close()
     if tb is not None:
         tb.close()
     r.checkpoint()

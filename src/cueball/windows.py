@@ -72,6 +72,7 @@ step either way (and workers compete with the step for the two cores). On a GPU,
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import asdict, dataclass
@@ -234,10 +235,12 @@ class WindowDataset(torch.utils.data.Dataset):
             it["inputs"] = x
         return items
 
-    def window(self, seq: int, ball: int, t0: int, render: bool | None = None) -> dict:
+    def window(self, seq: int, ball: int, t0: int, render: bool | None = None,
+               length: int | None = None) -> dict:
         """The item for window (global sequence ``seq``, ``ball``, start ``t0``); ``render``
-        (default: the dataset's) chooses ``inputs`` or ``states``."""
-        cfg = self.config
+        (default: the dataset's) chooses ``inputs`` or ``states``; ``length`` overrides the
+        config's window length (e.g. a whole sequence, for evaluation)."""
+        cfg = self.config if length is None else dataclasses.replace(self.config, window=length)
         n_w, n_k, n_h = cfg.window, cfg.history, cfg.horizon
         length = int(self.lengths[seq])
         if not (0 <= ball < self.n_balls[seq] and 0 <= t0 <= length - n_w):

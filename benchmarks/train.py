@@ -1,0 +1,80 @@
+"""Training throughput per preset on this machine, and the share of a step spent rendering.
+
+For each preset a real training step (``cueball.train``: draw the windows, render the inputs,
+forward, loss, backward, clip, AdamW) is timed on a small generated 1-ball `rect` dataset, with
+the time of the rendering inside it measured separately in the same steps. Printed: windows/s,
+ms per step, and render time / step time as a ratio. The `paper` preset (227-px AlexNet layout)
+is meant for a GPU; on this CPU it is timed over fewer steps.
+
+    python benchmarks/train.py            # debug, cpu, paper
+    python benchmarks/train.py --quick    # debug and cpu, fewer steps
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import cueball.train as T
+from cueball.generate import GenerateConfig, generate
+
+
+def measure(preset: str, kind: str, data: Path, steps: int, out: Path) -> tuple[float, float]:
+    """Median step time and median render time (s) over ``steps`` steps after one warm-up."""
+    run = T.resolve(kind, preset, data, steps=steps + 1, workers=0)
+    r = T._Run(run, out, resume=False)
+    render_times, step_times = [], []
+    original = T.render_inputs
+
+    def timed_render(*args, **kwargs):
+        t0 = time.perf_counter()
+        x = original(*args, **kwargs)
+        render_times.append(time.perf_counter() - t0)
+        return x
+
+    T.render_inputs = timed_render
+    try:
+        it = r.batches(r.train_set, 0, steps + 1)
+        for i in range(steps + 1):
+            t0 = time.perf_counter()
+            batch = next(it)
+            loss, _ = r.forward(batch)
+            r.opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(r.model.parameters(), run.train.clip)
+            r.opt.step()
+            if i:  # the first step warms up
+                step_times.append(time.perf_counter() - t0)
+    finally:
+        T.render_inputs = original
+    return float(np.median(step_times)), float(np.median(render_times[1:]))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    plan = [("debug", 10), ("cpu", 5 if args.quick else 12)]
+    if not args.quick:
+        plan.append(("paper", 2))
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    print(f"{'preset':7} {'model':5} {'batch':>5} {'ms/step':>9} {'windows/s':>10} "
+          f"{'render ms':>10} {'render/step':>12}")
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(tmp) / "data"
+        generate(GenerateConfig(family="rect", balls=1, sequences=200, seed=0), data, workers=1)
+        for preset, steps in plan:
+            for kind in ("oc", "fc"):
+                step, render = measure(preset, kind, data, steps, Path(tmp) / f"{preset}-{kind}")
+                batch = T.PRESETS[preset].train.batch
+                print(f"{preset:7} {kind:5} {batch:5d} {step * 1e3:9.0f} {batch / step:10.1f} "
+                      f"{render * 1e3:10.1f} {render / step:11.1%}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
