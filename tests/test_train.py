@@ -210,3 +210,26 @@ def test_torchrun_two_processes_match_one(tmp_path, data):
     wa, wb = load(one).state_dict(), load(tmp_path / "two" / "model.pt").state_dict()
     for k in wa:
         assert torch.allclose(wa[k], wb[k], atol=1e-4), k
+
+
+def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path):
+    """The shipped 1-ball OC model, on freshly sampled rect worlds (seed disjoint from training),
+    beats constant velocity at t+5 and t+20, overall and near collisions."""
+    from cueball.dataset import BilliardsData
+    from cueball.evaluate import evaluate
+    from cueball.train import RunConfig, shipped_checkpoint
+
+    path = shipped_checkpoint("oc-rect-1b")
+    ckpt = read_checkpoint(path)
+    run = RunConfig.from_dict(ckpt["run_config"])
+    assert run.preset == "cpu" and run.model.kind == "oc"
+    generate(GenerateConfig(family="rect", balls=1, sequences=12, seed=987_654), tmp_path,
+             workers=1)
+    data = BilliardsData(tmp_path)
+    oc = evaluate(load(path), data, range(12), run.window)
+    cv = evaluate("cv", data, range(12), run.window)
+    for group in ("overall", "near_collision"):
+        for k in (5, 20):
+            assert oc[group]["angle_deg"][k - 1] < cv[group]["angle_deg"][k - 1], (group, k)
+    with pytest.raises(ValueError, match="no shipped checkpoint"):
+        shipped_checkpoint("nope")

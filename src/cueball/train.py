@@ -207,6 +207,20 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     return ckpt
 
 
+SHIPPED = Path(__file__).resolve().parent / "checkpoints"
+"""Checkpoints shipped with cueball (see checkpoints/README.md there)."""
+
+
+def shipped_checkpoint(name: str = "oc-rect-1b") -> Path:
+    """Path of a shipped checkpoint; ``ValueError`` naming the choices if there is none."""
+    path = SHIPPED / f"{name}.pt"
+    if not path.is_file():
+        have = sorted(p.stem for p in SHIPPED.glob("*.pt"))
+        raise ValueError(f"no shipped checkpoint {name!r} (have {have}); train one with "
+                         "`cueball train --model oc --data DIR --preset cpu --out DIR`")
+    return path
+
+
 def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> Predictor:
     """Rebuild the model of a checkpoint from the file alone, in eval mode."""
     ckpt = read_checkpoint(path)
