@@ -8,6 +8,8 @@ x 2); one step is forward, backward and Adam.
 
 from __future__ import annotations
 
+import time
+
 import torch
 from torch import nn
 
@@ -60,3 +62,14 @@ def proxy_step(windows: int = WINDOWS, frames: int = FRAMES, in_ch: int = 4,
         opt.step()
 
     return step
+
+
+def timings(fn, repeats: int) -> list[float]:
+    """Seconds of ``repeats`` calls of ``fn`` after one warm-up call."""
+    fn()
+    out = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return out

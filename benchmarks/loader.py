@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, default_collate
 
-from _proxy import proxy_step
+from _proxy import proxy_step, timings
 from cueball.dataset import BilliardsData
 from cueball.generate import GenerateConfig, generate
 from cueball.windows import WindowConfig, WindowDataset, render_inputs
@@ -45,13 +45,7 @@ PATHS = {  # name -> WindowDataset keyword arguments
 
 
 def median_time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+    return float(np.median(timings(fn, repeats)))
 
 
 def render_alone(data: BilliardsData, repeats: int) -> tuple[float, float]:

@@ -24,7 +24,7 @@ import time
 import numpy as np
 import torch
 
-from _proxy import FRAMES, GLIMPSE_PX, HISTORY, WINDOWS, proxy_step
+from _proxy import FRAMES, GLIMPSE_PX, HISTORY, WINDOWS, proxy_step, timings
 from cueball.render import Scene, render_glimpses
 from cueball.world import sample_world
 
@@ -50,13 +50,7 @@ def glimpse_batch(worlds: list, n: int, rng: np.random.Generator, dtype=torch.fl
 
 
 def best_time(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+    return min(timings(fn, repeats))
 
 
 def step_render(worlds: list, rng: np.random.Generator):

@@ -42,9 +42,17 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _add_simulate(sub) -> None:
+def _add_world_options(p, balls: int) -> None:
+    """``--worlds``, ``--balls`` and ``--seed``: which worlds to sample."""
     from cueball.world import FAMILIES
 
+    p.add_argument("--worlds", choices=FAMILIES, default="rect", help="world family (default rect)")
+    p.add_argument("--balls", type=_positive_int, default=balls,
+                   help=f"balls per world (default {balls})")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+
+
+def _add_simulate(sub) -> None:
     p = sub.add_parser(
         "simulate",
         help="simulate one world and render it to a video",
@@ -52,10 +60,8 @@ def _add_simulate(sub) -> None:
         "video with fading trajectory trails, plus a JSON sidecar with the world, forces, events "
         "and configuration.",
     )
-    p.add_argument("--worlds", choices=FAMILIES, default="rect", help="world family (default rect)")
-    p.add_argument("--balls", type=_positive_int, default=3, help="number of balls (default 3)")
+    _add_world_options(p, balls=3)
     p.add_argument("--frames", type=_positive_int, default=200, help="frames to simulate")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
     p.add_argument("--world", type=Path, metavar="FILE.json",
                    help="simulate this world (World.to_dict JSON, forces included) instead")
     p.add_argument("--out", type=Path, default=Path("sim.mp4"), help="output .mp4 or .gif")
@@ -136,8 +142,6 @@ def _physics(args):
 
 
 def _add_generate(sub) -> None:
-    from cueball.world import FAMILIES
-
     p = sub.add_parser(
         "generate",
         help="generate a dataset of simulated sequences (HDF5 shards)",
@@ -145,10 +149,8 @@ def _add_generate(sub) -> None:
         "sequence exactly and write the states to DIR/shard-i-of-k.h5 (format: "
         "docs/data-format.md). The output depends on --seed and the sequence index only.",
     )
-    p.add_argument("--worlds", choices=FAMILIES, default="rect", help="world family")
-    p.add_argument("--balls", type=_positive_int, default=1, help="balls per world")
+    _add_world_options(p, balls=1)
     p.add_argument("--sequences", type=_positive_int, default=10_000, help="sequences in all")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="generator seed")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--shard", type=_shard, default=(0, 1), metavar="I/K",
                    help="write only shard I of K (for job arrays); default 0/1")
