@@ -23,9 +23,8 @@ import torch
 
 from cueball.dataset import BilliardsData
 from cueball.models import Predictor
+from cueball.physics import NEAR_COLLISION_WINDOW
 from cueball.windows import WindowConfig, WindowDataset
-
-NEAR_WINDOW = 4
 
 
 def angle_error_deg(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
@@ -69,11 +68,11 @@ class Scores:
 
 
 def _near_collision(events: np.ndarray, ball: int, length: int) -> np.ndarray:
-    """``(length,)`` bool: frame within ``NEAR_WINDOW`` of a collision of ``ball``."""
+    """``(length,)`` bool: frame within ``NEAR_COLLISION_WINDOW`` of a collision of ``ball``."""
     frames = events[(events[:, 1] == ball) | (events[:, 2] == ball), 0]
     near = np.zeros(length, bool)
     for f in frames:
-        near[max(0, f - NEAR_WINDOW): f + NEAR_WINDOW + 1] = True
+        near[max(0, f - NEAR_COLLISION_WINDOW): f + NEAR_COLLISION_WINDOW + 1] = True
     return near
 
 

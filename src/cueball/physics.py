@@ -28,6 +28,8 @@ from cueball.world import World
 
 TOUCH_TOL = 1e-6
 """px. A contact this close and approaching counts as happening now (absorbs rounding)."""
+NEAR_COLLISION_WINDOW = 4
+"""Frames either side of a collision that count as "near" it (the paper's [t-4, t+4])."""
 APPROACH_EPS = 1e-12
 """Relative normal speed below which a contact is grazing and exchanges nothing."""
 
@@ -202,7 +204,7 @@ class Rollout:
         return Rollout(self.positions[i : i + 1, :, :k], self.velocities[i : i + 1, :, :k],
                        self.ball_mask[i : i + 1, :k], ev, self.config)
 
-    def near_collision(self, window: int = 4) -> np.ndarray:
+    def near_collision(self, window: int = NEAR_COLLISION_WINDOW) -> np.ndarray:
         """``(B, T+1, N)`` bool: the ball has an event within ``[t - window, t + window]``."""
         b, t1, n = self.positions.shape[:3]
         hit = np.zeros((b, t1 + 2 * window + 1, n), dtype=np.int64)

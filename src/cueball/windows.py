@@ -88,6 +88,12 @@ STATE_KEYS = ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "bal
               "wall_color", "ball", "frame_center")
 
 
+def _check_int(name: str, value, low: int) -> None:
+    """``ValueError`` unless ``value`` is an integer (not a bool) >= ``low``."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class WindowConfig:
     """What a training window holds and how its inputs are drawn."""
@@ -117,9 +123,7 @@ class WindowConfig:
         if self.color not in COLORS:
             raise ValueError(f"color must be one of {COLORS}, got {self.color!r}")
         for name in ("window", "horizon", "history", "glimpse_px", "frame_px"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+            _check_int(name, getattr(self, name), 1)
         for name in ("glimpse_world", "frame_world"):
             value = getattr(self, name)
             if (isinstance(value, bool) or not isinstance(value, int | float | np.number)
@@ -163,10 +167,8 @@ class WindowDataset(torch.utils.data.Dataset):
                  render_batches: bool = True, sequences=None) -> None:
         if not isinstance(config, WindowConfig):
             raise TypeError(f"config must be a WindowConfig, got {type(config).__name__}")
-        if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
-            raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
-        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        _check_int("samples", samples, 1)
+        _check_int("seed", seed, 0)
         self.data = data if isinstance(data, BilliardsData) else BilliardsData(data)
         self.config = config
         self.samples = int(samples)
@@ -198,8 +200,7 @@ class WindowDataset(torch.utils.data.Dataset):
 
     def set_epoch(self, epoch: int) -> None:
         """Draw a fresh set of windows (items depend on (seed, epoch, index))."""
-        if isinstance(epoch, bool) or not isinstance(epoch, int | np.integer) or epoch < 0:
-            raise ValueError(f"epoch must be an integer >= 0, got {epoch!r}")
+        _check_int("epoch", epoch, 0)
         self.epoch = int(epoch)
 
     def __len__(self) -> int:
