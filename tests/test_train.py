@@ -149,15 +149,19 @@ def test_train_command_writes_a_self_describing_run(tmp_path, data, kind):
 def test_sigkilled_run_resumes_to_the_same_weights(tmp_path, data):
     common = [sys.executable, "-m", "cueball", "train", "--model", "oc", "--data",
               str(data / "1b"), "--preset", "debug"]
-    env = {**os.environ, "CUEBALL_TEST_SIGKILL_AT": "7"}
-    killed = subprocess.run([*common, "--out", str(tmp_path / "a")], env=env,
+    # One thread: multi-threaded CPU kernels may round differently when the machine is busy
+    # (seen in CI), which no checkpoint can pin down; resuming itself must add no difference.
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    killed = subprocess.run([*common, "--out", str(tmp_path / "a")],
+                            env={**env, "CUEBALL_TEST_SIGKILL_AT": "7"},
                             capture_output=True, text=True)
     assert killed.returncode == -9, killed.stderr
     assert read_checkpoint(tmp_path / "a" / "ckpt.pt")["step"] == 4  # the last one before 7
     assert not (tmp_path / "a" / "model.pt").exists()
     subprocess.run([*common, "--out", str(tmp_path / "a"), "--resume"], check=True,
-                   capture_output=True)
-    subprocess.run([*common, "--out", str(tmp_path / "b")], check=True, capture_output=True)
+                   capture_output=True, env=env)
+    subprocess.run([*common, "--out", str(tmp_path / "b")], check=True, capture_output=True,
+                   env=env)
     a, b = load(tmp_path / "a" / "model.pt"), load(tmp_path / "b" / "model.pt")
     for k, v in a.state_dict().items():
         assert torch.equal(v, b.state_dict()[k]), k
