@@ -1,5 +1,6 @@
-"""Provisional evaluation of a training run against CV on its validation split (until
-`cueball evaluate` lands): python scripts/eval_run.py RUN_DIR [N_SEQUENCES]"""
+"""Score a training run's final model against CV on the run's own validation split (held-out
+sequences of its training data; `cueball evaluate` scores on the standard test sets):
+python scripts/eval_run.py RUN_DIR [N_SEQUENCES]"""
 
 from __future__ import annotations
 

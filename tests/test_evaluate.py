@@ -1,11 +1,16 @@
 """The prediction metrics on hand-made cases."""
 
+import json
+
 import numpy as np
 import pytest
 
+from cueball.cli import main
 from cueball.dataset import BilliardsData
-from cueball.evaluate import Scores, _near_collision, angle_error_deg, evaluate
+from cueball.evaluate import Scores, angle_error_deg, evaluate, near_collision, physics_of
 from cueball.generate import GenerateConfig, generate
+from cueball.physics import PhysicsConfig
+from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
 from cueball.train import build, resolve
 
 
@@ -55,9 +60,12 @@ def test_at_rest_and_invalid_entries_are_left_out():
 
 
 def test_near_collision_mask():
-    events = np.array([[10, 0, -1], [30, 1, 0], [50, 1, -1]])
-    near = _near_collision(events, 0, 60)
-    assert np.flatnonzero(near).tolist() == list(range(6, 15)) + list(range(26, 35))
+    events = np.array([[10, 0, -1], [30, 1, 0], [50, 1, -1], [2, 1, -1]])
+    near = near_collision(events, 2, 60)
+    assert np.flatnonzero(near[:, 0]).tolist() == list(range(6, 15)) + list(range(26, 35))
+    assert np.flatnonzero(near[:, 1]).tolist() == (list(range(0, 7)) + list(range(26, 35))
+                                                   + list(range(46, 55)))
+    assert not near_collision(np.zeros((0, 3), np.int64), 1, 5).any()
 
 
 @pytest.fixture(scope="module")
@@ -68,9 +76,31 @@ def data(tmp_path_factory):
     return BilliardsData(out)
 
 
+class Rotated(Oracle):
+    """The truth, turned by a known angle and scaled by a known factor."""
+
+    def __init__(self, deg, scale, physics):
+        super().__init__(physics=physics)
+        self.deg, self.scale = deg, scale
+
+    def step(self, state, positions, forces=None):
+        u, state = super().step(state, positions, forces)
+        return rotate(u, self.deg) * self.scale, state
+
+
+def test_the_truth_scores_zero_and_a_rotation_its_angle(data):
+    truth = evaluate(Oracle(physics=physics_of(data)), data)
+    assert np.allclose(truth["overall"]["angle_deg"], 0, atol=1e-4)
+    assert np.allclose(truth["overall"]["magnitude_rel"], 0, atol=1e-9)
+    assert truth["near_collision"]["count"][0] > 0
+    turned = evaluate(Rotated(7.0, 1.0, physics_of(data)), data)
+    assert np.allclose(turned["overall"]["angle_deg"], 7.0, atol=1e-4)
+    assert np.allclose(turned["near_collision"]["angle_deg"], 7.0, atol=1e-4)
+    assert turned["overall"]["count"] == truth["overall"]["count"]
+
+
 def test_cv_is_exact_between_collisions_and_wrong_after_them(data):
-    cfg = resolve("oc", "debug", "x").window
-    r = evaluate("cv", data, range(6), cfg)
+    r = evaluate(ConstantVelocity(), data)
     # At t+1 CV is wrong only when a collision lies in (t, t+1]: its overall error is small,
     # and most of it sits near collisions.
     assert r["overall"]["angle_deg"][0] < r["near_collision"]["angle_deg"][0]
@@ -79,12 +109,34 @@ def test_cv_is_exact_between_collisions_and_wrong_after_them(data):
     assert r["overall"]["angle_deg"][-1] > r["overall"]["angle_deg"][0]
 
 
+def test_batching_does_not_change_the_scores(data):
+    a = evaluate(ConstantVelocity(), data, batch=128)
+    b = evaluate(ConstantVelocity(), data, range(6), batch=2)
+    assert a["overall"]["count"] == b["overall"]["count"]
+    assert np.allclose(a["overall"]["angle_deg"], b["overall"]["angle_deg"], rtol=1e-12)
+
+
 def test_a_model_runs_along_whole_sequences(data):
     run = resolve("oc", "debug", "x")
-    r = evaluate(build(run.model), data, [0, 1], run.window)
+    model = ModelPredictor(build(run.model), run.window)
+    r = evaluate(model, data, [0, 1])
     assert len(r["overall"]["angle_deg"]) == run.window.horizon
-    cv = evaluate("cv", data, [0, 1], run.window)
+    cv = evaluate(ConstantVelocity(run.window.horizon), data, [0, 1])
     assert r["overall"]["count"] == cv["overall"]["count"]  # same entries for every predictor
+
+
+def test_the_oracle_follows_the_data_physics(tmp_path):
+    generate(GenerateConfig(family="rect", balls=2, sequences=3, seed=2, min_frames=40,
+                            max_frames=60, physics=PhysicsConfig(friction=0.02,
+                                                                 restitution=0.9,
+                                                                 wall_restitution=0.9)),
+             tmp_path, workers=1)
+    d = BilliardsData(tmp_path)
+    assert physics_of(d).friction == 0.02
+    r = evaluate(Oracle(physics=physics_of(d)), d)
+    assert np.allclose(r["overall"]["magnitude_rel"], 0, atol=1e-9)
+    wrong = evaluate(Oracle(), d)  # frictionless physics: wrong magnitudes
+    assert wrong["overall"]["magnitude_rel"][-1] > 0.01
 
 
 def test_cv_scores_zero_on_a_straight_line(tmp_path):
@@ -104,7 +156,46 @@ def test_cv_scores_zero_on_a_straight_line(tmp_path):
              "n_sequences": 1, "shard_index": 0, "num_shards": 1, "frames_range": [60, 60],
              "force_range": [0, 1], "seeding": "hand-made"}
     path = write_shard(tmp_path / "shard-00000-of-00001.h5", seqs, attrs)
-    res = evaluate("cv", BilliardsData(path), [0], resolve("oc", "debug", "x").window)
+    res = evaluate(ConstantVelocity(5), BilliardsData(path))
     assert np.allclose(res["overall"]["angle_deg"], 0, atol=1e-9)
     assert np.allclose(res["overall"]["magnitude_rel"], 0, atol=1e-12)
     assert res["near_collision"]["count"] == [0] * 5
+
+
+def test_evaluate_command_writes_the_documented_json(tmp_path, data):
+    out = tmp_path / "cv.json"
+    path = data.shards[0].path.parent
+    assert main(["evaluate", "--model", "cv", "--data", str(path), "--out", str(out)]) == 0
+    rec = json.loads(out.read_text())
+    for key in ("model", "data", "horizons", "overall", "near_collision", "config",
+                "cueball_version", "at_rest", "sequences"):
+        assert key in rec, key
+    assert rec["horizons"] == list(range(1, 21)) and rec["model"] == "cv"
+    for group in ("overall", "near_collision"):
+        assert set(rec[group]) == {"angle_deg", "magnitude_rel", "count"}
+        assert len(rec[group]["angle_deg"]) == 20
+    assert rec["config"]["data_seed"] == 5 and rec["sequences"] == 6
+    same = evaluate(ConstantVelocity(), data)
+    assert np.allclose(rec["overall"]["angle_deg"], same["overall"]["angle_deg"])
+
+
+def test_evaluate_command_errors(tmp_path, data, capsys):
+    path = str(data.shards[0].path.parent)
+    assert main(["evaluate", "--model", "cv", "--data", path, "--out", str(tmp_path / "x")]) == 2
+    assert main(["evaluate", "--model", "cv", "--data", str(tmp_path / "none"),
+                 "--out", str(tmp_path / "x.json")]) == 2
+    assert main(["evaluate", "--model", str(tmp_path / "no.pt"), "--data", path,
+                 "--out", str(tmp_path / "x.json")]) == 2
+    assert main(["evaluate", "--data", path, "--out", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err
+    assert "must be a .json" in err and "no such dataset" in err and "does not exist" in err
+    assert "traceback" not in err.lower()
+
+
+def test_evaluating_a_model_on_its_own_training_worlds_is_refused(tmp_path, data):
+    from cueball.train import train
+
+    path = data.shards[0].path.parent
+    model = train(resolve("oc", "debug", path), tmp_path / "run", progress=False)
+    assert main(["evaluate", "--model", str(model), "--data", str(path),
+                 "--out", str(tmp_path / "x.json")]) == 2

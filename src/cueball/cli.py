@@ -230,6 +230,69 @@ def _cmd_train(args) -> int:
     return 0
 
 
+def _add_evaluate(sub) -> None:
+    p = sub.add_parser(
+        "evaluate",
+        help="score a model's predictions the paper's way (angle and magnitude errors)",
+        description="Run a model (a checkpoint, or cv / oracle) along every sequence of a test "
+        "dataset and score its predicted displacements for t+1 .. t+20: angle and relative "
+        "magnitude error, overall and near collisions (docs/evaluation.md). Prints a "
+        "Table-1-style table and writes JSON. --suite paper runs the paper's whole set of "
+        "models and test sets (generated when missing) into a folder.",
+    )
+    p.add_argument("--model", help="checkpoint (model.pt), cv or oracle")
+    p.add_argument("--data", type=Path, help="test dataset folder or shard file")
+    p.add_argument("--out", type=Path, required=True,
+                   help="results .json (or, with --suite, a folder)")
+    p.add_argument("--suite", choices=("paper",), help="run the paper's whole suite")
+    p.add_argument("--runs", type=Path,
+                   help="with --suite: folder of runs named {oc,fc}-{1,2,3}b (default: shipped)")
+    p.add_argument("--data-root", type=Path,
+                   help="with --suite: where the standard test sets live (default OUT/data)")
+    p.add_argument("--sequences", type=_positive_int, help="score only the first N sequences")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, ...")
+    p.set_defaults(func=_cmd_evaluate)
+
+
+def _cmd_evaluate(args) -> int:
+    from cueball.dataset import BilliardsData, DataFormatError
+    from cueball.evaluate import check_disjoint, evaluate, physics_of, result_record, table_rows
+    from cueball.fileio import write_json
+    from cueball.predictors import get
+    from cueball.suite import run_suite
+
+    try:
+        if args.suite:
+            if args.model or args.data:
+                raise ValueError("--suite chooses its own models and data: use --runs instead "
+                                 "of --model/--data")
+            summary = run_suite(args.out, args.runs, args.data_root, device=args.device)
+            print((args.out / "table.md").read_text())
+            if summary["missing"]:
+                print(f"skipped (no model): {', '.join(summary['missing'])}")
+            print(f"wrote {args.out}/results.json, table.md and figure4_*.png "
+                  f"in {summary['seconds']:.0f} s")
+            return 0
+        if not args.model or not args.data:
+            raise ValueError("need --model and --data (or --suite paper)")
+        if args.out.suffix != ".json":
+            raise ValueError(f"--out must be a .json file, got {args.out}")
+        data = BilliardsData(args.data)
+        if args.model not in ("cv", "oracle"):
+            check_disjoint(args.model, data)
+        pred = get(args.model, device=args.device, physics=physics_of(data))
+        n = data.n_sequences if args.sequences is None else min(args.sequences,
+                                                                  data.n_sequences)
+        scores = evaluate(pred, data, range(n), progress=True)
+    except (ValueError, DataFormatError) as exc:
+        raise CLIError(str(exc)) from exc
+    rec = result_record(args.model, str(args.data), scores, pred, data, n)
+    write_json(args.out, rec)
+    print("\n".join(table_rows({pred.name: rec})))
+    print(f"{n} sequences, {rec['at_rest']} target frames at rest left out; wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cueball",
@@ -240,6 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     _add_generate(sub)
     _add_train(sub)
+    _add_evaluate(sub)
     return parser
 
 

@@ -1,8 +1,8 @@
-"""Prediction metrics (paper, section 4 and Table 1) — the core of the evaluation protocol.
+"""The evaluation protocol (paper, section 4, Table 1, Figure 4), frozen in one module.
 
-A predictor runs along each test sequence from frame 0 with its recurrent state, seeing the true
-observations; at every frame t it predicts the displacements ``u_{t+1} .. u_{t+h}``. Each
-prediction is compared with the truth where the sequence has it:
+A predictor (:mod:`cueball.predictors`) runs along each test sequence from frame 0 with its
+recurrent state, seeing the true positions and the force at frame 0; at every frame t it predicts
+the displacements ``u_{t+1} .. u_{t+h}``, each compared with the truth where the sequence has it:
 
 - angle error: degrees between predicted and true displacement;
 - relative magnitude error: ``| |u~| - |u| | / |v|``, with ``v`` the true instantaneous velocity
@@ -12,21 +12,73 @@ prediction is compared with the truth where the sequence has it:
 Target frames where the ball is at rest are left out (and counted). "Near collisions" keeps the
 target frames within [-4, 4] frames of a collision of that ball. Predictions are scored from
 t = 1, the first frame with a previous displacement for CV, so every predictor is scored on the
-same entries. The full protocol, its CLI and suites are issue 5's; this module holds the parts
-that training already needs.
+same entries. Sequences are batched (sorted by length, so that little is wasted on padding) and
+every ball of a batch is predicted at once.
+
+The standard test sets (:data:`TEST_SETS`) are generated from fixed seeds, disjoint from the
+training seeds of the README (0, 1, 2), by :func:`ensure_test_set` whenever they are missing, so
+a result is reproducible from the protocol alone. See ``docs/evaluation.md``.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import json
+from collections.abc import Iterable
+from pathlib import Path
+
 import numpy as np
-import torch
 
-from cueball.dataset import BilliardsData
-from cueball.models import Predictor
-from cueball.physics import NEAR_COLLISION_WINDOW
-from cueball.windows import WindowConfig, WindowDataset
+from cueball import __version__
+from cueball.dataset import BilliardsData, DataFormatError
+from cueball.physics import NEAR_COLLISION_WINDOW, PhysicsConfig
+from cueball.predictors import Predictor
+
+PROTOCOL_VERSION = 1
+HORIZON = 20
+TABLE_HORIZONS = (1, 5, 20)
+BATCH = 256
+"""Sequences predicted together."""
 
 
+@dataclasses.dataclass(frozen=True)
+class TestSet:
+    """One standard test set: ``sequences`` worlds of ``family`` with ``balls`` balls."""
+
+    family: str
+    balls: int
+    sequences: int
+    seed: int
+
+    @property
+    def name(self) -> str:
+        return f"{self.family}-{self.balls}b"
+
+
+# Seeds 10_000 + ... never meet the training seeds (0, 1, 2 in the README; any seed < 10 000).
+TEST_SETS = {ts.name: ts for ts in (
+    TestSet("rect", 1, 500, 10_001), TestSet("rect", 2, 400, 10_002),
+    TestSet("rect", 3, 300, 10_003), TestSet("rect", 4, 200, 10_004),
+    TestSet("rect", 6, 150, 10_006), TestSet("rect-large", 1, 300, 10_101),
+    TestSet("polygon", 1, 300, 10_201),
+)}
+
+
+def ensure_test_set(root: str | Path, name: str, workers: int | None = None) -> Path:
+    """The folder of standard test set ``name`` under ``root``, generated if missing."""
+    from cueball.generate import GenerateConfig, generate
+
+    if name not in TEST_SETS:
+        raise ValueError(f"unknown test set {name!r}; choose from {', '.join(TEST_SETS)}")
+    ts = TEST_SETS[name]
+    out = Path(root) / name
+    if not any(out.glob("shard-*.h5")):
+        generate(GenerateConfig(family=ts.family, balls=ts.balls, sequences=ts.sequences,
+                                seed=ts.seed), out, workers=workers)
+    return out
+
+
+# -- metrics -----------------------------------------------------------------------------------
 def angle_error_deg(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
     """Angle in degrees between 2-D vectors ``(..., 2)`` (0..180)."""
     a = np.arctan2(pred[..., 1], pred[..., 0]) - np.arctan2(true[..., 1], true[..., 0])
@@ -44,8 +96,11 @@ class Scores:
 
     def add(self, pred: np.ndarray, true: np.ndarray, speed: np.ndarray, valid: np.ndarray,
             near: np.ndarray) -> None:
-        """Entries ``(T, h)``: predictions/truth ``(T, h, 2)``, true speed at the target frame,
-        whether the target exists, whether it is near a collision."""
+        """Entries ``(..., h)``: predictions/truth ``(..., h, 2)``, the true speed at the
+        target frame, whether the target exists, whether it is near a collision."""
+        h = self.h
+        pred, true = pred.reshape(-1, h, 2), true.reshape(-1, h, 2)
+        speed, valid, near = (a.reshape(-1, h) for a in (speed, valid, near))
         moving = speed > 1e-9
         self.at_rest += int((valid & ~moving).sum())
         ok = valid & moving
@@ -67,51 +122,127 @@ class Scores:
         return out
 
 
-def _near_collision(events: np.ndarray, ball: int, length: int) -> np.ndarray:
-    """``(length,)`` bool: frame within ``NEAR_COLLISION_WINDOW`` of a collision of ``ball``."""
-    frames = events[(events[:, 1] == ball) | (events[:, 2] == ball), 0]
-    near = np.zeros(length, bool)
-    for f in frames:
-        near[max(0, f - NEAR_COLLISION_WINDOW): f + NEAR_COLLISION_WINDOW + 1] = True
-    return near
+def near_collision(events: np.ndarray, n_balls: int, length: int) -> np.ndarray:
+    """``(length, n_balls)`` bool: frame f lies within ``NEAR_COLLISION_WINDOW`` frames of a
+    collision of that ball; ``events`` rows ``(frame, ball_i, ball_j)`` (``-1``: a wall)."""
+    near = np.zeros((length + 2 * NEAR_COLLISION_WINDOW + 1, n_balls), bool)
+    w = NEAR_COLLISION_WINDOW
+    for f, i, j in np.asarray(events, dtype=np.int64).reshape(-1, 3):
+        for ball in (i, j):
+            if ball >= 0:
+                near[f: f + 2 * w + 1, ball] = True  # frames f-w .. f+w, shifted by w
+    return near[w: w + length]
 
 
-@torch.no_grad()
-def evaluate(predictor: Predictor | str, data: BilliardsData, sequences, config: WindowConfig,
-             device: str = "cpu") -> dict:
-    """Score ``predictor`` (a model, or ``"cv"``) on every ball of ``sequences`` (global ids)."""
-    ds = WindowDataset(data, config, samples=1, render=True)
-    h = config.horizon
+# -- running a predictor along sequences ----------------------------------------------------------
+def evaluate(predictor: Predictor, data: BilliardsData, sequences: Iterable[int] | None = None,
+             batch: int = BATCH, progress: bool = False) -> dict:
+    """Score ``predictor`` on every ball of ``sequences`` (global ids; default all) of ``data``.
+
+    Returns per-horizon means and counts, overall and near collisions (see the module docstring).
+    """
+    from tqdm import tqdm
+
+    h = predictor.horizon
+    seqs = np.arange(data.n_sequences) if sequences is None else np.asarray(
+        list(sequences), dtype=np.int64)
+    if len(seqs) == 0:
+        raise ValueError("no sequences to evaluate")
     scores = Scores(h)
-    if isinstance(predictor, Predictor):
-        predictor.eval()
-    for seq in np.asarray(sequences, dtype=np.int64):
-        shard, j = data.locate(int(seq))
-        length = int(shard.lengths[j])
-        pos = shard.frames(j)  # (L, N, 2)
-        vel = shard.frames(j, field="velocities")
-        for ball in range(shard.n_balls):
-            # Truth in float64 from the stored positions: true[t, k-1] = u_{t+k}.
-            disp = np.concatenate([np.zeros((1, 2)), np.diff(pos[:, ball], axis=0)])  # u_t
-            tk = np.arange(length)[:, None] + np.arange(1, h + 1)[None]  # target frames (L, h)
-            valid = tk <= length - 1
-            tk_c = np.minimum(tk, length - 1)
-            true = disp[tk_c]  # (L, h, 2)
-            if predictor == "cv":
-                pred = np.repeat(disp[:, None], h, axis=1)  # the last true displacement
-            else:
-                item = ds.window(int(seq), ball, 0, length=length)
-                x = item["inputs"][None].to(device)
-                pred, _ = predictor(x, item["forces"][None].to(device))
-                pred = pred[0].float().cpu().numpy().astype(np.float64)
-            speed = np.linalg.norm(vel[tk_c, ball], axis=-1)
-            near = _near_collision(shard.seq_events(j), ball, length)[tk_c]
-            valid = valid & (np.arange(length) >= 1)[:, None]  # scored from t = 1
-            scores.add(pred, true, speed, valid, near)
+    # Group by shard (one ball count each), sort by length, cut into batches.
+    located = [data.locate(int(s)) for s in seqs]
+    groups: dict[int, list[int]] = {}
+    for (shard, j) in located:
+        groups.setdefault(id(shard), []).append(j)
+    shards = {id(s): s for s, _ in located}
+    bar = tqdm(total=len(seqs), desc=f"evaluate {predictor.name}", unit="seq",
+               disable=None if progress else True)
+    for key, js in groups.items():
+        shard = shards[key]
+        js = sorted(js, key=lambda j: int(shard.lengths[j]))
+        for start in range(0, len(js), batch):
+            part = js[start: start + batch]
+            _score_batch(predictor, shard, part, scores)
+            bar.update(len(part))
+    bar.close()
     return scores.result()
 
 
-def table_rows(results: dict[str, dict], horizons=(1, 5, 20)) -> list[str]:
+def _score_batch(predictor: Predictor, shard, js: list[int], scores: Scores) -> None:
+    h, n_n = predictor.horizon, shard.n_balls
+    lengths = np.array([int(shard.lengths[j]) for j in js])
+    n_b, n_t = len(js), int(lengths.max())
+    pos = np.empty((n_b, n_t, n_n, 2))
+    vel = np.empty((n_b, n_t, n_n, 2))
+    near = np.zeros((n_b, n_t, n_n), bool)
+    for b, j in enumerate(js):
+        p, v = shard.frames(j), shard.frames(j, field="velocities")
+        pos[b], vel[b] = p[np.minimum(np.arange(n_t), len(p) - 1)], v[np.minimum(
+            np.arange(n_t), len(v) - 1)]  # finished sequences hold their last frame
+        near[b] = np.pad(near_collision(shard.seq_events(j), n_n, len(p)),
+                         ((0, n_t - len(p)), (0, 0)))
+    forces = shard.forces[js]
+    state = predictor.reset([shard.world(j) for j in js])
+    pred = np.zeros((n_b, n_t, n_n, h, 2))
+    for t in range(n_t - 1):  # the last frame has nothing to predict
+        u, state = predictor.step(state, pos[:, t], forces if t == 0 else None)
+        pred[:, t] = u
+    disp = np.concatenate([np.zeros_like(pos[:, :1]), np.diff(pos, axis=1)], 1)  # u_t
+    tk = np.arange(n_t)[:, None] + np.arange(1, h + 1)[None]  # (T, h) target frames
+    tk_c = np.minimum(tk, n_t - 1)
+    true = disp[:, tk_c].transpose(0, 1, 3, 2, 4)  # (B, T, N, h, 2)
+    speed = np.linalg.norm(vel[:, tk_c], axis=-1).transpose(0, 1, 3, 2)  # (B, T, N, h)
+    near_k = near[:, tk_c].transpose(0, 1, 3, 2)
+    valid = (tk[None] <= lengths[:, None, None] - 1) & (np.arange(n_t) >= 1)[None, :, None]
+    valid = np.broadcast_to(valid[:, :, None], (n_b, n_t, n_n, h))
+    scores.add(pred, true, speed, valid, near_k)
+
+
+def physics_of(data: BilliardsData) -> PhysicsConfig:
+    """The physics options a dataset was generated with (for the Oracle)."""
+    phys = data.attrs.get("physics", {})
+    if isinstance(phys, str):
+        phys = json.loads(phys)
+    return PhysicsConfig(**phys)
+
+
+def check_disjoint(model_path: str | Path, data: BilliardsData) -> None:
+    """``ValueError`` if ``data`` was generated like the model's own training data (same family,
+    ball count and seed): testing on training worlds would flatter the model."""
+    from cueball.train import RunConfig, read_checkpoint
+
+    run = RunConfig.from_dict(read_checkpoint(model_path)["run_config"])
+    try:
+        train_attrs = BilliardsData(run.data).attrs
+    except (DataFormatError, OSError):
+        return  # the training data is not on this machine: nothing to compare
+    a = data.attrs
+    same = all(str(a.get(k)) == str(train_attrs.get(k))
+               for k in ("family", "n_balls", "generator_seed"))
+    if same:
+        raise ValueError(f"{data.shards[0].path.parent} was generated with the same family, "
+                         f"ball count and seed ({a.get('generator_seed')}) as the model's "
+                         f"training data {run.data}; evaluate on other worlds (e.g. the "
+                         "standard test sets: --suite paper)")
+
+
+def result_record(model: str, data_path: str, scores: dict, predictor: Predictor,
+                  data: BilliardsData, sequences: int) -> dict:
+    """The documented JSON of one evaluation (docs/evaluation.md)."""
+    attrs = data.attrs
+    return {
+        "model": model, "data": str(data_path), **scores,
+        "sequences": sequences,
+        "config": {"protocol_version": PROTOCOL_VERSION, "horizon": predictor.horizon,
+                   "near_collision_window": NEAR_COLLISION_WINDOW, "scored_from_frame": 1,
+                   "predictor": predictor.name,
+                   "data_family": attrs.get("family"), "data_balls": int(attrs.get("n_balls")),
+                   "data_seed": int(attrs.get("generator_seed"))},
+        "cueball_version": __version__,
+    }
+
+
+def table_rows(results: dict[str, dict], horizons=TABLE_HORIZONS) -> list[str]:
     """A Table-1-style markdown table: ``angle°/magnitude`` per predictor, overall and near
     collisions, at the given horizons."""
     names = list(results)
@@ -133,9 +264,8 @@ def table_rows(results: dict[str, dict], horizons=(1, 5, 20)) -> list[str]:
 
 def evaluate_run(run_dir, sequences: int | None = None, device: str = "cpu") -> dict:
     """Score a training run's final model and CV on the run's held-out validation sequences."""
-    from pathlib import Path
-
-    from cueball.train import RunConfig, load, read_checkpoint, split_sequences
+    from cueball.predictors import ConstantVelocity, ModelPredictor
+    from cueball.train import RunConfig, read_checkpoint, split_sequences
 
     run_dir = Path(run_dir)
     ckpt = read_checkpoint(run_dir / "model.pt")
@@ -143,7 +273,7 @@ def evaluate_run(run_dir, sequences: int | None = None, device: str = "cpu") -> 
     data = BilliardsData(run.data)
     _, val = split_sequences(data.n_sequences, run.train.val_fraction)
     val = val if sequences is None else val[:sequences]
-    model = load(run_dir / "model.pt", device)
-    return {run.model.kind: evaluate(model, data, val, run.window, device),
-            "cv": evaluate("cv", data, val, run.window, device),
+    model = ModelPredictor.load(run_dir / "model.pt", device)
+    return {run.model.kind: evaluate(model, data, val),
+            "cv": evaluate(ConstantVelocity(model.horizon), data, val),
             "sequences": val.tolist()}

@@ -1,0 +1,223 @@
+"""One predictor interface over OC, FC, CV and the Oracle (DESIGN.md, "Predictors").
+
+A predictor is a batched forward model of B worlds. :meth:`Predictor.reset` takes the worlds
+(tables, balls, appearance) and returns a fresh state; :meth:`Predictor.step` takes what is
+observed at frame ``t`` -- every ball's position ``(B, N, 2)`` and the force applied at ``t``
+``(B, N, 2)`` newtons -- and returns each ball's displacements ``u_{t+1} .. u_{t+h}``
+``(B, N, h, 2)`` px/frame and the state to carry on. Evaluation feeds it the true positions,
+imagination its own predictions, planning many candidate pushes at once; all three use this
+interface only, so every comparison is one loop over predictors.
+
+- :class:`ModelPredictor`: a trained OC or FC network. It renders, at each step, only the newest
+  image of each ball (a glimpse centred on it, or the frame and its mask) with the very code that
+  drew the training windows (:func:`cueball.windows.render_inputs`), keeps the last ``history``
+  images, and advances the LSTM by one frame. Stepping frame by frame equals running the network
+  on the whole sequence at once (a test says so).
+- :class:`ConstantVelocity`: the last observed displacement, repeated (the paper's CV); a force
+  applied at ``t`` adds its ``F / m`` (so CV can also be imagined and planned with from rest).
+- :class:`Oracle`: the simulator itself, restarted at every step from the observed positions and
+  the velocities it carries.
+
+Padded balls (worlds with fewer balls than the batch's largest) predict zeros.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+from cueball.models import Predictor as Network
+from cueball.physics import PhysicsConfig, pack, simulate_packed
+from cueball.windows import WindowConfig, render_inputs
+from cueball.world import World
+
+
+class Predictor(ABC):
+    """What evaluate, imagine and plan need from a forward model (see the module docstring)."""
+
+    name: str = "predictor"
+    horizon: int = 20
+
+    @abstractmethod
+    def reset(self, worlds: Sequence[World]) -> Any:
+        """A fresh state for ``worlds`` (B of them), before frame 0 is observed."""
+
+    @abstractmethod
+    def step(self, state: Any, positions: np.ndarray,
+             forces: np.ndarray) -> tuple[np.ndarray, Any]:
+        """Observe frame t -> (displacements ``(B, N, h, 2)`` float64, next state)."""
+
+
+def _worlds(worlds: Sequence[World]) -> list[World]:
+    worlds = list(worlds)
+    if not worlds:
+        raise ValueError("a predictor needs at least one world")
+    for i, w in enumerate(worlds):
+        if not isinstance(w, World):
+            raise ValueError(f"item {i} is a {type(w).__name__}, not a World")
+    return worlds
+
+
+@dataclasses.dataclass
+class _Padded:
+    """The static arrays of B worlds, padded to the largest ball and vertex counts."""
+
+    masses: np.ndarray  # (B, N)
+    ball_mask: np.ndarray  # (B, N) bool
+
+    @classmethod
+    def of(cls, worlds: list[World]) -> _Padded:
+        n = max(w.n_balls for w in worlds)
+        masses, mask = np.ones((len(worlds), n)), np.zeros((len(worlds), n), bool)
+        for b, w in enumerate(worlds):
+            masses[b, : w.n_balls], mask[b, : w.n_balls] = w.masses, True
+        return cls(masses, mask)
+
+
+def _check_obs(positions, forces, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    pos = np.asarray(positions, dtype=np.float64)
+    f = np.zeros_like(pos) if forces is None else np.asarray(forces, dtype=np.float64)
+    if pos.shape != (*mask.shape, 2) or f.shape != pos.shape:
+        raise ValueError(f"positions and forces must have shape {(*mask.shape, 2)}, got "
+                         f"{pos.shape} and {f.shape}")
+    return pos, f
+
+
+class ConstantVelocity(Predictor):
+    """CV: ``u_{t+k} = u_t`` for every k (plus ``F / m`` of a force applied at t)."""
+
+    name = "cv"
+
+    def __init__(self, horizon: int = 20) -> None:
+        self.horizon = int(horizon)
+
+    def reset(self, worlds):
+        worlds = _worlds(worlds)
+        return {"padded": _Padded.of(worlds), "previous": None}
+
+    def step(self, state, positions, forces=None):
+        pad = state["padded"]
+        pos, f = _check_obs(positions, forces, pad.ball_mask)
+        prev = state["previous"]
+        u = np.zeros_like(pos) if prev is None else pos - prev
+        u = np.where(pad.ball_mask[..., None], u + f / pad.masses[..., None], 0.0)
+        out = np.repeat(u[:, :, None], self.horizon, axis=2)  # (B, N, h, 2)
+        return out, {"padded": pad, "previous": pos}
+
+
+class Oracle(Predictor):
+    """The simulator as a predictor: from the observed positions and the velocities it has
+    carried (plus ``F / m``), it simulates the next h frames exactly."""
+
+    name = "oracle"
+
+    def __init__(self, horizon: int = 20, physics: PhysicsConfig | None = None) -> None:
+        self.horizon = int(horizon)
+        self.physics = physics or PhysicsConfig()
+
+    def reset(self, worlds):
+        worlds = _worlds(worlds)
+        packed = pack([w.replace(forces=np.zeros_like(w.forces)) for w in worlds])
+        return {"packed": packed, "padded": _Padded.of(worlds), "velocities": packed.velocities}
+
+    def step(self, state, positions, forces=None):
+        pad = state["padded"]
+        pos, f = _check_obs(positions, forces, pad.ball_mask)
+        v = state["velocities"] + np.where(pad.ball_mask[..., None], f / pad.masses[..., None], 0)
+        packed = dataclasses.replace(state["packed"], positions=pos).with_velocities(v)
+        roll = simulate_packed(packed, self.horizon, self.physics)
+        u = np.diff(roll.positions, axis=1).transpose(0, 2, 1, 3)  # (B, N, h, 2)
+        return u, {**state, "velocities": roll.velocities[:, 1]}
+
+
+class ModelPredictor(Predictor):
+    """A trained OC or FC network behind the predictor interface."""
+
+    def __init__(self, model: Network, window: WindowConfig, device: str | torch.device = "cpu",
+                 bf16: bool = False, channels_last: bool = False) -> None:
+        if model.config.kind != window.model:
+            raise ValueError(f"a {model.config.kind} model with {window.model} windows")
+        self.device = torch.device(device)
+        self.model = model.to(self.device).eval()
+        self.window = window
+        self.one = dataclasses.replace(window, window=1, history=1)  # the newest image only
+        self.name = model.config.kind
+        self.horizon = model.config.horizon
+        self.bf16 = bool(bf16)
+        self.channels_last = bool(channels_last)
+        if self.channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)
+
+    @classmethod
+    def load(cls, path, device: str | torch.device = "cpu") -> ModelPredictor:
+        """From a checkpoint (``cueball train``'s ``model.pt``) alone; it predicts with the
+        precision and memory layout it was trained with (bf16 autocast, channels-last)."""
+        from cueball.train import RunConfig, load, read_checkpoint
+
+        ckpt = read_checkpoint(path)
+        run = RunConfig.from_dict(ckpt["run_config"])
+        return cls(load(path, device), run.window, device, bf16=run.train.bf16,
+                   channels_last=run.train.channels_last)
+
+    def reset(self, worlds):
+        worlds = _worlds(worlds)
+        pad = _Padded.of(worlds)
+        b_idx, n_idx = np.nonzero(pad.ball_mask)  # the (world, ball) pairs, M of them
+        n_v = max(w.table.n_vertices for w in worlds)
+        n_n = pad.ball_mask.shape[1]
+        verts, vmask = np.zeros((len(worlds), n_v, 2)), np.zeros((len(worlds), n_v), bool)
+        radii, colors = np.ones((len(worlds), n_n)), np.ones((len(worlds), n_n, 3))
+        walls, centers = np.zeros((len(worlds), 3)), np.zeros((len(worlds), 2))
+        for b, w in enumerate(worlds):
+            v = w.table.vertices
+            verts[b, : len(v)], vmask[b, : len(v)] = v, True
+            radii[b, : w.n_balls], colors[b, : w.n_balls] = w.radii, w.ball_colors
+            walls[b] = w.wall_color
+            centers[b] = (v.min(axis=0) + v.max(axis=0)) / 2
+        t = torch.from_numpy
+        static = {"vertices": t(verts[b_idx]), "vertex_mask": t(vmask[b_idx]),
+                  "radii": t(radii[b_idx]), "ball_mask": t(pad.ball_mask[b_idx]),
+                  "ball_colors": t(colors[b_idx]), "wall_color": t(walls[b_idx]),
+                  "ball": t(n_idx.astype(np.int64)), "frame_center": t(centers[b_idx])}
+        return {"padded": pad, "pairs": (b_idx, n_idx), "static": static, "images": None,
+                "lstm": None}
+
+    @torch.no_grad()
+    def step(self, state, positions, forces=None):
+        pad = state["padded"]
+        pos, f = _check_obs(positions, forces, pad.ball_mask)
+        b_idx, n_idx = state["pairs"]
+        states = {**state["static"], "positions": torch.from_numpy(pos[b_idx][:, None])}
+        new = render_inputs(states, self.one, device=self.device)[:, 0]  # (M, C (+1), P, P)
+        c = self.window.channels
+        frame = new[:, :c]
+        k = self.window.history
+        # The last K images, oldest first; before frame 0 they repeat frame 0 (as in training).
+        imgs = (frame.unsqueeze(1).expand(-1, k, *frame.shape[1:]) if state["images"] is None
+                else torch.cat([state["images"][:, 1:], frame[:, None]], 1))  # (M, K, C, P, P)
+        x = imgs.flatten(1, 2)
+        if self.window.model == "fc":
+            x = torch.cat([x, new[:, c:]], 1)  # + the queried ball's mask
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        force = torch.from_numpy(f[b_idx, n_idx]).to(self.device, torch.float32)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            u, lstm = self.model(x[:, None], force[:, None], state["lstm"])  # (M, 1, h, 2)
+        out = np.zeros((*pad.ball_mask.shape, self.horizon, 2))
+        out[b_idx, n_idx] = u[:, 0].float().cpu().numpy()
+        return out, {**state, "images": imgs, "lstm": lstm}
+
+
+def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
+        physics: PhysicsConfig | None = None) -> Predictor:
+    """A predictor by name: ``"cv"``, ``"oracle"``, or the path of a trained checkpoint."""
+    if spec == "cv":
+        return ConstantVelocity(horizon)
+    if spec == "oracle":
+        return Oracle(horizon, physics)
+    return ModelPredictor.load(spec, device)

@@ -1,0 +1,202 @@
+"""The paper's evaluation suite (section 4): which models meet which test sets, the tables, the
+Figure-4 curves. The metrics themselves live in :mod:`cueball.evaluate`.
+
+Models come from a runs folder laid out as ``cueball reproduce`` and the README train them:
+``RUNS/{oc,fc}-{1,2,3}b/model.pt``; a missing 1- or 3-ball OC model falls back to the shipped
+checkpoint. Whatever is still missing is skipped and listed in ``results.json``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+from cueball import __version__
+from cueball.dataset import BilliardsData
+from cueball.evaluate import (
+    PROTOCOL_VERSION,
+    TABLE_HORIZONS,
+    TEST_SETS,
+    ensure_test_set,
+    evaluate,
+    physics_of,
+    result_record,
+)
+from cueball.fileio import atomic_write, write_json
+
+# The paper's Table 1 (1-ball rect): (angle°, magnitude) at t+1, t+5, t+20.
+PAPER_TABLE1 = {
+    "cv": {"overall": [(3.0, 0.00), (11.8, 0.01), (45.3, 0.01)],
+           "near_collision": [(23.2, 0.00), (56.6, 0.05), (123.0, 0.04)]},
+    "fc": {"overall": [(6.2, 0.04), (8.7, 0.05), (16.3, 0.09)],
+           "near_collision": [(11.4, 0.06), (21.1, 0.12), (54.8, 0.20)]},
+    "oc": {"overall": [(5.1, 0.03), (7.2, 0.04), (14.8, 0.09)],
+           "near_collision": [(9.8, 0.04), (17.9, 0.10), (54.8, 0.20)]},
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Entry:
+    """One evaluation of the suite: ``model`` (``cv`` or ``oc-2b`` ...) on test set ``test``."""
+
+    model: str
+    test: str
+
+    @property
+    def key(self) -> str:
+        return f"{self.model}@{self.test}"
+
+
+def _groups() -> dict[str, list[Entry]]:
+    """The suite's evaluations by table: n-on-n, nB-on-mB, other tables."""
+    nn = [Entry(m, f"rect-{n}b") for n in (1, 2, 3) for m in ("cv", f"fc-{n}b", f"oc-{n}b")]
+    gen = [Entry(f"{m}-{n}b", f"rect-{k}b") for n, k in ((2, 3), (2, 4), (2, 6), (3, 4), (3, 6))
+           for m in ("fc", "oc")] + [Entry("cv", "rect-4b"), Entry("cv", "rect-6b")]
+    other = [Entry(m, t) for t in ("rect-large-1b", "polygon-1b") for m in ("cv", "fc-1b", "oc-1b")]
+    return {"n-ball models on n-ball worlds (Figure 4, left)": nn,
+            "nB-on-mB: generalisation to more balls (Figure 4, right)": gen,
+            "Bigger (800-1200 px) and polygonal tables": other}
+
+
+def paper_entries() -> list[Entry]:
+    """Every evaluation of ``--suite paper``, in order."""
+    return [e for group in _groups().values() for e in group]
+
+
+def find_models(runs: Path | None) -> dict[str, Path]:
+    """``{"oc-1b": path, ...}`` of the models present in ``runs`` (and shipped fallbacks)."""
+    from cueball.train import SHIPPED
+
+    found: dict[str, Path] = {}
+    for kind in ("oc", "fc"):
+        for n in (1, 2, 3):
+            name = f"{kind}-{n}b"
+            if runs is not None and (runs / name / "model.pt").is_file():
+                found[name] = runs / name / "model.pt"
+            elif kind == "oc" and (SHIPPED / f"oc-rect-{n}b.pt").is_file():
+                found[name] = SHIPPED / f"oc-rect-{n}b.pt"
+    return found
+
+
+def run_suite(out: str | Path, runs: str | Path | None = None, data_root: str | Path | None = None,
+              device: str = "cpu", progress: bool = True) -> dict:
+    """Run ``--suite paper`` into folder ``out``: ``results.json``, ``table.md``, figures."""
+    from cueball.predictors import get
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    root = Path(data_root) if data_root is not None else out / "data"
+    models = find_models(Path(runs) if runs is not None else None)
+    results: dict[str, dict] = {}
+    missing: list[str] = []
+    t0 = time.perf_counter()
+    for e in paper_entries():
+        if e.model != "cv" and e.model not in models:
+            missing.append(e.key)
+            continue
+        path = ensure_test_set(root, e.test)
+        data = BilliardsData(path)
+        spec = "cv" if e.model == "cv" else str(models[e.model])
+        pred = get(spec, device=device, physics=physics_of(data))
+        t = time.perf_counter()
+        scores = evaluate(pred, data, progress=progress)
+        rec = result_record(spec, str(path), scores, pred, data, data.n_sequences)
+        rec["seconds"] = round(time.perf_counter() - t, 2)
+        results[e.key] = rec
+    summary = {
+        "suite": "paper", "protocol_version": PROTOCOL_VERSION, "cueball_version": __version__,
+        "models": {k: str(v) for k, v in models.items()},
+        "test_sets": {k: dataclasses.asdict(v) for k, v in TEST_SETS.items()},
+        "missing": missing, "seconds": round(time.perf_counter() - t0, 1), "results": results,
+    }
+    write_json(out / "results.json", summary)
+    text = "\n".join(tables(results, missing))
+    atomic_write(out / "table.md", lambda tmp: tmp.write_text(text + "\n"))
+    figure4(results, out)
+    return summary
+
+
+def _cell(rec: dict, group: str, k: int) -> str:
+    g = rec[group]
+    return f"{g['angle_deg'][k - 1]:.1f}°/{g['magnitude_rel'][k - 1]:.2f}"
+
+
+def tables(results: dict[str, dict], missing: list[str]) -> list[str]:
+    """``table.md``: Table 1 beside the paper's, n-on-n, nB-on-mB, other tables."""
+    lines = ["# cueball evaluation: the paper's suite", "",
+             "Cells are `angle error (degrees) / relative magnitude error`; see "
+             "docs/evaluation.md for the protocol.", "",
+             "## Table 1: 1-ball rect (ours, with the paper's in brackets)", "",
+             "| time | CV overall | FC overall | OC overall | CV near coll. | FC near coll. "
+             "| OC near coll. |", "|---|---|---|---|---|---|---|"]
+    for i, k in enumerate(TABLE_HORIZONS):
+        cells = []
+        for group in ("overall", "near_collision"):
+            for m in ("cv", "fc", "oc"):
+                key = f"{'cv' if m == 'cv' else m + '-1b'}@rect-1b"
+                a, b = PAPER_TABLE1[m][group][i]
+                ours = _cell(results[key], group, k) if key in results else "-"
+                cells.append(f"{ours} ({a:.1f}°/{b:.2f})")
+        lines.append(f"| t+{k} | " + " | ".join(cells) + " |")
+
+    def block(title: str, keys: list[str]) -> None:
+        keys = [k for k in keys if k in results]
+        if not keys:
+            return
+        lines.extend(["", f"## {title}", "",
+                      "| model @ test set | " + " | ".join(
+                          f"t+{k} overall" for k in TABLE_HORIZONS) + " | " + " | ".join(
+                          f"t+{k} near coll." for k in TABLE_HORIZONS) + " | n (t+1) |",
+                      "|---|" + "---|" * (2 * len(TABLE_HORIZONS) + 1)])
+        for key in keys:
+            r = results[key]
+            cells = [_cell(r, g, k) for g in ("overall", "near_collision") for k in TABLE_HORIZONS]
+            lines.append(f"| {key} | " + " | ".join(cells) + f" | {r['overall']['count'][0]} |")
+
+    for title, entries in _groups().items():
+        block(title, [e.key for e in entries])
+    if missing:
+        lines.extend(["", "Not evaluated (model not found): " + ", ".join(missing)])
+    return lines
+
+
+def figure4(results: dict[str, dict], out: Path) -> list[Path]:
+    """Angle error near collisions vs horizon: left n-on-n (n = 1, 2, 3), right nB-on-mB;
+    OC solid, FC dashed (paper, figure 4)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = {
+        "figure4_left.png": [(f"{m}-{n}b@rect-{n}b", f"{n}B-on-{n}B") for n in (1, 2, 3)
+                             for m in ("oc", "fc")],
+        "figure4_right.png": [(f"{m}-{n}b@rect-{k}b", f"{n}B-on-{k}B")
+                              for n, k in ((2, 3), (2, 4), (2, 6), (3, 4), (3, 6))
+                              for m in ("oc", "fc")],
+    }
+    written = []
+    for name, curves in panels.items():
+        fig, ax = plt.subplots(figsize=(5, 3.6))
+        labels = sorted({label for _, label in curves}, key=[c[1] for c in curves].index)
+        colors = {label: f"C{i}" for i, label in enumerate(labels)}
+        for key, label in curves:
+            if key not in results:
+                continue
+            r = results[key]
+            kind = key.split("-")[0]
+            ax.plot(r["horizons"], r["near_collision"]["angle_deg"], color=colors[label],
+                    linestyle="-" if kind == "oc" else "--", label=f"{kind.upper()} {label}")
+        ax.set_xlabel("horizon (frames)")
+        ax.set_ylabel("angle error near collisions (°)")
+        ax.set_xlim(1, 20)
+        ax.grid(alpha=0.3)
+        if ax.lines:
+            ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = out / name
+        atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=120, format="png"))
+        plt.close(fig)
+        written.append(path)
+    return written

@@ -1,0 +1,96 @@
+"""The predictor interface: stepping equals whole-sequence runs; the Oracle is exact; CV."""
+
+import numpy as np
+import pytest
+import torch
+
+from cueball.dataset import BilliardsData
+from cueball.generate import GenerateConfig, generate
+from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle, get
+from cueball.train import build, resolve
+from cueball.windows import WindowDataset
+from cueball.world import Table, World
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pred")
+    generate(GenerateConfig(family="polygon", balls=2, sequences=3, seed=7, min_frames=40,
+                            max_frames=60), out, workers=1)
+    return BilliardsData(out)
+
+
+def _run(pred, data, seqs):
+    """Step ``pred`` along sequences ``seqs`` together (shorter ones hold their last frame)."""
+    shard = data.shards[0]
+    lengths = [int(shard.lengths[j]) for j in seqs]
+    state = pred.reset([shard.world(j) for j in seqs])
+    out = []
+    for t in range(max(lengths)):
+        pos = np.stack([shard.frames(j)[min(t, n - 1)] for j, n in zip(seqs, lengths, strict=True)])
+        u, state = pred.step(state, pos, shard.forces[seqs] if t == 0 else None)
+        out.append(u)
+    return np.stack(out, 1), lengths  # (B, T, N, h, 2)
+
+
+@pytest.mark.parametrize("kind", ["oc", "fc"])
+def test_stepping_a_model_equals_running_it_on_the_whole_sequence(data, kind):
+    torch.manual_seed(0)
+    run = resolve(kind, "debug", "x")
+    net = build(run.model)
+    pred = ModelPredictor(net, run.window)
+    seqs = [0, 1, 2]
+    stepped, lengths = _run(pred, data, seqs)
+    ds = WindowDataset(data, run.window, 1, render=True)
+    for b, (seq, n) in enumerate(zip(seqs, lengths, strict=True)):
+        for ball in range(2):
+            item = ds.window(seq, ball, 0, length=n)
+            with torch.no_grad():
+                ref, _ = net(item["inputs"][None], item["forces"][None])
+            np.testing.assert_allclose(stepped[b, :n, ball], ref[0].numpy(), atol=2e-5)
+
+
+def test_the_oracle_predicts_the_data_exactly(data):
+    stepped, lengths = _run(Oracle(horizon=20), data, [0, 1, 2])
+    shard = data.shards[0]
+    for b, n in enumerate(lengths):
+        pos = shard.frames(b)
+        for t in range(n - 20):
+            true = np.diff(pos[t: t + 21], axis=0).transpose(1, 0, 2)  # (N, h, 2)
+            np.testing.assert_allclose(stepped[b, t], true, atol=1e-6)
+    assert len(shard.seq_events(0)) > 0  # collisions happened on the way
+
+
+def test_cv_repeats_the_last_displacement_and_adds_a_push():
+    w = World(Table.rectangle(1000, 800), [[300.0, 300.0], [700.0, 500.0]],
+              forces=[[16000.0, 0.0], [0.0, 0.0]])
+    cv = ConstantVelocity(horizon=3)
+    s = cv.reset([w])
+    u, s = cv.step(s, w.positions[None], w.forces[None])
+    assert np.allclose(u[0, 0], [[2.0, 0.0]] * 3) and np.allclose(u[0, 1], 0)
+    u, s = cv.step(s, (w.positions + [[1.0, 0.5], [0.0, -2.0]])[None], None)
+    assert np.allclose(u[0, 0], [[1.0, 0.5]] * 3) and np.allclose(u[0, 1], [[0.0, -2.0]] * 3)
+
+
+def test_worlds_with_fewer_balls_are_padded():
+    a = World(Table.rectangle(600, 500), [[200.0, 200.0]], forces=[[40000.0, 0.0]])
+    b = World(Table.rectangle(500, 400), [[100.0, 100.0], [300.0, 250.0]],
+              forces=[[0.0, 30000.0], [0.0, 0.0]])
+    pos = np.zeros((2, 2, 2))
+    pos[0, :1], pos[1] = a.positions, b.positions
+    forces = np.zeros((2, 2, 2))
+    forces[0, :1], forces[1] = a.forces, b.forces
+    run = resolve("oc", "debug", "x")
+    for pred in (Oracle(5), ConstantVelocity(5), ModelPredictor(build(run.model), run.window)):
+        u, _ = pred.step(pred.reset([a, b]), pos, forces)
+        assert u.shape == (2, 2, 5, 2) and np.all(u[0, 1] == 0), pred.name
+    with pytest.raises(ValueError, match="shape"):
+        Oracle().step(Oracle().reset([a, b]), pos[:, :1], None)
+
+
+def test_get_and_bad_specs(tmp_path):
+    assert get("cv").name == "cv" and get("oracle").name == "oracle"
+    with pytest.raises(ValueError, match="does not exist"):
+        get(str(tmp_path / "missing.pt"))
+    with pytest.raises(ValueError, match="at least one world"):
+        Oracle().reset([])
