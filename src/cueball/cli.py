@@ -293,6 +293,122 @@ def _cmd_evaluate(args) -> int:
     return 0
 
 
+def _add_imagine(sub) -> None:
+    p = sub.add_parser(
+        "imagine",
+        help="roll a model forward on its own predictions (visual imagination)",
+        description="Sample a world, push its balls, and let a predictor imagine the motion: "
+        "each frame the balls move by the predicted displacement and the next observation is "
+        "rendered from the imagined state. Writes DIR/imagination.mp4 (imagination beside the "
+        "truth), DIR/trajectories.png (imagined vs true centres, coloured by time, with the "
+        "force arrows) and DIR/imagine.json (world, positions, errors at frames 5, 20, 60).",
+    )
+    p.add_argument("--model", required=True, help="checkpoint (model.pt), oracle or cv")
+    _add_world_options(p, balls=2)
+    p.add_argument("--frames", type=_positive_int, default=60)
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--gif", action="store_true", help="write a GIF instead of an MP4")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=_cmd_imagine)
+
+
+def _cmd_imagine(args) -> int:
+    import numpy as np
+    from tqdm import tqdm
+
+    from cueball.fileio import write_json
+    from cueball.imagine import imagine, position_error, side_by_side, trajectory_figure
+    from cueball.physics import simulate
+    from cueball.predictors import get
+    from cueball.video import write_video
+    from cueball.world import sample_world
+
+    try:
+        pred = get(args.model, device=args.device)
+        world = sample_world(args.worlds, args.balls, np.random.default_rng(args.seed))
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
+    true = simulate(world, args.frames).positions[0]  # (T+1, N, 2)
+    with tqdm(total=args.frames, desc=f"imagine {pred.name}", unit="frame", disable=None):
+        imagined = imagine(pred, [world], args.frames)[0]
+    args.out.mkdir(parents=True, exist_ok=True)
+    video = args.out / ("imagination.gif" if args.gif else "imagination.mp4")
+    bar = tqdm(total=args.frames + 1, desc="render", unit="frame", disable=None)
+    write_video(video, side_by_side(world, imagined, true, progress=bar), fps=15)
+    trajectory_figure(world, imagined, true, args.out / "trajectories.png",
+                      title=f"{pred.name}: imagined (x) vs true (o), {args.worlds}, "
+                      f"seed {args.seed}")
+    errors = position_error(imagined[None], true[None])
+    write_json(args.out / "imagine.json", {
+        "cueball_version": __version__, "command": "imagine",
+        "config": {"model": args.model, "worlds": args.worlds, "balls": args.balls,
+                   "frames": args.frames, "seed": args.seed},
+        "world": world.to_dict(), "position_error_px": {str(k): v for k, v in errors.items()},
+        "imagined": imagined.tolist(), "true": true.tolist(),
+    })
+    print("position error (px): " + ", ".join(f"frame {k}: {v:.1f}" for k, v in errors.items()))
+    print(f"wrote {video}, {args.out / 'trajectories.png'} and {args.out / 'imagine.json'}")
+    return 0
+
+
+def _add_plan(sub) -> None:
+    from cueball.plan import TASKS
+
+    p = sub.add_parser(
+        "plan",
+        help="plan pushes with CMA-ES over imagined rollouts (reach a target, hit a ball)",
+        description="Plan shots with a predictor (CMA-ES over its imagined rollouts; one batched "
+        "imagination per generation) or at random, execute each chosen push in the simulator and "
+        "score it: reach -- hit within 10/25/50 px of the target; hit -- a collision with the "
+        "moving ball. Writes JSON with every trial (docs/planning.md). The same --seed gives the "
+        "same trials for every method.",
+    )
+    p.add_argument("--task", choices=TASKS, default="reach")
+    p.add_argument("--model", required=True, help="checkpoint (model.pt), oracle, cv or random")
+    p.add_argument("--trials", type=_positive_int, default=100)
+    p.add_argument("--seed", type=_nonneg_int, default=0)
+    p.add_argument("--horizon", type=_positive_int, help="frames after the push (task default)")
+    p.add_argument("--population", type=_int_at_least(2), default=16, help="CMA-ES population")
+    p.add_argument("--generations", type=_positive_int, default=8, help="CMA-ES generations")
+    p.add_argument("--out", type=Path, required=True, help="results .json")
+    p.add_argument("--figure", type=Path, metavar="PNG",
+                   help="draw the first trial: last generation, chosen push, true outcome")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=_cmd_plan)
+
+
+def _cmd_plan(args) -> int:
+    from cueball.fileio import write_json
+    from cueball.plan import PlanConfig, plan_figure, run_plan
+    from cueball.predictors import get
+
+    try:
+        if args.out.suffix != ".json":
+            raise ValueError(f"--out must be a .json file, got {args.out}")
+        if args.figure is not None and args.figure.suffix != ".png":
+            raise ValueError(f"--figure must be a .png file, got {args.figure}")
+        cfg = PlanConfig(task=args.task, horizon=args.horizon or 0, population=args.population,
+                         generations=args.generations)
+        pred = None if args.model == "random" else get(args.model, device=args.device)
+        method = "random" if pred is None else pred.name
+        res = run_plan(method, cfg, args.trials, args.seed, pred, progress=True,
+                       keep_first=args.figure is not None)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
+    first = res.pop("first")
+    write_json(args.out, {"task": args.task, "model": args.model, "method": method,
+                          "seed": args.seed, "horizon": cfg.horizon,
+                          "cueball_version": __version__, "config": cfg.to_dict(), **res})
+    if args.figure is not None:
+        plan_figure(cfg, first, args.figure, title=f"{args.task}, {method}, trial 0")
+    s = res["summary"]
+    line = ", ".join(f"{p} px {100 * s[f'hit_{p}']:.0f} %" for p in (10, 25, 50))
+    extra = f"; collided {100 * s['collided']:.0f} %" if "collided" in s else ""
+    print(f"{args.task} with {method}: {s['trials']} trials, within {line}{extra}; "
+          f"median {s['median_seconds_per_trial']:.2f} s per shot; wrote {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cueball",
@@ -304,6 +420,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_generate(sub)
     _add_train(sub)
     _add_evaluate(sub)
+    _add_imagine(sub)
+    _add_plan(sub)
     return parser
 
 

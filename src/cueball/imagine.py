@@ -1,0 +1,146 @@
+"""Visual imagination (paper, section 5, figures 5-7): a predictor rolled forward on its own
+predictions.
+
+At each frame every ball is moved by its predicted displacement for t+1; the next observation is
+rendered from that imagined state (inside the learned predictors) and fed back. One call rolls
+out B worlds together -- B different worlds, or one world under B candidate pushes, which is how
+the planner uses it (DreamerV3's ``imagine`` is the model). Optionally the first frames are
+observed from the truth before imagination takes over.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from cueball.predictors import Predictor
+from cueball.world import World
+
+REPORT_FRAMES = (5, 20, 60)
+"""Frames at which imagination's position error is reported."""
+
+
+def _padded(worlds: list[World], name: str) -> np.ndarray:
+    n = max(w.n_balls for w in worlds)
+    out = np.zeros((len(worlds), n, 2))
+    for b, w in enumerate(worlds):
+        out[b, : w.n_balls] = getattr(w, name)
+    return out
+
+
+def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
+            forces: np.ndarray | None = None, observed: np.ndarray | None = None) -> np.ndarray:
+    """Imagined positions ``(B, frames + 1, N, 2)`` of ``worlds`` (frame 0 = their positions).
+
+    ``forces`` ``(B, N, 2)`` newtons replace the worlds' own (so one world can be tried under
+    many pushes without building new worlds). ``observed`` ``(B, K, N, 2)``: true positions of
+    frames 0 .. K-1, fed instead of the imagined ones for those frames. The push comes at the
+    last observed frame (frame 0 without ``observed``).
+    """
+    worlds = list(worlds)
+    if int(frames) != frames or frames < 0:
+        raise ValueError(f"frames must be a non-negative integer, got {frames!r}")
+    if not worlds:
+        raise ValueError("imagine needs at least one world")
+    pos = _padded(worlds, "positions")
+    f0 = _padded(worlds, "forces") if forces is None else np.asarray(forces, dtype=np.float64)
+    if f0.shape != pos.shape:
+        raise ValueError(f"forces must have shape {pos.shape}, got {f0.shape}")
+    obs = None if observed is None else np.asarray(observed, dtype=np.float64)
+    if obs is not None and (obs.ndim != 4 or obs.shape[0] != len(worlds) or
+                            obs.shape[2:] != pos.shape[1:]):
+        raise ValueError(f"observed must have shape (B, K, {pos.shape[1]}, 2), got {obs.shape}")
+    out = np.empty((len(worlds), int(frames) + 1, *pos.shape[1:]))
+    out[:, 0] = pos if obs is None else obs[:, 0]
+    push = 0 if obs is None else obs.shape[1] - 1
+    state = predictor.reset(worlds)
+    for t in range(int(frames)):
+        u, state = predictor.step(state, out[:, t], f0 if t == push else None)
+        nxt = out[:, t] + u[:, :, 0]
+        if obs is not None and t + 1 < obs.shape[1]:
+            nxt = obs[:, t + 1]
+        out[:, t + 1] = nxt
+    return out
+
+
+def position_error(imagined: np.ndarray, true: np.ndarray, ball_mask: np.ndarray | None = None,
+                   at: Sequence[int] = REPORT_FRAMES) -> dict[int, float]:
+    """Mean distance (px) between imagined and true balls at the frames ``at`` that exist."""
+    err = np.linalg.norm(imagined - true, axis=-1)  # (B, T+1, N)
+    mask = np.ones(err.shape[::2], bool) if ball_mask is None else np.asarray(ball_mask, bool)
+    return {int(k): float(err[:, k][mask].mean()) for k in at if k < err.shape[1]}
+
+
+def imagination_error(predictor: Predictor, data, frames: int = max(REPORT_FRAMES),
+                      sequences: Sequence[int] | None = None, batch: int = 128) -> dict:
+    """Mean position error (px) at :data:`REPORT_FRAMES` of ``predictor`` imagining the test
+    sequences of ``data`` (a :class:`~cueball.dataset.BilliardsData`) from frame 0, over the
+    sequences at least ``frames + 1`` frames long; with their count."""
+    seqs = range(data.n_sequences) if sequences is None else sequences
+    chosen = [(s, *data.locate(int(s))) for s in seqs]
+    chosen = [(s, sh, j) for s, sh, j in chosen if sh.lengths[j] > frames]
+    if not chosen:
+        raise ValueError(f"no sequence has more than {frames} frames")
+    sums: dict[int, float] = {}
+    count = 0
+    for start in range(0, len(chosen), batch):
+        part = chosen[start: start + batch]
+        by_shard: dict[int, list] = {}
+        for _, sh, j in part:
+            by_shard.setdefault(id(sh), []).append((sh, j))
+        for items in by_shard.values():
+            worlds = [sh.world(j) for sh, j in items]
+            true = np.stack([sh.frames(j, 0, frames + 1) for sh, j in items])
+            im = imagine(predictor, worlds, frames)
+            for k, v in position_error(im, true).items():
+                sums[k] = sums.get(k, 0.0) + v * len(items)
+            count += len(items)
+    return {"frames": {str(k): v / count for k, v in sums.items()}, "sequences": count}
+
+
+def side_by_side(world: World, imagined: np.ndarray, true: np.ndarray, trail: int = 30,
+                 progress=None) -> np.ndarray:
+    """Video frames ``(T+1, H, 2W + gap, 3)``: the imagination (left) beside the truth (right),
+    drawn by the one renderer with fading trails."""
+    from cueball.video import rollout_frames
+
+    left = rollout_frames(world, imagined, trail=trail, progress=progress)
+    right = rollout_frames(world, true, trail=trail)
+    gap = np.ones((*left.shape[:2], 12, left.shape[3]), dtype=left.dtype)
+    return np.concatenate([left, gap, right], axis=2)
+
+
+def trajectory_figure(world: World, imagined: np.ndarray, true: np.ndarray, path,
+                      title: str = "") -> None:
+    """Figure-6-style plot: true (dots) and imagined (crosses) centres coloured by time, the
+    table, and each pushed ball's force arrow; written atomically as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cueball.fileio import atomic_write
+
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    v = np.vstack([world.table.vertices, world.table.vertices[:1]])
+    ax.plot(v[:, 0], v[:, 1], color="0.3", lw=2)
+    t = np.arange(len(true))
+    for n in range(world.n_balls):
+        ax.scatter(true[:, n, 0], true[:, n, 1], c=t, cmap="viridis", s=10, marker="o",
+                   label="true" if n == 0 else None)
+        sc = ax.scatter(imagined[:, n, 0], imagined[:, n, 1], c=t, cmap="viridis", s=18,
+                        marker="x", label="imagined" if n == 0 else None)
+        f = world.forces[n]
+        if np.any(f):
+            d = f / np.linalg.norm(f) * 60 * np.linalg.norm(f) / 80_000
+            ax.annotate("", xy=true[0, n] + d, xytext=true[0, n],
+                        arrowprops={"arrowstyle": "->", "color": "red", "lw": 2})
+    fig.colorbar(sc, ax=ax, label="frame")
+    ax.set_aspect("equal")
+    ax.invert_yaxis()  # image convention: y down
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)

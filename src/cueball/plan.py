@@ -1,0 +1,281 @@
+"""Action planning with imagined rollouts (paper, section 6, Table 2).
+
+Tasks (the trials depend only on ``(seed, trial)``, so every method meets identical worlds):
+
+- ``reach``: a ``rect`` world with one ball at rest and a target point; choose the push (direction,
+  magnitude in [30 000, 80 000] N) that brings the ball closest to the target within the horizon.
+  Scored on the true simulation: a hit at p px if the closest point of the trajectory lies within
+  p of the target, p = 10, 25, 50.
+- ``hit``: two balls, the second already moving (the predictor observes ``context`` frames of its
+  motion before the push); push the first so that it collides with the second within the horizon.
+  Scored by whether the true simulation has that collision, and by the closest approach (gap
+  between the balls' rims; hit at p px if it falls within p).
+
+Methods: any predictor (``oracle``, ``cv``, a trained OC/FC checkpoint) planned with CMA-ES (pycma,
+ask/tell; each generation's whole population is one batched :func:`cueball.imagine.imagine`
+call), or ``random`` (a uniformly random push). The chosen push is executed in the simulator.
+pycma draws from numpy's global generator, seeded per trial from ``(seed, trial)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from cueball.imagine import imagine
+from cueball.physics import simulate
+from cueball.predictors import Predictor
+from cueball.world import FORCE_RANGE, World, sample_positions, sample_world
+
+TASKS = ("reach", "hit")
+THRESHOLDS = (10, 25, 50)
+HORIZONS = {"reach": 40, "hit": 40}
+"""Frames simulated after the push, per task (the reach horizon is calibrated so that Random's
+accuracy lands near the paper's; see docs/planning.md)."""
+
+
+@dataclass(frozen=True)
+class PlanConfig:
+    """One planning experiment; saved in its JSON."""
+
+    task: str = "reach"
+    horizon: int = 0
+    """Frames after the push (0: the task's default in ``HORIZONS``)."""
+    population: int = 16
+    generations: int = 8
+    sigma0: float = 0.5
+    context: int = 4
+    """hit: frames of the moving ball observed before the push (the push is at the last)."""
+    force_range: tuple[float, float] = FORCE_RANGE
+
+    def __post_init__(self) -> None:
+        if self.task not in TASKS:
+            raise ValueError(f"unknown task {self.task!r}; choose from {', '.join(TASKS)}")
+        if self.horizon == 0:
+            object.__setattr__(self, "horizon", HORIZONS[self.task])
+        for name in ("horizon", "population", "generations", "context"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.population < 2:
+            raise ValueError("CMA-ES needs a population of at least 2")
+        lo, hi = self.force_range
+        if not 0 < lo <= hi:
+            raise ValueError(f"force range must satisfy 0 < low <= high, got {self.force_range}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["force_range"] = list(self.force_range)
+        return d
+
+
+@dataclass
+class Trial:
+    """One task instance: the world at the push (velocities before it), what is to be reached."""
+
+    world: World
+    ball: int
+    target: np.ndarray | None  # reach: (2,) point
+    target_ball: int | None  # hit
+    past: np.ndarray  # (context, N, 2): positions of the frames up to the push (the last)
+    start: World  # the world at the first observed frame (what predictors are reset with)
+
+
+def make_trial(cfg: PlanConfig, seed: int, index: int) -> Trial:
+    """Trial ``index`` of ``seed`` (the same for every method)."""
+    rng = np.random.default_rng([seed, index, 0 if cfg.task == "reach" else 1])
+    n = 1 if cfg.task == "reach" else 2
+    w = sample_world("rect", n, rng)
+    w = w.replace(forces=np.zeros((n, 2)), velocities=np.zeros((n, 2)))
+    if cfg.task == "reach":
+        target = sample_positions(w.table, np.array([w.radii[0]]), rng)[0]
+        return Trial(w, 0, target, None, w.positions[None], w)
+    angle = rng.uniform(0, 2 * np.pi)
+    speed = rng.uniform(*cfg.force_range) / w.masses[1]
+    vel = np.zeros((2, 2))
+    vel[1] = speed * np.array([np.cos(angle), np.sin(angle)])
+    k = cfg.context
+    # The observed past: simulate backwards from the push state (the physics is reversible).
+    back = simulate(w.replace(velocities=-vel), k - 1)
+    past = back.positions[0, ::-1].copy()  # (k, N, 2), frame k-1 = the push state
+    start_v = -back.velocities[0, -1]
+    world = w.replace(velocities=vel)
+    start = w.replace(positions=past[0], velocities=start_v)
+    return Trial(world, 0, None, 1, past, start)
+
+
+def force_of(x: np.ndarray, cfg: PlanConfig) -> np.ndarray:
+    """CMA-ES coordinates ``(..., 2)`` = (angle / pi, magnitude in [0, 1]) -> forces (N)."""
+    x = np.asarray(x, dtype=np.float64)
+    lo, hi = cfg.force_range
+    mag = lo + (hi - lo) * np.clip(x[..., 1], 0.0, 1.0)
+    ang = np.pi * x[..., 0]
+    return np.stack([np.cos(ang), np.sin(ang)], -1) * mag[..., None]
+
+
+def _cost(cfg: PlanConfig, trial: Trial, traj: np.ndarray) -> np.ndarray:
+    """Per candidate ``(P,)``: reach -- closest distance to the target; hit -- closest gap
+    between the balls' rims (0 at contact). ``traj`` (P, T+1, N, 2) from the push on."""
+    if cfg.task == "reach":
+        return np.linalg.norm(traj[:, :, trial.ball] - trial.target, axis=-1).min(1)
+    gap = np.linalg.norm(traj[:, :, trial.ball] - traj[:, :, trial.target_ball], axis=-1)
+    gap -= trial.world.radii[trial.ball] + trial.world.radii[trial.target_ball]
+    return np.maximum(gap, 0.0).min(1)
+
+
+def imagine_pushes(predictor: Predictor, cfg: PlanConfig, trial: Trial,
+                   forces: np.ndarray) -> np.ndarray:
+    """Imagined trajectories ``(P, horizon + 1, N, 2)`` from the push, one per force ``(P, 2)``."""
+    p, n = len(forces), trial.world.n_balls
+    f = np.zeros((p, n, 2))
+    f[:, trial.ball] = forces
+    k = len(trial.past)
+    obs = np.repeat(trial.past[None], p, axis=0)
+    traj = imagine(predictor, [trial.start] * p, k - 1 + cfg.horizon, forces=f, observed=obs)
+    return traj[:, k - 1:]
+
+
+def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, index: int,
+              keep_last: bool = False) -> tuple[np.ndarray, dict]:
+    """CMA-ES over the push: the chosen force ``(2,)`` and a record (cost, last generation)."""
+    import cma
+
+    rng = np.random.default_rng([seed, index, 2])
+    x0 = [rng.uniform(-1, 1), 0.5]
+    es = cma.CMAEvolutionStrategy(
+        x0, cfg.sigma0, {"popsize": cfg.population, "seed": int(rng.integers(1, 2**31 - 1)),
+                         "bounds": [[-np.inf, 0.0], [np.inf, 1.0]], "verbose": -9,
+                         "maxiter": cfg.generations, "tolfun": 0, "tolx": 0})
+    best_x, best_c, best_traj, last = None, np.inf, None, None
+    for _ in range(cfg.generations):
+        xs = np.array(es.ask())
+        forces = force_of(xs, cfg)
+        traj = imagine_pushes(predictor, cfg, trial, forces)
+        cost = _cost(cfg, trial, traj)
+        es.tell(list(xs), cost.tolist())
+        i = int(np.argmin(cost))
+        if cost[i] < best_c:
+            best_x, best_c, best_traj = xs[i], float(cost[i]), traj[i]
+        if keep_last:
+            last = {"forces": forces, "trajectories": traj, "costs": cost}
+    info = {"imagined_cost": best_c, "last_generation": last,
+            "chosen_imagined": best_traj if keep_last else None}
+    return force_of(best_x, cfg), info
+
+
+def random_push(cfg: PlanConfig, seed: int, index: int) -> np.ndarray:
+    """The Random baseline: direction uniform, magnitude uniform in the force range."""
+    rng = np.random.default_rng([seed, index, 3])
+    ang = rng.uniform(0, 2 * np.pi)
+    return rng.uniform(*cfg.force_range) * np.array([np.cos(ang), np.sin(ang)])
+
+
+def execute(cfg: PlanConfig, trial: Trial, force: np.ndarray) -> dict:
+    """Run the push in the simulator and score it (the trial record's outcome fields)."""
+    forces = np.zeros((trial.world.n_balls, 2))
+    forces[trial.ball] = force
+    roll = simulate(trial.world.replace(forces=forces), cfg.horizon)
+    traj = roll.positions[:1]
+    d = float(_cost(cfg, trial, traj)[0])
+    out = {"min_distance": d, **{f"hit_{p}": bool(d <= p) for p in THRESHOLDS},
+           "collided": None}
+    if cfg.task == "hit":
+        ev = roll.events
+        i, j = trial.ball, trial.target_ball
+        out["collided"] = bool(np.any(((ev[:, 2] == i) & (ev[:, 3] == j)) |
+                                      ((ev[:, 2] == j) & (ev[:, 3] == i))))
+    return {**out, "true_trajectory": traj[0]}
+
+
+def trial_record(trial: Trial, force: np.ndarray, outcome: dict) -> dict:
+    """The JSON of one trial (docs/planning.md): enough to re-check it with another simulator."""
+    w = trial.world
+    return {"table": w.table.vertices.tolist(), "radii": w.radii.tolist(),
+            "masses": w.masses.tolist(), "positions": w.positions.tolist(),
+            "velocities": w.velocities.tolist(), "ball": trial.ball,
+            "target": None if trial.target is None else trial.target.tolist(),
+            "target_ball": trial.target_ball, "force": np.asarray(force).tolist(),
+            **{k: v for k, v in outcome.items() if k != "true_trajectory"}}
+
+
+def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
+             predictor: Predictor | None = None, progress: bool = False,
+             keep_first: bool = False) -> dict:
+    """Plan and execute ``trials`` shots with ``method`` (``random`` or a predictor's name)."""
+    from tqdm import tqdm
+
+    if method != "random" and predictor is None:
+        raise ValueError(f"method {method!r} needs a predictor")
+    if int(trials) < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    records, times, first = [], [], None
+    for i in tqdm(range(int(trials)), desc=f"plan {cfg.task} {method}", unit="shot",
+                  disable=None if progress else True):
+        trial = make_trial(cfg, seed, i)
+        t = time.perf_counter()
+        if method == "random":
+            force, info = random_push(cfg, seed, i), {}
+        else:
+            force, info = plan_shot(predictor, cfg, trial, seed, i, keep_last=keep_first and i == 0)
+        times.append(time.perf_counter() - t)
+        outcome = execute(cfg, trial, force)
+        if keep_first and i == 0:
+            first = {"trial": trial, "force": force, "outcome": outcome, **info}
+        rec = trial_record(trial, force, outcome)
+        if "imagined_cost" in info:
+            rec["imagined_cost"] = info["imagined_cost"]
+        records.append(rec)
+    summary = {"trials": len(records),
+               **{f"hit_{p}": float(np.mean([r[f"hit_{p}"] for r in records])) for p in THRESHOLDS},
+               "mean_min_distance": float(np.mean([r["min_distance"] for r in records])),
+               "seconds_per_trial": float(np.mean(times)),
+               "median_seconds_per_trial": float(np.median(times))}
+    if cfg.task == "hit":
+        summary["collided"] = float(np.mean([r["collided"] for r in records]))
+    return {"summary": summary, "trials": records, "first": first}
+
+
+def plan_figure(cfg: PlanConfig, first: dict, path, title: str = "") -> None:
+    """Figure-8-style plot of one trial: the last CMA-ES generation's imagined trajectories of the
+    pushed ball (thin), the chosen push imagined (dashed) and its true outcome (thick)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from cueball.fileio import atomic_write
+
+    trial: Trial = first["trial"]
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    v = np.vstack([trial.world.table.vertices, trial.world.table.vertices[:1]])
+    ax.plot(v[:, 0], v[:, 1], color="0.3", lw=2)
+    b = trial.ball
+    last = first.get("last_generation")
+    if last is not None:
+        for tr in last["trajectories"]:
+            ax.plot(tr[:, b, 0], tr[:, b, 1], color="C0", alpha=0.25, lw=1)
+    chosen = first.get("chosen_imagined")
+    if chosen is not None:
+        ax.plot(chosen[:, b, 0], chosen[:, b, 1], "--", color="C0", lw=2,
+                label="chosen push, imagined")
+    true = first["outcome"]["true_trajectory"]
+    ax.plot(true[:, b, 0], true[:, b, 1], color="C3", lw=2, label="executed (true)")
+    if trial.target is not None:
+        ax.plot(*trial.target, marker="*", color="gold", ms=16, mec="k", label="target")
+    if trial.target_ball is not None:
+        j = trial.target_ball
+        ax.plot(true[:, j, 0], true[:, j, 1], color="C2", lw=2, label="moving ball (true)")
+    ax.plot(*true[0, b], "o", color="k", ms=6)
+    ax.set_aspect("equal")
+    ax.invert_yaxis()
+    ax.legend(fontsize=7, loc="upper right")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    plt.close(fig)
+
+
+def config_with(cfg: PlanConfig, **changes) -> PlanConfig:
+    return dataclasses.replace(cfg, **changes)
