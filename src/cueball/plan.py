@@ -32,7 +32,7 @@ from cueball.world import FORCE_RANGE, World, sample_positions, sample_world
 
 TASKS = ("reach", "hit")
 THRESHOLDS = (10, 25, 50)
-HORIZONS = {"reach": 40, "hit": 40}
+HORIZONS = {"reach": 60, "hit": 40}
 """Frames simulated after the push, per task (the reach horizon is calibrated so that Random's
 accuracy lands near the paper's; see docs/planning.md)."""
 

@@ -1,0 +1,146 @@
+"""Imagination and planning: the Oracle imagines exactly, trials are shared, JSON, errors."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cueball.cli import main
+from cueball.dataset import BilliardsData
+from cueball.generate import GenerateConfig, generate
+from cueball.imagine import imagination_error, imagine, position_error
+from cueball.physics import simulate
+from cueball.plan import PlanConfig, execute, force_of, make_trial, run_plan
+from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
+from cueball.train import build, resolve
+from cueball.world import Table, World, sample_world
+
+
+def test_the_oracle_imagines_the_truth():
+    rng = np.random.default_rng(4)
+    worlds = [sample_world(f, 3, rng) for f in ("rect", "polygon", "rect-large")]
+    im = imagine(Oracle(), worlds, 60)
+    true = simulate(worlds, 60).positions
+    assert np.abs(im - true).max() < 1e-6
+    assert all(v < 1e-6 for v in position_error(im, true).values())
+
+
+def test_cv_imagines_straight_lines_through_walls():
+    w = World(Table.rectangle(400, 400), [[200.0, 200.0]], forces=[[80000.0, 0.0]])
+    im = imagine(ConstantVelocity(), [w], 30)[0, :, 0]
+    assert np.allclose(im[:, 0], 200 + 10 * np.arange(31)) and np.allclose(im[:, 1], 200)
+
+
+def test_forces_override_and_observed_frames():
+    w = World(Table.rectangle(600, 600), [[300.0, 300.0]])
+    forces = np.array([[[40000.0, 0.0]], [[0.0, -40000.0]]])
+    im = imagine(Oracle(), [w, w], 10, forces=forces)
+    assert np.allclose(im[0, -1, 0], [350, 300]) and np.allclose(im[1, -1, 0], [300, 250])
+    obs = np.array([[[300.0, 300.0]], [[301.0, 300.0]], [[302.0, 300.0]]])[None]
+    cv = imagine(ConstantVelocity(), [w], 5, observed=obs)[0, :, 0]
+    assert np.allclose(cv[:, 0], 300 + np.arange(6))  # continues the observed motion
+    with pytest.raises(ValueError, match="forces must have shape"):
+        imagine(Oracle(), [w], 5, forces=np.zeros((2, 2)))
+
+
+def test_imagination_error_on_a_test_set(tmp_path):
+    generate(GenerateConfig(family="rect", balls=2, sequences=4, seed=9, min_frames=30,
+                            max_frames=40), tmp_path, workers=1)
+    d = BilliardsData(tmp_path)
+    r = imagination_error(Oracle(), d, frames=20)
+    assert r["sequences"] == 4 and all(v < 1e-6 for v in r["frames"].values())
+    cv = imagination_error(ConstantVelocity(), d, frames=20)
+    assert cv["frames"]["20"] > cv["frames"]["5"] >= 0
+
+
+@pytest.mark.parametrize("task", ["reach", "hit"])
+def test_trials_are_identical_across_methods_and_reproducible(task):
+    cfg = PlanConfig(task=task, population=4, generations=2)
+    a = run_plan("random", cfg, 3, seed=5)
+    b = run_plan("oracle", cfg, 3, seed=5, predictor=Oracle(cfg.horizon))
+    c = run_plan("oracle", cfg, 3, seed=5, predictor=Oracle(cfg.horizon))
+    keys = ("table", "radii", "masses", "positions", "velocities", "target", "target_ball")
+    for ra, rb in zip(a["trials"], b["trials"], strict=True):
+        assert all(ra[k] == rb[k] for k in keys)
+    assert b["trials"] == c["trials"]  # twin runs from one seed are identical
+    assert run_plan("random", cfg, 3, seed=6)["trials"][0]["table"] != a["trials"][0]["table"]
+
+
+def test_hit_trials_show_the_moving_ball_before_the_push():
+    cfg = PlanConfig(task="hit")
+    t = make_trial(cfg, 0, 0)
+    assert t.past.shape == (cfg.context, 2, 2)
+    assert np.allclose(t.past[-1], t.world.positions)
+    # The observed past runs forward into the push state.
+    fwd = simulate(t.start, cfg.context - 1).positions[0]
+    assert np.allclose(fwd, t.past, atol=1e-9)
+    assert np.allclose(t.past[:, 0], t.past[0, 0])  # the pushed ball is at rest
+
+
+def test_the_oracle_plans_better_than_random():
+    cfg = PlanConfig(task="reach", population=12, generations=6)
+    oracle = run_plan("oracle", cfg, 6, seed=1, predictor=Oracle(cfg.horizon))["summary"]
+    rand = run_plan("random", cfg, 6, seed=1)["summary"]
+    assert oracle["hit_50"] == 1.0 and oracle["mean_min_distance"] < rand["mean_min_distance"]
+
+
+def test_execute_scores_the_true_outcome():
+    cfg = PlanConfig(task="reach", horizon=30)
+    t = make_trial(cfg, 0, 0)
+    d = t.target - t.world.positions[0]
+    force = d / np.linalg.norm(d) * 60000.0  # straight at the target
+    out = execute(cfg, t, force)
+    assert out["hit_10"] or np.linalg.norm(d) > 30 * 60000.0 / t.world.masses[0]
+    assert np.allclose(force_of(np.array([0.5, 1.0]), cfg), [0.0, 80000.0], atol=1e-6)
+
+
+def test_plan_command_writes_the_documented_json(tmp_path):
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--task", "hit", "--model", "cv", "--trials", "2", "--population", "4",
+                 "--generations", "2", "--seed", "3", "--out", str(out),
+                 "--figure", str(tmp_path / "f.png")]) == 0
+    rec = json.loads(out.read_text())
+    for key in ("task", "model", "seed", "horizon", "cueball_version", "config", "summary",
+                "trials"):
+        assert key in rec
+    for key in ("trials", "hit_10", "hit_25", "hit_50", "seconds_per_trial", "collided"):
+        assert key in rec["summary"]
+    t = rec["trials"][0]
+    for key in ("table", "radii", "masses", "positions", "velocities", "ball", "target",
+                "target_ball", "force", "min_distance", "hit_10", "hit_25", "hit_50",
+                "collided"):
+        assert key in t
+    # Re-check a trial with the simulator from the JSON alone.
+    w = World(Table(t["table"]), t["positions"], radii=t["radii"], masses=t["masses"],
+              velocities=t["velocities"],
+              forces=[t["force"] if i == t["ball"] else [0, 0] for i in range(2)])
+    pos = simulate(w, rec["horizon"]).positions[0]
+    gap = np.linalg.norm(pos[:, 0] - pos[:, 1], axis=-1) - sum(t["radii"])
+    assert np.isclose(max(gap.min(), 0.0), t["min_distance"], atol=1e-6)
+    assert (tmp_path / "f.png").stat().st_size > 0
+
+
+def test_plan_and_imagine_errors(tmp_path, capsys):
+    assert main(["plan", "--task", "reach", "--model", str(tmp_path / "none.pt"),
+                 "--out", str(tmp_path / "x.json")]) == 2
+    assert main(["plan", "--task", "reach", "--model", "cv", "--out", str(tmp_path / "x")]) == 2
+    with pytest.raises(SystemExit):
+        main(["plan", "--task", "fly", "--model", "cv", "--out", str(tmp_path / "x.json")])
+    assert main(["imagine", "--model", str(tmp_path / "none.pt"), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "does not exist" in err and "traceback" not in err.lower()
+    with pytest.raises(ValueError, match="unknown task"):
+        PlanConfig(task="fly")
+
+
+def test_imagine_command_with_a_model(tmp_path):
+    run = resolve("oc", "debug", "x")
+    pred = ModelPredictor(build(run.model), run.window)
+    im = imagine(pred, [sample_world("rect", 2, np.random.default_rng(0))], 8)
+    assert im.shape == (1, 9, 2, 2) and np.all(np.isfinite(im))
+    assert main(["imagine", "--model", "oracle", "--balls", "2", "--frames", "12", "--seed", "3",
+                 "--gif", "--out", str(tmp_path)]) == 0
+    rec = json.loads((tmp_path / "imagine.json").read_text())
+    assert all(v < 1e-6 for v in rec["position_error_px"].values())
+    assert (tmp_path / "imagination.gif").stat().st_size > 0
+    assert (tmp_path / "trajectories.png").stat().st_size > 0
