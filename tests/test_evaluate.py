@@ -199,3 +199,28 @@ def test_evaluating_a_model_on_its_own_training_worlds_is_refused(tmp_path, data
     model = train(resolve("oc", "debug", path), tmp_path / "run", progress=False)
     assert main(["evaluate", "--model", str(model), "--data", str(path),
                  "--out", str(tmp_path / "x.json")]) == 2
+
+
+def test_paper_suite_on_tiny_test_sets(tmp_path, monkeypatch, data):
+    import dataclasses
+
+    from cueball import evaluate as ev
+    from cueball.suite import paper_entries, run_suite
+    from cueball.train import train
+
+    for name, ts in list(ev.TEST_SETS.items()):
+        monkeypatch.setitem(ev.TEST_SETS, name, dataclasses.replace(ts, sequences=2))
+    runs = tmp_path / "runs"
+    train(resolve("fc", "debug", data.shards[0].path.parent), runs / "fc-1b", progress=False)
+    summary = run_suite(tmp_path / "out", runs, tmp_path / "tests", progress=False)
+    res = summary["results"]
+    assert "fc-1b@rect-1b" in res and "cv@rect-1b" in res and "fc-1b@polygon-1b" in res
+    assert "fc-2b@rect-3b" in summary["missing"]
+    assert set(res) | set(summary["missing"]) == {e.key for e in paper_entries()}
+    assert res["cv@rect-1b"]["config"]["data_seed"] == ev.TEST_SETS["rect-1b"].seed
+    saved = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert saved["results"]["cv@rect-1b"]["overall"] == res["cv@rect-1b"]["overall"]
+    table = (tmp_path / "out" / "table.md").read_text()
+    assert "Table 1" in table and "(5.1°/0.03)" in table and "fc-1b@rect-large-1b" in table
+    for fig in ("figure4_left.png", "figure4_right.png"):
+        assert (tmp_path / "out" / fig).stat().st_size > 0

@@ -216,22 +216,24 @@ def test_torchrun_two_processes_match_one(tmp_path, data):
         assert torch.allclose(wa[k], wb[k], atol=1e-4), k
 
 
-def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path):
-    """The shipped 1-ball OC model, on freshly sampled rect worlds (seed disjoint from training),
-    beats constant velocity at t+5 and t+20, overall and near collisions."""
+@pytest.mark.parametrize("name,balls", [("oc-rect-1b", 1), ("oc-rect-3b", 3)])
+def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path, name, balls):
+    """The shipped OC models, on freshly sampled rect worlds (seed disjoint from training),
+    beat constant velocity at t+5 and t+20, overall and near collisions."""
     from cueball.dataset import BilliardsData
     from cueball.evaluate import evaluate
+    from cueball.predictors import ConstantVelocity, ModelPredictor
     from cueball.train import RunConfig, shipped_checkpoint
 
-    path = shipped_checkpoint("oc-rect-1b")
+    path = shipped_checkpoint(name)
     ckpt = read_checkpoint(path)
     run = RunConfig.from_dict(ckpt["run_config"])
     assert run.preset == "cpu" and run.model.kind == "oc"
-    generate(GenerateConfig(family="rect", balls=1, sequences=12, seed=987_654), tmp_path,
-             workers=1)
+    generate(GenerateConfig(family="rect", balls=balls, sequences=12 // balls, seed=987_654),
+             tmp_path, workers=1)
     data = BilliardsData(tmp_path)
-    oc = evaluate(load(path), data, range(12), run.window)
-    cv = evaluate("cv", data, range(12), run.window)
+    oc = evaluate(ModelPredictor.load(path), data)
+    cv = evaluate(ConstantVelocity(), data)
     for group in ("overall", "near_collision"):
         for k in (5, 20):
             assert oc[group]["angle_deg"][k - 1] < cv[group]["angle_deg"][k - 1], (group, k)

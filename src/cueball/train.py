@@ -78,6 +78,8 @@ class Preset:
     lstm: int
     train: TrainConfig
     lstm_layers: int = 2
+    kind_train: dict = field(default_factory=dict)
+    """Per model kind, ``TrainConfig`` fields that differ from ``train`` (e.g. FC's precision)."""
 
 
 PRESETS: dict[str, Preset] = {
@@ -96,6 +98,8 @@ PRESETS: dict[str, Preset] = {
               ConvLayer(128, 3, 2, 1)),
         encoder=256, lstm=256,
         train=TrainConfig(steps=2500, bf16=True, channels_last=True),
+        # FC in fp32: 135 windows/s against 85 with bf16 autocast (this CPU, 32-px frames).
+        kind_train={"fc": {"bf16": False}},
     ),
     # The paper's AlexNet-style layout at 227 px, for a GPU (conv2/conv3 take AlexNet weights).
     "paper": Preset(
@@ -140,7 +144,8 @@ def resolve(kind: str, preset: str, data: str | os.PathLike, **overrides) -> Run
         raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
     p = PRESETS[preset]
     train_fields = {f.name for f in dataclasses.fields(TrainConfig)}
-    train_over = {k: v for k, v in overrides.items() if k in train_fields and v is not None}
+    train_over = {**p.kind_train.get(kind, {}),
+                  **{k: v for k, v in overrides.items() if k in train_fields and v is not None}}
     run_over = {k: v for k, v in overrides.items() if k not in train_fields}
     window = dataclasses.replace(p.window, model=kind)
     model = ModelConfig(kind=kind, in_channels=window.input_shape()[1],
