@@ -31,7 +31,7 @@ def main() -> None:
     for task in ("reach", "hit"):
         cfg = PlanConfig(task=task)
         times = {}
-        for name, pred in (("oracle", Oracle(cfg.horizon)), ("cv", ConstantVelocity()),
+        for name, pred in (("oracle", Oracle(1)), ("cv", ConstantVelocity(1)),
                            ("oc", oc)):
             s = run_plan(name, cfg, n, seed=0, predictor=pred)["summary"]
             times[name] = s["median_seconds_per_trial"]

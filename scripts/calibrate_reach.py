@@ -15,7 +15,7 @@ PAPER = {10: 0.03, 25: 0.14, 50: 0.23}
 def main() -> None:
     trials = int(sys.argv[1]) if len(sys.argv) > 1 else 2000
     print(f"{trials} trials per horizon; paper Random: 3 / 14 / 23 %")
-    for horizon in (10, 20, 30, 40, 50, 60, 80):
+    for horizon in (10, 20, 30, 40, 50, 60, 65, 70, 80):
         s = run_plan("random", PlanConfig(task="reach", horizon=horizon), trials, seed=0)["summary"]
         acc = [s[f"hit_{p}"] for p in THRESHOLDS]
         gap = float(np.sum([(a - PAPER[p]) ** 2 for a, p in zip(acc, THRESHOLDS, strict=True)]))

@@ -57,8 +57,8 @@ def test_imagination_error_on_a_test_set(tmp_path):
 def test_trials_are_identical_across_methods_and_reproducible(task):
     cfg = PlanConfig(task=task, population=4, generations=2)
     a = run_plan("random", cfg, 3, seed=5)
-    b = run_plan("oracle", cfg, 3, seed=5, predictor=Oracle(cfg.horizon))
-    c = run_plan("oracle", cfg, 3, seed=5, predictor=Oracle(cfg.horizon))
+    b = run_plan("oracle", cfg, 3, seed=5, predictor=Oracle(1))
+    c = run_plan("oracle", cfg, 3, seed=5, predictor=Oracle(1))
     keys = ("table", "radii", "masses", "positions", "velocities", "target", "target_ball")
     for ra, rb in zip(a["trials"], b["trials"], strict=True):
         assert all(ra[k] == rb[k] for k in keys)
@@ -79,7 +79,7 @@ def test_hit_trials_show_the_moving_ball_before_the_push():
 
 def test_the_oracle_plans_better_than_random():
     cfg = PlanConfig(task="reach", population=12, generations=6)
-    oracle = run_plan("oracle", cfg, 6, seed=1, predictor=Oracle(cfg.horizon))["summary"]
+    oracle = run_plan("oracle", cfg, 6, seed=1, predictor=Oracle(1))["summary"]
     rand = run_plan("random", cfg, 6, seed=1)["summary"]
     assert oracle["hit_50"] == 1.0 and oracle["mean_min_distance"] < rand["mean_min_distance"]
 

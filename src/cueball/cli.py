@@ -263,9 +263,9 @@ def _cmd_evaluate(args) -> int:
 
     try:
         if args.suite:
-            if args.model or args.data:
+            if args.model or args.data or args.sequences:
                 raise ValueError("--suite chooses its own models and data: use --runs instead "
-                                 "of --model/--data")
+                                 "of --model/--data/--sequences")
             summary = run_suite(args.out, args.runs, args.data_root, device=args.device)
             print((args.out / "table.md").read_text())
             if summary["missing"]:
@@ -275,6 +275,8 @@ def _cmd_evaluate(args) -> int:
             return 0
         if not args.model or not args.data:
             raise ValueError("need --model and --data (or --suite paper)")
+        if args.runs or args.data_root:
+            raise ValueError("--runs and --data-root go with --suite")
         if args.out.suffix != ".json":
             raise ValueError(f"--out must be a .json file, got {args.out}")
         data = BilliardsData(args.data)
@@ -324,13 +326,13 @@ def _cmd_imagine(args) -> int:
     from cueball.world import sample_world
 
     try:
-        pred = get(args.model, device=args.device)
+        pred = get(args.model, horizon=1, device=args.device)  # imagination uses t+1 only
         world = sample_world(args.worlds, args.balls, np.random.default_rng(args.seed))
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
     true = simulate(world, args.frames).positions[0]  # (T+1, N, 2)
-    with tqdm(total=args.frames, desc=f"imagine {pred.name}", unit="frame", disable=None):
-        imagined = imagine(pred, [world], args.frames)[0]
+    with tqdm(total=args.frames, desc=f"imagine {pred.name}", unit="frame", disable=None) as bar:
+        imagined = imagine(pred, [world], args.frames, progress=bar)[0]
     args.out.mkdir(parents=True, exist_ok=True)
     video = args.out / ("imagination.gif" if args.gif else "imagination.mp4")
     bar = tqdm(total=args.frames + 1, desc="render", unit="frame", disable=None)
@@ -389,7 +391,8 @@ def _cmd_plan(args) -> int:
             raise ValueError(f"--figure must be a .png file, got {args.figure}")
         cfg = PlanConfig(task=args.task, horizon=args.horizon or 0, population=args.population,
                          generations=args.generations)
-        pred = None if args.model == "random" else get(args.model, device=args.device)
+        # Imagination uses t+1 only: CV and the Oracle need predict no further.
+        pred = None if args.model == "random" else get(args.model, horizon=1, device=args.device)
         method = "random" if pred is None else pred.name
         res = run_plan(method, cfg, args.trials, args.seed, pred, progress=True,
                        keep_first=args.figure is not None)

@@ -38,7 +38,7 @@ PROTOCOL_VERSION = 1
 HORIZON = 20
 TABLE_HORIZONS = (1, 5, 20)
 BATCH = 256
-"""Sequences predicted together."""
+"""Balls predicted together (sequences per batch: ``BATCH // balls``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +75,13 @@ def ensure_test_set(root: str | Path, name: str, workers: int | None = None) -> 
     if not any(out.glob("shard-*.h5")):
         generate(GenerateConfig(family=ts.family, balls=ts.balls, sequences=ts.sequences,
                                 seed=ts.seed), out, workers=workers)
+    a = BilliardsData(out, in_memory=False).attrs
+    want = {"family": ts.family, "n_balls": ts.balls, "generator_seed": ts.seed,
+            "n_sequences": ts.sequences}
+    got = {k: a.get(k) for k in want}
+    if {k: str(v) for k, v in got.items()} != {k: str(v) for k, v in want.items()}:
+        raise ValueError(f"{out} holds {got}, not the standard test set {name} {want}; remove "
+                         "it (it is regenerated) or choose another data root")
     return out
 
 
@@ -114,11 +121,13 @@ class Scores:
 
     def result(self) -> dict:
         out = {"horizons": list(range(1, self.h + 1)), "at_rest": self.at_rest}
-        for g in self.sums:
-            n = np.maximum(self.counts[g], 1)
-            out[g] = {"angle_deg": (self.sums[g][0] / n).tolist(),
-                      "magnitude_rel": (self.sums[g][1] / n).tolist(),
-                      "count": self.counts[g].tolist()}
+        for g in self.sums:  # a horizon with no entries has no mean (None)
+            c = self.counts[g]
+            n = np.maximum(c, 1)
+            out[g] = {key: [float(v) if k > 0 else None for v, k in zip(vals / n, c, strict=True)]
+                      for key, vals in (("angle_deg", self.sums[g][0]),
+                                        ("magnitude_rel", self.sums[g][1]))}
+            out[g]["count"] = c.tolist()
         return out
 
 
@@ -137,7 +146,8 @@ def near_collision(events: np.ndarray, n_balls: int, length: int) -> np.ndarray:
 # -- running a predictor along sequences ----------------------------------------------------------
 def evaluate(predictor: Predictor, data: BilliardsData, sequences: Iterable[int] | None = None,
              batch: int = BATCH, progress: bool = False) -> dict:
-    """Score ``predictor`` on every ball of ``sequences`` (global ids; default all) of ``data``.
+    """Score ``predictor`` on every ball of ``sequences`` (global ids; default all) of ``data``,
+    ``batch`` balls at a time.
 
     Returns per-horizon means and counts, overall and near collisions (see the module docstring).
     """
@@ -160,8 +170,9 @@ def evaluate(predictor: Predictor, data: BilliardsData, sequences: Iterable[int]
     for key, js in groups.items():
         shard = shards[key]
         js = sorted(js, key=lambda j: int(shard.lengths[j]))
-        for start in range(0, len(js), batch):
-            part = js[start: start + batch]
+        per = max(1, batch // shard.n_balls)
+        for start in range(0, len(js), per):
+            part = js[start: start + per]
             _score_batch(predictor, shard, part, scores)
             bar.update(len(part))
     bar.close()
@@ -213,9 +224,9 @@ def check_disjoint(model_path: str | Path, data: BilliardsData) -> None:
 
     run = RunConfig.from_dict(read_checkpoint(model_path)["run_config"])
     try:
-        train_attrs = BilliardsData(run.data).attrs
-    except (DataFormatError, OSError):
-        return  # the training data is not on this machine: nothing to compare
+        train_attrs = BilliardsData(run.data, in_memory=False).attrs
+    except (DataFormatError, OSError, KeyError, TypeError, ValueError):
+        return  # the training data is not on this machine (or unreadable): nothing to compare
     a = data.attrs
     same = all(str(a.get(k)) == str(train_attrs.get(k))
                for k in ("family", "n_balls", "generator_seed"))
@@ -254,7 +265,7 @@ def table_rows(results: dict[str, dict], horizons=TABLE_HORIZONS) -> list[str]:
         for group in ("overall", "near_collision"):
             for n in names:
                 g = results[n][group]
-                if k <= len(g["angle_deg"]):
+                if k <= len(g["angle_deg"]) and g["angle_deg"][k - 1] is not None:
                     cells.append(f"{g['angle_deg'][k - 1]:.1f}°/{g['magnitude_rel'][k - 1]:.2f}")
                 else:
                     cells.append("-")

@@ -30,13 +30,15 @@ def _padded(worlds: list[World], name: str) -> np.ndarray:
 
 
 def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
-            forces: np.ndarray | None = None, observed: np.ndarray | None = None) -> np.ndarray:
+            forces: np.ndarray | None = None, observed: np.ndarray | None = None,
+            progress=None) -> np.ndarray:
     """Imagined positions ``(B, frames + 1, N, 2)`` of ``worlds`` (frame 0 = their positions).
 
     ``forces`` ``(B, N, 2)`` newtons replace the worlds' own (so one world can be tried under
     many pushes without building new worlds). ``observed`` ``(B, K, N, 2)``: true positions of
     frames 0 .. K-1, fed instead of the imagined ones for those frames. The push comes at the
-    last observed frame (frame 0 without ``observed``).
+    last observed frame (frame 0 without ``observed``). ``progress`` (a tqdm bar) is advanced
+    per frame.
     """
     worlds = list(worlds)
     if int(frames) != frames or frames < 0:
@@ -61,6 +63,8 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
         if obs is not None and t + 1 < obs.shape[1]:
             nxt = obs[:, t + 1]
         out[:, t + 1] = nxt
+        if progress is not None:
+            progress.update(1)
     return out
 
 
@@ -70,6 +74,11 @@ def position_error(imagined: np.ndarray, true: np.ndarray, ball_mask: np.ndarray
     err = np.linalg.norm(imagined - true, axis=-1)  # (B, T+1, N)
     mask = np.ones(err.shape[::2], bool) if ball_mask is None else np.asarray(ball_mask, bool)
     return {int(k): float(err[:, k][mask].mean()) for k in at if k < err.shape[1]}
+
+
+def _error_sums(imagined: np.ndarray, true: np.ndarray, at: Sequence[int]) -> dict[int, float]:
+    err = np.linalg.norm(imagined - true, axis=-1)  # (B, T+1, N)
+    return {int(k): float(err[:, k].sum()) for k in at if k < err.shape[1]}
 
 
 def imagination_error(predictor: Predictor, data, frames: int = max(REPORT_FRAMES),
@@ -83,7 +92,7 @@ def imagination_error(predictor: Predictor, data, frames: int = max(REPORT_FRAME
     if not chosen:
         raise ValueError(f"no sequence has more than {frames} frames")
     sums: dict[int, float] = {}
-    count = 0
+    count = balls = 0
     for start in range(0, len(chosen), batch):
         part = chosen[start: start + batch]
         by_shard: dict[int, list] = {}
@@ -93,10 +102,11 @@ def imagination_error(predictor: Predictor, data, frames: int = max(REPORT_FRAME
             worlds = [sh.world(j) for sh, j in items]
             true = np.stack([sh.frames(j, 0, frames + 1) for sh, j in items])
             im = imagine(predictor, worlds, frames)
-            for k, v in position_error(im, true).items():
-                sums[k] = sums.get(k, 0.0) + v * len(items)
+            for k, v in _error_sums(im, true, REPORT_FRAMES).items():
+                sums[k] = sums.get(k, 0.0) + v
+            balls += im.shape[0] * im.shape[2]
             count += len(items)
-    return {"frames": {str(k): v / count for k, v in sums.items()}, "sequences": count}
+    return {"frames": {str(k): v / balls for k, v in sums.items()}, "sequences": count}
 
 
 def side_by_side(world: World, imagined: np.ndarray, true: np.ndarray, trail: int = 30,

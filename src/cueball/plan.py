@@ -32,7 +32,7 @@ from cueball.world import FORCE_RANGE, World, sample_positions, sample_world
 
 TASKS = ("reach", "hit")
 THRESHOLDS = (10, 25, 50)
-HORIZONS = {"reach": 60, "hit": 40}
+HORIZONS = {"reach": 65, "hit": 40}
 """Frames simulated after the push, per task (the reach horizon is calibrated so that Random's
 accuracy lands near the paper's; see docs/planning.md)."""
 
@@ -89,9 +89,17 @@ def make_trial(cfg: PlanConfig, seed: int, index: int) -> Trial:
     n = 1 if cfg.task == "reach" else 2
     w = sample_world("rect", n, rng)
     w = w.replace(forces=np.zeros((n, 2)), velocities=np.zeros((n, 2)))
+    far = max(THRESHOLDS)  # no free hits: the target (or the other rim) starts beyond 50 px
     if cfg.task == "reach":
-        target = sample_positions(w.table, np.array([w.radii[0]]), rng)[0]
+        for _ in range(1000):
+            target = sample_positions(w.table, np.array([w.radii[0]]), rng)[0]
+            if np.linalg.norm(target - w.positions[0]) > far:
+                break
         return Trial(w, 0, target, None, w.positions[None], w)
+    for _ in range(1000):
+        if np.linalg.norm(w.positions[0] - w.positions[1]) - w.radii.sum() > far:
+            break
+        w = w.replace(positions=sample_positions(w.table, w.radii, rng))
     angle = rng.uniform(0, 2 * np.pi)
     speed = rng.uniform(*cfg.force_range) / w.masses[1]
     vel = np.zeros((2, 2))
@@ -115,14 +123,28 @@ def force_of(x: np.ndarray, cfg: PlanConfig) -> np.ndarray:
     return np.stack([np.cos(ang), np.sin(ang)], -1) * mag[..., None]
 
 
+def closest_approach(rel: np.ndarray) -> np.ndarray:
+    """Smallest distance to the origin of the polylines ``rel`` ``(P, T+1, 2)`` (positions
+    relative to the target, frame by frame), over the straight segments between frames."""
+    a, b = rel[:, :-1], rel[:, 1:]  # (P, T, 2)
+    d = b - a
+    dd = np.maximum((d * d).sum(-1), 1e-300)
+    s = np.clip(-(a * d).sum(-1) / dd, 0.0, 1.0)
+    near = a + s[..., None] * d
+    seg = np.linalg.norm(near, axis=-1).min(1) if rel.shape[1] > 1 else np.inf
+    return np.minimum(seg, np.linalg.norm(rel, axis=-1).min(1))
+
+
 def _cost(cfg: PlanConfig, trial: Trial, traj: np.ndarray) -> np.ndarray:
     """Per candidate ``(P,)``: reach -- closest distance to the target; hit -- closest gap
-    between the balls' rims (0 at contact). ``traj`` (P, T+1, N, 2) from the push on."""
+    between the balls' rims (negative while they overlap, which only imagination allows: deeper
+    is a more central hit). ``traj`` (P, T+1, N, 2) from the push on; between frames the balls
+    move along straight segments."""
     if cfg.task == "reach":
-        return np.linalg.norm(traj[:, :, trial.ball] - trial.target, axis=-1).min(1)
-    gap = np.linalg.norm(traj[:, :, trial.ball] - traj[:, :, trial.target_ball], axis=-1)
-    gap -= trial.world.radii[trial.ball] + trial.world.radii[trial.target_ball]
-    return np.maximum(gap, 0.0).min(1)
+        return closest_approach(traj[:, :, trial.ball] - trial.target)
+    rel = traj[:, :, trial.ball] - traj[:, :, trial.target_ball]
+    radii = trial.world.radii[trial.ball] + trial.world.radii[trial.target_ball]
+    return closest_approach(rel) - radii
 
 
 def imagine_pushes(predictor: Predictor, cfg: PlanConfig, trial: Trial,
@@ -153,7 +175,7 @@ def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, in
         xs = np.array(es.ask())
         forces = force_of(xs, cfg)
         traj = imagine_pushes(predictor, cfg, trial, forces)
-        cost = _cost(cfg, trial, traj)
+        cost = np.nan_to_num(_cost(cfg, trial, traj), nan=1e9, posinf=1e9, neginf=-1e9)
         es.tell(list(xs), cost.tolist())
         i = int(np.argmin(cost))
         if cost[i] < best_c:
@@ -178,14 +200,17 @@ def execute(cfg: PlanConfig, trial: Trial, force: np.ndarray) -> dict:
     forces[trial.ball] = force
     roll = simulate(trial.world.replace(forces=forces), cfg.horizon)
     traj = roll.positions[:1]
-    d = float(_cost(cfg, trial, traj)[0])
-    out = {"min_distance": d, **{f"hit_{p}": bool(d <= p) for p in THRESHOLDS},
-           "collided": None}
+    d = max(float(_cost(cfg, trial, traj)[0]), 0.0)
+    collided = None
     if cfg.task == "hit":
         ev = roll.events
         i, j = trial.ball, trial.target_ball
-        out["collided"] = bool(np.any(((ev[:, 2] == i) & (ev[:, 3] == j)) |
-                                      ((ev[:, 2] == j) & (ev[:, 3] == i))))
+        collided = bool(np.any(((ev[:, 2] == i) & (ev[:, 3] == j)) |
+                               ((ev[:, 2] == j) & (ev[:, 3] == i))))
+        if collided:
+            d = 0.0  # the rims touched (the frame samples may straddle the contact)
+    out = {"min_distance": d, **{f"hit_{p}": bool(d <= p) for p in THRESHOLDS},
+           "collided": collided}
     return {**out, "true_trajectory": traj[0]}
 
 

@@ -215,7 +215,14 @@ class ModelPredictor(Predictor):
 
 def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
         physics: PhysicsConfig | None = None) -> Predictor:
-    """A predictor by name: ``"cv"``, ``"oracle"``, or the path of a trained checkpoint."""
+    """A predictor by name: ``"cv"``, ``"oracle"``, or the path of a trained checkpoint.
+    ``horizon`` applies to CV and the Oracle (a checkpoint has its own)."""
+    try:
+        dev = torch.device(device)
+    except RuntimeError:
+        raise ValueError(f"unknown device {device!r}; use cpu, cuda, cuda:1, ...") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {device!r}: no CUDA device here")
     if spec == "cv":
         return ConstantVelocity(horizon)
     if spec == "oracle":

@@ -12,6 +12,8 @@ import dataclasses
 import time
 from pathlib import Path
 
+import numpy as np
+
 from cueball import __version__
 from cueball.dataset import BilliardsData
 from cueball.evaluate import (
@@ -119,6 +121,8 @@ def run_suite(out: str | Path, runs: str | Path | None = None, data_root: str | 
 
 def _cell(rec: dict, group: str, k: int) -> str:
     g = rec[group]
+    if k > len(g["angle_deg"]) or g["angle_deg"][k - 1] is None:
+        return "-"
     return f"{g['angle_deg'][k - 1]:.1f}°/{g['magnitude_rel'][k - 1]:.2f}"
 
 
@@ -186,7 +190,8 @@ def figure4(results: dict[str, dict], out: Path) -> list[Path]:
                 continue
             r = results[key]
             kind = key.split("-")[0]
-            ax.plot(r["horizons"], r["near_collision"]["angle_deg"], color=colors[label],
+            ys = [np.nan if v is None else v for v in r["near_collision"]["angle_deg"]]
+            ax.plot(r["horizons"], ys, color=colors[label],
                     linestyle="-" if kind == "oc" else "--", label=f"{kind.upper()} {label}")
         ax.set_xlabel("horizon (frames)")
         ax.set_ylabel("angle error near collisions (°)")
