@@ -10,7 +10,14 @@ from cueball.dataset import BilliardsData
 from cueball.generate import GenerateConfig, generate
 from cueball.imagine import imagination_error, imagine, position_error
 from cueball.physics import simulate
-from cueball.plan import PlanConfig, execute, force_of, make_trial, run_plan
+from cueball.plan import (
+    PlanConfig,
+    closest_approach,
+    execute,
+    force_of,
+    make_trial,
+    run_plan,
+)
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
 from cueball.train import build, resolve
 from cueball.world import Table, World, sample_world
@@ -84,6 +91,11 @@ def test_the_oracle_plans_better_than_random():
     assert oracle["hit_50"] == 1.0 and oracle["mean_min_distance"] < rand["mean_min_distance"]
 
 
+def test_closest_approach_between_frames():
+    rel = np.array([[[-10.0, 3.0], [10.0, 3.0]], [[5.0, 5.0], [6.0, 5.0]]])  # (2, 2, 2)
+    assert np.allclose(closest_approach(rel), [3.0, np.hypot(5, 5)])
+
+
 def test_execute_scores_the_true_outcome():
     cfg = PlanConfig(task="reach", horizon=30)
     t = make_trial(cfg, 0, 0)
@@ -114,9 +126,12 @@ def test_plan_command_writes_the_documented_json(tmp_path):
     w = World(Table(t["table"]), t["positions"], radii=t["radii"], masses=t["masses"],
               velocities=t["velocities"],
               forces=[t["force"] if i == t["ball"] else [0, 0] for i in range(2)])
-    pos = simulate(w, rec["horizon"]).positions[0]
-    gap = np.linalg.norm(pos[:, 0] - pos[:, 1], axis=-1) - sum(t["radii"])
-    assert np.isclose(max(gap.min(), 0.0), t["min_distance"], atol=1e-6)
+    roll = simulate(w, rec["horizon"])
+    collided = bool(np.any((roll.events[:, 2] >= 0) & (roll.events[:, 3] >= 0)))
+    assert collided == t["collided"]
+    pos = roll.positions[0]
+    gap = closest_approach((pos[:, 0] - pos[:, 1])[None])[0] - sum(t["radii"])
+    assert np.isclose(0.0 if collided else gap, t["min_distance"], atol=1e-6)
     assert (tmp_path / "f.png").stat().st_size > 0
 
 
