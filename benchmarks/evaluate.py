@@ -1,14 +1,15 @@
 """Evaluation throughput: sequences/s of the shipped cpu-preset OC model under the protocol.
 
 Workload: a 1-ball and a 3-ball rect test set (generated into a temporary folder), scored by
-:func:`cueball.evaluate.evaluate` (batched over sequences and balls, one rendered image per ball
-and frame, one LSTM step per frame) with the shipped OC checkpoint, and by CV.
+:func:`cueball.evaluate.evaluate` with the shipped OC checkpoint: the default teacher-forced fast
+path (``fast=True``: whole sequences of many balls rendered and run in large batches), and CV.
 
-Reference, measured in the same run on the same sequences: the unbatched path -- every
-(sequence, ball) run on its own as one whole-sequence window (``WindowDataset.window``, all
-frames rendered, one forward pass), the way the provisional evaluation worked.
-Printed: sequences/s and ball-sequences/s of each, their ratio, and the projected time of the
-whole ``--suite paper`` (from its ball-sequence count and the measured batched rate).
+References, measured in the same run on the same sequences: the step-by-step path through the
+predictor interface (``fast=False``: one rendered image per ball and frame, one LSTM step per
+frame, batched over sequences and balls -- what imagination uses), and the unbatched path (every
+(sequence, ball) on its own as one whole-sequence window, the provisional evaluation's way).
+Printed: sequences/s and ball-sequences/s of each, the ratios, and the projected time of the
+whole ``--suite paper`` (from its ball-sequence count and the measured fast rate).
 
     python benchmarks/evaluate.py            # 200 sequences per set
     python benchmarks/evaluate.py --quick    # 40
@@ -72,6 +73,9 @@ def main() -> None:
             evaluate(pred, data)
             t_b = time.perf_counter() - t
             t = time.perf_counter()
+            evaluate(pred, data, fast=False)
+            t_s = time.perf_counter() - t
+            t = time.perf_counter()
             evaluate(ConstantVelocity(), data)
             t_cv = time.perf_counter() - t
             m = max(4, n // 10)
@@ -79,10 +83,10 @@ def main() -> None:
             unbatched(pred, data, m)
             t_u = (time.perf_counter() - t) * n / m
             rates.append(n * balls / t_b)
-            print(f"rect {balls}b: {frames} frames; OC batched {n / t_b:.1f} seq/s "
-                  f"({n * balls / t_b:.1f} ball-seq/s); unbatched reference "
-                  f"{n / t_u:.1f} seq/s (measured on {m}); ratio {t_u / t_b:.2f}x; "
-                  f"CV {n / t_cv:.0f} seq/s")
+            print(f"rect {balls}b: {frames} frames; OC fast {n / t_b:.1f} seq/s "
+                  f"({n * balls / t_b:.1f} ball-seq/s); step-by-step {n / t_s:.1f} seq/s "
+                  f"(fast is {t_s / t_b:.2f}x); unbatched {n / t_u:.1f} seq/s (measured on {m}; "
+                  f"fast is {t_u / t_b:.2f}x); CV {n / t_cv:.0f} seq/s")
     total = suite_ball_sequences()
     rate = min(rates)
     print(f"--suite paper: {total} learned ball-sequences; at {rate:.1f} ball-seq/s "

@@ -224,3 +224,27 @@ def test_paper_suite_on_tiny_test_sets(tmp_path, monkeypatch, data):
     assert "Table 1" in table and "(5.1°/0.03)" in table and "fc-1b@rect-large-1b" in table
     for fig in ("figure4_left.png", "figure4_right.png"):
         assert (tmp_path / "out" / fig).stat().st_size > 0
+
+
+@pytest.mark.parametrize("kind", ["oc", "fc"])
+def test_the_teacher_forced_fast_path_equals_stepping(data, kind):
+    import torch
+
+    from cueball.evaluate import _teacher_forced
+
+    torch.manual_seed(1)
+    run = resolve(kind, "debug", "x")
+    model = ModelPredictor(build(run.model), run.window)
+    shard, js = data.shards[0], [0, 3, 5]
+    n_t = max(int(shard.lengths[j]) for j in js)
+    pos = np.stack([shard.frames(j)[np.minimum(np.arange(n_t), shard.lengths[j] - 1)]
+                    for j in js])
+    fast = _teacher_forced(model, shard, js, pos)
+    state = model.reset([shard.world(j) for j in js])
+    for t in range(n_t):
+        u, state = model.step(state, pos[:, t], shard.forces[js] if t == 0 else None)
+        np.testing.assert_allclose(fast[:, t], u, atol=2e-5)
+    a = evaluate(model, data, fast=True)
+    b = evaluate(model, data, fast=False)
+    assert a["overall"]["count"] == b["overall"]["count"]
+    np.testing.assert_allclose(a["overall"]["angle_deg"], b["overall"]["angle_deg"], atol=1e-2)

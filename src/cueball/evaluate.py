@@ -32,7 +32,7 @@ import numpy as np
 from cueball import __version__
 from cueball.dataset import BilliardsData, DataFormatError
 from cueball.physics import NEAR_COLLISION_WINDOW, PhysicsConfig
-from cueball.predictors import Predictor
+from cueball.predictors import ModelPredictor, Predictor
 
 PROTOCOL_VERSION = 1
 HORIZON = 20
@@ -145,9 +145,12 @@ def near_collision(events: np.ndarray, n_balls: int, length: int) -> np.ndarray:
 
 # -- running a predictor along sequences ----------------------------------------------------------
 def evaluate(predictor: Predictor, data: BilliardsData, sequences: Iterable[int] | None = None,
-             batch: int = BATCH, progress: bool = False) -> dict:
+             batch: int = BATCH, progress: bool = False, fast: bool = True) -> dict:
     """Score ``predictor`` on every ball of ``sequences`` (global ids; default all) of ``data``,
-    ``batch`` balls at a time.
+    ``batch`` balls at a time. A trained model sees true observations only, so with ``fast`` it
+    runs each whole sequence in one teacher-forced pass
+    (:meth:`~cueball.predictors.ModelPredictor.observe_sequences`), equal to stepping it frame by
+    frame through the predictor interface (``fast=False``, the reference).
 
     Returns per-horizon means and counts, overall and near collisions (see the module docstring).
     """
@@ -173,13 +176,14 @@ def evaluate(predictor: Predictor, data: BilliardsData, sequences: Iterable[int]
         per = max(1, batch // shard.n_balls)
         for start in range(0, len(js), per):
             part = js[start: start + per]
-            _score_batch(predictor, shard, part, scores)
+            _score_batch(predictor, shard, part, scores, fast)
             bar.update(len(part))
     bar.close()
     return scores.result()
 
 
-def _score_batch(predictor: Predictor, shard, js: list[int], scores: Scores) -> None:
+def _score_batch(predictor: Predictor, shard, js: list[int], scores: Scores,
+                 fast: bool = True) -> None:
     h, n_n = predictor.horizon, shard.n_balls
     lengths = np.array([int(shard.lengths[j]) for j in js])
     n_b, n_t = len(js), int(lengths.max())
@@ -193,11 +197,14 @@ def _score_batch(predictor: Predictor, shard, js: list[int], scores: Scores) -> 
         near[b] = np.pad(near_collision(shard.seq_events(j), n_n, len(p)),
                          ((0, n_t - len(p)), (0, 0)))
     forces = shard.forces[js]
-    state = predictor.reset([shard.world(j) for j in js])
-    pred = np.zeros((n_b, n_t, n_n, h, 2))
-    for t in range(n_t - 1):  # the last frame has nothing to predict
-        u, state = predictor.step(state, pos[:, t], forces if t == 0 else None)
-        pred[:, t] = u
+    if fast and isinstance(predictor, ModelPredictor):
+        pred = _teacher_forced(predictor, shard, js, pos)
+    else:
+        state = predictor.reset([shard.world(j) for j in js])
+        pred = np.zeros((n_b, n_t, n_n, h, 2))
+        for t in range(n_t - 1):  # the last frame has nothing to predict
+            u, state = predictor.step(state, pos[:, t], forces if t == 0 else None)
+            pred[:, t] = u
     disp = np.concatenate([np.zeros_like(pos[:, :1]), np.diff(pos, axis=1)], 1)  # u_t
     tk = np.arange(n_t)[:, None] + np.arange(1, h + 1)[None]  # (T, h) target frames
     tk_c = np.minimum(tk, n_t - 1)
@@ -207,6 +214,27 @@ def _score_batch(predictor: Predictor, shard, js: list[int], scores: Scores) -> 
     valid = (tk[None] <= lengths[:, None, None] - 1) & (np.arange(n_t) >= 1)[None, :, None]
     valid = np.broadcast_to(valid[:, :, None], (n_b, n_t, n_n, h))
     scores.add(pred, true, speed, valid, near_k)
+
+
+def _teacher_forced(predictor: ModelPredictor, shard, js: list[int],
+                    pos: np.ndarray) -> np.ndarray:
+    """``(B, T, N, h, 2)`` predictions of a model along the observed sequences ``js`` (their
+    positions ``pos`` ``(B, T, N, 2)``, finished ones holding their last frame), every ball."""
+    import torch
+
+    from cueball.windows import window_states
+
+    n_b, n_t, n_n = pos.shape[:3]
+    k = predictor.window.history
+    frames = np.maximum(np.arange(n_t + k - 1) - (k - 1), 0)  # frames before 0 repeat frame 0
+    n_v = max(len(shard.table(j)) for j in js)
+    items = [window_states(shard, j, ball, pos[b][frames], n_v, n_n) for b, j in enumerate(js)
+             for ball in range(n_n)]
+    states = torch.utils.data.default_collate(items)
+    forces = torch.zeros((n_b * n_n, n_t, 2))
+    forces[:, 0] = torch.from_numpy(shard.forces[js].reshape(-1, 2))
+    u = predictor.observe_sequences(states, forces)  # (B * N, T, h, 2)
+    return u.reshape(n_b, n_n, n_t, *u.shape[2:]).transpose(0, 2, 1, 3, 4)
 
 
 def physics_of(data: BilliardsData) -> PhysicsConfig:

@@ -213,6 +213,30 @@ class ModelPredictor(Predictor):
         return out, {**state, "images": imgs, "lstm": lstm}
 
 
+    @torch.no_grad()
+    def observe_sequences(self, states: dict, forces: torch.Tensor, chunk: int = 2000
+                          ) -> np.ndarray:
+        """Teacher-forced fast path for evaluation: the predictions at every frame of M whole
+        observed sequences in large batches -- ``states`` as :func:`render_inputs` takes them for
+        windows of T frames (positions ``(M, T + K - 1, N, 2)``), ``forces`` ``(M, T, 2)`` --
+        -> ``(M, T, h, 2)``. Equal to :meth:`step` frame by frame (a test says so); about
+        ``chunk`` frames are drawn and run at a time."""
+        n_m, n_t = forces.shape[:2]
+        cfg = dataclasses.replace(self.window, window=n_t)
+        out = np.zeros((n_m, n_t, self.horizon, 2))
+        per = max(1, chunk // n_t)
+        for a in range(0, n_m, per):
+            part = {k: v[a: a + per] for k, v in states.items()}
+            x = render_inputs(part, cfg, device=self.device)  # (m, T, C, P, P)
+            if self.channels_last:
+                x = x.flatten(0, 1).contiguous(memory_format=torch.channels_last).view(x.shape)
+            f = forces[a: a + per].to(self.device, torch.float32)
+            with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+                u, _ = self.model(x, f)
+            out[a: a + per] = u.float().cpu().numpy()
+        return out
+
+
 def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
         physics: PhysicsConfig | None = None) -> Predictor:
     """A predictor by name: ``"cv"``, ``"oracle"``, or the path of a trained checkpoint.

@@ -267,7 +267,7 @@ class WindowDataset(torch.utils.data.Dataset):
             "velocities": torch.from_numpy(vel.astype(np.float32)),
             "index": torch.tensor([seq, ball, t0], dtype=torch.int64),
         }
-        states = self._states(shard, j, ball, pos[frames - lo])
+        states = self.states(shard, j, ball, pos[frames - lo])
         if self.render if render is None else render:
             one = {k: v[None] for k, v in states.items()}
             item["inputs"] = render_inputs(one, cfg, device="cpu")[0]
@@ -275,25 +275,31 @@ class WindowDataset(torch.utils.data.Dataset):
             item["states"] = states
         return item
 
-    def _states(self, shard, j: int, ball: int, pos: np.ndarray) -> dict:
-        """What drawing a window needs, padded to the dataset's vertex and ball counts."""
-        n_v, n_n = self.max_vertices, self.max_balls
-        table = shard.table(j)
-        nv, nn = len(table), shard.n_balls
-        verts, vmask = np.zeros((n_v, 2)), np.zeros(n_v, bool)
-        verts[:nv], vmask[:nv] = table, True
-        positions = np.zeros((len(pos), n_n, 2))
-        positions[:, :nn] = pos
-        radii, bmask = np.ones(n_n), np.zeros(n_n, bool)
-        radii[:nn], bmask[:nn] = shard.radii[j], True
-        colors = np.ones((n_n, 3))
-        colors[:nn] = shard.ball_colors[j]
-        center = (table.min(axis=0) + table.max(axis=0)) / 2
-        out = {"vertices": verts, "vertex_mask": vmask, "positions": positions, "radii": radii,
-               "ball_mask": bmask, "ball_colors": colors,
-               "wall_color": np.array(shard.wall_colors[j], dtype=np.float64),
-               "ball": np.array(ball, dtype=np.int64), "frame_center": center}
-        return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}
+    def states(self, shard, j: int, ball: int, pos: np.ndarray) -> dict:
+        """:func:`window_states` padded to this dataset's vertex and ball counts."""
+        return window_states(shard, j, ball, pos, self.max_vertices, self.max_balls)
+
+
+def window_states(shard, j: int, ball: int, pos: np.ndarray, n_v: int, n_n: int) -> dict:
+    """What drawing a window of ball ``ball`` of sequence ``j`` of ``shard`` needs, with the
+    frames' positions ``pos`` ``(F, n, 2)``, padded to ``n_v`` vertices and ``n_n`` balls (the
+    ``states`` of a ``render=False`` item)."""
+    table = shard.table(j)
+    nv, nn = len(table), shard.n_balls
+    verts, vmask = np.zeros((n_v, 2)), np.zeros(n_v, bool)
+    verts[:nv], vmask[:nv] = table, True
+    positions = np.zeros((len(pos), n_n, 2))
+    positions[:, :nn] = pos
+    radii, bmask = np.ones(n_n), np.zeros(n_n, bool)
+    radii[:nn], bmask[:nn] = shard.radii[j], True
+    colors = np.ones((n_n, 3))
+    colors[:nn] = shard.ball_colors[j]
+    center = (table.min(axis=0) + table.max(axis=0)) / 2
+    out = {"vertices": verts, "vertex_mask": vmask, "positions": positions, "radii": radii,
+           "ball_mask": bmask, "ball_colors": colors,
+           "wall_color": np.array(shard.wall_colors[j], dtype=np.float64),
+           "ball": np.array(ball, dtype=np.int64), "frame_center": center}
+    return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}
 
 
 def render_inputs(batch: dict, config: WindowConfig, device=None,
