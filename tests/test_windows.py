@@ -105,6 +105,24 @@ def test_sampling_is_uniform_over_windows(mixed):
     assert 0 < one_ball.mean() < 0.5
 
 
+def test_a_share_of_windows_starts_at_the_push(mixed):
+    import dataclasses
+
+    cfg = dataclasses.replace(OC, first_frame_share=0.3)
+    ds = WindowDataset(mixed, cfg, samples=4000, seed=0, render=False)
+    draws = np.array([ds.draw(i) for i in range(len(ds))])
+    at_zero = (draws[:, 2] == 0).mean()
+    uniform = WindowDataset(mixed, OC, samples=4000, seed=0, render=False)
+    base = np.mean([uniform.draw(i)[2] == 0 for i in range(len(uniform))])
+    # 0.3 of draws forced to frame 0, plus the uniform draws that land there anyway.
+    expected = 0.3 + 0.7 * base
+    assert abs(at_zero - expected) < 5 * np.sqrt(expected * (1 - expected) / len(draws))
+    assert np.all((draws[:, 1] >= 0) & (draws[:, 1] < ds.n_balls[draws[:, 0]]))
+    assert np.all(ds.starts[draws[:, 0]] > 0)  # only sequences long enough for a window
+    item = ds[int(np.flatnonzero(draws[:, 2] == 0)[0])]
+    assert item["forces"][0].abs().sum() > 0  # the push is in the window
+
+
 # -- glimpses -----------------------------------------------------------------------------------
 def ink_centroid(img: np.ndarray) -> tuple[float, np.ndarray]:
     ink = 1 - img
@@ -240,6 +258,7 @@ def test_fc_mask_channel(two):
     ("horizon", -1, "horizon"), ("history", 2.5, "history"), ("glimpse_px", 0, "glimpse_px"),
     ("frame_px", True, "frame_px"), ("glimpse_world", 0.0, "glimpse_world"),
     ("frame_world", float("nan"), "frame_world"), ("glimpse_world", "600", "glimpse_world"),
+    ("first_frame_share", 1.5, "first_frame_share"),
 ])
 def test_bad_config_values(field, value, match):
     with pytest.raises(ValueError, match=match):

@@ -116,6 +116,10 @@ class WindowConfig:
     """Side of a whole frame in pixels (FC)."""
     color: str = "grey"
     """``"grey"`` (1 channel per image) or ``"rgb"`` (3)."""
+    first_frame_share: float = 0.0
+    """Share of sampled windows that start at frame 0 (the push), the rest uniform over start
+    frames. Uniform starts put ~1 % of windows at the push, so the force input is barely
+    trained; a larger share teaches the push -> velocity mapping that imagination starts from."""
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -124,6 +128,9 @@ class WindowConfig:
             raise ValueError(f"color must be one of {COLORS}, got {self.color!r}")
         for name in ("window", "horizon", "history", "glimpse_px", "frame_px"):
             _check_int(name, getattr(self, name), 1)
+        share = self.first_frame_share
+        if isinstance(share, bool) or not isinstance(share, int | float) or not 0 <= share <= 1:
+            raise ValueError(f"first_frame_share must lie in [0, 1], got {share!r}")
         for name in ("glimpse_world", "frame_world"):
             value = getattr(self, name)
             if (isinstance(value, bool) or not isinstance(value, int | float | np.number)
@@ -186,6 +193,8 @@ class WindowDataset(torch.utils.data.Dataset):
             keep[np.asarray(sequences, dtype=np.int64)] = True
             counts = np.where(keep, counts, 0)
         self.cumulative = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        pairs = np.where(counts > 0, self.n_balls, 0)  # (sequence, ball) pairs with a window
+        self.pair_cumulative = np.concatenate([[0], np.cumsum(pairs)]).astype(np.int64)
         if self.cumulative[-1] == 0:
             raise ValueError(f"no sequence of this dataset is long enough for a window of "
                              f"{config.window} frames (longest: {int(self.lengths.max())} "
@@ -209,6 +218,11 @@ class WindowDataset(torch.utils.data.Dataset):
     def draw(self, index: int) -> tuple[int, int, int]:
         """The window (global sequence, ball, t0) of item ``index`` in the current epoch."""
         rng = np.random.default_rng([self.seed, self.epoch, index])
+        share = self.config.first_frame_share
+        if share > 0 and rng.random() < share:  # a window at the push: uniform (sequence, ball)
+            u = int(rng.integers(self.pair_cumulative[-1]))
+            seq = int(np.searchsorted(self.pair_cumulative, u, side="right") - 1)
+            return seq, u - int(self.pair_cumulative[seq]), 0
         u = int(rng.integers(self.n_windows))
         seq = int(np.searchsorted(self.cumulative, u, side="right") - 1)
         local = u - int(self.cumulative[seq])
