@@ -36,7 +36,9 @@ G = ``glimpse_px``, P = ``frame_px``; a DataLoader adds a leading batch dimensio
     ``radii (N,)``, ``ball_mask (N,)``, ``ball_colors (N, 3)``, ``wall_color (3,)`` (float64)
     and ``ball ()`` int64, ``frame_center (2,)`` float64 (the table's bounding-box centre).
 
-Sampling: item i draws from ``np.random.default_rng([seed, epoch, i])``, so a batch depends only
+Sampling: windows are uniform over (sequence, ball, start) triples, except that a share
+``first_frame_share`` of them (default 0) starts at frame 0, uniform over (sequence, ball).
+Item i draws from ``np.random.default_rng([seed, epoch, i])``, so a batch depends only
 on (seed, epoch, indices) -- never on the number of workers, their order or torch's per-worker
 seeds (which are therefore irrelevant; no ``worker_init_fn`` is needed). Shards open their HDF5
 handle lazily per process, so the dataset pickles into workers as it is. Call
