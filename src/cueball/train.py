@@ -98,7 +98,8 @@ PRESETS: dict[str, Preset] = {
               ConvLayer(128, 3, 2, 1)),
         encoder=256, lstm=256,
         train=TrainConfig(steps=2500, bf16=True, channels_last=True),
-        # FC in fp32: 135 windows/s against 85 with bf16 autocast (this CPU, 32-px frames).
+        # FC in fp32: 135 windows/s against 85 with bf16 autocast (this CPU, 32-px frames; two
+        # separate runs, and this VM's speed drifts, so a rough figure).
         kind_train={"fc": {"bf16": False}},
     ),
     # The paper's AlexNet-style layout at 227 px, for a GPU (conv2/conv3 take AlexNet weights).
