@@ -14,19 +14,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from cueball.predictors import Predictor
+from cueball.predictors import Predictor, per_ball
 from cueball.world import World
 
 REPORT_FRAMES = (5, 20, 60)
 """Frames at which imagination's position error is reported."""
-
-
-def _padded(worlds: list[World], name: str) -> np.ndarray:
-    n = max(w.n_balls for w in worlds)
-    out = np.zeros((len(worlds), n, 2))
-    for b, w in enumerate(worlds):
-        out[b, : w.n_balls] = getattr(w, name)
-    return out
 
 
 def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
@@ -45,8 +37,8 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
         raise ValueError(f"frames must be a non-negative integer, got {frames!r}")
     if not worlds:
         raise ValueError("imagine needs at least one world")
-    pos = _padded(worlds, "positions")
-    f0 = _padded(worlds, "forces") if forces is None else np.asarray(forces, dtype=np.float64)
+    pos = per_ball(worlds, "positions")
+    f0 = per_ball(worlds, "forces") if forces is None else np.asarray(forces, dtype=np.float64)
     if f0.shape != pos.shape:
         raise ValueError(f"forces must have shape {pos.shape}, got {f0.shape}")
     obs = None if observed is None else np.asarray(observed, dtype=np.float64)
@@ -76,11 +68,6 @@ def position_error(imagined: np.ndarray, true: np.ndarray, ball_mask: np.ndarray
     return {int(k): float(err[:, k][mask].mean()) for k in at if k < err.shape[1]}
 
 
-def _error_sums(imagined: np.ndarray, true: np.ndarray, at: Sequence[int]) -> dict[int, float]:
-    err = np.linalg.norm(imagined - true, axis=-1)  # (B, T+1, N)
-    return {int(k): float(err[:, k].sum()) for k in at if k < err.shape[1]}
-
-
 def imagination_error(predictor: Predictor, data, frames: int = max(REPORT_FRAMES),
                       sequences: Sequence[int] | None = None, batch: int = 128) -> dict:
     """Mean position error (px) at :data:`REPORT_FRAMES` of ``predictor`` imagining the test
@@ -102,9 +89,10 @@ def imagination_error(predictor: Predictor, data, frames: int = max(REPORT_FRAME
             worlds = [sh.world(j) for sh, j in items]
             true = np.stack([sh.frames(j, 0, frames + 1) for sh, j in items])
             im = imagine(predictor, worlds, frames)
-            for k, v in _error_sums(im, true, REPORT_FRAMES).items():
-                sums[k] = sums.get(k, 0.0) + v
-            balls += im.shape[0] * im.shape[2]
+            n = im.shape[0] * im.shape[2]  # balls of this batch (no padding within a shard)
+            for k, v in position_error(im, true).items():
+                sums[k] = sums.get(k, 0.0) + v * n
+            balls += n
             count += len(items)
     return {"frames": {str(k): v / balls for k, v in sums.items()}, "sequences": count}
 
@@ -130,7 +118,7 @@ def trajectory_figure(world: World, imagined: np.ndarray, true: np.ndarray, path
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from cueball.fileio import atomic_write
+    from cueball.fileio import save_figure
 
     fig, ax = plt.subplots(figsize=(5.5, 5))
     v = np.vstack([world.table.vertices, world.table.vertices[:1]])
@@ -152,5 +140,4 @@ def trajectory_figure(world: World, imagined: np.ndarray, true: np.ndarray, path
     ax.legend(loc="upper right", fontsize=8)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
+    save_figure(fig, path)

@@ -19,7 +19,6 @@ pycma draws from numpy's global generator, seeded per trial from ``(seed, trial)
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import asdict, dataclass
 
@@ -270,7 +269,7 @@ def plan_figure(cfg: PlanConfig, first: dict, path, title: str = "") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from cueball.fileio import atomic_write
+    from cueball.fileio import save_figure
 
     trial: Trial = first["trial"]
     fig, ax = plt.subplots(figsize=(5.5, 5))
@@ -298,9 +297,4 @@ def plan_figure(cfg: PlanConfig, first: dict, path, title: str = "") -> None:
     ax.legend(fontsize=7, loc="upper right")
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    plt.close(fig)
-
-
-def config_with(cfg: PlanConfig, **changes) -> PlanConfig:
-    return dataclasses.replace(cfg, **changes)
+    save_figure(fig, path)

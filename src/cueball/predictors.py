@@ -33,6 +33,7 @@ import torch
 
 from cueball.models import Predictor as Network
 from cueball.physics import PhysicsConfig, pack, simulate_packed
+from cueball.render import Scene
 from cueball.windows import WindowConfig, render_inputs
 from cueball.world import World
 
@@ -63,20 +64,28 @@ def _worlds(worlds: Sequence[World]) -> list[World]:
     return worlds
 
 
+def per_ball(worlds: Sequence[World], name: str, fill: float = 0.0) -> np.ndarray:
+    """World field ``name`` (``positions``, ``masses``, ...) of every world, padded with ``fill``
+    to the largest ball count: ``(B, N, ...)``."""
+    n = max(w.n_balls for w in worlds)
+    first = np.asarray(getattr(worlds[0], name))
+    out = np.full((len(worlds), n, *first.shape[1:]), fill, dtype=np.float64)
+    for b, w in enumerate(worlds):
+        out[b, : w.n_balls] = getattr(w, name)
+    return out
+
+
 @dataclasses.dataclass
 class _Padded:
-    """The static arrays of B worlds, padded to the largest ball and vertex counts."""
+    """The per-ball arrays of B worlds that stepping needs, padded to the largest ball count."""
 
-    masses: np.ndarray  # (B, N)
+    masses: np.ndarray  # (B, N), 1 in padding
     ball_mask: np.ndarray  # (B, N) bool
 
     @classmethod
     def of(cls, worlds: list[World]) -> _Padded:
-        n = max(w.n_balls for w in worlds)
-        masses, mask = np.ones((len(worlds), n)), np.zeros((len(worlds), n), bool)
-        for b, w in enumerate(worlds):
-            masses[b, : w.n_balls], mask[b, : w.n_balls] = w.masses, True
-        return cls(masses, mask)
+        mask = per_ball(worlds, "radii") > 0  # radii are > 0; padding is 0
+        return cls(per_ball(worlds, "masses", fill=1.0), mask)
 
 
 def _check_obs(positions, forces, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -157,33 +166,26 @@ class ModelPredictor(Predictor):
     def load(cls, path, device: str | torch.device = "cpu") -> ModelPredictor:
         """From a checkpoint (``cueball train``'s ``model.pt``) alone; it predicts with the
         precision and memory layout it was trained with (bf16 autocast, channels-last)."""
-        from cueball.train import RunConfig, load, read_checkpoint
+        from cueball.train import RunConfig, model_from_checkpoint, read_checkpoint
 
         ckpt = read_checkpoint(path)
         run = RunConfig.from_dict(ckpt["run_config"])
-        return cls(load(path, device), run.window, device, bf16=run.train.bf16,
+        return cls(model_from_checkpoint(ckpt, device), run.window, device, bf16=run.train.bf16,
                    channels_last=run.train.channels_last)
 
     def reset(self, worlds):
         worlds = _worlds(worlds)
         pad = _Padded.of(worlds)
         b_idx, n_idx = np.nonzero(pad.ball_mask)  # the (world, ball) pairs, M of them
-        n_v = max(w.table.n_vertices for w in worlds)
-        n_n = pad.ball_mask.shape[1]
-        verts, vmask = np.zeros((len(worlds), n_v, 2)), np.zeros((len(worlds), n_v), bool)
-        radii, colors = np.ones((len(worlds), n_n)), np.ones((len(worlds), n_n, 3))
-        walls, centers = np.zeros((len(worlds), 3)), np.zeros((len(worlds), 2))
-        for b, w in enumerate(worlds):
-            v = w.table.vertices
-            verts[b, : len(v)], vmask[b, : len(v)] = v, True
-            radii[b, : w.n_balls], colors[b, : w.n_balls] = w.radii, w.ball_colors
-            walls[b] = w.wall_color
-            centers[b] = (v.min(axis=0) + v.max(axis=0)) / 2
-        t = torch.from_numpy
-        static = {"vertices": t(verts[b_idx]), "vertex_mask": t(vmask[b_idx]),
-                  "radii": t(radii[b_idx]), "ball_mask": t(pad.ball_mask[b_idx]),
-                  "ball_colors": t(colors[b_idx]), "wall_color": t(walls[b_idx]),
-                  "ball": t(n_idx.astype(np.int64)), "frame_center": t(centers[b_idx])}
+        scene = Scene.from_worlds(worlds, dtype=torch.float64)  # padded tables and balls
+        centers = np.stack([(w.table.vertices.min(axis=0) + w.table.vertices.max(axis=0)) / 2
+                            for w in worlds])  # as in training windows
+        b_t = torch.from_numpy(b_idx)
+        static = {"vertices": scene.vertices[b_t], "vertex_mask": scene.vertex_mask[b_t],
+                  "radii": scene.radii[b_t], "ball_mask": scene.ball_mask[b_t],
+                  "ball_colors": scene.ball_colors[b_t], "wall_color": scene.wall_color[b_t],
+                  "ball": torch.from_numpy(n_idx.astype(np.int64)),
+                  "frame_center": torch.from_numpy(centers[b_idx])}
         return {"padded": pad, "pairs": (b_idx, n_idx), "static": static, "images": None,
                 "lstm": None}
 

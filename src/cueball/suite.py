@@ -25,7 +25,7 @@ from cueball.evaluate import (
     physics_of,
     result_record,
 )
-from cueball.fileio import atomic_write, write_json
+from cueball.fileio import atomic_write, save_figure, write_json
 
 # The paper's Table 1 (1-ball rect): (angle°, magnitude) at t+1, t+5, t+20.
 PAPER_TABLE1 = {
@@ -201,7 +201,6 @@ def figure4(results: dict[str, dict], out: Path) -> list[Path]:
             ax.legend(fontsize=7)
         fig.tight_layout()
         path = out / name
-        atomic_write(path, lambda tmp, fig=fig: fig.savefig(tmp, dpi=120, format="png"))
-        plt.close(fig)
+        save_figure(fig, path, dpi=120)
         written.append(path)
     return written

@@ -229,7 +229,11 @@ def shipped_checkpoint(name: str = "oc-rect-1b") -> Path:
 
 def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> Predictor:
     """Rebuild the model of a checkpoint from the file alone, in eval mode."""
-    ckpt = read_checkpoint(path)
+    return model_from_checkpoint(read_checkpoint(path), device)
+
+
+def model_from_checkpoint(ckpt: dict, device: str | torch.device = "cpu") -> Predictor:
+    """The model of a checkpoint already read by :func:`read_checkpoint`, in eval mode."""
     model = build(ModelConfig.from_dict(ckpt["model_config"]))
     model.load_state_dict(ckpt["model"])
     return model.to(device).eval()
