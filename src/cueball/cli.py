@@ -316,13 +316,9 @@ def _add_imagine(sub) -> None:
 
 def _cmd_imagine(args) -> int:
     import numpy as np
-    from tqdm import tqdm
 
-    from cueball.fileio import write_json
-    from cueball.imagine import imagine, position_error, side_by_side, trajectory_figure
-    from cueball.physics import simulate
+    from cueball.imagine import write_imagination
     from cueball.predictors import get
-    from cueball.video import write_video
     from cueball.world import sample_world
 
     try:
@@ -330,26 +326,14 @@ def _cmd_imagine(args) -> int:
         world = sample_world(args.worlds, args.balls, np.random.default_rng(args.seed))
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
-    true = simulate(world, args.frames).positions[0]  # (T+1, N, 2)
-    with tqdm(total=args.frames, desc=f"imagine {pred.name}", unit="frame", disable=None) as bar:
-        imagined = imagine(pred, [world], args.frames, progress=bar)[0]
-    args.out.mkdir(parents=True, exist_ok=True)
-    video = args.out / ("imagination.gif" if args.gif else "imagination.mp4")
-    bar = tqdm(total=args.frames + 1, desc="render", unit="frame", disable=None)
-    write_video(video, side_by_side(world, imagined, true, progress=bar), fps=15)
-    trajectory_figure(world, imagined, true, args.out / "trajectories.png",
-                      title=f"{pred.name}: imagined (x) vs true (o), {args.worlds}, "
-                      f"seed {args.seed}")
-    errors = position_error(imagined[None], true[None])
-    write_json(args.out / "imagine.json", {
-        "cueball_version": __version__, "command": "imagine",
-        "config": {"model": args.model, "worlds": args.worlds, "balls": args.balls,
-                   "frames": args.frames, "seed": args.seed},
-        "world": world.to_dict(), "position_error_px": {str(k): v for k, v in errors.items()},
-        "imagined": imagined.tolist(), "true": true.tolist(),
-    })
+    rec = write_imagination(
+        pred, world, args.frames, args.out, gif=args.gif, progress=True,
+        title=f"{pred.name}: imagined (x) vs true (o), {args.worlds}, seed {args.seed}",
+        config={"model": args.model, "worlds": args.worlds, "balls": args.balls,
+                "frames": args.frames, "seed": args.seed})
+    errors = rec["position_error_px"]
     print("position error (px): " + ", ".join(f"frame {k}: {v:.1f}" for k, v in errors.items()))
-    print(f"wrote {video}, {args.out / 'trajectories.png'} and {args.out / 'imagine.json'}")
+    print("wrote " + ", ".join(str(p) for p in rec["paths"]))
     return 0
 
 
@@ -381,7 +365,7 @@ def _add_plan(sub) -> None:
 
 def _cmd_plan(args) -> int:
     from cueball.fileio import write_json
-    from cueball.plan import PlanConfig, plan_figure, run_plan
+    from cueball.plan import PlanConfig, plan_document, plan_figure, run_plan, summary_line
     from cueball.predictors import get
 
     try:
@@ -398,17 +382,49 @@ def _cmd_plan(args) -> int:
                        keep_first=args.figure is not None)
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
-    first = res.pop("first")
-    write_json(args.out, {"task": args.task, "model": args.model, "method": method,
-                          "seed": args.seed, "horizon": cfg.horizon,
-                          "cueball_version": __version__, "config": cfg.to_dict(), **res})
+    write_json(args.out, plan_document(args.model, method, cfg, args.seed, res))
     if args.figure is not None:
-        plan_figure(cfg, first, args.figure, title=f"{args.task}, {method}, trial 0")
-    s = res["summary"]
-    line = ", ".join(f"{p} px {100 * s[f'hit_{p}']:.0f} %" for p in (10, 25, 50))
-    extra = f"; collided {100 * s['collided']:.0f} %" if "collided" in s else ""
-    print(f"{args.task} with {method}: {s['trials']} trials, within {line}{extra}; "
-          f"median {s['median_seconds_per_trial']:.2f} s per shot; wrote {args.out}")
+        plan_figure(cfg, res["first"], args.figure, title=f"{args.task}, {method}, trial 0")
+    print(f"{summary_line(cfg, method, res['summary'])}; wrote {args.out}")
+    return 0
+
+
+def _add_reproduce(sub) -> None:
+    from cueball.reproduce import GROUPS, PRESETS
+
+    p = sub.add_parser(
+        "reproduce",
+        help="the paper end to end: data, training, evaluation, imagination, planning, report",
+        description="Generate the datasets, train OC and FC for 1, 2, 3 balls (curriculum), run "
+        "--suite paper, measure imagination, plan (reach and hit, every method) and write "
+        "OUT/report.md with the paper's numbers beside ours. Resumable: a re-run skips the "
+        "stages that finished with the same inputs and configuration (OUT/stages.json).",
+    )
+    p.add_argument("--preset", choices=tuple(PRESETS), default="cpu",
+                   help="cpu (this 2-core machine, <= 150 min), paper (a GPU), debug (seconds)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--stages", help="comma-separated stages or groups to run "
+                   f"({', '.join(GROUPS)}, or names such as train-oc-2b); default all")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, ...")
+    p.set_defaults(func=_cmd_reproduce)
+
+
+def _cmd_reproduce(args) -> int:
+    import torch
+
+    from cueball.dataset import DataFormatError
+    from cueball.reproduce import reproduce
+
+    only = [s.strip() for s in args.stages.split(",") if s.strip()] if args.stages else None
+    try:
+        if args.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ValueError(f"--device {args.device}: no CUDA device here")
+        records = reproduce(args.out, args.preset, only, device=args.device)
+    except (ValueError, FileExistsError, DataFormatError) as exc:
+        raise CLIError(str(exc)) from exc
+    total = sum(r["seconds"] for r in records.values())
+    print(f"{len(records)} stages done ({total / 60:.1f} min of stage time); report: "
+          f"{args.out / 'report.md'}")
     return 0
 
 
@@ -425,6 +441,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_evaluate(sub)
     _add_imagine(sub)
     _add_plan(sub)
+    _add_reproduce(sub)
     return parser
 
 

@@ -141,3 +141,39 @@ def trajectory_figure(world: World, imagined: np.ndarray, true: np.ndarray, path
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     save_figure(fig, path)
+
+
+def write_imagination(predictor: Predictor, world: World, frames: int, out, gif: bool = False,
+                      title: str = "", progress: bool = False, config: dict | None = None
+                      ) -> dict:
+    """Imagine ``world`` (pushed by its own forces) for ``frames`` frames beside the simulated
+    truth and write folder ``out``: ``imagination.mp4`` (or ``.gif``; imagination | truth),
+    ``trajectories.png`` and ``imagine.json`` (world, both trajectories, errors at frames 5,
+    20, 60). Returns the JSON record plus the written ``paths``."""
+    from pathlib import Path
+
+    from tqdm import tqdm
+
+    from cueball import __version__
+    from cueball.fileio import write_json
+    from cueball.physics import simulate
+    from cueball.video import write_video
+
+    out = Path(out)
+    true = simulate(world, frames).positions[0]  # (T+1, N, 2)
+    with tqdm(total=frames, desc=f"imagine {predictor.name}", unit="frame",
+              disable=None if progress else True) as bar:
+        imagined = imagine(predictor, [world], frames, progress=bar)[0]
+    out.mkdir(parents=True, exist_ok=True)
+    video = out / ("imagination.gif" if gif else "imagination.mp4")
+    bar = tqdm(total=frames + 1, desc="render", unit="frame", disable=None if progress else True)
+    write_video(video, side_by_side(world, imagined, true, progress=bar), fps=15)
+    figure = out / "trajectories.png"
+    trajectory_figure(world, imagined, true, figure, title=title)
+    errors = position_error(imagined[None], true[None])
+    record = {"cueball_version": __version__, "command": "imagine", "config": config or {},
+              "world": world.to_dict(),
+              "position_error_px": {str(k): v for k, v in errors.items()},
+              "imagined": imagined.tolist(), "true": true.tolist()}
+    write_json(out / "imagine.json", record)
+    return {**record, "paths": [video, figure, out / "imagine.json"]}

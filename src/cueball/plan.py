@@ -261,6 +261,23 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
     return {"summary": summary, "trials": records, "first": first}
 
 
+def plan_document(model: str, method: str, cfg: PlanConfig, seed: int, result: dict) -> dict:
+    """The results JSON of one experiment (docs/planning.md) from :func:`run_plan`'s result."""
+    from cueball import __version__
+
+    return {"task": cfg.task, "model": model, "method": method, "seed": seed,
+            "horizon": cfg.horizon, "cueball_version": __version__, "config": cfg.to_dict(),
+            **{k: v for k, v in result.items() if k != "first"}}
+
+
+def summary_line(cfg: PlanConfig, method: str, summary: dict) -> str:
+    """One printed line: hit rates, collisions, seconds per shot."""
+    line = ", ".join(f"{p} px {100 * summary[f'hit_{p}']:.0f} %" for p in THRESHOLDS)
+    extra = f"; collided {100 * summary['collided']:.0f} %" if "collided" in summary else ""
+    return (f"{cfg.task} with {method}: {summary['trials']} trials, within {line}{extra}; "
+            f"median {summary['median_seconds_per_trial']:.2f} s per shot")
+
+
 def plan_figure(cfg: PlanConfig, first: dict, path, title: str = "") -> None:
     """Figure-8-style plot of one trial: the last CMA-ES generation's imagined trajectories of the
     pushed ball (thin), the chosen push imagined (dashed) and its true outcome (thick)."""

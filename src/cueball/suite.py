@@ -66,8 +66,9 @@ def paper_entries() -> list[Entry]:
     return [e for group in _groups().values() for e in group]
 
 
-def find_models(runs: Path | None) -> dict[str, Path]:
-    """``{"oc-1b": path, ...}`` of the models present in ``runs`` (and shipped fallbacks)."""
+def find_models(runs: Path | None, shipped: bool = True) -> dict[str, Path]:
+    """``{"oc-1b": path, ...}`` of the models present in ``runs`` (and, with ``shipped``, the
+    shipped OC checkpoints for those missing)."""
     from cueball.train import SHIPPED
 
     found: dict[str, Path] = {}
@@ -76,20 +77,25 @@ def find_models(runs: Path | None) -> dict[str, Path]:
             name = f"{kind}-{n}b"
             if runs is not None and (runs / name / "model.pt").is_file():
                 found[name] = runs / name / "model.pt"
-            elif kind == "oc" and (SHIPPED / f"oc-rect-{n}b.pt").is_file():
+            elif shipped and kind == "oc" and (SHIPPED / f"oc-rect-{n}b.pt").is_file():
                 found[name] = SHIPPED / f"oc-rect-{n}b.pt"
     return found
 
 
 def run_suite(out: str | Path, runs: str | Path | None = None, data_root: str | Path | None = None,
-              device: str = "cpu", progress: bool = True) -> dict:
-    """Run ``--suite paper`` into folder ``out``: ``results.json``, ``table.md``, figures."""
+              device: str = "cpu", progress: bool = True, shipped: bool = True,
+              sequences: int | None = None) -> dict:
+    """Run ``--suite paper`` into folder ``out``: ``results.json``, ``table.md``, figures.
+
+    ``shipped``: fall back to the shipped OC checkpoints for models missing from ``runs``.
+    ``sequences``: score only the first N sequences of each test set (a quick look, not the
+    protocol; recorded in ``results.json``)."""
     from cueball.predictors import get
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     root = Path(data_root) if data_root is not None else out / "data"
-    models = find_models(Path(runs) if runs is not None else None)
+    models = find_models(Path(runs) if runs is not None else None, shipped)
     results: dict[str, dict] = {}
     missing: list[str] = []
     t0 = time.perf_counter()
@@ -102,15 +108,17 @@ def run_suite(out: str | Path, runs: str | Path | None = None, data_root: str | 
         spec = "cv" if e.model == "cv" else str(models[e.model])
         pred = get(spec, device=device, physics=physics_of(data))
         t = time.perf_counter()
-        scores = evaluate(pred, data, progress=progress)
-        rec = result_record(spec, str(path), scores, pred, data, data.n_sequences)
+        n = data.n_sequences if sequences is None else min(sequences, data.n_sequences)
+        scores = evaluate(pred, data, range(n), progress=progress)
+        rec = result_record(spec, str(path), scores, pred, data, n)
         rec["seconds"] = round(time.perf_counter() - t, 2)
         results[e.key] = rec
     summary = {
         "suite": "paper", "protocol_version": PROTOCOL_VERSION, "cueball_version": __version__,
         "models": {k: str(v) for k, v in models.items()},
         "test_sets": {k: dataclasses.asdict(v) for k, v in TEST_SETS.items()},
-        "missing": missing, "seconds": round(time.perf_counter() - t0, 1), "results": results,
+        "sequences_cap": sequences, "missing": missing,
+        "seconds": round(time.perf_counter() - t0, 1), "results": results,
     }
     write_json(out / "results.json", summary)
     text = "\n".join(tables(results, missing))

@@ -92,8 +92,10 @@ PRESETS: dict[str, Preset] = {
                           log_every=2),
     ),
     # This 2-core CPU: a strided 32-64-96-128 CNN on 32-px glimpses, 2 x 256 LSTM.
+    # A quarter of the windows start at the push (frame 0), so the force input is trained: with
+    # uniform start frames only ~1 % do, and the model predicted half the push's velocity.
     "cpu": Preset(
-        window=WindowConfig(glimpse_px=32, frame_px=32),
+        window=WindowConfig(glimpse_px=32, frame_px=32, first_frame_share=0.25),
         conv=(ConvLayer(32, 5, 2, 2), ConvLayer(64, 3, 2, 1), ConvLayer(96, 3, 2, 1),
               ConvLayer(128, 3, 2, 1)),
         encoder=256, lstm=256,
@@ -104,7 +106,7 @@ PRESETS: dict[str, Preset] = {
     ),
     # The paper's AlexNet-style layout at 227 px, for a GPU (conv2/conv3 take AlexNet weights).
     "paper": Preset(
-        window=WindowConfig(glimpse_px=227, frame_px=227),
+        window=WindowConfig(glimpse_px=227, frame_px=227, first_frame_share=0.25),
         conv=(ConvLayer(64, 11, 4, 2, pool=3), ConvLayer(192, 5, 1, 2, pool=3),
               ConvLayer(384, 3, 1, 1), ConvLayer(128, 3, 1, 1, pool=3)),
         encoder=1024, lstm=1024,

@@ -1,0 +1,431 @@
+"""``cueball reproduce``: the paper end to end, as resumable stages.
+
+Stages, in order (each writes under the output folder ``DIR``):
+
+- ``data-rect-{1,2,3}b``: the training sets (``DIR/data/rect-Nb``, seeds 0, 1, 2);
+  ``data-test``: the standard test sets of :mod:`cueball.evaluate` (``DIR/data/test``).
+- ``train-{oc,fc}-{1,2,3}b``: the curriculum (2 balls start from the 1-ball weights, 3 from the
+  2-ball ones) into ``DIR/runs`` (the layout ``--suite paper --runs`` reads).
+- ``evaluate``: ``--suite paper`` into ``DIR/suite`` (Table 1, nB-on-mB, Figure 4).
+- ``imagine``: imagination errors at frames 5/20/60 and videos into ``DIR/imagine``.
+- ``plan-{reach,hit}-{oracle,random,cv,fc,oc}``: Table 2 into ``DIR/plan``.
+- ``report``: ``DIR/report.md`` with our tables beside the paper's.
+
+A stage is skipped when ``DIR/stages.json`` says it finished with the same key -- a checksum of
+its configuration and of the files its inputs wrote -- and its own files still match their
+recorded checksums. So a re-run after an interruption picks up where it stopped (an interrupted
+training run resumes from its last checkpoint), and changing a preset reruns exactly what depends
+on the change.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from cueball import __version__
+from cueball.fileio import atomic_write, write_json
+
+RUNS = ("oc-1b", "oc-2b", "oc-3b", "fc-1b", "fc-2b", "fc-3b")
+DATA_SEEDS = {1: 0, 2: 1, 3: 2}
+"""Generator seed of the n-ball training set (test sets use seeds >= 10 000)."""
+METHODS = ("oracle", "random", "cv", "fc", "oc")
+PAPER_TABLE2 = {"oracle": (95, 100, 100), "random": (3, 14, 23), "fc": (15, 39, 60),
+                "oc": (30, 56, 85)}
+"""The paper's Table 2 (reach), % of trials within 10 / 25 / 50 px."""
+GROUPS = ("data", "train", "evaluate", "imagine", "plan", "report")
+
+
+@dataclass(frozen=True)
+class ReproducePreset:
+    """What one reproduction costs: data size, training steps, planning trials."""
+
+    train_preset: str
+    sequences: int
+    """Training sequences per ball count (paper: 10 000)."""
+    steps: dict = field(default_factory=dict)
+    """Training steps per run (``oc-1b`` ...)."""
+    trials: int = 100
+    population: int = 16
+    generations: int = 8
+    suite_sequences: int | None = None
+    """Score only the first N sequences of each test set (None: the whole protocol)."""
+    imagine_sequences: int = 200
+    imagine_frames: int = 60
+    video_frames: int = 60
+    workers: int | None = None
+    """Processes for data generation (None: the core count)."""
+
+
+PRESETS = {
+    # Seconds, for tests: tiny data and models, two planning trials.
+    "debug": ReproducePreset("debug", sequences=24, steps=dict.fromkeys(RUNS, 4), trials=2,
+                             population=4, generations=2, suite_sequences=3,
+                             imagine_sequences=3, imagine_frames=8, video_frames=8,
+                             workers=1),
+    # This 2-core CPU, <= 150 minutes: FC's later stages are shorter, as it trains slower.
+    "cpu": ReproducePreset("cpu", sequences=10_000,
+                           steps={"oc-1b": 2500, "oc-2b": 1500, "oc-3b": 1500, "fc-1b": 2500,
+                                  "fc-2b": 800, "fc-3b": 800}),
+    # A GPU, the paper's network and image size.
+    "paper": ReproducePreset("paper", sequences=10_000,
+                             steps={"oc-1b": 60_000, "oc-2b": 20_000, "oc-3b": 20_000,
+                                    "fc-1b": 60_000, "fc-2b": 20_000, "fc-3b": 20_000}),
+}
+
+
+@dataclass
+class Context:
+    """What every stage sees."""
+
+    out: Path
+    preset: ReproducePreset
+    preset_name: str
+    device: str = "cpu"
+    progress: bool = True
+
+    def run_dir(self, name: str) -> Path:
+        return self.out / "runs" / name
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One resumable step: ``run(ctx)`` writes files under ``ctx.out`` and returns them."""
+
+    name: str
+    group: str
+    needs: tuple[str, ...]
+    config: dict
+    run: Callable[[Context], list[Path]]
+
+
+# -- stages -------------------------------------------------------------------------------------
+def _data_stage(ctx: Context, balls: int) -> list[Path]:
+    from tqdm import tqdm
+
+    from cueball.generate import GenerateConfig, generate
+
+    cfg = GenerateConfig(family="rect", balls=balls, sequences=ctx.preset.sequences,
+                         seed=DATA_SEEDS[balls])
+    out = ctx.out / "data" / f"rect-{balls}b"
+    if out.exists():
+        shutil.rmtree(out)  # stale or partial: regenerate
+    with tqdm(total=cfg.sequences, desc=f"generate rect {balls}b", unit="seq",
+              disable=None if ctx.progress else True) as bar:
+        return [generate(cfg, out, workers=ctx.preset.workers, progress=bar)]
+
+
+def _test_data_stage(ctx: Context) -> list[Path]:
+    from cueball.evaluate import TEST_SETS, ensure_test_set
+
+    root = ctx.out / "data" / "test"
+    paths = []
+    for name in TEST_SETS:
+        folder = ensure_test_set(root, name, workers=ctx.preset.workers)
+        paths.extend(sorted(folder.glob("shard-*.h5")))
+    return paths
+
+
+def _train_stage(ctx: Context, name: str) -> list[Path]:
+    from cueball.train import resolve, train
+
+    kind, n = name.split("-")[0], int(name[-2])
+    init = ctx.run_dir(f"{kind}-{n - 1}b") / "model.pt" if n > 1 else None
+    run = resolve(kind, ctx.preset.train_preset, (ctx.out / "data" / f"rect-{n}b").resolve(),
+                  steps=ctx.preset.steps[name], device=ctx.device,
+                  init=str(init.resolve()) if init else None)
+    out = ctx.run_dir(name)
+    resume = False
+    if (out / "ckpt.pt").exists():
+        try:
+            same = json.loads((out / "config.json").read_text()) == json.loads(
+                json.dumps(run.to_dict()))
+        except (OSError, ValueError):
+            same = False
+        resume = same
+        if not same:
+            shutil.rmtree(out)  # another configuration: start afresh
+    return [train(run, out, resume=resume, progress=ctx.progress)]
+
+
+def _evaluate_stage(ctx: Context) -> list[Path]:
+    from cueball.suite import run_suite
+
+    out = ctx.out / "suite"
+    run_suite(out, ctx.out / "runs", ctx.out / "data" / "test", device=ctx.device,
+              progress=ctx.progress, shipped=False, sequences=ctx.preset.suite_sequences)
+    return [out / "results.json", out / "table.md", out / "figure4_left.png",
+            out / "figure4_right.png"]
+
+
+IMAGINE_VIDEOS = (("oc-2b", "rect", 2), ("fc-2b", "rect", 2), ("oc-1b", "rect-large", 1))
+"""(model, world family, balls) of the imagination videos (seed 3); rect-large is figure 7."""
+
+
+def _imagine_stage(ctx: Context) -> list[Path]:
+    import numpy as np
+
+    from cueball.dataset import BilliardsData
+    from cueball.evaluate import ensure_test_set
+    from cueball.imagine import imagination_error, write_imagination
+    from cueball.predictors import get
+    from cueball.world import sample_world
+
+    out = ctx.out / "imagine"
+    frames = ctx.preset.imagine_frames
+    errors: dict[str, dict] = {}
+    for n in (1, 3):
+        data = BilliardsData(ensure_test_set(ctx.out / "data" / "test", f"rect-{n}b"))
+        seqs = range(min(ctx.preset.imagine_sequences, data.n_sequences))
+        for model in ("cv", f"fc-{n}b", f"oc-{n}b"):
+            spec = "cv" if model == "cv" else str(ctx.run_dir(model) / "model.pt")
+            pred = get(spec, horizon=1, device=ctx.device)
+            errors[f"{model}@rect-{n}b"] = imagination_error(pred, data, frames, seqs)
+    paths = [write_json(out / "errors.json", {"frames": frames, "errors": errors})]
+    for model, family, balls in IMAGINE_VIDEOS:
+        pred = get(str(ctx.run_dir(model) / "model.pt"), horizon=1, device=ctx.device)
+        world = sample_world(family, balls, np.random.default_rng(3))
+        rec = write_imagination(pred, world, ctx.preset.video_frames, out / f"{model}-{family}",
+                                title=f"{model}: imagined (x) vs true (o), {family}, seed 3",
+                                config={"model": model, "worlds": family, "balls": balls,
+                                        "seed": 3}, progress=ctx.progress)
+        paths.extend(rec["paths"])
+    return paths
+
+
+def _plan_stage(ctx: Context, task: str, method: str) -> list[Path]:
+    from cueball.plan import PlanConfig, plan_document, plan_figure, run_plan, summary_line
+    from cueball.predictors import get
+
+    p = ctx.preset
+    cfg = PlanConfig(task=task, population=p.population, generations=p.generations)
+    n = 1 if task == "reach" else 2
+    model = {"fc": f"fc-{n}b", "oc": f"oc-{n}b"}.get(method, method)
+    spec = str(ctx.run_dir(model) / "model.pt") if method in ("fc", "oc") else method
+    pred = None if method == "random" else get(spec, horizon=1, device=ctx.device)
+    figure = method in ("oracle", "oc")
+    res = run_plan(method, cfg, p.trials, 0, pred, progress=ctx.progress, keep_first=figure)
+    out = ctx.out / "plan" / f"{task}-{method}.json"
+    paths = [write_json(out, plan_document(model, method, cfg, 0, res))]
+    if figure:
+        plan_figure(cfg, res["first"], out.with_suffix(".png"), title=f"{task}, {method}, trial 0")
+        paths.append(out.with_suffix(".png"))
+    print(summary_line(cfg, method, res["summary"]))
+    return paths
+
+
+def _report_stage(ctx: Context) -> list[Path]:
+    path = ctx.out / "report.md"
+    text = report_text(ctx)
+    return [atomic_write(path, lambda tmp: tmp.write_text(text))]
+
+
+def stages(preset: ReproducePreset) -> list[Stage]:
+    """Every stage of a reproduction, in order, with what it needs."""
+    out: list[Stage] = []
+    for n in (1, 2, 3):
+        out.append(Stage(f"data-rect-{n}b", "data", (),
+                         {"sequences": preset.sequences, "seed": DATA_SEEDS[n], "balls": n},
+                         lambda ctx, n=n: _data_stage(ctx, n)))
+    out.append(Stage("data-test", "data", (), {"protocol": _protocol()}, _test_data_stage))
+    for name in RUNS:
+        kind, n = name.split("-")[0], int(name[-2])
+        needs = (f"data-rect-{n}b",) + ((f"train-{kind}-{n - 1}b",) if n > 1 else ())
+        out.append(Stage(f"train-{name}", "train", needs,
+                         {"preset": preset.train_preset, "steps": preset.steps[name]},
+                         lambda ctx, name=name: _train_stage(ctx, name)))
+    trained = tuple(f"train-{r}" for r in RUNS)
+    out.append(Stage("evaluate", "evaluate", ("data-test", *trained),
+                     {"sequences": preset.suite_sequences}, _evaluate_stage))
+    out.append(Stage("imagine", "imagine", ("data-test", *trained),
+                     {"sequences": preset.imagine_sequences, "frames": preset.imagine_frames,
+                      "video_frames": preset.video_frames,
+                      "videos": [list(v) for v in IMAGINE_VIDEOS]}, _imagine_stage))
+    for task in ("reach", "hit"):
+        n = 1 if task == "reach" else 2
+        for method in METHODS:
+            needs = (f"train-{method}-{n}b",) if method in ("fc", "oc") else ()
+            out.append(Stage(f"plan-{task}-{method}", "plan", needs,
+                             {"trials": preset.trials, "population": preset.population,
+                              "generations": preset.generations},
+                             lambda ctx, t=task, m=method: _plan_stage(ctx, t, m)))
+    upstream = tuple(s.name for s in out if s.group in ("evaluate", "imagine", "plan"))
+    out.append(Stage("report", "report", upstream, {"version": 1}, _report_stage))
+    return out
+
+
+def _protocol() -> dict:
+    from cueball.evaluate import PROTOCOL_VERSION, TEST_SETS
+
+    return {"version": PROTOCOL_VERSION,
+            "sets": {k: dataclasses.asdict(v) for k, v in TEST_SETS.items()}}
+
+
+# -- bookkeeping --------------------------------------------------------------------------------
+_SHA_CACHE: dict[tuple, str] = {}
+
+
+def sha256(path: Path) -> str:
+    """Hex digest of a file (cached by path, size and modification time)."""
+    st = Path(path).stat()
+    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _SHA_CACHE:
+        _SHA_CACHE[key] = _digest(path)
+    return _SHA_CACHE[key]
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _key(stage: Stage, records: dict) -> str:
+    inputs = {n: records[n]["outputs"] for n in stage.needs}
+    blob = json.dumps({"stage": stage.name, "config": stage.config, "inputs": inputs},
+                      sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _fresh(stage: Stage, records: dict, out: Path) -> bool:
+    rec = records.get(stage.name)
+    if rec is None or any(n not in records for n in stage.needs):
+        return False
+    if rec["key"] != _key(stage, records):
+        return False
+    return all((out / p).is_file() and sha256(out / p) == h for p, h in rec["outputs"].items())
+
+
+def select(all_stages: list[Stage], names: list[str] | None) -> list[Stage]:
+    """The stages named (stage or group names), in order; all of them for ``None``."""
+    if not names:
+        return all_stages
+    known = {s.name for s in all_stages} | set(GROUPS)
+    bad = [n for n in names if n not in known]
+    if bad:
+        raise ValueError(f"unknown stage {', '.join(bad)}; stages are groups "
+                         f"({', '.join(GROUPS)}) or names such as train-oc-2b, plan-reach-oc")
+    return [s for s in all_stages if s.name in names or s.group in names]
+
+
+def reproduce(out: str | Path, preset: str = "cpu", only: list[str] | None = None,
+              device: str = "cpu", progress: bool = True, log=print) -> dict:
+    """Run (or resume) a reproduction into ``out``; returns ``stages.json``'s records."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    ctx = Context(out, PRESETS[preset], preset, device, progress)
+    state_path = out / "stages.json"
+    state = json.loads(state_path.read_text()) if state_path.exists() else {}
+    if state and state.get("preset") != preset:
+        raise ValueError(f"{out} holds a reproduction with preset {state.get('preset')!r}; "
+                         "choose another --out")
+    records: dict = state.get("stages", {})
+    all_stages = stages(ctx.preset)
+    chosen = select(all_stages, only)
+    for i, stage in enumerate(chosen, 1):
+        head = f"[{i}/{len(chosen)}] {stage.name}"
+        if _fresh(stage, records, out):
+            log(f"{head}: up to date ({records[stage.name]['seconds']:.0f} s when run), skipped")
+            continue
+        stale = [n for n in stage.needs if not _fresh(_by_name(all_stages, n), records, out)]
+        if stale:
+            raise ValueError(f"stage {stage.name} needs {', '.join(stale)}, not (freshly) run; "
+                             "run those stages first (or run without --stages)")
+        log(f"{head} ...")
+        t0 = time.perf_counter()
+        paths = stage.run(ctx)
+        seconds = time.perf_counter() - t0
+        records[stage.name] = {
+            "key": _key(stage, records), "seconds": round(seconds, 1),
+            "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "outputs": {str(Path(p).relative_to(out)): sha256(Path(p)) for p in paths}}
+        write_json(state_path, {"preset": preset, "cueball_version": __version__,
+                                "config": dataclasses.asdict(ctx.preset), "stages": records})
+        log(f"{head}: done in {_minutes(seconds)}")
+    return records
+
+
+def _by_name(all_stages: list[Stage], name: str) -> Stage:
+    return next(s for s in all_stages if s.name == name)
+
+
+def _minutes(seconds: float) -> str:
+    m, s = divmod(round(seconds), 60)
+    return f"{m} min {s:02d} s" if m else f"{s} s"
+
+
+# -- the report ---------------------------------------------------------------------------------
+def _read(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def report_text(ctx: Context) -> str:
+    """``report.md``: stage times, Table 1 and the suite beside the paper, Figure 4, Table 2
+    beside the paper, imagination errors, links to videos and figures."""
+    out = ctx.out
+    state = _read(out / "stages.json") or {"stages": {}}
+    recs = state["stages"]
+    total = sum(r["seconds"] for r in recs.values())
+    lines = [f"# cueball reproduction ({ctx.preset_name} preset)", "",
+             f"cueball {__version__}; command `cueball reproduce --preset {ctx.preset_name} "
+             f"--out {out.name}`. The paper's numbers are in brackets or beside ours.", "",
+             f"Total time of the stages: **{_minutes(total)}** (sum of the stage times below; "
+             "a resumed run adds its parts).", "", "| stage | seconds | finished |",
+             "|---|---|---|"]
+    lines += [f"| {k} | {v['seconds']:.0f} | {v['finished']} |" for k, v in recs.items()]
+    suite = out / "suite" / "table.md"
+    if suite.is_file():
+        body = suite.read_text().splitlines()[1:]  # drop its title
+        lines += ["", "## Evaluation (Table 1, Figure 4)"]
+        lines += [("#" + x) if x.startswith("## ") else x for x in body]
+        lines += ["", "![Figure 4, left](suite/figure4_left.png) "
+                  "![Figure 4, right](suite/figure4_right.png)"]
+    lines += ["", "## Planning (Table 2)", "",
+              "Trials of seed 0 (the same worlds and targets for every method); % of trials "
+              "whose true closest approach lies within 10 / 25 / 50 px; the paper's reach "
+              "figures in brackets. Reach uses the 1-ball models, hit the 2-ball ones.", "",
+              "| task | method | trials | within 10 / 25 / 50 px | collided | "
+              "mean closest (px) | median s/shot |", "|---|---|---|---|---|---|---|"]
+    for task in ("reach", "hit"):
+        for method in METHODS:
+            doc = _read(out / "plan" / f"{task}-{method}.json")
+            if doc is None:
+                continue
+            s = doc["summary"]
+            hits = " / ".join(f"{100 * s[f'hit_{p}']:.0f}" for p in (10, 25, 50))
+            if task == "reach" and method in PAPER_TABLE2:
+                hits += " (" + " / ".join(str(v) for v in PAPER_TABLE2[method]) + ")"
+            coll = f"{100 * s['collided']:.0f} %" if "collided" in s else "-"
+            lines.append(f"| {task} | {method} | {s['trials']} | {hits} | {coll} | "
+                         f"{s['mean_min_distance']:.1f} | "
+                         f"{s['median_seconds_per_trial']:.2f} |")
+    figs = sorted((out / "plan").glob("*.png")) if (out / "plan").is_dir() else []
+    if figs:
+        lines += ["", " ".join(f"![{p.stem}](plan/{p.name})" for p in figs)]
+    errs = _read(out / "imagine" / "errors.json")
+    if errs is not None:
+        frames = sorted({int(k) for e in errs["errors"].values() for k in e["frames"]})
+        lines += ["", "## Visual imagination", "",
+                  "Mean distance (px) between imagined and true balls, imagining test sequences "
+                  "from the push on (no true frame seen after frame 0).", "",
+                  "| model @ test set | sequences | " + " | ".join(
+                      f"frame {k}" for k in frames) + " |", "|---|---|" + "---|" * len(frames)]
+        for key, e in errs["errors"].items():
+            lines.append(f"| {key} | {e['sequences']} | " + " | ".join(
+                f"{e['frames'][str(k)]:.1f}" for k in frames) + " |")
+        lines += [""] + [f"- {m} on {f} ({b} balls): [video](imagine/{m}-{f}/imagination.mp4), "
+                         f"![trajectories](imagine/{m}-{f}/trajectories.png)"
+                         for m, f, b in IMAGINE_VIDEOS]
+    return "\n".join(lines) + "\n"
