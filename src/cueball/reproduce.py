@@ -295,13 +295,16 @@ def _key(stage: Stage, records: dict) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
-def _fresh(stage: Stage, records: dict, out: Path) -> bool:
+def _fresh(stage: Stage, records: dict, out: Path, by_name: dict[str, Stage]) -> bool:
+    """Finished with the current key, its files intact, and every stage it needs fresh too."""
     rec = records.get(stage.name)
     if rec is None or any(n not in records for n in stage.needs):
         return False
     if rec["key"] != _key(stage, records):
         return False
-    return all((out / p).is_file() and sha256(out / p) == h for p, h in rec["outputs"].items())
+    if not all((out / p).is_file() and sha256(out / p) == h for p, h in rec["outputs"].items()):
+        return False
+    return all(_fresh(by_name[n], records, out, by_name) for n in stage.needs)
 
 
 def select(all_stages: list[Stage], names: list[str] | None) -> list[Stage]:
@@ -333,13 +336,14 @@ def reproduce(out: str | Path, preset: str = "cpu", only: list[str] | None = Non
                          "choose another --out")
     records: dict = state.get("stages", {})
     all_stages = stages(ctx.preset)
+    by_name = {s.name: s for s in all_stages}
     chosen = select(all_stages, only)
     for i, stage in enumerate(chosen, 1):
         head = f"[{i}/{len(chosen)}] {stage.name}"
-        if _fresh(stage, records, out):
+        if _fresh(stage, records, out, by_name):
             log(f"{head}: up to date ({records[stage.name]['seconds']:.0f} s when run), skipped")
             continue
-        stale = [n for n in stage.needs if not _fresh(_by_name(all_stages, n), records, out)]
+        stale = [n for n in stage.needs if not _fresh(by_name[n], records, out, by_name)]
         if stale:
             raise ValueError(f"stage {stage.name} needs {', '.join(stale)}, not (freshly) run; "
                              "run those stages first (or run without --stages)")
@@ -355,10 +359,6 @@ def reproduce(out: str | Path, preset: str = "cpu", only: list[str] | None = Non
                                 "config": dataclasses.asdict(ctx.preset), "stages": records})
         log(f"{head}: done in {_minutes(seconds)}")
     return records
-
-
-def _by_name(all_stages: list[Stage], name: str) -> Stage:
-    return next(s for s in all_stages if s.name == name)
 
 
 def _minutes(seconds: float) -> str:
