@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from cueball.imagine import imagine
-from cueball.physics import simulate
+from cueball.physics import PhysicsConfig, simulate
 from cueball.predictors import Predictor
 from cueball.world import FORCE_RANGE, World, sample_positions, sample_world
 
@@ -85,8 +85,18 @@ class Trial:
 def make_trial(cfg: PlanConfig, seed: int, index: int) -> Trial:
     """Trial ``index`` of ``seed`` (the same for every method)."""
     rng = np.random.default_rng([seed, index, 0 if cfg.task == "reach" else 1])
-    n = 1 if cfg.task == "reach" else 2
-    w = sample_world("rect", n, rng)
+    return sample_trial(cfg, rng)
+
+
+def sample_trial(cfg: PlanConfig, rng: np.random.Generator, family: str = "rect",
+                 balls: int | None = None) -> Trial:
+    """A task instance drawn from ``rng``: a ``family`` world of ``balls`` balls (default 1 for
+    reach, 2 for hit) at rest; ball 0 is pushed. reach: a target point; hit: ball 1 moves."""
+    n = (1 if cfg.task == "reach" else 2) if balls is None else int(balls)
+    if n < (1 if cfg.task == "reach" else 2):
+        raise ValueError(f"the {cfg.task} task needs at least {2 if cfg.task == 'hit' else 1} "
+                         f"balls, got {n}")
+    w = sample_world(family, n, rng)
     w = w.replace(forces=np.zeros((n, 2)), velocities=np.zeros((n, 2)))
     far = max(THRESHOLDS)  # no free hits: the target (or the other rim) starts beyond 50 px
     if cfg.task == "reach":
@@ -96,12 +106,12 @@ def make_trial(cfg: PlanConfig, seed: int, index: int) -> Trial:
                 break
         return Trial(w, 0, target, None, w.positions[None], w)
     for _ in range(1000):
-        if np.linalg.norm(w.positions[0] - w.positions[1]) - w.radii.sum() > far:
+        if np.linalg.norm(w.positions[0] - w.positions[1]) - w.radii[:2].sum() > far:
             break
         w = w.replace(positions=sample_positions(w.table, w.radii, rng))
     angle = rng.uniform(0, 2 * np.pi)
     speed = rng.uniform(*cfg.force_range) / w.masses[1]
-    vel = np.zeros((2, 2))
+    vel = np.zeros((n, 2))
     vel[1] = speed * np.array([np.cos(angle), np.sin(angle)])
     k = cfg.context
     # The observed past: simulate backwards from the push state (the physics is reversible).
@@ -193,11 +203,12 @@ def random_push(cfg: PlanConfig, seed: int, index: int) -> np.ndarray:
     return rng.uniform(*cfg.force_range) * np.array([np.cos(ang), np.sin(ang)])
 
 
-def execute(cfg: PlanConfig, trial: Trial, force: np.ndarray) -> dict:
+def execute(cfg: PlanConfig, trial: Trial, force: np.ndarray,
+            physics: PhysicsConfig | None = None) -> dict:
     """Run the push in the simulator and score it (the trial record's outcome fields)."""
     forces = np.zeros((trial.world.n_balls, 2))
     forces[trial.ball] = force
-    roll = simulate(trial.world.replace(forces=forces), cfg.horizon)
+    roll = simulate(trial.world.replace(forces=forces), cfg.horizon, physics)
     traj = roll.positions[:1]
     d = max(float(_cost(cfg, trial, traj)[0]), 0.0)
     collided = None

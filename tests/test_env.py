@@ -1,0 +1,74 @@
+"""The Gymnasium environment: the checker, seeding, the action mapping, the reward."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+gymnasium = pytest.importorskip("gymnasium")
+
+import cueball.env  # noqa: E402,F401  (registers cueball/Billiards-v0)
+from cueball.env import ENV_ID, BilliardsEnv  # noqa: E402
+from cueball.physics import simulate  # noqa: E402
+from cueball.plan import closest_approach  # noqa: E402
+
+
+def test_passes_the_gymnasium_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(gymnasium.make(ENV_ID, render_mode="rgb_array").unwrapped, skip_render_check=False)
+    check_env(BilliardsEnv(family="polygon", balls=3, image_px=32))
+
+
+def test_make_by_id_and_twin_episodes_are_identical():
+    runs = []
+    for _ in range(2):
+        env = gymnasium.make(ENV_ID, balls=2)
+        obs, _ = env.reset(seed=7)
+        out = env.step(np.array([0.3, -0.2], dtype=np.float32))
+        runs.append((obs, out))
+    (o1, s1), (o2, s2) = runs
+    assert np.array_equal(o1["frame"], o2["frame"]) and np.array_equal(o1["target"], o2["target"])
+    assert s1[1] == s2[1] and np.array_equal(s1[4]["trajectory"], s2[4]["trajectory"])
+    env = gymnasium.make(ENV_ID, balls=2)
+    o3, _ = env.reset(seed=8)
+    assert not np.array_equal(o3["target"], o1["target"])
+
+
+def test_action_maps_onto_the_force_range_and_reward_is_the_true_closest_distance():
+    env = BilliardsEnv(horizon=40)
+    env.reset(seed=1)
+    f_lo, f_hi = env.force([0.0, -1.0]), env.force([0.5, 1.0])
+    assert np.allclose(f_lo, [30_000, 0]) and np.allclose(f_hi, [0, 80_000], atol=1e-9)
+    _, reward, terminated, truncated, info = env.step(np.array([0.5, 0.0], dtype=np.float32))
+    assert terminated and not truncated
+    trial = env._trial
+    w = trial.world.replace(forces=np.array([info["force"]]))
+    traj = simulate(w, 40).positions[0]  # (41, 1, 2)
+    d = closest_approach((traj[:, 0] - trial.target)[None])[0]
+    assert reward == pytest.approx(-d / 100) and info["hit_50"] == (d <= 50)
+    assert np.allclose(info["force"], [0, 55_000], atol=1e-9)
+    with pytest.raises(RuntimeError, match="one push per episode"):
+        env.step(np.zeros(2, dtype=np.float32))
+
+
+def test_target_is_drawn_where_the_observation_says():
+    env = BilliardsEnv(image_px=64)
+    obs, info = env.reset(seed=4)
+    origin, side = env._window()
+    assert np.allclose(obs["target"], (info["target_px"] - origin) / side, atol=1e-6)
+    # the ball is drawn where its centre maps: the darkest pixel lies within 2 px of it
+    ball = (env._trial.world.positions[0] - origin) / side * 64
+    grey = obs["frame"].astype(float).sum(-1)
+    inner = grey[8:-8, 8:-8]  # away from the walls
+    i, j = np.unravel_index(np.argmin(inner), inner.shape)
+    assert np.hypot(j + 8.5 - ball[0], i + 8.5 - ball[1]) < 3
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError, match="unknown family"):
+        BilliardsEnv(family="hexagon")
+    with pytest.raises(ValueError, match="balls >= 1"):
+        BilliardsEnv(balls=0)
+    with pytest.raises(RuntimeError, match="reset"):
+        BilliardsEnv().step(np.zeros(2, dtype=np.float32))
