@@ -23,7 +23,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/cueball simulate --out runs/simulate.mp4
+	$(BIN)/cueball demo --out runs/demo
 
 test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks scripts

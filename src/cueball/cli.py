@@ -389,6 +389,37 @@ def _cmd_plan(args) -> int:
     return 0
 
 
+def _add_demo(sub) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="the main job: imagination, planned shots and a summary, on the shipped model",
+        description="Sample unseen worlds, show the object-centric model's visual imagination "
+        "beside the truth, plan reach shots and one hit shot with it (CMA-ES over imagined "
+        "rollouts), execute them in the simulator and write OUT: videos, planning figures and "
+        "summary.md. A few minutes on a 2-core CPU.",
+    )
+    p.add_argument("--model", help="checkpoint to use for everything (default: the shipped "
+                   "oc-rect-1b for reach, oc-rect-3b for imagination and hit)")
+    _add_world_options(p, balls=2)
+    p.add_argument("--frames", type=_positive_int, default=60, help="imagination frames")
+    p.add_argument("--shots", type=_nonneg_int, default=3, help="reach shots to plan")
+    p.add_argument("--out", type=Path, default=Path("demo"), help="output folder (default demo)")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=_cmd_demo)
+
+
+def _cmd_demo(args) -> int:
+    from cueball.demo import DemoConfig, run_demo
+
+    try:
+        cfg = DemoConfig(model=args.model, worlds=args.worlds, balls=args.balls, seed=args.seed,
+                         frames=args.frames, reach_shots=args.shots, device=args.device)
+        run_demo(cfg, args.out)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
+    return 0
+
+
 def _add_reproduce(sub) -> None:
     from cueball.reproduce import GROUPS, PRESETS
 
@@ -442,6 +473,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_imagine(sub)
     _add_plan(sub)
     _add_reproduce(sub)
+    _add_demo(sub)
     return parser
 
 

@@ -1,0 +1,177 @@
+"""``cueball demo``: the main job on the shipped checkpoints, in a few minutes on a CPU.
+
+It samples unseen worlds, shows a visual imagination beside the truth, plans ``reach`` shots and
+one ``hit`` shot with the object-centric model (CMA-ES over imagined rollouts), executes them in
+the simulator and writes a folder::
+
+    OUT/imagination/imagination.mp4   imagination | truth (and trajectories.png, imagine.json)
+    OUT/reach.png, OUT/hit.png        planning figures (last CMA-ES generation, chosen, true)
+    OUT/reach-0.mp4 ... OUT/hit.mp4   the executed shots, simulated
+    OUT/summary.md, OUT/summary.json  what happened, with links
+
+Worlds come from ``seed``: the demo's seeds start at 20 000 (away from training, test and
+planning seeds), so what it shows is unseen.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cueball import __version__
+from cueball.fileio import atomic_write, write_json
+
+SEED_BASE = 20_000
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """What the demo shows. Models default to the shipped OC checkpoints: ``oc-rect-1b`` for
+    reach, ``oc-rect-3b`` for imagination with several balls and for hit."""
+
+    model: str | None = None
+    """One checkpoint for everything instead of the shipped ones."""
+    worlds: str = "rect"
+    balls: int = 2
+    """Balls of the imagination world."""
+    seed: int = 0
+    frames: int = 60
+    reach_shots: int = 3
+    population: int = 16
+    generations: int = 8
+    device: str = "cpu"
+
+    def checkpoint(self, balls: int) -> str:
+        from cueball.train import SHIPPED
+
+        if self.model is not None:
+            return self.model
+        return str(SHIPPED / ("oc-rect-1b.pt" if balls == 1 else "oc-rect-3b.pt"))
+
+
+TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 10000 --seed 0 "
+              "--out data/rect-1b && cueball train --model oc --data data/rect-1b --preset cpu "
+              "--out runs/oc-1b` (25 min on a 2-core CPU; README, 'Training'), then pass "
+              "--model runs/oc-1b/model.pt")
+
+
+def load_predictor(path: str, device: str = "cpu"):
+    """The OC predictor of checkpoint ``path``; a ``ValueError`` saying how to train one if it is
+    missing, unreadable or not an object-centric model of this cueball."""
+    from cueball.predictors import get
+
+    try:
+        pred = get(path, horizon=1, device=device)
+    except (ValueError, RuntimeError, KeyError, TypeError) as exc:
+        raise ValueError(f"cannot use checkpoint {path}: {exc}; {TRAIN_HINT}") from None
+    if pred.name != "oc":
+        raise ValueError(f"{path} is a {pred.name} model; the demo shows the object-centric "
+                         f"one: {TRAIN_HINT}")
+    return pred
+
+
+def _video(world, positions: np.ndarray, path: Path) -> Path:
+    from cueball.video import rollout_frames, write_video
+
+    write_video(path, rollout_frames(world, positions, trail=40), fps=30)
+    return path
+
+
+def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True) -> dict:
+    """Run the demo into folder ``out``; returns ``summary.json``'s content."""
+    from cueball.imagine import write_imagination
+    from cueball.plan import PlanConfig, execute, make_trial, plan_figure, run_plan
+    from cueball.world import sample_world
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    seed = SEED_BASE + cfg.seed
+    models = {n: cfg.checkpoint(n) for n in (1, 2)}
+    preds = {n: load_predictor(m, cfg.device) for n, m in models.items()}
+
+    # 1. Visual imagination
+    log(f"1/3 imagination: {cfg.worlds} world, {cfg.balls} balls, {cfg.frames} frames")
+    world = sample_world(cfg.worlds, cfg.balls, np.random.default_rng(seed))
+    pred = preds[1 if cfg.balls == 1 else 2]
+    im = write_imagination(pred, world, cfg.frames, out / "imagination", progress=progress,
+                           title=f"imagined (x) vs true (o), {cfg.worlds}, demo seed {cfg.seed}",
+                           config={"model": models[1 if cfg.balls == 1 else 2],
+                                   "worlds": cfg.worlds, "balls": cfg.balls, "seed": seed})
+    err = im["position_error_px"]
+    log("   position error (px): " + ", ".join(f"frame {k}: {v:.1f}" for k, v in err.items()))
+
+    # 2. Reach shots, 3. one hit shot
+    shots = []
+    for task, trials, n in (("reach", cfg.reach_shots, 1), ("hit", 1, 2)):
+        if trials < 1:
+            continue
+        log(f"{2 if task == 'reach' else 3}/3 plan {trials} {task} shot(s) with CMA-ES "
+            f"({cfg.population} x {cfg.generations} imagined rollouts each)")
+        pc = PlanConfig(task=task, population=cfg.population, generations=cfg.generations)
+        res = run_plan("oc", pc, trials, seed, preds[n], progress=progress, keep_first=True)
+        plan_figure(pc, res["first"], out / f"{task}.png", title=f"{task}, OC, demo shot 0")
+        for i, rec in enumerate(res["trials"]):
+            trial = make_trial(pc, seed, i)
+            traj = execute(pc, trial, np.asarray(rec["force"]))["true_trajectory"]
+            name = f"{task}-{i}.mp4" if task == "reach" else "hit.mp4"
+            forces = np.zeros((trial.world.n_balls, 2))
+            forces[trial.ball] = rec["force"]
+            _video(trial.world.replace(forces=forces), traj, out / name)
+            shot = {"task": task, "index": i, "video": name,
+                    "force_newtons": [round(x) for x in rec["force"]],
+                    "min_distance_px": rec["min_distance"],
+                    "hit_10": rec["hit_10"], "hit_25": rec["hit_25"], "hit_50": rec["hit_50"],
+                    "collided": rec["collided"]}
+            shots.append(shot)
+            what = (f"closest {rec['min_distance']:.1f} px from the target"
+                    if task == "reach" else
+                    ("collided with the moving ball" if rec["collided"] else
+                     f"missed the moving ball by {rec['min_distance']:.1f} px"))
+            log(f"   {task} shot {i}: |F| = {np.linalg.norm(rec['force']):.0f} N, {what}")
+        s = res["summary"]
+        log(f"   {s['median_seconds_per_trial']:.1f} s per shot (median)")
+        for shot in shots:
+            if shot["task"] == task:
+                shot["seconds_per_shot"] = s["median_seconds_per_trial"]
+    seconds = time.perf_counter() - t0
+    summary = {"cueball_version": __version__, "config": asdict(cfg), "seed": seed,
+               "models": models, "imagination_error_px": err, "shots": shots,
+               "seconds": round(seconds, 1)}
+    write_json(out / "summary.json", summary)
+    text = summary_text(summary)
+    atomic_write(out / "summary.md", lambda tmp: tmp.write_text(text))
+    log(f"done in {seconds:.0f} s; wrote {out / 'summary.md'}")
+    return summary
+
+
+def summary_text(s: dict) -> str:
+    """``summary.md``: what the demo did, with links to its files."""
+    c = s["config"]
+    lines = ["# cueball demo", "",
+             f"cueball {s['cueball_version']}, {s['seconds']:.0f} s. Models: reach "
+             f"`{Path(s['models'][1]).name}`, imagination/hit `{Path(s['models'][2]).name}`.", "",
+             "## Visual imagination", "",
+             f"A {c['worlds']} world with {c['balls']} balls (seed {s['seed']}), pushed and "
+             f"imagined for {c['frames']} frames by the object-centric model, each frame "
+             "rendered from its own predictions: [video (imagination | truth)]"
+             "(imagination/imagination.mp4), ![trajectories](imagination/trajectories.png)", "",
+             "Mean position error (px): " + ", ".join(
+                 f"frame {k}: {v:.1f}" for k, v in s["imagination_error_px"].items()), "",
+             "## Planned shots", "",
+             "CMA-ES over imagined rollouts chooses each push; the simulator executes it.", "",
+             "| shot | force (N) | outcome | video |", "|---|---|---|---|"]
+    for sh in s["shots"]:
+        if sh["task"] == "reach":
+            outcome = (f"closest {sh['min_distance_px']:.1f} px from the target "
+                       f"({'hit' if sh['hit_25'] else 'miss'} at 25 px)")
+        else:
+            outcome = ("collided with the moving ball" if sh["collided"]
+                       else f"missed by {sh['min_distance_px']:.1f} px")
+        lines.append(f"| {sh['task']} {sh['index']} | {sh['force_newtons']} | {outcome} | "
+                     f"[{sh['video']}]({sh['video']}) |")
+    lines += ["", "![reach](reach.png) ![hit](hit.png)", ""]
+    return "\n".join(lines)

@@ -1,0 +1,43 @@
+"""`cueball demo` on the shipped checkpoints (tiny planning budget), and its error messages."""
+
+from __future__ import annotations
+
+import json
+import re
+
+from cueball.cli import main
+from cueball.demo import DemoConfig, run_demo
+
+
+def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path):
+    cfg = DemoConfig(frames=6, reach_shots=2, population=4, generations=2)
+    s = run_demo(cfg, tmp_path, log=lambda _: None, progress=False)
+    assert [sh["task"] for sh in s["shots"]] == ["reach", "reach", "hit"]
+    for sh in s["shots"]:
+        assert (tmp_path / sh["video"]).stat().st_size > 0
+        assert sh["min_distance_px"] >= 0 and isinstance(sh["hit_25"], bool)
+    md = (tmp_path / "summary.md").read_text()
+    for link in re.findall(r"\]\(([^)]+)\)", md):
+        assert (tmp_path / link).is_file(), link
+    assert json.loads((tmp_path / "summary.json").read_text())["seed"] == 20_000
+    assert set(s["imagination_error_px"]) == {"5"}  # frames 5, 20, 60 that exist
+
+
+def test_demo_on_a_missing_or_wrong_checkpoint_says_how_to_train_one(tmp_path, capsys):
+    assert main(["demo", "--model", str(tmp_path / "nope.pt"), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "does not exist" in err and "cueball train --model oc" in err
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert main(["demo", "--model", str(bad), "--out", str(tmp_path)]) == 2
+    assert "cueball train --model oc" in capsys.readouterr().err
+
+
+def test_demo_refuses_a_frame_centric_model(tmp_path, capsys):
+    from cueball.models import build
+    from cueball.train import resolve, save_checkpoint
+
+    run = resolve("fc", "debug", tmp_path)
+    path = save_checkpoint(tmp_path / "fc.pt", build(run.model), run, 0)
+    assert main(["demo", "--model", str(path), "--out", str(tmp_path / "d")]) == 2
+    assert "is a fc model" in capsys.readouterr().err
