@@ -94,3 +94,14 @@ def test_get_and_bad_specs(tmp_path):
         get(str(tmp_path / "missing.pt"))
     with pytest.raises(ValueError, match="at least one world"):
         Oracle().reset([])
+
+
+def test_shipped_spec_names_a_shipped_checkpoint():
+    from cueball.predictors import ModelPredictor, checkpoint_path, get
+    from cueball.train import shipped_checkpoint
+
+    assert checkpoint_path("shipped:oc-rect-1b") == str(shipped_checkpoint("oc-rect-1b"))
+    assert checkpoint_path("runs/x/model.pt") == "runs/x/model.pt"
+    assert isinstance(get("shipped:oc-rect-1b"), ModelPredictor)
+    with pytest.raises(ValueError, match="no shipped checkpoint 'nope'"):
+        get("shipped:nope")

@@ -240,7 +240,7 @@ def _add_evaluate(sub) -> None:
         "Table-1-style table and writes JSON. --suite paper runs the paper's whole set of "
         "models and test sets (generated when missing) into a folder.",
     )
-    p.add_argument("--model", help="checkpoint (model.pt), cv or oracle")
+    p.add_argument("--model", help="checkpoint (model.pt or shipped:NAME), cv or oracle")
     p.add_argument("--data", type=Path, help="test dataset folder or shard file")
     p.add_argument("--out", type=Path, required=True,
                    help="results .json (or, with --suite, a folder)")
@@ -258,7 +258,7 @@ def _cmd_evaluate(args) -> int:
     from cueball.dataset import BilliardsData, DataFormatError
     from cueball.evaluate import check_disjoint, evaluate, physics_of, result_record, table_rows
     from cueball.fileio import write_json
-    from cueball.predictors import get
+    from cueball.predictors import checkpoint_path, get
     from cueball.suite import run_suite
 
     try:
@@ -281,7 +281,7 @@ def _cmd_evaluate(args) -> int:
             raise ValueError(f"--out must be a .json file, got {args.out}")
         data = BilliardsData(args.data)
         if args.model not in ("cv", "oracle"):
-            check_disjoint(args.model, data)
+            check_disjoint(checkpoint_path(args.model), data)
         pred = get(args.model, device=args.device, physics=physics_of(data))
         n = data.n_sequences if args.sequences is None else min(args.sequences,
                                                                   data.n_sequences)
@@ -305,7 +305,8 @@ def _add_imagine(sub) -> None:
         "truth), DIR/trajectories.png (imagined vs true centres, coloured by time, with the "
         "force arrows) and DIR/imagine.json (world, positions, errors at frames 5, 20, 60).",
     )
-    p.add_argument("--model", required=True, help="checkpoint (model.pt), oracle or cv")
+    p.add_argument("--model", required=True,
+                   help="checkpoint (model.pt or shipped:NAME), oracle or cv")
     _add_world_options(p, balls=2)
     p.add_argument("--frames", type=_positive_int, default=60)
     p.add_argument("--out", type=Path, required=True, help="output folder")
@@ -350,7 +351,8 @@ def _add_plan(sub) -> None:
         "same trials for every method.",
     )
     p.add_argument("--task", choices=TASKS, default="reach")
-    p.add_argument("--model", required=True, help="checkpoint (model.pt), oracle, cv or random")
+    p.add_argument("--model", required=True,
+                   help="checkpoint (model.pt or shipped:NAME), oracle, cv or random")
     p.add_argument("--trials", type=_positive_int, default=100)
     p.add_argument("--seed", type=_nonneg_int, default=0)
     p.add_argument("--horizon", type=_positive_int, help="frames after the push (task default)")

@@ -241,7 +241,8 @@ class ModelPredictor(Predictor):
 
 def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
         physics: PhysicsConfig | None = None) -> Predictor:
-    """A predictor by name: ``"cv"``, ``"oracle"``, or the path of a trained checkpoint.
+    """A predictor by name: ``"cv"``, ``"oracle"``, ``"shipped:NAME"`` (a checkpoint shipped
+    with cueball, e.g. ``shipped:oc-rect-1b``) or the path of a trained checkpoint.
     ``horizon`` applies to CV and the Oracle (a checkpoint has its own)."""
     try:
         dev = torch.device(device)
@@ -253,4 +254,13 @@ def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
         return ConstantVelocity(horizon)
     if spec == "oracle":
         return Oracle(horizon, physics)
-    return ModelPredictor.load(spec, device)
+    return ModelPredictor.load(checkpoint_path(spec), device)
+
+
+def checkpoint_path(spec: str) -> str:
+    """The file behind a checkpoint spec: ``shipped:NAME`` -> the shipped file; else ``spec``."""
+    if spec.startswith("shipped:"):
+        from cueball.train import shipped_checkpoint
+
+        return str(shipped_checkpoint(spec.split(":", 1)[1]))
+    return spec
