@@ -21,9 +21,25 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path):
         assert (tmp_path / link).is_file(), link
     assert json.loads((tmp_path / "summary.json").read_text())["seed"] == 20_000
     assert set(s["imagination_error_px"]) == {"5"}  # frames 5, 20, 60 that exist
+    assert s["models"] == {"reach": "shipped:oc-rect-1b", "imagination": "shipped:oc-rect-3b",
+                           "hit": "shipped:oc-rect-3b"}
+
+
+def test_demo_without_reach_shots_links_only_what_it_wrote(tmp_path):
+    cfg = DemoConfig(worlds="polygon", balls=1, frames=3, reach_shots=0, population=4,
+                     generations=1)
+    s = run_demo(cfg, tmp_path, log=lambda _: None, progress=False)
+    assert [sh["task"] for sh in s["shots"]] == ["hit"] and not (tmp_path / "reach.png").exists()
+    md = (tmp_path / "summary.md").read_text()
+    for link in re.findall(r"\]\(([^)]+)\)", md):
+        assert (tmp_path / link).is_file(), link
+    assert s["models"]["imagination"] == "shipped:oc-rect-1b"
 
 
 def test_demo_on_a_missing_or_wrong_checkpoint_says_how_to_train_one(tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    assert main(["demo", "--out", str(tmp_path / "file")]) == 2
+    assert "not a folder" in capsys.readouterr().err
     assert main(["demo", "--model", str(tmp_path / "nope.pt"), "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "does not exist" in err and "cueball train --model oc" in err

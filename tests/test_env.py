@@ -72,3 +72,23 @@ def test_bad_arguments():
         BilliardsEnv(balls=0)
     with pytest.raises(RuntimeError, match="reset"):
         BilliardsEnv().step(np.zeros(2, dtype=np.float32))
+
+
+def test_bad_actions_and_horizon_are_clear_errors():
+    env = BilliardsEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="2 finite numbers"):
+        env.step(np.array([np.nan, 0.0]))
+    with pytest.raises(ValueError, match="2 finite numbers"):
+        env.step(np.zeros(3))
+    with pytest.raises(ValueError, match="horizon"):
+        BilliardsEnv(horizon=0)
+
+
+def test_reach_targets_lie_clear_of_the_other_balls():
+    env = BilliardsEnv(balls=6)
+    for seed in range(20):
+        env.reset(seed=seed)
+        w, t = env._trial.world, env._trial.target
+        gaps = np.linalg.norm(w.positions[1:] - t, axis=1) - w.radii[1:] - w.radii[0]
+        assert np.all(gaps > 0)

@@ -26,8 +26,8 @@ def tiny_test_sets():
 def done(tmp_path_factory, tiny_test_sets):
     out = tmp_path_factory.mktemp("repro")
     log: list[str] = []
-    records = rp.reproduce(out, "debug", progress=False, log=log.append)
-    return out, records, log
+    res = rp.reproduce(out, "debug", progress=False, log=log.append)
+    return out, res["stages"], log
 
 
 def test_every_stage_runs_and_the_report_has_the_papers_numbers(done):
@@ -57,8 +57,8 @@ def test_every_stage_runs_and_the_report_has_the_papers_numbers(done):
 def test_a_rerun_skips_everything_and_a_lost_file_reruns_its_stage_only(done):
     out, _, _ = done
     log: list[str] = []
-    rp.reproduce(out, "debug", progress=False, log=log.append)
-    assert all("skipped" in line for line in log)
+    res = rp.reproduce(out, "debug", progress=False, log=log.append)
+    assert all("skipped" in line for line in log) and not res["ran"]
     (out / "plan" / "reach-cv.json").unlink()
     log.clear()
     rp.reproduce(out, "debug", progress=False, log=log.append)
@@ -68,20 +68,49 @@ def test_a_rerun_skips_everything_and_a_lost_file_reruns_its_stage_only(done):
 
 
 def test_a_changed_preset_reruns_what_depends_on_it(done, monkeypatch):
-    out, before, _ = done
-    before = json.loads(json.dumps(before))
-    steps = {**rp.PRESETS["debug"].steps, "oc-3b": 5}
+    out, _, _ = done
+    steps = {**rp.PRESETS["debug"].steps, "oc-2b": 5}
     monkeypatch.setitem(rp.PRESETS, "debug", dataclasses.replace(rp.PRESETS["debug"],
                                                                 steps=steps))
     log: list[str] = []
-    rp.reproduce(out, "debug", ["train"], progress=False, log=log.append)
-    ran = [line.split("] ")[1].split(" ")[0] for line in log if line.endswith("...")]
-    assert ran == ["train-oc-3b"]
-    ckpt = json.loads((out / "runs" / "oc-3b" / "config.json").read_text())
-    assert ckpt["train"]["steps"] == 5
-    # the evaluation used the old oc-3b: it is stale now, and a selected later stage says so
-    with pytest.raises(ValueError, match="train-oc-3b|evaluate"):
+    res = rp.reproduce(out, "debug", ["train"], progress=False, log=log.append)
+    # oc-2b changed, and oc-3b starts from it: both retrain from scratch, not "resume" the
+    # finished checkpoints they hold
+    assert res["ran"] == ["train-oc-2b", "train-oc-3b"]
+    assert sum("starting it afresh" in line for line in log) == 2
+    for name, steps in (("oc-2b", 5), ("oc-3b", 4)):
+        rows = (out / "runs" / name / "metrics.jsonl").read_text().splitlines()
+        assert json.loads(rows[0])["step"] <= 2 and json.loads(rows[-1])["step"] == steps
+    # the evaluation used the old models: it is stale now, and a selected later stage says so
+    with pytest.raises(ValueError, match="needs evaluate"):
         rp.reproduce(out, "debug", ["report"], progress=False, log=lambda _: None)
+
+
+def test_an_interrupted_training_stage_resumes_its_own_checkpoint(tmp_path, tiny_test_sets,
+                                                                   monkeypatch):
+    rp.reproduce(tmp_path, "debug", ["data-rect-1b"], progress=False, log=lambda _: None)
+    stage = next(s for s in rp.stages(rp.PRESETS["debug"]) if s.name == "train-oc-1b")
+    import cueball.train as tr
+
+    calls = []
+    real = tr.train
+
+    def spy(run, out, resume=False, progress=True):
+        calls.append(resume)
+        return real(run, out, resume=resume, progress=progress)
+
+    monkeypatch.setattr(tr, "train", spy)
+    rp.reproduce(tmp_path, "debug", ["train-oc-1b"], progress=False, log=lambda _: None)
+    state = json.loads((tmp_path / "stages.json").read_text())
+    # pretend the process died after training: the stage is not recorded as finished
+    del state["stages"]["train-oc-1b"]
+    (tmp_path / "stages.json").write_text(json.dumps(state))
+    log: list[str] = []
+    rp.reproduce(tmp_path, "debug", ["train-oc-1b"], progress=False, log=log.append)
+    assert calls == [False, True] and any("resuming" in line for line in log)
+    assert stage.name in json.loads((tmp_path / "stages.json").read_text())["stages"]
+    assert json.loads((tmp_path / "stages.json").read_text())["stages"][stage.name][
+        "attempts"] == 1
 
 
 def test_stage_selection_errors(tmp_path, tiny_test_sets):
@@ -91,13 +120,20 @@ def test_stage_selection_errors(tmp_path, tiny_test_sets):
         rp.reproduce(tmp_path, "debug", ["train-oc-1b"], progress=False)
     with pytest.raises(ValueError, match="unknown preset"):
         rp.reproduce(tmp_path, "huge")
+    with pytest.raises(ValueError, match="no stage named"):
+        rp.reproduce(tmp_path, "debug", [])
+    with pytest.raises(ValueError, match="unknown device"):
+        rp.reproduce(tmp_path, "debug", device="bogus")
+    (tmp_path / "stages.json").write_text("{not json")
+    with pytest.raises(ValueError, match="stages.json is damaged"):
+        rp.reproduce(tmp_path, "debug", ["data-rect-1b"], progress=False)
 
 
 def test_cli_runs_a_stage_and_reports_errors(tmp_path, capsys):
     out = tmp_path / "r"
     assert main(["reproduce", "--preset", "debug", "--out", str(out),
                  "--stages", "data-rect-1b"]) == 0
-    assert (out / "data" / "rect-1b").is_dir() and "1 stages done" in capsys.readouterr().out
+    assert (out / "data" / "rect-1b").is_dir() and "ran 1 stages" in capsys.readouterr().out
     assert main(["reproduce", "--preset", "cpu", "--out", str(out)]) == 2
     assert "preset 'debug'" in capsys.readouterr().err
     assert main(["reproduce", "--preset", "debug", "--out", str(out), "--stages", "x"]) == 2

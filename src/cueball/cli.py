@@ -212,13 +212,11 @@ def _add_train(sub) -> None:
 
 
 def _cmd_train(args) -> int:
-    import torch
-
+    from cueball.predictors import check_device
     from cueball.train import resolve, train
 
     try:
-        if args.device.startswith("cuda") and not torch.cuda.is_available():
-            raise ValueError(f"--device {args.device}: no CUDA device here")
+        check_device(args.device)
         run = resolve(args.model, args.preset, args.data, steps=args.steps, seed=args.seed,
                       workers=args.workers, device=args.device,
                       init=str(args.init) if args.init else None,
@@ -350,7 +348,11 @@ def _add_plan(sub) -> None:
         "moving ball. Writes JSON with every trial (docs/planning.md). The same --seed gives the "
         "same trials for every method.",
     )
+    from cueball.world import FAMILIES
+
     p.add_argument("--task", choices=TASKS, default="reach")
+    p.add_argument("--worlds", choices=FAMILIES, default="rect",
+                   help="world family of the trials (default rect, the paper's)")
     p.add_argument("--model", required=True,
                    help="checkpoint (model.pt or shipped:NAME), oracle, cv or random")
     p.add_argument("--trials", type=_positive_int, default=100)
@@ -375,8 +377,8 @@ def _cmd_plan(args) -> int:
             raise ValueError(f"--out must be a .json file, got {args.out}")
         if args.figure is not None and args.figure.suffix != ".png":
             raise ValueError(f"--figure must be a .png file, got {args.figure}")
-        cfg = PlanConfig(task=args.task, horizon=args.horizon or 0, population=args.population,
-                         generations=args.generations)
+        cfg = PlanConfig(task=args.task, family=args.worlds, horizon=args.horizon or 0,
+                         population=args.population, generations=args.generations)
         # Imagination uses t+1 only: CV and the Oracle need predict no further.
         pred = None if args.model == "random" else get(args.model, horizon=1, device=args.device)
         method = "random" if pred is None else pred.name
@@ -443,21 +445,20 @@ def _add_reproduce(sub) -> None:
 
 
 def _cmd_reproduce(args) -> int:
-    import torch
-
     from cueball.dataset import DataFormatError
     from cueball.reproduce import reproduce
 
-    only = [s.strip() for s in args.stages.split(",") if s.strip()] if args.stages else None
+    only = None
+    if args.stages is not None:
+        only = [s.strip() for s in args.stages.split(",") if s.strip()]
     try:
-        if args.device.startswith("cuda") and not torch.cuda.is_available():
-            raise ValueError(f"--device {args.device}: no CUDA device here")
-        records = reproduce(args.out, args.preset, only, device=args.device)
+        res = reproduce(args.out, args.preset, only, device=args.device)
     except (ValueError, FileExistsError, DataFormatError) as exc:
         raise CLIError(str(exc)) from exc
-    total = sum(r["seconds"] for r in records.values())
-    print(f"{len(records)} stages done ({total / 60:.1f} min of stage time); report: "
-          f"{args.out / 'report.md'}")
+    total = sum(res["stages"][n]["seconds"] for n in res["ran"])
+    report = args.out / "report.md"
+    print(f"ran {len(res['ran'])} stages ({total / 60:.1f} min), {len(res['skipped'])} up to "
+          f"date" + (f"; report: {report}" if report.is_file() else ""))
     return 0
 
 

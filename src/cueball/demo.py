@@ -45,11 +45,10 @@ class DemoConfig:
     device: str = "cpu"
 
     def checkpoint(self, balls: int) -> str:
-        from cueball.train import SHIPPED
-
+        """The checkpoint spec for worlds of ``balls`` balls."""
         if self.model is not None:
             return self.model
-        return str(SHIPPED / ("oc-rect-1b.pt" if balls == 1 else "oc-rect-3b.pt"))
+        return "shipped:oc-rect-1b" if balls == 1 else "shipped:oc-rect-3b"
 
 
 TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 10000 --seed 0 "
@@ -61,8 +60,9 @@ TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 
 def load_predictor(path: str, device: str = "cpu"):
     """The OC predictor of checkpoint ``path``; a ``ValueError`` saying how to train one if it is
     missing, unreadable or not an object-centric model of this cueball."""
-    from cueball.predictors import get
+    from cueball.predictors import check_device, get
 
+    check_device(device)  # a device problem is not a checkpoint problem
     try:
         pred = get(path, horizon=1, device=device)
     except (ValueError, RuntimeError, KeyError, TypeError) as exc:
@@ -83,23 +83,25 @@ def _video(world, positions: np.ndarray, path: Path) -> Path:
 def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True) -> dict:
     """Run the demo into folder ``out``; returns ``summary.json``'s content."""
     from cueball.imagine import write_imagination
-    from cueball.plan import PlanConfig, execute, make_trial, plan_figure, run_plan
+    from cueball.plan import PlanConfig, make_trial, plan_figure, run_plan
     from cueball.world import sample_world
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a folder")
     t0 = time.perf_counter()
     seed = SEED_BASE + cfg.seed
     models = {n: cfg.checkpoint(n) for n in (1, 2)}
     preds = {n: load_predictor(m, cfg.device) for n, m in models.items()}
+    out.mkdir(parents=True, exist_ok=True)
 
     # 1. Visual imagination
     log(f"1/3 imagination: {cfg.worlds} world, {cfg.balls} balls, {cfg.frames} frames")
     world = sample_world(cfg.worlds, cfg.balls, np.random.default_rng(seed))
-    pred = preds[1 if cfg.balls == 1 else 2]
-    im = write_imagination(pred, world, cfg.frames, out / "imagination", progress=progress,
+    key = 1 if cfg.balls == 1 else 2
+    im = write_imagination(preds[key], world, cfg.frames, out / "imagination", progress=progress,
                            title=f"imagined (x) vs true (o), {cfg.worlds}, demo seed {cfg.seed}",
-                           config={"model": models[1 if cfg.balls == 1 else 2],
+                           config={"model": models[key],
                                    "worlds": cfg.worlds, "balls": cfg.balls, "seed": seed})
     err = im["position_error_px"]
     log("   position error (px): " + ", ".join(f"frame {k}: {v:.1f}" for k, v in err.items()))
@@ -111,12 +113,14 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
             continue
         log(f"{2 if task == 'reach' else 3}/3 plan {trials} {task} shot(s) with CMA-ES "
             f"({cfg.population} x {cfg.generations} imagined rollouts each)")
-        pc = PlanConfig(task=task, population=cfg.population, generations=cfg.generations)
-        res = run_plan("oc", pc, trials, seed, preds[n], progress=progress, keep_first=True)
+        pc = PlanConfig(task=task, family=cfg.worlds, population=cfg.population,
+                        generations=cfg.generations)
+        res = run_plan("oc", pc, trials, seed, preds[n], progress=progress, keep_first=True,
+                       keep_trajectories=True)
         plan_figure(pc, res["first"], out / f"{task}.png", title=f"{task}, OC, demo shot 0")
-        for i, rec in enumerate(res["trials"]):
+        for i, (rec, traj) in enumerate(zip(res["trials"], res["true_trajectories"],
+                                            strict=True)):
             trial = make_trial(pc, seed, i)
-            traj = execute(pc, trial, np.asarray(rec["force"]))["true_trajectory"]
             name = f"{task}-{i}.mp4" if task == "reach" else "hit.mp4"
             forces = np.zeros((trial.world.n_balls, 2))
             forces[trial.ball] = rec["force"]
@@ -139,7 +143,8 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
                 shot["seconds_per_shot"] = s["median_seconds_per_trial"]
     seconds = time.perf_counter() - t0
     summary = {"cueball_version": __version__, "config": asdict(cfg), "seed": seed,
-               "models": models, "imagination_error_px": err, "shots": shots,
+               "models": {"reach": models[1], "imagination": models[key], "hit": models[2]},
+               "imagination_error_px": err, "shots": shots,
                "seconds": round(seconds, 1)}
     write_json(out / "summary.json", summary)
     text = summary_text(summary)
@@ -152,8 +157,8 @@ def summary_text(s: dict) -> str:
     """``summary.md``: what the demo did, with links to its files."""
     c = s["config"]
     lines = ["# cueball demo", "",
-             f"cueball {s['cueball_version']}, {s['seconds']:.0f} s. Models: reach "
-             f"`{Path(s['models'][1]).name}`, imagination/hit `{Path(s['models'][2]).name}`.", "",
+             f"cueball {s['cueball_version']}, {s['seconds']:.0f} s. Models: " + ", ".join(
+                 f"{k} `{Path(v).name}`" for k, v in s["models"].items()) + ".", "",
              "## Visual imagination", "",
              f"A {c['worlds']} world with {c['balls']} balls (seed {s['seed']}), pushed and "
              f"imagined for {c['frames']} frames by the object-centric model, each frame "
@@ -173,5 +178,6 @@ def summary_text(s: dict) -> str:
                        else f"missed by {sh['min_distance_px']:.1f} px")
         lines.append(f"| {sh['task']} {sh['index']} | {sh['force_newtons']} | {outcome} | "
                      f"[{sh['video']}]({sh['video']}) |")
-    lines += ["", "![reach](reach.png) ![hit](hit.png)", ""]
+    tasks = list(dict.fromkeys(sh["task"] for sh in s["shots"]))
+    lines += ["", " ".join(f"![{t}]({t}.png)" for t in tasks), ""]
     return "\n".join(lines)

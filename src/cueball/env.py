@@ -27,9 +27,14 @@ last push's trail.
 
 from __future__ import annotations
 
-import gymnasium
 import numpy as np
-from gymnasium import spaces
+
+try:
+    import gymnasium
+    from gymnasium import spaces
+except ModuleNotFoundError as exc:  # an optional extra
+    raise ModuleNotFoundError("cueball.env needs gymnasium: pip install 'cueball[gym]' (or "
+                              "pip install gymnasium)") from exc
 
 from cueball.physics import PhysicsConfig
 from cueball.plan import PlanConfig, Trial, execute, force_of, sample_trial
@@ -50,12 +55,14 @@ class BilliardsEnv(gymnasium.Env):
             raise ValueError(f"unknown family {family!r}; choose from {', '.join(FAMILIES)}")
         if int(balls) < 1:
             raise ValueError(f"need balls >= 1, got {balls}")
+        if int(horizon) < 1:
+            raise ValueError(f"horizon must be >= 1 frame, got {horizon}")
         if int(image_px) < 8 or int(render_px) < 8:
             raise ValueError("image_px and render_px must be >= 8")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.family, self.balls = family, int(balls)
-        self.cfg = PlanConfig(task="reach", horizon=int(horizon))
+        self.cfg = PlanConfig(task="reach", family=family, horizon=int(horizon))
         self.physics = physics or PhysicsConfig()
         self.image_px, self.render_px = int(image_px), int(render_px)
         self.render_mode = render_mode
@@ -98,13 +105,16 @@ class BilliardsEnv(gymnasium.Env):
 
     def force(self, action) -> np.ndarray:
         """The force (N) an action means: ``(angle / pi, magnitude in [-1, 1])``."""
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(2), -1.0, 1.0)
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (2,) or not np.all(np.isfinite(a)):
+            raise ValueError(f"an action is 2 finite numbers in [-1, 1], got {action!r}")
+        a = np.clip(a, -1.0, 1.0)
         return force_of(np.array([a[0], (a[1] + 1) / 2]), self.cfg)
 
     # -- the Gymnasium API ------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self._trial = sample_trial(self.cfg, self.np_random, self.family, self.balls)
+        self._trial = sample_trial(self.cfg, self.np_random, self.balls)
         self._positions = self._trial.world.positions.copy()
         self._trail = None
         return self._obs(), {"target_px": self._trial.target.copy()}

@@ -27,7 +27,7 @@ import numpy as np
 from cueball.imagine import imagine
 from cueball.physics import PhysicsConfig, simulate
 from cueball.predictors import Predictor
-from cueball.world import FORCE_RANGE, World, sample_positions, sample_world
+from cueball.world import FAMILIES, FORCE_RANGE, World, sample_positions, sample_world
 
 TASKS = ("reach", "hit")
 THRESHOLDS = (10, 25, 50)
@@ -41,6 +41,8 @@ class PlanConfig:
     """One planning experiment; saved in its JSON."""
 
     task: str = "reach"
+    family: str = "rect"
+    """World family of the trials (the paper's: rect)."""
     horizon: int = 0
     """Frames after the push (0: the task's default in ``HORIZONS``)."""
     population: int = 16
@@ -53,6 +55,8 @@ class PlanConfig:
     def __post_init__(self) -> None:
         if self.task not in TASKS:
             raise ValueError(f"unknown task {self.task!r}; choose from {', '.join(TASKS)}")
+        if self.family not in FAMILIES:
+            raise ValueError(f"unknown family {self.family!r}; choose from {', '.join(FAMILIES)}")
         if self.horizon == 0:
             object.__setattr__(self, "horizon", HORIZONS[self.task])
         for name in ("horizon", "population", "generations", "context"):
@@ -88,10 +92,11 @@ def make_trial(cfg: PlanConfig, seed: int, index: int) -> Trial:
     return sample_trial(cfg, rng)
 
 
-def sample_trial(cfg: PlanConfig, rng: np.random.Generator, family: str = "rect",
-                 balls: int | None = None) -> Trial:
-    """A task instance drawn from ``rng``: a ``family`` world of ``balls`` balls (default 1 for
-    reach, 2 for hit) at rest; ball 0 is pushed. reach: a target point; hit: ball 1 moves."""
+def sample_trial(cfg: PlanConfig, rng: np.random.Generator, balls: int | None = None) -> Trial:
+    """A task instance drawn from ``rng``: a ``cfg.family`` world of ``balls`` balls (default 1
+    for reach, 2 for hit) at rest; ball 0 is pushed. reach: a target point (clear of the other
+    balls); hit: ball 1 moves."""
+    family = cfg.family
     n = (1 if cfg.task == "reach" else 2) if balls is None else int(balls)
     if n < (1 if cfg.task == "reach" else 2):
         raise ValueError(f"the {cfg.task} task needs at least {2 if cfg.task == 'hit' else 1} "
@@ -102,7 +107,8 @@ def sample_trial(cfg: PlanConfig, rng: np.random.Generator, family: str = "rect"
     if cfg.task == "reach":
         for _ in range(1000):
             target = sample_positions(w.table, np.array([w.radii[0]]), rng)[0]
-            if np.linalg.norm(target - w.positions[0]) > far:
+            gaps = np.linalg.norm(w.positions[1:] - target, axis=1) - w.radii[1:] - w.radii[0]
+            if np.linalg.norm(target - w.positions[0]) > far and np.all(gaps > 0):
                 break
         return Trial(w, 0, target, None, w.positions[None], w)
     for _ in range(1000):
@@ -237,15 +243,18 @@ def trial_record(trial: Trial, force: np.ndarray, outcome: dict) -> dict:
 
 def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
              predictor: Predictor | None = None, progress: bool = False,
-             keep_first: bool = False) -> dict:
-    """Plan and execute ``trials`` shots with ``method`` (``random`` or a predictor's name)."""
+             keep_first: bool = False, keep_trajectories: bool = False) -> dict:
+    """Plan and execute ``trials`` shots with ``method`` (``random`` or a predictor's name).
+
+    ``keep_first``: the result's ``first`` holds trial 0 in full (for :func:`plan_figure`);
+    ``keep_trajectories``: ``true_trajectories`` holds every executed shot ``(T+1, N, 2)``."""
     from tqdm import tqdm
 
     if method != "random" and predictor is None:
         raise ValueError(f"method {method!r} needs a predictor")
     if int(trials) < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
-    records, times, first = [], [], None
+    records, times, first, trajectories = [], [], None, []
     for i in tqdm(range(int(trials)), desc=f"plan {cfg.task} {method}", unit="shot",
                   disable=None if progress else True):
         trial = make_trial(cfg, seed, i)
@@ -256,6 +265,8 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
             force, info = plan_shot(predictor, cfg, trial, seed, i, keep_last=keep_first and i == 0)
         times.append(time.perf_counter() - t)
         outcome = execute(cfg, trial, force)
+        if keep_trajectories:
+            trajectories.append(outcome["true_trajectory"])
         if keep_first and i == 0:
             first = {"trial": trial, "force": force, "outcome": outcome, **info}
         rec = trial_record(trial, force, outcome)
@@ -269,7 +280,10 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
                "median_seconds_per_trial": float(np.median(times))}
     if cfg.task == "hit":
         summary["collided"] = float(np.mean([r["collided"] for r in records]))
-    return {"summary": summary, "trials": records, "first": first}
+    out = {"summary": summary, "trials": records, "first": first}
+    if keep_trajectories:
+        out["true_trajectories"] = trajectories
+    return out
 
 
 def plan_document(model: str, method: str, cfg: PlanConfig, seed: int, result: dict) -> dict:
@@ -278,7 +292,7 @@ def plan_document(model: str, method: str, cfg: PlanConfig, seed: int, result: d
 
     return {"task": cfg.task, "model": model, "method": method, "seed": seed,
             "horizon": cfg.horizon, "cueball_version": __version__, "config": cfg.to_dict(),
-            **{k: v for k, v in result.items() if k != "first"}}
+            **{k: v for k, v in result.items() if k not in ("first", "true_trajectories")}}
 
 
 def summary_line(cfg: PlanConfig, method: str, summary: dict) -> str:

@@ -244,17 +244,29 @@ def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
     """A predictor by name: ``"cv"``, ``"oracle"``, ``"shipped:NAME"`` (a checkpoint shipped
     with cueball, e.g. ``shipped:oc-rect-1b``) or the path of a trained checkpoint.
     ``horizon`` applies to CV and the Oracle (a checkpoint has its own)."""
-    try:
-        dev = torch.device(device)
-    except RuntimeError:
-        raise ValueError(f"unknown device {device!r}; use cpu, cuda, cuda:1, ...") from None
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"device {device!r}: no CUDA device here")
+    check_device(device)
     if spec == "cv":
         return ConstantVelocity(horizon)
     if spec == "oracle":
         return Oracle(horizon, physics)
     return ModelPredictor.load(checkpoint_path(spec), device)
+
+
+def check_device(device: str | torch.device) -> torch.device:
+    """The torch device named ``device``; a ``ValueError`` for a bad name or an absent GPU."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"unknown device {device!r}; use cpu, cuda, cuda:1, ...") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"device {device!r}: no CUDA device here")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(f"device {device!r}: this machine has "
+                             f"{torch.cuda.device_count()} CUDA device(s)")
+    elif dev.type != "cpu":
+        raise ValueError(f"device {device!r}: cueball runs on cpu or cuda")
+    return dev
 
 
 def checkpoint_path(spec: str) -> str:

@@ -89,6 +89,9 @@ class Context:
     preset_name: str
     device: str = "cpu"
     progress: bool = True
+    log: Callable[[str], None] = print
+    key: str = ""
+    """The key of the stage being run (training folders record it, to resume only their own)."""
 
     def run_dir(self, name: str) -> Path:
         return self.out / "runs" / name
@@ -106,13 +109,19 @@ class Stage:
 
 
 # -- stages -------------------------------------------------------------------------------------
+def _generate_config(preset: ReproducePreset, balls: int):
+    from cueball.generate import GenerateConfig
+
+    return GenerateConfig(family="rect", balls=balls, sequences=preset.sequences,
+                          seed=DATA_SEEDS[balls])
+
+
 def _data_stage(ctx: Context, balls: int) -> list[Path]:
     from tqdm import tqdm
 
-    from cueball.generate import GenerateConfig, generate
+    from cueball.generate import generate
 
-    cfg = GenerateConfig(family="rect", balls=balls, sequences=ctx.preset.sequences,
-                         seed=DATA_SEEDS[balls])
+    cfg = _generate_config(ctx.preset, balls)
     out = ctx.out / "data" / f"rect-{balls}b"
     if out.exists():
         shutil.rmtree(out)  # stale or partial: regenerate
@@ -127,30 +136,57 @@ def _test_data_stage(ctx: Context) -> list[Path]:
     root = ctx.out / "data" / "test"
     paths = []
     for name in TEST_SETS:
-        folder = ensure_test_set(root, name, workers=ctx.preset.workers)
+        try:
+            folder = ensure_test_set(root, name, workers=ctx.preset.workers)
+        except ValueError:  # another version of the set (the protocol changed): regenerate
+            ctx.log(f"   {root / name} is not the current test set {name}; regenerating it")
+            shutil.rmtree(root / name)
+            folder = ensure_test_set(root, name, workers=ctx.preset.workers)
         paths.extend(sorted(folder.glob("shard-*.h5")))
     return paths
 
 
-def _train_stage(ctx: Context, name: str) -> list[Path]:
-    from cueball.train import resolve, train
+def _run_config(preset: ReproducePreset, name: str, out: Path | None = None,
+                device: str = "cpu"):
+    """The training run ``name`` (``oc-2b`` ...) of a reproduction in ``out`` (``None``: with
+    placeholder paths, for the stage key)."""
+    from cueball.train import resolve
 
     kind, n = name.split("-")[0], int(name[-2])
-    init = ctx.run_dir(f"{kind}-{n - 1}b") / "model.pt" if n > 1 else None
-    run = resolve(kind, ctx.preset.train_preset, (ctx.out / "data" / f"rect-{n}b").resolve(),
-                  steps=ctx.preset.steps[name], device=ctx.device,
-                  init=str(init.resolve()) if init else None)
+    data = (out / "data" / f"rect-{n}b").resolve() if out else "DATA"
+    init = None
+    if n > 1:
+        init = str((out / "runs" / f"{kind}-{n - 1}b" / "model.pt").resolve()) if out else "INIT"
+    return resolve(kind, preset.train_preset, data, steps=preset.steps[name], device=device,
+                   init=init)
+
+
+def _train_stage(ctx: Context, name: str) -> list[Path]:
+    from cueball.train import train
+
+    run = _run_config(ctx.preset, name, ctx.out, ctx.device)
     out = ctx.run_dir(name)
     resume = False
     if (out / "ckpt.pt").exists():
         try:
-            same = json.loads((out / "config.json").read_text()) == json.loads(
-                json.dumps(run.to_dict()))
+            key = (out / "stage-key").read_text().strip()
+            config = json.loads((out / "config.json").read_text())
         except (OSError, ValueError):
-            same = False
-        resume = same
-        if not same:
-            shutil.rmtree(out)  # another configuration: start afresh
+            key, config = None, None
+        if key != ctx.key:
+            why = "from other inputs or settings"
+        elif config != json.loads(json.dumps(run.to_dict())):
+            why = "with another device or folder"
+        else:
+            why = None
+        if why is None:
+            resume = True
+            ctx.log(f"   resuming {out} from its last checkpoint")
+        else:
+            ctx.log(f"   {out} holds a run made {why}; starting it afresh")
+            shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write(out / "stage-key", lambda tmp: tmp.write_text(ctx.key + "\n"))
     return [train(run, out, resume=resume, progress=ctx.progress)]
 
 
@@ -187,7 +223,13 @@ def _imagine_stage(ctx: Context) -> list[Path]:
             spec = "cv" if model == "cv" else str(ctx.run_dir(model) / "model.pt")
             pred = get(spec, horizon=1, device=ctx.device)
             errors[f"{model}@rect-{n}b"] = imagination_error(pred, data, frames, seqs)
-    paths = [write_json(out / "errors.json", {"frames": frames, "errors": errors})]
+    paths = [write_json(out / "errors.json", {
+        "cueball_version": __version__, "command": "reproduce imagine",
+        "config": {"frames": frames, "sequences": ctx.preset.imagine_sequences,
+                   "models": {m: str(ctx.run_dir(m) / "model.pt") for m in RUNS},
+                   "test_sets": {f"rect-{n}b": str(ctx.out / "data" / "test" / f"rect-{n}b")
+                                 for n in (1, 3)}},
+        "frames": frames, "errors": errors})]
     for model, family, balls in IMAGINE_VIDEOS:
         pred = get(str(ctx.run_dir(model) / "model.pt"), horizon=1, device=ctx.device)
         world = sample_world(family, balls, np.random.default_rng(3))
@@ -199,12 +241,18 @@ def _imagine_stage(ctx: Context) -> list[Path]:
     return paths
 
 
+def _plan_config(preset: ReproducePreset, task: str):
+    from cueball.plan import PlanConfig
+
+    return PlanConfig(task=task, population=preset.population, generations=preset.generations)
+
+
 def _plan_stage(ctx: Context, task: str, method: str) -> list[Path]:
-    from cueball.plan import PlanConfig, plan_document, plan_figure, run_plan, summary_line
+    from cueball.plan import plan_document, plan_figure, run_plan, summary_line
     from cueball.predictors import get
 
     p = ctx.preset
-    cfg = PlanConfig(task=task, population=p.population, generations=p.generations)
+    cfg = _plan_config(p, task)
     n = 1 if task == "reach" else 2
     model = {"fc": f"fc-{n}b", "oc": f"oc-{n}b"}.get(method, method)
     spec = str(ctx.run_dir(model) / "model.pt") if method in ("fc", "oc") else method
@@ -216,7 +264,7 @@ def _plan_stage(ctx: Context, task: str, method: str) -> list[Path]:
     if figure:
         plan_figure(cfg, res["first"], out.with_suffix(".png"), title=f"{task}, {method}, trial 0")
         paths.append(out.with_suffix(".png"))
-    print(summary_line(cfg, method, res["summary"]))
+    ctx.log("   " + summary_line(cfg, method, res["summary"]))
     return paths
 
 
@@ -230,33 +278,35 @@ def stages(preset: ReproducePreset) -> list[Stage]:
     """Every stage of a reproduction, in order, with what it needs."""
     out: list[Stage] = []
     for n in (1, 2, 3):
-        out.append(Stage(f"data-rect-{n}b", "data", (),
-                         {"sequences": preset.sequences, "seed": DATA_SEEDS[n], "balls": n},
+        out.append(Stage(f"data-rect-{n}b", "data", (), _generate_config(preset, n).to_dict(),
                          lambda ctx, n=n: _data_stage(ctx, n)))
     out.append(Stage("data-test", "data", (), {"protocol": _protocol()}, _test_data_stage))
     for name in RUNS:
         kind, n = name.split("-")[0], int(name[-2])
         needs = (f"data-rect-{n}b",) + ((f"train-{kind}-{n - 1}b",) if n > 1 else ())
-        out.append(Stage(f"train-{name}", "train", needs,
-                         {"preset": preset.train_preset, "steps": preset.steps[name]},
+        run = _run_config(preset, name).to_dict()
+        run.pop("device")  # where it trains does not change what it learns
+        out.append(Stage(f"train-{name}", "train", needs, run,
                          lambda ctx, name=name: _train_stage(ctx, name)))
     trained = tuple(f"train-{r}" for r in RUNS)
     out.append(Stage("evaluate", "evaluate", ("data-test", *trained),
-                     {"sequences": preset.suite_sequences}, _evaluate_stage))
+                     {"sequences": preset.suite_sequences, "protocol": _protocol(),
+                      "version": __version__}, _evaluate_stage))
     out.append(Stage("imagine", "imagine", ("data-test", *trained),
                      {"sequences": preset.imagine_sequences, "frames": preset.imagine_frames,
-                      "video_frames": preset.video_frames,
+                      "video_frames": preset.video_frames, "version": __version__,
                       "videos": [list(v) for v in IMAGINE_VIDEOS]}, _imagine_stage))
     for task in ("reach", "hit"):
         n = 1 if task == "reach" else 2
         for method in METHODS:
             needs = (f"train-{method}-{n}b",) if method in ("fc", "oc") else ()
             out.append(Stage(f"plan-{task}-{method}", "plan", needs,
-                             {"trials": preset.trials, "population": preset.population,
-                              "generations": preset.generations},
+                             {"trials": preset.trials, "version": __version__,
+                              **_plan_config(preset, task).to_dict()},
                              lambda ctx, t=task, m=method: _plan_stage(ctx, t, m)))
     upstream = tuple(s.name for s in out if s.group in ("evaluate", "imagine", "plan"))
-    out.append(Stage("report", "report", upstream, {"version": 1}, _report_stage))
+    out.append(Stage("report", "report", upstream, {"format": 1, "version": __version__},
+                     _report_stage))
     return out
 
 
@@ -309,8 +359,11 @@ def _fresh(stage: Stage, records: dict, out: Path, by_name: dict[str, Stage]) ->
 
 def select(all_stages: list[Stage], names: list[str] | None) -> list[Stage]:
     """The stages named (stage or group names), in order; all of them for ``None``."""
-    if not names:
+    if names is None:
         return all_stages
+    if not names:
+        raise ValueError("no stage named; stages are groups "
+                         f"({', '.join(GROUPS)}) or names such as train-oc-2b, plan-reach-oc")
     known = {s.name for s in all_stages} | set(GROUPS)
     bad = [n for n in names if n not in known]
     if bad:
@@ -319,46 +372,78 @@ def select(all_stages: list[Stage], names: list[str] | None) -> list[Stage]:
     return [s for s in all_stages if s.name in names or s.group in names]
 
 
+def _load_state(path: Path) -> dict:
+    if not path.exists():
+        return {}
+    try:
+        state = json.loads(path.read_text())
+        for name, rec in state.get("stages", {}).items():
+            if not {"key", "seconds", "finished", "outputs"} <= set(rec):
+                raise ValueError(f"stage {name}'s record lacks fields")
+    except (OSError, ValueError, AttributeError) as exc:
+        raise ValueError(f"{path} is damaged ({exc}); remove it to redo every stage (finished "
+                         "training runs still resume from their checkpoints)") from None
+    return state
+
+
 def reproduce(out: str | Path, preset: str = "cpu", only: list[str] | None = None,
               device: str = "cpu", progress: bool = True, log=print) -> dict:
-    """Run (or resume) a reproduction into ``out``; returns ``stages.json``'s records."""
+    """Run (or resume) a reproduction into ``out``. Returns ``{"ran": [...], "skipped":
+    [...], "stages": records}`` (the records as in ``stages.json``)."""
+    from cueball.predictors import check_device
+
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
+    check_device(device)
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} exists and is not a folder")
+    ctx = Context(out, PRESETS[preset], preset, device, progress, log)
+    all_stages = stages(ctx.preset)
+    by_name = {s.name: s for s in all_stages}
+    chosen = select(all_stages, only)
     out.mkdir(parents=True, exist_ok=True)
-    ctx = Context(out, PRESETS[preset], preset, device, progress)
     state_path = out / "stages.json"
-    state = json.loads(state_path.read_text()) if state_path.exists() else {}
+    state = _load_state(state_path)
     if state and state.get("preset") != preset:
         raise ValueError(f"{out} holds a reproduction with preset {state.get('preset')!r}; "
                          "choose another --out")
     records: dict = state.get("stages", {})
-    all_stages = stages(ctx.preset)
-    by_name = {s.name: s for s in all_stages}
-    chosen = select(all_stages, only)
+    attempts: dict = state.get("attempts", {})
+
+    def save() -> None:
+        write_json(state_path, {"preset": preset, "cueball_version": __version__,
+                                "config": dataclasses.asdict(ctx.preset), "stages": records,
+                                "attempts": attempts})
+
+    ran, skipped = [], []
     for i, stage in enumerate(chosen, 1):
         head = f"[{i}/{len(chosen)}] {stage.name}"
         if _fresh(stage, records, out, by_name):
             log(f"{head}: up to date ({records[stage.name]['seconds']:.0f} s when run), skipped")
+            skipped.append(stage.name)
             continue
         stale = [n for n in stage.needs if not _fresh(by_name[n], records, out, by_name)]
         if stale:
             raise ValueError(f"stage {stage.name} needs {', '.join(stale)}, not (freshly) run; "
                              "run those stages first (or run without --stages)")
         log(f"{head} ...")
+        ctx.key = _key(stage, records)
+        attempts[stage.name] = attempts.get(stage.name, 0) + 1
+        records.pop(stage.name, None)  # not finished until it finishes
+        save()
         t0 = time.perf_counter()
         paths = stage.run(ctx)
         seconds = time.perf_counter() - t0
         records[stage.name] = {
-            "key": _key(stage, records), "seconds": round(seconds, 1),
-            "finished": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "key": ctx.key, "seconds": round(seconds, 1),
+            "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "attempts": attempts[stage.name],
             "outputs": {str(Path(p).relative_to(out)): sha256(Path(p)) for p in paths}}
-        write_json(state_path, {"preset": preset, "cueball_version": __version__,
-                                "config": dataclasses.asdict(ctx.preset), "stages": records})
+        attempts[stage.name] = 0
+        save()
+        ran.append(stage.name)
         log(f"{head}: done in {_minutes(seconds)}")
-    return records
+    return {"ran": ran, "skipped": skipped, "stages": records}
 
 
 def _minutes(seconds: float) -> str:
@@ -381,10 +466,12 @@ def report_text(ctx: Context) -> str:
     lines = [f"# cueball reproduction ({ctx.preset_name} preset)", "",
              f"cueball {__version__}; command `cueball reproduce --preset {ctx.preset_name} "
              f"--out {out.name}`. The paper's numbers are in brackets or beside ours.", "",
-             f"Total time of the stages: **{_minutes(total)}** (sum of the stage times below; "
-             "a resumed run adds its parts).", "", "| stage | seconds | finished |",
-             "|---|---|---|"]
-    lines += [f"| {k} | {v['seconds']:.0f} | {v['finished']} |" for k, v in recs.items()]
+             f"Total time of the stages: **{_minutes(total)}** (the sum of the stage times "
+             "below; a stage that was interrupted and run again counts its last attempt only, "
+             "marked with its number of attempts).", "",
+             "| stage | seconds | finished | attempts |", "|---|---|---|---|"]
+    lines += [f"| {k} | {v['seconds']:.0f} | {v['finished']} | {v.get('attempts', 1)} |"
+              for k, v in recs.items()]
     suite = out / "suite" / "table.md"
     if suite.is_file():
         body = suite.read_text().splitlines()[1:]  # drop its title
