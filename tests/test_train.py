@@ -239,3 +239,26 @@ def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path, name, balls):
             assert oc[group]["angle_deg"][k - 1] < cv[group]["angle_deg"][k - 1], (group, k)
     with pytest.raises(ValueError, match="no shipped checkpoint"):
         shipped_checkpoint("nope")
+
+
+@pytest.mark.parametrize("name", ["oc-rect-1b", "oc-rect-3b"])
+def test_shipped_checkpoint_predicts_the_push_at_frame_0(name):
+    """At the push (frame 0, balls at rest) the shipped models predict the push's velocity F / m
+    (training windows start at the push a quarter of the time; with uniform starts the model
+    predicted about half of it)."""
+    from cueball.evaluate import angle_error_deg
+    from cueball.predictors import ModelPredictor
+    from cueball.train import shipped_checkpoint
+    from cueball.world import sample_world
+
+    rng = np.random.default_rng(4321)
+    worlds = [sample_world("rect", 1, rng) for _ in range(16)]
+    pred = ModelPredictor.load(shipped_checkpoint(name))
+    pos = np.stack([w.positions for w in worlds])  # (B, 1, 2)
+    forces = np.stack([w.forces for w in worlds])
+    u, _ = pred.step(pred.reset(worlds), pos, forces)
+    true = forces[:, 0] / np.stack([w.masses for w in worlds])[:, :1]  # (B, 2) px/frame
+    got = u[:, 0, 0]
+    rel = np.abs(np.linalg.norm(got, axis=1) / np.linalg.norm(true, axis=1) - 1)
+    assert np.median(rel) < 0.15, rel
+    assert np.median(angle_error_deg(got, true)) < 10
