@@ -159,3 +159,20 @@ def test_imagine_command_with_a_model(tmp_path):
     assert all(v < 1e-6 for v in rec["position_error_px"].values())
     assert (tmp_path / "imagination.gif").stat().st_size > 0
     assert (tmp_path / "trajectories.png").stat().st_size > 0
+
+
+def test_trials_on_another_family_and_the_paper_trials_unchanged():
+    from cueball.plan import PlanConfig, make_trial
+
+    poly = [make_trial(PlanConfig(family="polygon"), 0, i).world for i in range(6)]
+    assert any(len(w.table.vertices) != 4 for w in poly)
+    # golden: trial 0 of seed 0 (reach) and trial 3 (hit), as in every Table 2 run so far
+    rect = make_trial(PlanConfig(), 0, 0)
+    assert np.allclose(rect.world.positions, [[41.76802221952481, 30.246643001014487]])
+    assert np.allclose(rect.target, [417.49333906557194, 142.2662033024958])
+    hit = make_trial(PlanConfig(task="hit"), 0, 3)
+    assert np.allclose(hit.world.positions, [[145.1740191461571, 412.8710204726505],
+                                             [160.84982709767252, 157.02172924432054]])
+    assert np.allclose(hit.world.velocities, [[0, 0], [2.8116988967405137, -4.920438087588668]])
+    with pytest.raises(ValueError, match="unknown family"):
+        PlanConfig(family="hexagon")
