@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import shutil
 import time
 from collections.abc import Callable
@@ -452,6 +453,18 @@ def _minutes(seconds: float) -> str:
 
 
 # -- the report ---------------------------------------------------------------------------------
+def _torch_version() -> str:
+    import torch
+
+    return torch.__version__
+
+
+def _gpu() -> str:
+    import torch
+
+    return f", GPU {torch.cuda.get_device_name()}" if torch.cuda.is_available() else ", no GPU"
+
+
 def _read(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
@@ -465,7 +478,8 @@ def report_text(ctx: Context) -> str:
     total = sum(r["seconds"] for r in recs.values())
     lines = [f"# cueball reproduction ({ctx.preset_name} preset)", "",
              f"cueball {__version__}; command `cueball reproduce --preset {ctx.preset_name} "
-             f"--out {out.name}`. The paper's numbers are in brackets or beside ours.", "",
+             f"--out {out.name}`, torch {_torch_version()}, {os.cpu_count()} CPU cores"
+             f"{_gpu()}. The paper's numbers are in brackets or beside ours.", "",
              f"Total time of the stages: **{_minutes(total)}** (the sum of the stage times "
              "below; a stage that was interrupted and run again counts its last attempt only, "
              "marked with its number of attempts).", "",
@@ -512,7 +526,8 @@ def report_text(ctx: Context) -> str:
         for key, e in errs["errors"].items():
             lines.append(f"| {key} | {e['sequences']} | " + " | ".join(
                 f"{e['frames'][str(k)]:.1f}" for k in frames) + " |")
-        lines += [""] + [f"- {m} on {f} ({b} balls): [video](imagine/{m}-{f}/imagination.mp4), "
+        lines += [""] + [f"- {m} on {f} ({b} ball{'s' if b > 1 else ''}): "
+                         f"[video](imagine/{m}-{f}/imagination.mp4), "
                          f"![trajectories](imagine/{m}-{f}/trajectories.png)"
                          for m, f, b in IMAGINE_VIDEOS]
     return "\n".join(lines) + "\n"
