@@ -83,7 +83,7 @@ def _video(world, positions: np.ndarray, path: Path) -> Path:
 def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True) -> dict:
     """Run the demo into folder ``out``; returns ``summary.json``'s content."""
     from cueball.imagine import write_imagination
-    from cueball.plan import PlanConfig, make_trial, plan_figure, run_plan
+    from cueball.plan import PlanConfig, plan_figure, run_plan
     from cueball.world import sample_world
 
     out = Path(out)
@@ -116,15 +116,12 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
         pc = PlanConfig(task=task, family=cfg.worlds, population=cfg.population,
                         generations=cfg.generations)
         res = run_plan("oc", pc, trials, seed, preds[n], progress=progress, keep_first=True,
-                       keep_trajectories=True)
+                       keep_executed=True)
         plan_figure(pc, res["first"], out / f"{task}.png", title=f"{task}, OC, demo shot 0")
-        for i, (rec, traj) in enumerate(zip(res["trials"], res["true_trajectories"],
-                                            strict=True)):
-            trial = make_trial(pc, seed, i)
+        for i, (rec, (world, traj)) in enumerate(zip(res["trials"], res["executed"],
+                                                     strict=True)):
             name = f"{task}-{i}.mp4" if task == "reach" else "hit.mp4"
-            forces = np.zeros((trial.world.n_balls, 2))
-            forces[trial.ball] = rec["force"]
-            _video(trial.world.replace(forces=forces), traj, out / name)
+            _video(world, traj, out / name)
             shot = {"task": task, "index": i, "video": name,
                     "force_newtons": [round(x) for x in rec["force"]],
                     "min_distance_px": rec["min_distance"],

@@ -38,7 +38,6 @@ except ModuleNotFoundError as exc:  # an optional extra
 
 from cueball.physics import PhysicsConfig
 from cueball.plan import PlanConfig, Trial, execute, force_of, sample_trial
-from cueball.world import FAMILIES
 
 ENV_ID = "cueball/Billiards-v0"
 
@@ -51,8 +50,6 @@ class BilliardsEnv(gymnasium.Env):
     def __init__(self, family: str = "rect", balls: int = 1, horizon: int = 65,
                  image_px: int = 64, render_px: int = 256, render_mode: str | None = None,
                  physics: PhysicsConfig | None = None) -> None:
-        if family not in FAMILIES:
-            raise ValueError(f"unknown family {family!r}; choose from {', '.join(FAMILIES)}")
         if int(balls) < 1:
             raise ValueError(f"need balls >= 1, got {balls}")
         if int(horizon) < 1:

@@ -96,12 +96,11 @@ def sample_trial(cfg: PlanConfig, rng: np.random.Generator, balls: int | None = 
     """A task instance drawn from ``rng``: a ``cfg.family`` world of ``balls`` balls (default 1
     for reach, 2 for hit) at rest; ball 0 is pushed. reach: a target point (clear of the other
     balls); hit: ball 1 moves."""
-    family = cfg.family
     n = (1 if cfg.task == "reach" else 2) if balls is None else int(balls)
     if n < (1 if cfg.task == "reach" else 2):
         raise ValueError(f"the {cfg.task} task needs at least {2 if cfg.task == 'hit' else 1} "
                          f"balls, got {n}")
-    w = sample_world(family, n, rng)
+    w = sample_world(cfg.family, n, rng)
     w = w.replace(forces=np.zeros((n, 2)), velocities=np.zeros((n, 2)))
     far = max(THRESHOLDS)  # no free hits: the target (or the other rim) starts beyond 50 px
     if cfg.task == "reach":
@@ -209,12 +208,17 @@ def random_push(cfg: PlanConfig, seed: int, index: int) -> np.ndarray:
     return rng.uniform(*cfg.force_range) * np.array([np.cos(ang), np.sin(ang)])
 
 
+def pushed(trial: Trial, force: np.ndarray) -> World:
+    """The trial's world with ``force`` (N) on its pushed ball."""
+    forces = np.zeros((trial.world.n_balls, 2))
+    forces[trial.ball] = force
+    return trial.world.replace(forces=forces)
+
+
 def execute(cfg: PlanConfig, trial: Trial, force: np.ndarray,
             physics: PhysicsConfig | None = None) -> dict:
     """Run the push in the simulator and score it (the trial record's outcome fields)."""
-    forces = np.zeros((trial.world.n_balls, 2))
-    forces[trial.ball] = force
-    roll = simulate(trial.world.replace(forces=forces), cfg.horizon, physics)
+    roll = simulate(pushed(trial, force), cfg.horizon, physics)
     traj = roll.positions[:1]
     d = max(float(_cost(cfg, trial, traj)[0]), 0.0)
     collided = None
@@ -243,18 +247,19 @@ def trial_record(trial: Trial, force: np.ndarray, outcome: dict) -> dict:
 
 def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
              predictor: Predictor | None = None, progress: bool = False,
-             keep_first: bool = False, keep_trajectories: bool = False) -> dict:
+             keep_first: bool = False, keep_executed: bool = False) -> dict:
     """Plan and execute ``trials`` shots with ``method`` (``random`` or a predictor's name).
 
     ``keep_first``: the result's ``first`` holds trial 0 in full (for :func:`plan_figure`);
-    ``keep_trajectories``: ``true_trajectories`` holds every executed shot ``(T+1, N, 2)``."""
+    ``keep_executed``: ``executed`` holds every shot as ``(pushed world, true trajectory
+    (T+1, N, 2))``."""
     from tqdm import tqdm
 
     if method != "random" and predictor is None:
         raise ValueError(f"method {method!r} needs a predictor")
     if int(trials) < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
-    records, times, first, trajectories = [], [], None, []
+    records, times, first, executed = [], [], None, []
     for i in tqdm(range(int(trials)), desc=f"plan {cfg.task} {method}", unit="shot",
                   disable=None if progress else True):
         trial = make_trial(cfg, seed, i)
@@ -265,8 +270,8 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
             force, info = plan_shot(predictor, cfg, trial, seed, i, keep_last=keep_first and i == 0)
         times.append(time.perf_counter() - t)
         outcome = execute(cfg, trial, force)
-        if keep_trajectories:
-            trajectories.append(outcome["true_trajectory"])
+        if keep_executed:
+            executed.append((pushed(trial, force), outcome["true_trajectory"]))
         if keep_first and i == 0:
             first = {"trial": trial, "force": force, "outcome": outcome, **info}
         rec = trial_record(trial, force, outcome)
@@ -281,8 +286,8 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
     if cfg.task == "hit":
         summary["collided"] = float(np.mean([r["collided"] for r in records]))
     out = {"summary": summary, "trials": records, "first": first}
-    if keep_trajectories:
-        out["true_trajectories"] = trajectories
+    if keep_executed:
+        out["executed"] = executed
     return out
 
 
@@ -292,7 +297,7 @@ def plan_document(model: str, method: str, cfg: PlanConfig, seed: int, result: d
 
     return {"task": cfg.task, "model": model, "method": method, "seed": seed,
             "horizon": cfg.horizon, "cueball_version": __version__, "config": cfg.to_dict(),
-            **{k: v for k, v in result.items() if k not in ("first", "true_trajectories")}}
+            **{k: v for k, v in result.items() if k not in ("first", "executed")}}
 
 
 def summary_line(cfg: PlanConfig, method: str, summary: dict) -> str:
