@@ -1,17 +1,18 @@
-"""Training windows per second through a DataLoader, against one training step of a proxy OC model.
+"""Training windows per second through a DataLoader, against one `cpu`-preset OC training step.
 
-Workload: OC windows (20 frames, stacks of 4 grey 64 px glimpses of 600 world px, horizon 20) of
-a 1-ball and a 3-ball rect dataset generated into a temporary folder, in batches of 50, through
+Workload: OC windows of the `cpu` preset (20 frames, stacks of 4 grey 32 px glimpses of 600 world
+px, horizon 20, a quarter starting at the push) of a 1-ball and a 3-ball rect dataset generated
+into a temporary folder, in batches of the preset's size (50), through
 ``torch.utils.data.DataLoader`` with 0 and 2 workers, by three paths:
 
 - ``item``:   ``render=True, render_batches=False``: each item draws its 23 glimpses (one call);
-- ``batch``:  ``render=True`` (default): a DataLoader batch draws its 1150 glimpses in one call
+- ``batch``:  ``render=True`` (default): a DataLoader batch draws its 50 x 23 glimpses in one call
               in the worker (``WindowDataset.__getitems__``);
 - ``main``:   ``render=False``: items carry states; ``render_inputs`` draws the collated batch in
               the main process in one call (the path for rendering on the model's device).
 
-Reference, measured in the same run: one step (forward, backward, Adam) of the PROXY OC model of
-benchmarks/_proxy.py (a stand-in until the models issue lands) on a (50, 20, 4, 64, 64) batch.
+Reference, measured in the same run: one real training step of the `cpu` preset's OC model
+(benchmarks/_step.py: forward, loss, backward, clipping, AdamW, bf16 autocast) on a batch of it.
 Printed: windows/s, loader time per batch, its ratio to the step time, and (train-like) the time
 per batch of loading + stepping together, which shows how much of the loading the workers hide.
 
@@ -30,13 +31,14 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, default_collate
 
-from _proxy import proxy_step, timings
+from _step import preset_step, timings
 from cueball.dataset import BilliardsData
 from cueball.generate import GenerateConfig, generate
-from cueball.windows import WindowConfig, WindowDataset, render_inputs
+from cueball.windows import WindowDataset, render_inputs
 
-BATCH = 50
-CFG = WindowConfig(model="oc")
+STEP, RUN = preset_step("cpu", "oc")
+BATCH = RUN.train.batch
+CFG = RUN.window
 PATHS = {  # name -> WindowDataset keyword arguments
     "item": {"render": True, "render_batches": False},
     "batch": {"render": True, "render_batches": True},
@@ -49,7 +51,7 @@ def median_time(fn, repeats: int) -> float:
 
 
 def render_alone(data: BilliardsData, repeats: int) -> tuple[float, float]:
-    """Seconds to draw one batch's inputs: 50 per-item calls vs one batched call (states ready)."""
+    """Seconds to draw one batch's inputs: per-item calls vs one batched call (states ready)."""
     per_item = WindowDataset(data, CFG, samples=BATCH, seed=1, render=False)
     items = [per_item[i] for i in range(BATCH)]
     states = [it["states"] for it in items]
@@ -115,14 +117,15 @@ def main() -> None:
             print(f"generated rect, {balls} ball(s), {sequences} sequences in "
                   f"{time.perf_counter() - t0:.1f} s")
 
-        step = proxy_step()
+        step = STEP
         step_s = median_time(step, repeats + 2)
-        print(f"\nPROXY OC step (forward + backward + Adam) on (50, 20, 4, 64, 64): "
+        print(f"\n`cpu` OC training step on ({BATCH}, {CFG.window}, *{CFG.input_shape()[1:]}): "
               f"{step_s * 1e3:.0f} ms (median of {repeats + 2})")
 
-        print(f"\nRendering one batch's inputs alone (50 x 23 = 1150 glimpses; median of "
+        n_g = BATCH * (CFG.window + CFG.history - 1)
+        print(f"\nRendering one batch's inputs alone ({n_g} glimpses; median of "
               f"{repeats}):")
-        print(f"{'balls':>5} {'threads':>7} {'50 item calls':>14} {'1 batched call':>15} "
+        print(f"{'balls':>5} {'threads':>7} {f'{BATCH} item calls':>14} {'1 batched call':>15} "
               f"{'item/batched':>13}")
         findings, rows = [], {}
         main_threads = torch.get_num_threads()
@@ -147,7 +150,8 @@ def main() -> None:
                           f"{sec * 1e3:9.0f} {sec / step_s:10.1%}", flush=True)
 
         step_s = median_time(step, repeats)  # again, just before: the CPU's speed drifts
-        print(f"\nTrain-like: load + proxy step per batch, 3 balls, {train_batches} timed batches; "
+        print(f"\nTrain-like: load + training step per batch, 3 balls, {train_batches} timed "
+              "batches; "
               f"step alone now {step_s * 1e3:.0f} ms; wait = time blocked on the loader "
               "(+ render_inputs for main); overhead = total / step alone - 1:")
         print(f"{'path':>6} {'workers':>7} {'ms/batch':>9} {'wait ms':>8} {'overhead':>9}")
@@ -158,10 +162,11 @@ def main() -> None:
                       f"{sec / step_s - 1:9.1%}", flush=True)
 
     speed = float(np.median(findings))
+    n_g = BATCH * (CFG.window + CFG.history - 1)
     faster = "one batched call is" if speed > 1 else "per-item calls are"
-    print(f"\nFinding: {faster} faster on this CPU: 50 per-item calls take "
-          f"{speed:.2f}x the time of one batched call of 1150 glimpses (median over datasets and "
-          "thread counts).")
+    print(f"\nFinding: {faster} faster on this CPU: {BATCH} per-item calls take "
+          f"{speed:.2f}x the time of one batched call of {n_g} glimpses (median over datasets "
+          "and thread counts).")
     for balls in datasets:
         (_, path, workers), best = max(((k, v) for k, v in rows.items() if k[0] == balls),
                                        key=lambda kv: kv[1])

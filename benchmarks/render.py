@@ -1,16 +1,14 @@
-"""Glimpses per second of cueball's renderer, against one training step of a proxy OC model.
+"""Glimpses per second of cueball's renderer, against one training step of the `cpu` OC model.
 
-Workload: 64 px glimpses (600 world px) of 8-wall polygon tables (U, T and notched shapes, whose
-walls are axis-aligned; convex 8-gons for oblique walls) with 3 balls, each glimpse fixating one
-ball, rendered in torch on this machine's CPU, for a few batch sizes and dtypes. Reference,
-measured in the same run: one training step (forward, backward, Adam) of a PROXY of the OC model
-(benchmarks/_proxy.py, shared with benchmarks/loader.py; the real one lands with the models
-issue): an AlexNet-style CNN on a (1000, 4, 64, 64) greyscale input (50 windows x 20 frames, 4
-stacked glimpses each), a fully connected encoder that concatenates the 2-d force, 2 LSTM layers
-(hidden 256) over the 20 frames and a decoder to 40 outputs (20 future displacements x 2). The
-rendering cost of that step is the time to draw the 50 x 23 distinct glimpses its batch needs
-(each (ball, frame) once: 20 frames plus 3 earlier ones to fill the first stacks).
-Target: render time < 20 % of step time.
+Workload: grey and RGB glimpses (600 world px; 64 px in the table, the `cpu` preset's 32 px for
+the training-step share) of 8-wall polygon tables (U, T and notched shapes, whose walls are
+axis-aligned; convex 8-gons for oblique walls) with 3 balls, each glimpse fixating one ball,
+rendered in torch on this machine's CPU, for a few batch sizes and dtypes. Reference, measured in
+the same run: one real training step (forward, loss, backward, clipping, AdamW; bf16 autocast and
+channels_last as the preset trains) of the `cpu` preset's OC model (benchmarks/_step.py) on a
+batch of its input shape. The rendering cost of that step is the time to draw the distinct
+glimpses its batch needs (each (ball, frame) once: W frames plus K - 1 earlier ones to fill the
+first stacks). Target: render time < 20 % of step time.
 
     python benchmarks/render.py            # the full table
     python benchmarks/render.py --quick    # fewer rows and repeats, for a smoke run
@@ -24,7 +22,7 @@ import time
 import numpy as np
 import torch
 
-from _proxy import FRAMES, GLIMPSE_PX, HISTORY, WINDOWS, proxy_step, timings
+from _step import preset_step, timings
 from cueball.render import Scene, render_glimpses
 from cueball.world import sample_world
 
@@ -53,17 +51,21 @@ def best_time(fn, repeats: int) -> float:
     return min(timings(fn, repeats))
 
 
-def step_render(worlds: list, rng: np.random.Generator):
-    """Drawing the 50 x 23 distinct glimpses of one training batch (grey, float32), a closure."""
-    n_t = FRAMES + HISTORY
-    base = Scene.from_worlds(worlds[:WINDOWS])
-    vel = torch.from_numpy(np.stack([w.initial_velocities() for w in worlds[:WINDOWS]]))
+def step_render(worlds: list, rng: np.random.Generator, run):
+    """Drawing the B x (W + K - 1) distinct glimpses of one training batch of ``run`` (grey,
+    float32), a closure."""
+    win, n_w = run.window, run.train.batch
+    n_t = win.window + win.history - 1
+    picked = [worlds[i % len(worlds)] for i in range(n_w)]
+    base = Scene.from_worlds(picked)
+    vel = torch.from_numpy(np.stack([w.initial_velocities() for w in picked]))
     t = torch.arange(n_t, dtype=torch.float64)[None, :, None, None]
-    pos = base.positions[:, None].double() + t * vel[:, None]  # (50, 23, 3, 2), straight lines
-    frames = base.frames(pos)  # 1150 items
-    ball = torch.from_numpy(rng.integers(0, 3, WINDOWS)).repeat_interleave(n_t)
+    pos = base.positions[:, None].double() + t * vel[:, None]  # (B, W+K-1, 3, 2), straight lines
+    frames = base.frames(pos)  # B * (W + K - 1) items
+    ball = torch.from_numpy(rng.integers(0, 3, n_w)).repeat_interleave(n_t)
     centers = frames.positions[torch.arange(len(ball)), ball]
-    return lambda: render_glimpses(frames, centers, 600.0, GLIMPSE_PX, color="grey")
+    return lambda: render_glimpses(frames, centers, win.glimpse_world, win.glimpse_px,
+                                   color="grey")
 
 
 def timed(fn) -> float:
@@ -92,22 +94,24 @@ def main() -> None:
     for kind, n, color, dtype in rows:
         sc, centers = glimpse_batch(tables[kind], n, rng, dtype)
         sec = best_time(lambda sc=sc, c=centers, col=color: render_glimpses(
-            sc, c, 600.0, GLIMPSE_PX, color=col), repeats)
+            sc, c, 600.0, 64, color=col), repeats)
         name = str(dtype).removeprefix("torch.")
         print(f"{kind:>7} {n:6d} {color:>5} {name:>9} {sec * 1e3:9.1f} {n / sec:11,.0f}",
               flush=True)
     print("(bfloat16 is shown for speed only: it cannot place balls to sub-pixel precision)")
 
-    step, render = proxy_step(), step_render(worlds, rng)
+    step, run = preset_step("cpu", "oc")
+    render = step_render(worlds, rng, run)
     fresh = best_time(render, repeats)
     step()  # warm-up
     # Interleaved as in training; on a shared or throttled CPU this is the sustained figure.
     pairs = [(timed(render), timed(step)) for _ in range(2 if args.quick else 4)]
     r_med, s_med = (float(np.median(x)) for x in zip(*pairs, strict=True))
-    n_g = WINDOWS * (FRAMES + HISTORY)
-    print(f"\nPROXY OC training step (a stand-in until the models issue lands), batch "
-          f"{WINDOWS} windows x {FRAMES} frames = ({WINDOWS * FRAMES}, 4, 64, 64), medians:")
-    print(f"  step (forward + backward + Adam)          {s_med * 1e3:9.1f} ms")
+    win = run.window
+    n_g = run.train.batch * (win.window + win.history - 1)
+    print(f"\n`cpu` preset OC training step, batch {run.train.batch} windows x {win.window} "
+          f"frames of {win.input_shape()[1:]} inputs, medians:")
+    print(f"  step (forward, loss, backward, AdamW)     {s_med * 1e3:9.1f} ms")
     print(f"  render {n_g} glimpses, interleaved        {r_med * 1e3:9.1f} ms")
     print(f"  render {n_g} glimpses, alone (best)       {fresh * 1e3:9.1f} ms")
     ratio = r_med / s_med
