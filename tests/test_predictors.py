@@ -105,3 +105,39 @@ def test_shipped_spec_names_a_shipped_checkpoint():
     assert isinstance(get("shipped:oc-rect-1b"), ModelPredictor)
     with pytest.raises(ValueError, match="no shipped checkpoint 'nope'"):
         get("shipped:nope")
+
+
+def test_a_shipped_checkpoint_predicts_in_float32_on_cpu_and_agrees_with_bf16():
+    """bf16-trained checkpoints default to float32 on CPU (faster there for small batches); the
+    two precisions predict the same push to within bf16 rounding."""
+    from cueball.train import read_checkpoint, shipped_checkpoint
+    from cueball.world import sample_world
+
+    path = shipped_checkpoint("oc-rect-1b")
+    assert read_checkpoint(path)["run_config"]["train"]["bf16"]  # trained with autocast
+    fp32, bf16 = ModelPredictor.load(path), ModelPredictor.load(path, bf16=True)
+    assert not fp32.bf16 and bf16.bf16
+    rng = np.random.default_rng(7)
+    worlds = [sample_world("rect", 1, rng) for _ in range(8)]
+    pos, forces = np.stack([w.positions for w in worlds]), np.stack([w.forces for w in worlds])
+    a, _ = fp32.step(fp32.reset(worlds), pos, forces)
+    b, _ = bf16.step(bf16.reset(worlds), pos, forces)
+    assert not np.array_equal(a, b)  # the precision really changed
+    scale = np.abs(a[:, :, :5]).max()
+    np.testing.assert_allclose(a[:, :, :5], b[:, :, :5], atol=0.05 * scale)
+
+
+def test_step_threads_apply_during_a_step_and_are_restored(data):
+    run = resolve("oc", "debug", "x")
+    net = build(run.model)
+    seen = []
+    net.register_forward_pre_hook(lambda *_: seen.append(torch.get_num_threads()))
+    before = torch.get_num_threads()
+    shard = data.shards[0]
+    worlds = [shard.world(0)]
+    for threads, expected in ((1, 1), (None, before)):
+        pred = ModelPredictor(net, run.window, step_threads=threads)
+        pred.step(pred.reset(worlds), shard.frames(0)[:1], shard.forces[:1])
+        assert seen[-1] == expected and torch.get_num_threads() == before
+    with pytest.raises(ValueError, match="step_threads"):
+        ModelPredictor(net, run.window, step_threads=0)

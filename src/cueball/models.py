@@ -12,6 +12,7 @@ Displacements are predicted in units of ``velocity_scale`` px/frame (a recorded 
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import asdict, dataclass, field
 
 import torch
@@ -78,6 +79,17 @@ class ModelConfig:
         return cls(**d)
 
 
+@contextlib.contextmanager
+def _onednn(enabled: bool):
+    """oneDNN (mkldnn) kernels on or off for the block; only that flag is touched."""
+    before = torch.backends.mkldnn.enabled
+    torch.backends.mkldnn.enabled = enabled
+    try:
+        yield
+    finally:
+        torch.backends.mkldnn.enabled = before
+
+
 class Backbone(nn.Module):
     """The CNN: conv layers from the config, flattened, rescaled per sample to [-1, 1].
 
@@ -133,7 +145,10 @@ class Predictor(nn.Module):
         feats = self.backbone(images.flatten(0, 1)).view(b, w, -1)  # (B, W, D)
         f = (forces / self.config.force_scale).to(feats.dtype)  # (B, W, 2)
         z = self.encoder(torch.cat([feats, f], dim=-1))  # (B, W, E)
-        out, state = self.lstm(z, state)  # (B, W, L)
+        # One frame per call on CPU (imagination, planning): ATen's LSTM kernel takes about half
+        # the time of oneDNN's there (measured on a 2-core CPU: 1.0 vs 2.3 ms per step of 16).
+        with _onednn(enabled=not (w == 1 and z.device.type == "cpu")):
+            out, state = self.lstm(z, state)  # (B, W, L)
         u = self.decoder(out).view(b, w, self.config.horizon, 2)  # (B, W, h, 2)
         return u * self.config.velocity_scale, state
 

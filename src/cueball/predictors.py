@@ -12,7 +12,9 @@ interface only, so every comparison is one loop over predictors.
   image of each ball (a glimpse centred on it, or the frame and its mask) with the very code that
   drew the training windows (:func:`cueball.windows.render_inputs`), keeps the last ``history``
   images, and advances the LSTM by one frame. Stepping frame by frame equals running the network
-  on the whole sequence at once (a test says so).
+  on the whole sequence at once (a test says so). On CPU it predicts in float32 with one
+  intra-op thread per step by default: a step is a few hundred small images, where bf16 autocast
+  and thread start-up cost more than they save (see :meth:`ModelPredictor.load`).
 - :class:`ConstantVelocity`: the last observed displacement, repeated (the paper's CV); a force
   applied at ``t`` adds its ``F / m`` (so CV can also be imagined and planned with from rest).
 - :class:`Oracle`: the simulator itself, restarted at every step from the observed positions and
@@ -23,6 +25,7 @@ Padded balls (worlds with fewer balls than the batch's largest) predict zeros.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -36,6 +39,11 @@ from cueball.physics import PhysicsConfig, pack, simulate_packed
 from cueball.render import Scene
 from cueball.windows import WindowConfig, render_inputs
 from cueball.world import World
+
+INFERENCE_VERSION = 2
+"""Bumped when what a learned predictor outputs for the same checkpoint and inputs changes (so
+results made with it are re-made; ``cueball reproduce`` keys its stages on it). 1: the training
+precision everywhere; 2: float32 on CPU, and ATen's LSTM kernel for one frame per call."""
 
 
 class Predictor(ABC):
@@ -148,7 +156,10 @@ class ModelPredictor(Predictor):
     """A trained OC or FC network behind the predictor interface."""
 
     def __init__(self, model: Network, window: WindowConfig, device: str | torch.device = "cpu",
-                 bf16: bool = False, channels_last: bool = False) -> None:
+                 bf16: bool = False, channels_last: bool = False, step_threads: int | None = 1
+                 ) -> None:
+        """``step_threads``: torch intra-op threads while stepping on CPU (restored after each
+        step; ``None`` leaves torch's setting)."""
         if model.config.kind != window.model:
             raise ValueError(f"a {model.config.kind} model with {window.model} windows")
         self.device = torch.device(device)
@@ -159,19 +170,34 @@ class ModelPredictor(Predictor):
         self.horizon = model.config.horizon
         self.bf16 = bool(bf16)
         self.channels_last = bool(channels_last)
+        if step_threads is not None and int(step_threads) < 1:
+            raise ValueError(f"step_threads must be >= 1 or None, got {step_threads!r}")
+        self.step_threads = None if step_threads is None else int(step_threads)
         if self.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
 
     @classmethod
-    def load(cls, path, device: str | torch.device = "cpu") -> ModelPredictor:
-        """From a checkpoint (``cueball train``'s ``model.pt``) alone; it predicts with the
-        precision and memory layout it was trained with (bf16 autocast, channels-last)."""
+    def load(cls, path, device: str | torch.device = "cpu", bf16: bool | None = None
+             ) -> ModelPredictor:
+        """From a checkpoint (``cueball train``'s ``model.pt``) alone, in the memory layout it
+        was trained with (channels-last or not). ``bf16`` (autocast) defaults to the training
+        precision on a GPU and to float32 on CPU: there, planning with the 1-ball OC checkpoint
+        measured 3.4 s per shot in float32 against 6.4 s with bf16 autocast (2-core CPU)."""
         from cueball.train import RunConfig, model_from_checkpoint, read_checkpoint
 
         ckpt = read_checkpoint(path)
         run = RunConfig.from_dict(ckpt["run_config"])
-        return cls(model_from_checkpoint(ckpt, device), run.window, device, bf16=run.train.bf16,
+        dev = torch.device(device)
+        if bf16 is None:
+            bf16 = run.train.bf16 and dev.type != "cpu"
+        return cls(model_from_checkpoint(ckpt, device), run.window, device, bf16=bf16,
                    channels_last=run.train.channels_last)
+
+    def _threads(self):
+        """Torch's intra-op threads set to ``step_threads`` for one step on CPU."""
+        if self.device.type != "cpu" or self.step_threads is None:
+            return contextlib.nullcontext()
+        return _intra_op_threads(self.step_threads)
 
     def reset(self, worlds):
         worlds = _worlds(worlds)
@@ -189,8 +215,11 @@ class ModelPredictor(Predictor):
         return {"padded": pad, "pairs": (b_idx, n_idx), "static": static, "images": None,
                 "lstm": None}
 
-    @torch.no_grad()
     def step(self, state, positions, forces=None):
+        with torch.no_grad(), self._threads():
+            return self._step(state, positions, forces)
+
+    def _step(self, state, positions, forces):
         pad = state["padded"]
         pos, f = _check_obs(positions, forces, pad.ball_mask)
         b_idx, n_idx = state["pairs"]
@@ -237,6 +266,18 @@ class ModelPredictor(Predictor):
                 u, _ = self.model(x, f)
             out[a: a + per] = u.float().cpu().numpy()
         return out
+
+
+@contextlib.contextmanager
+def _intra_op_threads(n: int):
+    before = torch.get_num_threads()
+    if n != before:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if n != before:
+            torch.set_num_threads(before)
 
 
 def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",

@@ -277,6 +277,8 @@ def _report_stage(ctx: Context) -> list[Path]:
 
 def stages(preset: ReproducePreset) -> list[Stage]:
     """Every stage of a reproduction, in order, with what it needs."""
+    from cueball.predictors import INFERENCE_VERSION
+
     out: list[Stage] = []
     for n in (1, 2, 3):
         out.append(Stage(f"data-rect-{n}b", "data", (), _generate_config(preset, n).to_dict(),
@@ -292,10 +294,11 @@ def stages(preset: ReproducePreset) -> list[Stage]:
     trained = tuple(f"train-{r}" for r in RUNS)
     out.append(Stage("evaluate", "evaluate", ("data-test", *trained),
                      {"sequences": preset.suite_sequences, "protocol": _protocol(),
-                      "version": __version__}, _evaluate_stage))
+                      "version": __version__, "inference": INFERENCE_VERSION}, _evaluate_stage))
     out.append(Stage("imagine", "imagine", ("data-test", *trained),
                      {"sequences": preset.imagine_sequences, "frames": preset.imagine_frames,
                       "video_frames": preset.video_frames, "version": __version__,
+                      "inference": INFERENCE_VERSION,
                       "videos": [list(v) for v in IMAGINE_VIDEOS]}, _imagine_stage))
     for task in ("reach", "hit"):
         n = 1 if task == "reach" else 2
@@ -303,6 +306,7 @@ def stages(preset: ReproducePreset) -> list[Stage]:
             needs = (f"train-{method}-{n}b",) if method in ("fc", "oc") else ()
             out.append(Stage(f"plan-{task}-{method}", "plan", needs,
                              {"trials": preset.trials, "version": __version__,
+                              "inference": INFERENCE_VERSION,
                               **_plan_config(preset, task).to_dict()},
                              lambda ctx, t=task, m=method: _plan_stage(ctx, t, m)))
     upstream = tuple(s.name for s in out if s.group in ("evaluate", "imagine", "plan"))
