@@ -1,9 +1,9 @@
 """Planning speed: seconds per planned shot for the shipped OC model, against the Oracle.
 
 Workload: ``reach`` and ``hit`` trials (seed 0) planned with the default CMA-ES budget
-(population 16, 8 generations: 128 imagined rollouts of the task's horizon per shot, one batched
-imagination per generation). Reference, measured in the same run on the same trials: the Oracle
-(CMA-ES on the simulator itself, through the same imagination loop), and CV.
+(population 16, 10 generations: 160 imagined rollouts of the task's horizon per shot, one
+batched imagination per generation). Reference, measured in the same run on the same trials:
+the Oracle (CMA-ES on the simulator itself, through the same imagination loop), and CV.
 Printed: median seconds per shot and the OC / Oracle ratio (target for OC: under 5 s).
 
     python benchmarks/plan.py            # 10 trials per task

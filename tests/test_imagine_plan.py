@@ -73,6 +73,23 @@ def test_trials_are_identical_across_methods_and_reproducible(task):
     assert run_plan("random", cfg, 3, seed=6)["trials"][0]["table"] != a["trials"][0]["table"]
 
 
+def test_planning_in_worker_processes_gives_the_same_results():
+    """Trials depend on (seed, trial) only, so 2 spawned workers reproduce one process exactly,
+    a torch model sent to them included."""
+    run = resolve("oc", "debug", "x")
+    model = ModelPredictor(build(run.model), run.window)
+    cfg = PlanConfig(task="hit", population=4, generations=2, horizon=10)
+    one = run_plan("oc", cfg, 3, seed=2, predictor=model, keep_first=True, keep_executed=True)
+    two = run_plan("oc", cfg, 3, seed=2, predictor=model, keep_first=True, keep_executed=True,
+                   workers=2)
+    assert one["trials"] == two["trials"]
+    assert np.array_equal(one["first"]["force"], two["first"]["force"])
+    assert all(np.array_equal(a[1], b[1])
+               for a, b in zip(one["executed"], two["executed"], strict=True))
+    with pytest.raises(ValueError, match="workers"):
+        run_plan("random", cfg, 2, seed=0, workers=0)
+
+
 def test_hit_trials_show_the_moving_ball_before_the_push():
     cfg = PlanConfig(task="hit")
     t = make_trial(cfg, 0, 0)

@@ -125,19 +125,3 @@ def test_a_shipped_checkpoint_predicts_in_float32_on_cpu_and_agrees_with_bf16():
     assert not np.array_equal(a, b)  # the precision really changed
     scale = np.abs(a[:, :, :5]).max()
     np.testing.assert_allclose(a[:, :, :5], b[:, :, :5], atol=0.05 * scale)
-
-
-def test_step_threads_apply_during_a_step_and_are_restored(data):
-    run = resolve("oc", "debug", "x")
-    net = build(run.model)
-    seen = []
-    net.register_forward_pre_hook(lambda *_: seen.append(torch.get_num_threads()))
-    before = torch.get_num_threads()
-    shard = data.shards[0]
-    worlds = [shard.world(0)]
-    for threads, expected in ((1, 1), (None, before)):
-        pred = ModelPredictor(net, run.window, step_threads=threads)
-        pred.step(pred.reset(worlds), shard.frames(0)[:1], shard.forces[:1])
-        assert seen[-1] == expected and torch.get_num_threads() == before
-    with pytest.raises(ValueError, match="step_threads"):
-        ModelPredictor(net, run.window, step_threads=0)

@@ -359,11 +359,13 @@ def _add_plan(sub) -> None:
     p.add_argument("--seed", type=_nonneg_int, default=0)
     p.add_argument("--horizon", type=_positive_int, help="frames after the push (task default)")
     p.add_argument("--population", type=_int_at_least(2), default=16, help="CMA-ES population")
-    p.add_argument("--generations", type=_positive_int, default=8, help="CMA-ES generations")
+    p.add_argument("--generations", type=_positive_int, default=10, help="CMA-ES generations")
     p.add_argument("--out", type=Path, required=True, help="results .json")
     p.add_argument("--figure", type=Path, metavar="PNG",
                    help="draw the first trial: last generation, chosen push, true outcome")
     p.add_argument("--device", default="cpu")
+    p.add_argument("--workers", type=_positive_int, default=1,
+                   help="processes planning trials in parallel (the results do not change)")
     p.set_defaults(func=_cmd_plan)
 
 
@@ -383,7 +385,7 @@ def _cmd_plan(args) -> int:
         pred = None if args.model == "random" else get(args.model, horizon=1, device=args.device)
         method = "random" if pred is None else pred.name
         res = run_plan(method, cfg, args.trials, args.seed, pred, progress=True,
-                       keep_first=args.figure is not None)
+                       keep_first=args.figure is not None, workers=args.workers)
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
     write_json(args.out, plan_document(args.model, method, cfg, args.seed, res))

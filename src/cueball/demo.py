@@ -41,7 +41,7 @@ class DemoConfig:
     frames: int = 60
     reach_shots: int = 3
     population: int = 16
-    generations: int = 8
+    generations: int = 10
     device: str = "cpu"
 
     def checkpoint(self, balls: int) -> str:

@@ -46,7 +46,9 @@ class PlanConfig:
     horizon: int = 0
     """Frames after the push (0: the task's default in ``HORIZONS``)."""
     population: int = 16
-    generations: int = 8
+    generations: int = 10
+    """CMA-ES generations. 10 rather than 8, chosen on seed 1 (not the reported seed 0): with the
+    1-ball OC checkpoint, 60 reach trials hit 38 / 73 / 93 % against 32 / 68 / 92 % with 8."""
     sigma0: float = 0.5
     context: int = 4
     """hit: frames of the moving ball observed before the push (the push is at the last)."""
@@ -245,39 +247,79 @@ def trial_record(trial: Trial, force: np.ndarray, outcome: dict) -> dict:
             **{k: v for k, v in outcome.items() if k != "true_trajectory"}}
 
 
+def _shot(method: str, cfg: PlanConfig, seed: int, i: int, predictor: Predictor | None,
+          keep_first: bool, keep_executed: bool) -> dict:
+    """Plan, time and execute trial ``i``: its JSON record, seconds, and what is kept."""
+    trial = make_trial(cfg, seed, i)
+    t = time.perf_counter()
+    if method == "random":
+        force, info = random_push(cfg, seed, i), {}
+    else:
+        force, info = plan_shot(predictor, cfg, trial, seed, i, keep_last=keep_first and i == 0)
+    seconds = time.perf_counter() - t
+    outcome = execute(cfg, trial, force)
+    rec = trial_record(trial, force, outcome)
+    if "imagined_cost" in info:
+        rec["imagined_cost"] = info["imagined_cost"]
+    first = ({"trial": trial, "force": force, "outcome": outcome, **info}
+             if keep_first and i == 0 else None)
+    executed = (pushed(trial, force), outcome["true_trajectory"]) if keep_executed else None
+    return {"record": rec, "seconds": seconds, "first": first, "executed": executed}
+
+
+_WORKER: dict = {}
+"""A planning worker process's predictor (sent once, by the pool's initializer)."""
+
+
+def _init_worker(predictor: Predictor | None) -> None:
+    _WORKER["predictor"] = predictor
+
+
+def _worker_shot(args: tuple) -> dict:
+    method, cfg, seed, i, keep_first, keep_executed = args
+    return _shot(method, cfg, seed, i, _WORKER["predictor"], keep_first, keep_executed)
+
+
 def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
              predictor: Predictor | None = None, progress: bool = False,
-             keep_first: bool = False, keep_executed: bool = False) -> dict:
+             keep_first: bool = False, keep_executed: bool = False, workers: int = 1) -> dict:
     """Plan and execute ``trials`` shots with ``method`` (``random`` or a predictor's name).
 
     ``keep_first``: the result's ``first`` holds trial 0 in full (for :func:`plan_figure`);
     ``keep_executed``: ``executed`` holds every shot as ``(pushed world, true trajectory
-    (T+1, N, 2))``."""
+    (T+1, N, 2))``. ``workers`` > 1 plans trials in that many processes (each gets a copy of
+    ``predictor``); the results are the same as with one, since a trial depends only on
+    ``(seed, trial)``. Seconds per shot are each shot's own planning time, in its process."""
     from tqdm import tqdm
 
     if method != "random" and predictor is None:
         raise ValueError(f"method {method!r} needs a predictor")
     if int(trials) < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
-    records, times, first, executed = [], [], None, []
-    for i in tqdm(range(int(trials)), desc=f"plan {cfg.task} {method}", unit="shot",
-                  disable=None if progress else True):
-        trial = make_trial(cfg, seed, i)
-        t = time.perf_counter()
-        if method == "random":
-            force, info = random_push(cfg, seed, i), {}
+    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    jobs = [(method, cfg, seed, i, keep_first, keep_executed) for i in range(int(trials))]
+    bar = tqdm(total=len(jobs), desc=f"plan {cfg.task} {method}", unit="shot",
+               disable=None if progress else True)
+    shots = []
+    with bar:
+        if workers == 1 or len(jobs) == 1:
+            for job in jobs:
+                shots.append(_shot(*job[:4], predictor, *job[4:]))
+                bar.update(1)
         else:
-            force, info = plan_shot(predictor, cfg, trial, seed, i, keep_last=keep_first and i == 0)
-        times.append(time.perf_counter() - t)
-        outcome = execute(cfg, trial, force)
-        if keep_executed:
-            executed.append((pushed(trial, force), outcome["true_trajectory"]))
-        if keep_first and i == 0:
-            first = {"trial": trial, "force": force, "outcome": outcome, **info}
-        rec = trial_record(trial, force, outcome)
-        if "imagined_cost" in info:
-            rec["imagined_cost"] = info["imagined_cost"]
-        records.append(rec)
+            import multiprocessing
+            from concurrent.futures import ProcessPoolExecutor
+
+            # spawn, not fork: a forked copy of a process that has run torch's thread pool can hang.
+            ctx = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(min(int(workers), len(jobs)), mp_context=ctx,
+                                     initializer=_init_worker, initargs=(predictor,)) as pool:
+                for shot in pool.map(_worker_shot, jobs):
+                    shots.append(shot)
+                    bar.update(1)
+    records = [s["record"] for s in shots]
+    times = [s["seconds"] for s in shots]
     summary = {"trials": len(records),
                **{f"hit_{p}": float(np.mean([r[f"hit_{p}"] for r in records])) for p in THRESHOLDS},
                "mean_min_distance": float(np.mean([r["min_distance"] for r in records])),
@@ -285,9 +327,9 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
                "median_seconds_per_trial": float(np.median(times))}
     if cfg.task == "hit":
         summary["collided"] = float(np.mean([r["collided"] for r in records]))
-    out = {"summary": summary, "trials": records, "first": first}
+    out = {"summary": summary, "trials": records, "first": shots[0]["first"]}
     if keep_executed:
-        out["executed"] = executed
+        out["executed"] = [s["executed"] for s in shots]
     return out
 
 

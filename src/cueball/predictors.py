@@ -12,9 +12,9 @@ interface only, so every comparison is one loop over predictors.
   image of each ball (a glimpse centred on it, or the frame and its mask) with the very code that
   drew the training windows (:func:`cueball.windows.render_inputs`), keeps the last ``history``
   images, and advances the LSTM by one frame. Stepping frame by frame equals running the network
-  on the whole sequence at once (a test says so). On CPU it predicts in float32 with one
-  intra-op thread per step by default: a step is a few hundred small images, where bf16 autocast
-  and thread start-up cost more than they save (see :meth:`ModelPredictor.load`).
+  on the whole sequence at once (a test says so). On CPU it predicts in float32 by default: a
+  step is a few hundred small images, where bf16 autocast costs more than it saves (see
+  :meth:`ModelPredictor.load`).
 - :class:`ConstantVelocity`: the last observed displacement, repeated (the paper's CV); a force
   applied at ``t`` adds its ``F / m`` (so CV can also be imagined and planned with from rest).
 - :class:`Oracle`: the simulator itself, restarted at every step from the observed positions and
@@ -25,7 +25,6 @@ Padded balls (worlds with fewer balls than the batch's largest) predict zeros.
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -156,10 +155,7 @@ class ModelPredictor(Predictor):
     """A trained OC or FC network behind the predictor interface."""
 
     def __init__(self, model: Network, window: WindowConfig, device: str | torch.device = "cpu",
-                 bf16: bool = False, channels_last: bool = False, step_threads: int | None = 1
-                 ) -> None:
-        """``step_threads``: torch intra-op threads while stepping on CPU (restored after each
-        step; ``None`` leaves torch's setting)."""
+                 bf16: bool = False, channels_last: bool = False) -> None:
         if model.config.kind != window.model:
             raise ValueError(f"a {model.config.kind} model with {window.model} windows")
         self.device = torch.device(device)
@@ -170,9 +166,6 @@ class ModelPredictor(Predictor):
         self.horizon = model.config.horizon
         self.bf16 = bool(bf16)
         self.channels_last = bool(channels_last)
-        if step_threads is not None and int(step_threads) < 1:
-            raise ValueError(f"step_threads must be >= 1 or None, got {step_threads!r}")
-        self.step_threads = None if step_threads is None else int(step_threads)
         if self.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
 
@@ -193,12 +186,6 @@ class ModelPredictor(Predictor):
         return cls(model_from_checkpoint(ckpt, device), run.window, device, bf16=bf16,
                    channels_last=run.train.channels_last)
 
-    def _threads(self):
-        """Torch's intra-op threads set to ``step_threads`` for one step on CPU."""
-        if self.device.type != "cpu" or self.step_threads is None:
-            return contextlib.nullcontext()
-        return _intra_op_threads(self.step_threads)
-
     def reset(self, worlds):
         worlds = _worlds(worlds)
         pad = _Padded.of(worlds)
@@ -215,11 +202,8 @@ class ModelPredictor(Predictor):
         return {"padded": pad, "pairs": (b_idx, n_idx), "static": static, "images": None,
                 "lstm": None}
 
+    @torch.no_grad()
     def step(self, state, positions, forces=None):
-        with torch.no_grad(), self._threads():
-            return self._step(state, positions, forces)
-
-    def _step(self, state, positions, forces):
         pad = state["padded"]
         pos, f = _check_obs(positions, forces, pad.ball_mask)
         b_idx, n_idx = state["pairs"]
@@ -266,18 +250,6 @@ class ModelPredictor(Predictor):
                 u, _ = self.model(x, f)
             out[a: a + per] = u.float().cpu().numpy()
         return out
-
-
-@contextlib.contextmanager
-def _intra_op_threads(n: int):
-    before = torch.get_num_threads()
-    if n != before:
-        torch.set_num_threads(n)
-    try:
-        yield
-    finally:
-        if n != before:
-            torch.set_num_threads(before)
 
 
 def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",

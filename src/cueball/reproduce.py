@@ -54,7 +54,7 @@ class ReproducePreset:
     """Training steps per run (``oc-1b`` ...)."""
     trials: int = 100
     population: int = 16
-    generations: int = 8
+    generations: int = 10
     suite_sequences: int | None = None
     """Score only the first N sequences of each test set (None: the whole protocol)."""
     imagine_sequences: int = 200
