@@ -4,9 +4,10 @@
 
 Reads the trials of a reach plan JSON (rectangular tables) and, per trial, finds the closest the
 ball's centre can come to the target along a straight line before touching a wall, within the
-horizon at the largest force. Where that is within p px, a constant-velocity model that adds the
-push's F / m imagines the winning shot exactly, so it plans like the Oracle: this bounds what
-any learned model can gain over CV on the task.
+horizon at the largest force (plan JSONs are made without friction). Where that is within p px,
+a constant-velocity model that adds the push's F / m imagines a winning shot exactly, so with a
+good enough optimiser it can plan like the Oracle; what CV imagines wrongly is every candidate
+that bounces.
 """
 
 from __future__ import annotations
@@ -21,8 +22,6 @@ def straight_best(trial: dict, horizon: int, f_max: float) -> float:
     """Closest approach (px) of a bounce-free straight shot to the target."""
     verts = np.array(trial["table"])
     lo, hi = verts.min(axis=0), verts.max(axis=0)
-    if len(verts) != 4:
-        raise SystemExit("this bound is for rectangular tables only")
     i = trial["ball"]
     r, m = trial["radii"][i], trial["masses"][i]
     p, g = np.array(trial["positions"][i]), np.array(trial["target"])
@@ -38,6 +37,8 @@ def main() -> None:
     doc = json.loads(open(sys.argv[1]).read())
     if doc["task"] != "reach":
         raise SystemExit("needs a reach plan JSON")
+    if doc["config"].get("family", "rect") not in ("rect", "rect-large"):
+        raise SystemExit("this bound is for the axis-aligned rectangles of rect and rect-large")
     f_max = doc["config"]["force_range"][1]
     best = np.array([straight_best(t, doc["horizon"], f_max) for t in doc["trials"]])
     got = np.array([t["min_distance"] for t in doc["trials"]])

@@ -88,6 +88,15 @@ def test_planning_in_worker_processes_gives_the_same_results():
                for a, b in zip(one["executed"], two["executed"], strict=True))
     with pytest.raises(ValueError, match="workers"):
         run_plan("random", cfg, 2, seed=0, workers=0)
+    with pytest.raises(ValueError, match="worker process died"):
+        run_plan("cv", cfg, 2, seed=0, predictor=_Unsendable(1), workers=2)
+
+
+class _Unsendable(ConstantVelocity):
+    """A predictor that cannot be rebuilt in another process."""
+
+    def __setstate__(self, state):
+        raise RuntimeError("cannot be unpickled")
 
 
 def test_hit_trials_show_the_moving_ball_before_the_push():

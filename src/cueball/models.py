@@ -81,7 +81,9 @@ class ModelConfig:
 
 @contextlib.contextmanager
 def _onednn(enabled: bool):
-    """oneDNN (mkldnn) kernels on or off for the block; only that flag is touched."""
+    """oneDNN (mkldnn) kernels on or off for the block; only that flag is touched. The flag is
+    process-wide: threads stepping models at once may see each other's setting (which changes
+    speed, and rounding in the last bits, not what is computed)."""
     before = torch.backends.mkldnn.enabled
     torch.backends.mkldnn.enabled = enabled
     try:
@@ -147,7 +149,8 @@ class Predictor(nn.Module):
         z = self.encoder(torch.cat([feats, f], dim=-1))  # (B, W, E)
         # One frame per call on CPU (imagination, planning): ATen's LSTM kernel takes about half
         # the time of oneDNN's there (measured on a 2-core CPU: 1.0 vs 2.3 ms per step of 16).
-        with _onednn(enabled=not (w == 1 and z.device.type == "cpu")):
+        one_frame = w == 1 and z.device.type == "cpu"
+        with _onednn(enabled=False) if one_frame else contextlib.nullcontext():
             out, state = self.lstm(z, state)  # (B, W, L)
         u = self.decoder(out).view(b, w, self.config.horizon, 2)  # (B, W, h, 2)
         return u * self.config.velocity_scale, state

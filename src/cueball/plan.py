@@ -271,7 +271,10 @@ _WORKER: dict = {}
 """A planning worker process's predictor (sent once, by the pool's initializer)."""
 
 
-def _init_worker(predictor: Predictor | None) -> None:
+def _init_worker(predictor: Predictor | None, threads: int) -> None:
+    import torch
+
+    torch.set_num_threads(threads)  # the parent's cores, shared out (spawn does not inherit it)
     _WORKER["predictor"] = predictor
 
 
@@ -287,17 +290,22 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
 
     ``keep_first``: the result's ``first`` holds trial 0 in full (for :func:`plan_figure`);
     ``keep_executed``: ``executed`` holds every shot as ``(pushed world, true trajectory
-    (T+1, N, 2))``. ``workers`` > 1 plans trials in that many processes (each gets a copy of
-    ``predictor``); the results are the same as with one, since a trial depends only on
-    ``(seed, trial)``. Seconds per shot are each shot's own planning time, in its process."""
+    (T+1, N, 2))``. ``workers`` > 1 plans trials in that many CPU processes (each gets a copy
+    of ``predictor`` and an equal share of torch's threads; a script calling this needs an
+    ``if __name__ == "__main__":`` guard); the trials and pushes are the same as with one, since a
+    trial depends only on ``(seed, trial)`` (up to the last-bit rounding of torch kernels run
+    with other thread counts). Seconds per shot are each shot's own planning time."""
     from tqdm import tqdm
 
     if method != "random" and predictor is None:
         raise ValueError(f"method {method!r} needs a predictor")
     if int(trials) < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
-    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    device = getattr(predictor, "device", None)
+    if workers > 1 and device is not None and getattr(device, "type", "cpu") != "cpu":
+        raise ValueError(f"workers > 1 plans on CPU processes; with a {device} model use 1")
     jobs = [(method, cfg, seed, i, keep_first, keep_executed) for i in range(int(trials))]
     bar = tqdm(total=len(jobs), desc=f"plan {cfg.task} {method}", unit="shot",
                disable=None if progress else True)
@@ -310,21 +318,31 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
         else:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
+            from concurrent.futures.process import BrokenProcessPool
 
+            import torch
+
+            n = min(workers, len(jobs))
+            threads = max(1, torch.get_num_threads() // n)
             # spawn, not fork: a forked copy of a process that has run torch's thread pool can hang.
             ctx = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(min(int(workers), len(jobs)), mp_context=ctx,
-                                     initializer=_init_worker, initargs=(predictor,)) as pool:
-                for shot in pool.map(_worker_shot, jobs):
-                    shots.append(shot)
-                    bar.update(1)
+            try:
+                with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init_worker,
+                                         initargs=(predictor, threads)) as pool:
+                    for shot in pool.map(_worker_shot, jobs):
+                        shots.append(shot)
+                        bar.update(1)
+            except BrokenProcessPool as exc:
+                raise ValueError(f"a planning worker process died ({exc}); out of memory, or a "
+                                 "predictor that cannot be sent to another process? Try "
+                                 "workers=1") from None
     records = [s["record"] for s in shots]
     times = [s["seconds"] for s in shots]
     summary = {"trials": len(records),
                **{f"hit_{p}": float(np.mean([r[f"hit_{p}"] for r in records])) for p in THRESHOLDS},
                "mean_min_distance": float(np.mean([r["min_distance"] for r in records])),
                "seconds_per_trial": float(np.mean(times)),
-               "median_seconds_per_trial": float(np.median(times))}
+               "median_seconds_per_trial": float(np.median(times)), "workers": workers}
     if cfg.task == "hit":
         summary["collided"] = float(np.mean([r["collided"] for r in records]))
     out = {"summary": summary, "trials": records, "first": shots[0]["first"]}

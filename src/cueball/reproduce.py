@@ -306,7 +306,7 @@ def stages(preset: ReproducePreset) -> list[Stage]:
             needs = (f"train-{method}-{n}b",) if method in ("fc", "oc") else ()
             out.append(Stage(f"plan-{task}-{method}", "plan", needs,
                              {"trials": preset.trials, "version": __version__,
-                              "inference": INFERENCE_VERSION,
+                              **({"inference": INFERENCE_VERSION} if needs else {}),
                               **_plan_config(preset, task).to_dict()},
                              lambda ctx, t=task, m=method: _plan_stage(ctx, t, m)))
     upstream = tuple(s.name for s in out if s.group in ("evaluate", "imagine", "plan"))
