@@ -13,7 +13,7 @@ interface only, so every comparison is one loop over predictors.
   drew the training windows (:func:`cueball.windows.render_inputs`), keeps the last ``history``
   images, and advances the LSTM by one frame. Stepping frame by frame equals running the network
   on the whole sequence at once (a test says so). On CPU it predicts in float32 by default: a
-  step is a few hundred small images, where bf16 autocast costs more than it saves (see
+  step is a few dozen small images, where bf16 autocast costs more than it saves (see
   :meth:`ModelPredictor.load`).
 - :class:`ConstantVelocity`: the last observed displacement, repeated (the paper's CV); a force
   applied at ``t`` adds its ``F / m`` (so CV can also be imagined and planned with from rest).
