@@ -19,6 +19,7 @@ pycma draws from numpy's global generator, seeded per trial from ``(seed, trial)
 
 from __future__ import annotations
 
+import functools
 import time
 from dataclasses import asdict, dataclass
 
@@ -247,8 +248,8 @@ def trial_record(trial: Trial, force: np.ndarray, outcome: dict) -> dict:
             **{k: v for k, v in outcome.items() if k != "true_trajectory"}}
 
 
-def _shot(method: str, cfg: PlanConfig, seed: int, i: int, predictor: Predictor | None,
-          keep_first: bool, keep_executed: bool) -> dict:
+def _shot(method: str, cfg: PlanConfig, seed: int, predictor: Predictor | None,
+          keep_first: bool, keep_executed: bool, i: int) -> dict:
     """Plan, time and execute trial ``i``: its JSON record, seconds, and what is kept."""
     trial = make_trial(cfg, seed, i)
     t = time.perf_counter()
@@ -268,19 +269,18 @@ def _shot(method: str, cfg: PlanConfig, seed: int, i: int, predictor: Predictor 
 
 
 _WORKER: dict = {}
-"""A planning worker process's predictor (sent once, by the pool's initializer)."""
+"""A planning worker process's ``shot(i)`` (sent once, with the predictor, by the initializer)."""
 
 
-def _init_worker(predictor: Predictor | None, threads: int) -> None:
+def _init_worker(shot, threads: int) -> None:
     import torch
 
     torch.set_num_threads(threads)  # the parent's cores, shared out (spawn does not inherit it)
-    _WORKER["predictor"] = predictor
+    _WORKER["shot"] = shot
 
 
-def _worker_shot(args: tuple) -> dict:
-    method, cfg, seed, i, keep_first, keep_executed = args
-    return _shot(method, cfg, seed, i, _WORKER["predictor"], keep_first, keep_executed)
+def _worker_shot(i: int) -> dict:
+    return _WORKER["shot"](i)
 
 
 def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
@@ -306,14 +306,15 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
     device = getattr(predictor, "device", None)
     if workers > 1 and device is not None and getattr(device, "type", "cpu") != "cpu":
         raise ValueError(f"workers > 1 plans on CPU processes; with a {device} model use 1")
-    jobs = [(method, cfg, seed, i, keep_first, keep_executed) for i in range(int(trials))]
+    shot = functools.partial(_shot, method, cfg, seed, predictor, keep_first, keep_executed)
+    jobs = range(int(trials))
     bar = tqdm(total=len(jobs), desc=f"plan {cfg.task} {method}", unit="shot",
                disable=None if progress else True)
     shots = []
     with bar:
         if workers == 1 or len(jobs) == 1:
-            for job in jobs:
-                shots.append(_shot(*job[:4], predictor, *job[4:]))
+            for i in jobs:
+                shots.append(shot(i))
                 bar.update(1)
         else:
             import multiprocessing
@@ -328,7 +329,7 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
             ctx = multiprocessing.get_context("spawn")
             try:
                 with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init_worker,
-                                         initargs=(predictor, threads)) as pool:
+                                         initargs=(shot, threads)) as pool:
                     for shot in pool.map(_worker_shot, jobs):
                         shots.append(shot)
                         bar.update(1)
