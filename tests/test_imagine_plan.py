@@ -16,6 +16,7 @@ from cueball.plan import (
     execute,
     force_of,
     make_trial,
+    plan_shot,
     run_plan,
 )
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
@@ -92,6 +93,42 @@ def test_planning_in_worker_processes_gives_the_same_results():
         run_plan("cv", cfg, 2, seed=0, predictor=_Unsendable(1), workers=2)
 
 
+@pytest.mark.parametrize("task", ["reach", "hit"])
+def test_early_stopped_rollouts_change_no_cost(task):
+    """Stopping a generation's rollouts once the time floor passes every candidate's cost so far
+    is exact: the same pushes and costs as rolling out to the horizon (reach: from fewer
+    frames; in these reach trials the population converges early)."""
+    cfg = PlanConfig(task=task)
+    for i in (2, 19):
+        trial = make_trial(cfg, 0, i)
+        force, info = plan_shot(Oracle(1), cfg, trial, 0, i)
+        full_force, full = plan_shot(Oracle(1), cfg, trial, 0, i, keep_last=True)
+        assert np.array_equal(force, full_force) and info["imagined_cost"] == full["imagined_cost"]
+        assert full["imagined_frames"] == cfg.generations * cfg.horizon
+        assert info["imagined_frames"] <= full["imagined_frames"]
+        if task == "reach":
+            assert info["imagined_frames"] < 0.8 * full["imagined_frames"]
+    flat = PlanConfig(task=task, population=8, generations=4, time_weight=0.0)
+    trial = make_trial(flat, 0, 2)
+    assert plan_shot(Oracle(1), flat, trial, 0, 2)[1]["imagined_frames"] == 4 * flat.horizon
+
+
+def test_planning_threads_are_recorded_and_restored():
+    import torch
+
+    cfg = PlanConfig(task="reach", population=4, generations=2, horizon=10)
+    before = torch.get_num_threads()
+    res = run_plan("cv", cfg, 2, seed=0, predictor=ConstantVelocity(1), threads=1)
+    assert res["summary"]["threads"] == 1 and torch.get_num_threads() == before
+    assert run_plan("cv", cfg, 1, seed=0, predictor=ConstantVelocity(1),
+                    threads=None)["summary"]["threads"] == before
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="threads"):
+            run_plan("cv", cfg, 1, seed=0, predictor=ConstantVelocity(1), threads=bad)
+    with pytest.raises(ValueError, match="time_weight"):
+        PlanConfig(time_weight=-1.0)
+
+
 class _Unsendable(ConstantVelocity):
     """A predictor that cannot be rebuilt in another process."""
 
@@ -120,6 +157,24 @@ def test_the_oracle_plans_better_than_random():
 def test_closest_approach_between_frames():
     rel = np.array([[[-10.0, 3.0], [10.0, 3.0]], [[5.0, 5.0], [6.0, 5.0]]])  # (2, 2, 2)
     assert np.allclose(closest_approach(rel), [3.0, np.hypot(5, 5)])
+
+
+def test_time_weighted_approach_prefers_the_earlier_pass():
+    # A ball at 4 px/frame along x passes the target (the origin) at frame 2.5, turns back at
+    # frame 10 and passes it again at frame 17.5: distance + w * t is smallest, w * 2.5, at the
+    # first pass (between frames), whatever w below the speed.
+    t = np.arange(21.0)
+    x = np.where(t <= 10, 4 * (t - 2.5), 4 * (17.5 - t))
+    rel = np.stack([x, np.zeros_like(x)], -1)[None]  # (1, 21, 2)
+    assert closest_approach(rel)[0] == 0.0
+    for w in (0.5, 1.0, 3.0):
+        assert np.isclose(closest_approach(rel, w)[0], 2.5 * w)
+    # A weight above the speed: waiting is dearer than closing in, so t = 0 wins (10 px).
+    assert np.isclose(closest_approach(rel, 5.0)[0], 10.0)
+    # Without a pass, the weighted cost of a straight approach is its distance at the end.
+    rel2 = np.stack([10.0 - t[:3], np.full(3, 2.0)], -1)[None]  # 10 -> 8 px along x
+    assert np.isclose(closest_approach(rel2, 0.5)[0],
+                      min(np.hypot(10 - k, 2) + 0.5 * k for k in range(3)))
 
 
 def test_execute_scores_the_true_outcome():

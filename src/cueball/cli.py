@@ -360,12 +360,18 @@ def _add_plan(sub) -> None:
     p.add_argument("--horizon", type=_positive_int, help="frames after the push (task default)")
     p.add_argument("--population", type=_int_at_least(2), default=16, help="CMA-ES population")
     p.add_argument("--generations", type=_positive_int, default=10, help="CMA-ES generations")
+    p.add_argument("--time-weight", type=float, metavar="W",
+                   help="planner's cost: closest distance + W px per frame of its time (default "
+                        "PlanConfig's; 0 for the distance alone)")
     p.add_argument("--out", type=Path, required=True, help="results .json")
     p.add_argument("--figure", type=Path, metavar="PNG",
                    help="draw the first trial: last generation, chosen push, true outcome")
     p.add_argument("--device", default="cpu")
     p.add_argument("--workers", type=_positive_int, default=1,
                    help="processes planning trials in parallel (the results do not change)")
+    p.add_argument("--threads", type=_positive_int, default=1,
+                   help="torch threads per planning process (default 1: a population is too "
+                        "small a batch to split)")
     p.set_defaults(func=_cmd_plan)
 
 
@@ -379,13 +385,15 @@ def _cmd_plan(args) -> int:
             raise ValueError(f"--out must be a .json file, got {args.out}")
         if args.figure is not None and args.figure.suffix != ".png":
             raise ValueError(f"--figure must be a .png file, got {args.figure}")
+        extra = {} if args.time_weight is None else {"time_weight": args.time_weight}
         cfg = PlanConfig(task=args.task, family=args.worlds, horizon=args.horizon or 0,
-                         population=args.population, generations=args.generations)
+                         population=args.population, generations=args.generations, **extra)
         # Imagination uses t+1 only: CV and the Oracle need predict no further.
         pred = None if args.model == "random" else get(args.model, horizon=1, device=args.device)
         method = "random" if pred is None else pred.name
         res = run_plan(method, cfg, args.trials, args.seed, pred, progress=True,
-                       keep_first=args.figure is not None, workers=args.workers)
+                       keep_first=args.figure is not None, workers=args.workers,
+                       threads=args.threads)
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
     write_json(args.out, plan_document(args.model, method, cfg, args.seed, res))

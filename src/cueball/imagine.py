@@ -23,14 +23,16 @@ REPORT_FRAMES = (5, 20, 60)
 
 def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
             forces: np.ndarray | None = None, observed: np.ndarray | None = None,
-            progress=None) -> np.ndarray:
+            progress=None, until=None) -> np.ndarray:
     """Imagined positions ``(B, frames + 1, N, 2)`` of ``worlds`` (frame 0 = their positions).
 
     ``forces`` ``(B, N, 2)`` newtons replace the worlds' own (so one world can be tried under
     many pushes without building new worlds). ``observed`` ``(B, K, N, 2)``: true positions of
     frames 0 .. K-1, fed instead of the imagined ones for those frames. The push comes at the
     last observed frame (frame 0 without ``observed``). ``progress`` (a tqdm bar) is advanced
-    per frame.
+    per frame. ``until(so_far)``, given the frames so far ``(B, t + 1, N, 2)`` after each new
+    frame ``t``, may end the rollout early by returning True: then only those frames are returned
+    (the planner stops once no candidate's cost can change).
     """
     worlds = list(worlds)
     if int(frames) != frames or frames < 0:
@@ -57,6 +59,8 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
         out[:, t + 1] = nxt
         if progress is not None:
             progress.update(1)
+        if until is not None and until(out[:, : t + 2]):
+            return out[:, : t + 2]
     return out
 
 

@@ -19,6 +19,7 @@ pycma draws from numpy's global generator, seeded per trial from ``(seed, trial)
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import time
 from dataclasses import asdict, dataclass
@@ -35,6 +36,9 @@ THRESHOLDS = (10, 25, 50)
 HORIZONS = {"reach": 65, "hit": 40}
 """Frames simulated after the push, per task (the reach horizon is calibrated so that Random's
 accuracy lands near the paper's; see docs/planning.md)."""
+TIME_WEIGHTS = {"reach": 2.0, "hit": 1.0}
+"""The planner's default time weight (px per frame), per task, chosen on seed 1 (not the reported
+seed 0) with the OC checkpoints; see docs/planning.md."""
 
 
 @dataclass(frozen=True)
@@ -51,6 +55,11 @@ class PlanConfig:
     """CMA-ES generations. 10 rather than 8, chosen on seed 1 (not the reported seed 0): with the
     1-ball OC checkpoint, 60 reach trials hit 38 / 73 / 93 % against 32 / 68 / 92 % with 8."""
     sigma0: float = 0.5
+    time_weight: float | None = None
+    """Planner's cost: closest distance + ``time_weight`` (px per frame) x the frame it happens,
+    so that of two pushes imagined equally close the earlier wins (imagination error grows with
+    the horizon). ``None``: the task's default in ``TIME_WEIGHTS``; 0: the distance alone, as
+    in the paper. Scoring always uses the distance alone."""
     context: int = 4
     """hit: frames of the moving ball observed before the push (the push is at the last)."""
     force_range: tuple[float, float] = FORCE_RANGE
@@ -65,6 +74,11 @@ class PlanConfig:
         for name in ("horizon", "population", "generations", "context"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.time_weight is None:
+            object.__setattr__(self, "time_weight", TIME_WEIGHTS[self.task])
+        object.__setattr__(self, "time_weight", float(self.time_weight))
+        if not (np.isfinite(self.time_weight) and self.time_weight >= 0):
+            raise ValueError(f"time_weight must be a finite number >= 0, got {self.time_weight}")
         if self.population < 2:
             raise ValueError("CMA-ES needs a population of at least 2")
         lo, hi = self.force_range
@@ -140,45 +154,84 @@ def force_of(x: np.ndarray, cfg: PlanConfig) -> np.ndarray:
     return np.stack([np.cos(ang), np.sin(ang)], -1) * mag[..., None]
 
 
-def closest_approach(rel: np.ndarray) -> np.ndarray:
+def closest_approach(rel: np.ndarray, time_weight: float = 0.0) -> np.ndarray:
     """Smallest distance to the origin of the polylines ``rel`` ``(P, T+1, 2)`` (positions
-    relative to the target, frame by frame), over the straight segments between frames."""
+    relative to the target, frame by frame), over the straight segments between frames.
+
+    With ``time_weight`` ``w`` > 0 (px per frame), the smallest ``distance + w * t`` instead,
+    ``t`` the (fractional) frame of each segment's closest point or of each frame: an early
+    approach beats an equally close later one."""
     a, b = rel[:, :-1], rel[:, 1:]  # (P, T, 2)
     d = b - a
     dd = np.maximum((d * d).sum(-1), 1e-300)
     s = np.clip(-(a * d).sum(-1) / dd, 0.0, 1.0)
     near = a + s[..., None] * d
-    seg = np.linalg.norm(near, axis=-1).min(1) if rel.shape[1] > 1 else np.inf
-    return np.minimum(seg, np.linalg.norm(rel, axis=-1).min(1))
+    at_frames = np.linalg.norm(rel, axis=-1)  # (P, T+1)
+    if time_weight:
+        at_frames = at_frames + time_weight * np.arange(rel.shape[1])
+    if rel.shape[1] == 1:
+        return at_frames.min(1)
+    seg = np.linalg.norm(near, axis=-1)  # (P, T)
+    if time_weight:
+        seg = seg + time_weight * (np.arange(rel.shape[1] - 1) + s)
+    return np.minimum(seg.min(1), at_frames.min(1))
 
 
-def _cost(cfg: PlanConfig, trial: Trial, traj: np.ndarray) -> np.ndarray:
+def _cost(cfg: PlanConfig, trial: Trial, traj: np.ndarray, time_weight: float = 0.0
+          ) -> np.ndarray:
     """Per candidate ``(P,)``: reach -- closest distance to the target; hit -- closest gap
     between the balls' rims (negative while they overlap, which only imagination allows: deeper
     is a more central hit). ``traj`` (P, T+1, N, 2) from the push on; between frames the balls
-    move along straight segments."""
+    move along straight segments. ``time_weight``: see :func:`closest_approach` (the planner's
+    cost uses ``cfg.time_weight``; scoring uses 0, the paper's measure)."""
     if cfg.task == "reach":
-        return closest_approach(traj[:, :, trial.ball] - trial.target)
+        return closest_approach(traj[:, :, trial.ball] - trial.target, time_weight)
     rel = traj[:, :, trial.ball] - traj[:, :, trial.target_ball]
     radii = trial.world.radii[trial.ball] + trial.world.radii[trial.target_ball]
-    return closest_approach(rel) - radii
+    return closest_approach(rel, time_weight) - radii
+
+
+def _settled(cfg: PlanConfig, trial: Trial):
+    """For :func:`imagine`'s ``until``: True once no candidate's cost can change any more.
+
+    A frame ``s`` frames after the push costs at least ``time_weight * s`` plus the smallest
+    distance there can be (reach: 0; hit: minus the two radii, the balls overlapping wholly), and
+    every later frame or segment costs more. So once that floor reaches every candidate's cost so
+    far, the rest of the rollout cannot change any cost, and stopping there is exact."""
+    w = cfg.time_weight
+    if w <= 0:
+        return None
+    push = len(trial.past) - 1
+    floor = 0.0 if cfg.task == "reach" else -float(trial.world.radii[trial.ball]
+                                                   + trial.world.radii[trial.target_ball])
+
+    def until(so_far: np.ndarray) -> bool:
+        s = so_far.shape[1] - 1 - push  # frames since the push
+        return s >= 1 and bool(w * s + floor >= _cost(cfg, trial, so_far[:, push:], w).max())
+
+    return until
 
 
 def imagine_pushes(predictor: Predictor, cfg: PlanConfig, trial: Trial,
-                   forces: np.ndarray) -> np.ndarray:
-    """Imagined trajectories ``(P, horizon + 1, N, 2)`` from the push, one per force ``(P, 2)``."""
+                   forces: np.ndarray, early_stop: bool = True) -> np.ndarray:
+    """Imagined trajectories ``(P, T + 1, N, 2)`` from the push, one per force ``(P, 2)``:
+    ``T`` = the horizon, or fewer frames with ``early_stop`` once no candidate's planning cost
+    can change (:func:`_settled`)."""
     p, n = len(forces), trial.world.n_balls
     f = np.zeros((p, n, 2))
     f[:, trial.ball] = forces
     k = len(trial.past)
     obs = np.repeat(trial.past[None], p, axis=0)
-    traj = imagine(predictor, [trial.start] * p, k - 1 + cfg.horizon, forces=f, observed=obs)
+    traj = imagine(predictor, [trial.start] * p, k - 1 + cfg.horizon, forces=f, observed=obs,
+                   until=_settled(cfg, trial) if early_stop else None)
     return traj[:, k - 1:]
 
 
 def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, index: int,
               keep_last: bool = False) -> tuple[np.ndarray, dict]:
-    """CMA-ES over the push: the chosen force ``(2,)`` and a record (cost, last generation)."""
+    """CMA-ES over the push: the chosen force ``(2,)`` and a record (cost, frames imagined, last
+    generation). ``keep_last`` keeps the last generation's whole imagined trajectories (for
+    the figure; the rollouts then run to the horizon, which changes no cost)."""
     import cma
 
     rng = np.random.default_rng([seed, index, 2])
@@ -187,19 +240,21 @@ def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, in
         x0, cfg.sigma0, {"popsize": cfg.population, "seed": int(rng.integers(1, 2**31 - 1)),
                          "bounds": [[-np.inf, 0.0], [np.inf, 1.0]], "verbose": -9,
                          "maxiter": cfg.generations, "tolfun": 0, "tolx": 0})
-    best_x, best_c, best_traj, last = None, np.inf, None, None
+    best_x, best_c, best_traj, last, frames = None, np.inf, None, None, 0
     for _ in range(cfg.generations):
         xs = np.array(es.ask())
         forces = force_of(xs, cfg)
-        traj = imagine_pushes(predictor, cfg, trial, forces)
-        cost = np.nan_to_num(_cost(cfg, trial, traj), nan=1e9, posinf=1e9, neginf=-1e9)
+        traj = imagine_pushes(predictor, cfg, trial, forces, early_stop=not keep_last)
+        frames += traj.shape[1] - 1
+        cost = np.nan_to_num(_cost(cfg, trial, traj, cfg.time_weight), nan=1e9, posinf=1e9,
+                             neginf=-1e9)
         es.tell(list(xs), cost.tolist())
         i = int(np.argmin(cost))
         if cost[i] < best_c:
             best_x, best_c, best_traj = xs[i], float(cost[i]), traj[i]
         if keep_last:
             last = {"forces": forces, "trajectories": traj, "costs": cost}
-    info = {"imagined_cost": best_c, "last_generation": last,
+    info = {"imagined_cost": best_c, "imagined_frames": frames, "last_generation": last,
             "chosen_imagined": best_traj if keep_last else None}
     return force_of(best_x, cfg), info
 
@@ -262,6 +317,7 @@ def _shot(method: str, cfg: PlanConfig, seed: int, predictor: Predictor | None,
     rec = trial_record(trial, force, outcome)
     if "imagined_cost" in info:
         rec["imagined_cost"] = info["imagined_cost"]
+        rec["imagined_frames"] = info["imagined_frames"]
     first = ({"trial": trial, "force": force, "outcome": outcome, **info}
              if keep_first and i == 0 else None)
     executed = (pushed(trial, force), outcome["true_trajectory"]) if keep_executed else None
@@ -275,7 +331,7 @@ _WORKER: dict = {}
 def _init_worker(shot, threads: int) -> None:
     import torch
 
-    torch.set_num_threads(threads)  # the parent's cores, shared out (spawn does not inherit it)
+    torch.set_num_threads(threads)  # spawn does not inherit the parent's setting
     _WORKER["shot"] = shot
 
 
@@ -283,18 +339,37 @@ def _worker_shot(i: int) -> dict:
     return _WORKER["shot"](i)
 
 
+@contextlib.contextmanager
+def torch_threads(n: int | None):
+    """torch's intra-op threads set to ``n`` for the block (``None``: left as they are)."""
+    import torch
+
+    before = torch.get_num_threads()
+    if n is not None:
+        torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
              predictor: Predictor | None = None, progress: bool = False,
-             keep_first: bool = False, keep_executed: bool = False, workers: int = 1) -> dict:
+             keep_first: bool = False, keep_executed: bool = False, workers: int = 1,
+             threads: int | None = 1) -> dict:
     """Plan and execute ``trials`` shots with ``method`` (``random`` or a predictor's name).
 
     ``keep_first``: the result's ``first`` holds trial 0 in full (for :func:`plan_figure`);
     ``keep_executed``: ``executed`` holds every shot as ``(pushed world, true trajectory
     (T+1, N, 2))``. ``workers`` > 1 plans trials in that many CPU processes (each gets a copy
-    of ``predictor`` and an equal share of torch's threads; a script calling this needs an
-    ``if __name__ == "__main__":`` guard); the trials and pushes are the same as with one, since a
-    trial depends only on ``(seed, trial)`` (up to the last-bit rounding of torch kernels run
-    with other thread counts). Seconds per shot are each shot's own planning time."""
+    of ``predictor``; a script calling this needs an ``if __name__ == "__main__":`` guard); the
+    trials and pushes are the same as with one, since a trial depends only on ``(seed, trial)``
+    (up to the last-bit rounding of torch kernels run with other thread counts). ``threads``:
+    torch's threads in each planning process (``None``: the parent's, shared out among the
+    workers). The default is 1: a planning step is a batch of one population (16), too small
+    to split, and on a 2-core CPU one thread planned a shot in 4.6 s against 9.6 s with two.
+    Seconds per shot are each shot's own planning time."""
+    import torch
     from tqdm import tqdm
 
     if method != "random" and predictor is None:
@@ -303,6 +378,9 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
         raise ValueError(f"trials must be >= 1, got {trials}")
     if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if threads is not None and (not isinstance(threads, int) or isinstance(threads, bool)
+                                or threads < 1):
+        raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
     device = getattr(predictor, "device", None)
     if workers > 1 and device is not None and getattr(device, "type", "cpu") != "cpu":
         raise ValueError(f"workers > 1 plans on CPU processes; with a {device} model use 1")
@@ -313,18 +391,19 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
     shots = []
     with bar:
         if workers == 1 or len(jobs) == 1:
-            for i in jobs:
-                shots.append(shot(i))
-                bar.update(1)
+            with torch_threads(threads):
+                threads = torch.get_num_threads()
+                for i in jobs:
+                    shots.append(shot(i))
+                    bar.update(1)
         else:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
             from concurrent.futures.process import BrokenProcessPool
 
-            import torch
-
             n = min(workers, len(jobs))
-            threads = max(1, torch.get_num_threads() // n)
+            if threads is None:
+                threads = max(1, torch.get_num_threads() // n)
             # spawn, not fork: a forked copy of a process that has run torch's thread pool can hang.
             ctx = multiprocessing.get_context("spawn")
             try:
@@ -343,7 +422,8 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
                **{f"hit_{p}": float(np.mean([r[f"hit_{p}"] for r in records])) for p in THRESHOLDS},
                "mean_min_distance": float(np.mean([r["min_distance"] for r in records])),
                "seconds_per_trial": float(np.mean(times)),
-               "median_seconds_per_trial": float(np.median(times)), "workers": workers}
+               "median_seconds_per_trial": float(np.median(times)), "workers": workers,
+               "threads": threads}
     if cfg.task == "hit":
         summary["collided"] = float(np.mean([r["collided"] for r in records]))
     out = {"summary": summary, "trials": records, "first": shots[0]["first"]}
