@@ -45,7 +45,8 @@ def main() -> None:
             times[key] = res["summary"]["median_seconds_per_trial"]
             frames[key] = sum(r["imagined_frames"] for r in res["trials"]) / n
         print(f"{task} (horizon {cfg.horizon}, population {cfg.population} x "
-              f"{cfg.generations} generations, time weight {cfg.time_weight}): median s/shot "
+              f"{cfg.generations} generations, OC time weight {cfg.resolve(oc).time_weight}): "
+              "median s/shot "
               + ", ".join(f"{k} {v:.2f}" for k, v in times.items())
               + f"; oc / oracle {times['oc'] / times['oracle']:.2f}x; frames imagined per shot "
               + ", ".join(f"{k} {v:.0f}" for k, v in frames.items())

@@ -11,11 +11,13 @@ from cueball.generate import GenerateConfig, generate
 from cueball.imagine import imagination_error, imagine, position_error
 from cueball.physics import simulate
 from cueball.plan import (
+    TIME_WEIGHTS,
     PlanConfig,
     closest_approach,
     execute,
     force_of,
     make_trial,
+    plan_document,
     plan_shot,
     run_plan,
 )
@@ -98,7 +100,7 @@ def test_early_stopped_rollouts_change_no_cost(task):
     """Stopping a generation's rollouts once the time floor passes every candidate's cost so far
     is exact: the same pushes and costs as rolling out to the horizon (reach: from fewer
     frames; in these reach trials the population converges early)."""
-    cfg = PlanConfig(task=task)
+    cfg = PlanConfig(task=task, time_weight=2.0)
     for i in (2, 19):
         trial = make_trial(cfg, 0, i)
         force, info = plan_shot(Oracle(1), cfg, trial, 0, i)
@@ -125,8 +127,25 @@ def test_planning_threads_are_recorded_and_restored():
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="threads"):
             run_plan("cv", cfg, 1, seed=0, predictor=ConstantVelocity(1), threads=bad)
-    with pytest.raises(ValueError, match="time_weight"):
-        PlanConfig(time_weight=-1.0)
+    for bad in (-1.0, float("nan"), "2"):
+        with pytest.raises(ValueError, match="time_weight"):
+            PlanConfig(time_weight=bad)
+
+
+def test_the_time_weight_is_resolved_per_predictor_and_recorded():
+    """Auto: learned models weigh time (their imagination error grows with it), the exact
+    models do not; the resolved weight is what the JSON records."""
+    run = resolve("oc", "debug", "x")
+    learned = ModelPredictor(build(run.model), run.window)
+    for task in ("reach", "hit"):
+        cfg = PlanConfig(task=task)
+        assert cfg.time_weight is None
+        assert cfg.resolve(learned).time_weight == TIME_WEIGHTS[task] > 0
+        assert cfg.resolve(Oracle(1)).time_weight == cfg.resolve(None).time_weight == 0.0
+        assert PlanConfig(task=task, time_weight=0.5).resolve(learned).time_weight == 0.5
+    cfg = PlanConfig(task="reach", population=4, generations=2, horizon=10)
+    res = run_plan("oc", cfg, 1, seed=0, predictor=learned)
+    assert plan_document("x", "oc", cfg, 0, res)["config"]["time_weight"] == TIME_WEIGHTS["reach"]
 
 
 class _Unsendable(ConstantVelocity):

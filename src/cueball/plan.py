@@ -22,7 +22,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -37,8 +37,8 @@ HORIZONS = {"reach": 65, "hit": 40}
 """Frames simulated after the push, per task (the reach horizon is calibrated so that Random's
 accuracy lands near the paper's; see docs/planning.md)."""
 TIME_WEIGHTS = {"reach": 2.0, "hit": 1.0}
-"""The planner's default time weight (px per frame), per task, chosen on seed 1 (not the reported
-seed 0) with the OC checkpoints; see docs/planning.md."""
+"""The time weight (px per frame) learned models plan with by default, per task, chosen on seed 1
+(not the reported seed 0) with the OC checkpoints; see docs/planning.md."""
 
 
 @dataclass(frozen=True)
@@ -57,9 +57,10 @@ class PlanConfig:
     sigma0: float = 0.5
     time_weight: float | None = None
     """Planner's cost: closest distance + ``time_weight`` (px per frame) x the frame it happens,
-    so that of two pushes imagined equally close the earlier wins (imagination error grows with
-    the horizon). ``None``: the task's default in ``TIME_WEIGHTS``; 0: the distance alone, as
-    in the paper. Scoring always uses the distance alone."""
+    so that of two pushes imagined equally close the earlier wins. ``None`` (auto): for a learned
+    predictor, whose imagination error grows with the horizon, the task's ``TIME_WEIGHTS``; for
+    the Oracle and CV, 0 (the distance alone, as in the paper: an exact model loses accuracy by
+    trading distance for time). Scoring always uses the distance alone."""
     context: int = 4
     """hit: frames of the moving ball observed before the push (the push is at the last)."""
     force_range: tuple[float, float] = FORCE_RANGE
@@ -74,11 +75,12 @@ class PlanConfig:
         for name in ("horizon", "population", "generations", "context"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.time_weight is None:
-            object.__setattr__(self, "time_weight", TIME_WEIGHTS[self.task])
-        object.__setattr__(self, "time_weight", float(self.time_weight))
-        if not (np.isfinite(self.time_weight) and self.time_weight >= 0):
-            raise ValueError(f"time_weight must be a finite number >= 0, got {self.time_weight}")
+        if self.time_weight is not None:
+            w = self.time_weight
+            if isinstance(w, bool) or not isinstance(w, (int, float)) or not (
+                    np.isfinite(w) and w >= 0):
+                raise ValueError(f"time_weight must be a finite number >= 0 or None, got {w!r}")
+            object.__setattr__(self, "time_weight", float(w))
         if self.population < 2:
             raise ValueError("CMA-ES needs a population of at least 2")
         lo, hi = self.force_range
@@ -89,6 +91,14 @@ class PlanConfig:
         d = asdict(self)
         d["force_range"] = list(self.force_range)
         return d
+
+    def resolve(self, predictor: Predictor | None) -> PlanConfig:
+        """This config with an auto ``time_weight`` made concrete for ``predictor`` (None:
+        random, which plans nothing)."""
+        if self.time_weight is not None:
+            return self
+        learned = bool(getattr(predictor, "learned", False))
+        return replace(self, time_weight=TIME_WEIGHTS[self.task] if learned else 0.0)
 
 
 @dataclass
@@ -234,6 +244,7 @@ def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, in
     the figure; the rollouts then run to the horizon, which changes no cost)."""
     import cma
 
+    cfg = cfg.resolve(predictor)
     rng = np.random.default_rng([seed, index, 2])
     x0 = [rng.uniform(-1, 1), 0.5]
     es = cma.CMAEvolutionStrategy(
@@ -384,6 +395,7 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
     device = getattr(predictor, "device", None)
     if workers > 1 and device is not None and getattr(device, "type", "cpu") != "cpu":
         raise ValueError(f"workers > 1 plans on CPU processes; with a {device} model use 1")
+    cfg = cfg.resolve(predictor)
     shot = functools.partial(_shot, method, cfg, seed, predictor, keep_first, keep_executed)
     jobs = range(int(trials))
     bar = tqdm(total=len(jobs), desc=f"plan {cfg.task} {method}", unit="shot",
@@ -426,19 +438,21 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
                "threads": threads}
     if cfg.task == "hit":
         summary["collided"] = float(np.mean([r["collided"] for r in records]))
-    out = {"summary": summary, "trials": records, "first": shots[0]["first"]}
+    out = {"summary": summary, "trials": records, "first": shots[0]["first"], "config": cfg}
     if keep_executed:
         out["executed"] = [s["executed"] for s in shots]
     return out
 
 
 def plan_document(model: str, method: str, cfg: PlanConfig, seed: int, result: dict) -> dict:
-    """The results JSON of one experiment (docs/planning.md) from :func:`run_plan`'s result."""
+    """The results JSON of one experiment (docs/planning.md) from :func:`run_plan`'s result
+    (whose ``config``, ``cfg`` resolved for the predictor, is the one recorded)."""
+    cfg = result.get("config", cfg)
     from cueball import __version__
 
     return {"task": cfg.task, "model": model, "method": method, "seed": seed,
             "horizon": cfg.horizon, "cueball_version": __version__, "config": cfg.to_dict(),
-            **{k: v for k, v in result.items() if k not in ("first", "executed")}}
+            **{k: v for k, v in result.items() if k not in ("first", "executed", "config")}}
 
 
 def summary_line(cfg: PlanConfig, method: str, summary: dict) -> str:

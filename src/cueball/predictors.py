@@ -50,6 +50,9 @@ class Predictor(ABC):
 
     name: str = "predictor"
     horizon: int = 20
+    learned: bool = False
+    """A trained model, whose imagination error grows with the horizon (the planner's default
+    cost weighs time for these; see ``cueball.plan.PlanConfig.time_weight``)."""
 
     @abstractmethod
     def reset(self, worlds: Sequence[World]) -> Any:
@@ -153,6 +156,8 @@ class Oracle(Predictor):
 
 class ModelPredictor(Predictor):
     """A trained OC or FC network behind the predictor interface."""
+
+    learned = True
 
     def __init__(self, model: Network, window: WindowConfig, device: str | torch.device = "cpu",
                  bf16: bool = False, channels_last: bool = False) -> None:
