@@ -210,8 +210,10 @@ def test_plan_command_writes_the_documented_json(tmp_path):
     out = tmp_path / "plan.json"
     assert main(["plan", "--task", "hit", "--model", "cv", "--trials", "2", "--population", "4",
                  "--generations", "2", "--seed", "3", "--out", str(out),
-                 "--figure", str(tmp_path / "f.png")]) == 0
+                 "--figure", str(tmp_path / "f.png"), "--time-weight", "0.5",
+                 "--threads", "1"]) == 0
     rec = json.loads(out.read_text())
+    assert rec["config"]["time_weight"] == 0.5 and rec["summary"]["threads"] == 1
     for key in ("task", "model", "seed", "horizon", "cueball_version", "config", "summary",
                 "trials"):
         assert key in rec
@@ -239,6 +241,8 @@ def test_plan_and_imagine_errors(tmp_path, capsys):
     assert main(["plan", "--task", "reach", "--model", str(tmp_path / "none.pt"),
                  "--out", str(tmp_path / "x.json")]) == 2
     assert main(["plan", "--task", "reach", "--model", "cv", "--out", str(tmp_path / "x")]) == 2
+    assert main(["plan", "--task", "reach", "--model", "cv", "--time-weight", "-1",
+                 "--out", str(tmp_path / "x.json")]) == 2
     with pytest.raises(SystemExit):
         main(["plan", "--task", "fly", "--model", "cv", "--out", str(tmp_path / "x.json")])
     assert main(["imagine", "--model", str(tmp_path / "none.pt"), "--out", str(tmp_path)]) == 2

@@ -500,9 +500,11 @@ def report_text(ctx: Context) -> str:
     lines += ["", "## Planning (Table 2)", "",
               "Trials of seed 0 (the same worlds and targets for every method); % of trials "
               "whose true closest approach lies within 10 / 25 / 50 px; the paper's reach "
-              "figures in brackets. Reach uses the 1-ball models, hit the 2-ball ones.", "",
+              "figures in brackets. Reach uses the 1-ball models, hit the 2-ball ones. The time "
+              "weight is the planner's cost per frame of delay (px; docs/planning.md).", "",
               "| task | method | trials | within 10 / 25 / 50 px | collided | "
-              "mean closest (px) | median s/shot |", "|---|---|---|---|---|---|---|"]
+              "mean closest (px) | median s/shot | time weight |",
+              "|---|---|---|---|---|---|---|---|"]
     for task in ("reach", "hit"):
         for method in METHODS:
             doc = _read(out / "plan" / f"{task}-{method}.json")
@@ -515,7 +517,8 @@ def report_text(ctx: Context) -> str:
             coll = f"{100 * s['collided']:.0f} %" if "collided" in s else "-"
             lines.append(f"| {task} | {method} | {s['trials']} | {hits} | {coll} | "
                          f"{s['mean_min_distance']:.1f} | "
-                         f"{s['median_seconds_per_trial']:.2f} |")
+                         f"{s['median_seconds_per_trial']:.2f} | "
+                         f"{doc['config'].get('time_weight', 0.0) or 0:g} |")
     figs = sorted((out / "plan").glob("*.png")) if (out / "plan").is_dir() else []
     if figs:
         lines += ["", " ".join(f"![{p.stem}](plan/{p.name})" for p in figs)]
