@@ -13,9 +13,12 @@ from cueball.physics import simulate
 from cueball.plan import (
     TIME_WEIGHTS,
     PlanConfig,
+    Trial,
+    _cost,
     closest_approach,
     execute,
     force_of,
+    imagine_pushes,
     make_trial,
     plan_document,
     plan_shot,
@@ -95,24 +98,65 @@ def test_planning_in_worker_processes_gives_the_same_results():
         run_plan("cv", cfg, 2, seed=0, predictor=_Unsendable(1), workers=2)
 
 
-@pytest.mark.parametrize("task", ["reach", "hit"])
-def test_early_stopped_rollouts_change_no_cost(task):
+@pytest.mark.parametrize(("task", "w"), [("reach", 2.0), ("hit", 8.0)])
+def test_early_stopped_rollouts_change_no_cost(task, w):
     """Stopping a generation's rollouts once the time floor passes every candidate's cost so far
-    is exact: the same pushes and costs as rolling out to the horizon (reach: from fewer
-    frames; in these reach trials the population converges early)."""
-    cfg = PlanConfig(task=task, time_weight=2.0)
+    is exact: every candidate's cost equals its cost rolled out to the horizon, and so do the
+    planned pushes, from fewer frames (hit: 4 observed frames before the push, negative gaps)."""
+    cfg = PlanConfig(task=task, time_weight=w)
+    rng = np.random.default_rng(7)
+    stopped = 0
+    for i in range(4):
+        trial = make_trial(cfg, 0, i)
+        for _ in range(3):  # batches of candidate pushes around a random direction
+            x = np.clip(rng.normal([rng.uniform(-1, 1), 0.7], [0.05, 0.1], (16, 2)), -9, 1)
+            forces = force_of(x, cfg)
+            short = imagine_pushes(Oracle(1), cfg, trial, forces)
+            full = imagine_pushes(Oracle(1), cfg, trial, forces, early_stop=False)
+            assert full.shape[1] == cfg.horizon + 1 and short.shape[1] <= full.shape[1]
+            assert np.array_equal(short, full[:, : short.shape[1]])
+            assert np.array_equal(_cost(cfg, trial, short, w), _cost(cfg, trial, full, w))
+            stopped += short.shape[1] < full.shape[1]
+    assert stopped >= 3  # the stop is exercised, not just allowed
     for i in (2, 19):
         trial = make_trial(cfg, 0, i)
         force, info = plan_shot(Oracle(1), cfg, trial, 0, i)
-        full_force, full = plan_shot(Oracle(1), cfg, trial, 0, i, keep_last=True)
-        assert np.array_equal(force, full_force) and info["imagined_cost"] == full["imagined_cost"]
-        assert full["imagined_frames"] == cfg.generations * cfg.horizon
-        assert info["imagined_frames"] <= full["imagined_frames"]
-        if task == "reach":
-            assert info["imagined_frames"] < 0.8 * full["imagined_frames"]
+        full_force, full_info = plan_shot(Oracle(1), cfg, trial, 0, i, keep_last=True)
+        assert np.array_equal(force, full_force)
+        assert info["imagined_cost"] == full_info["imagined_cost"]
+        assert full_info["imagined_frames"] == cfg.generations * cfg.horizon
+        assert info["imagined_frames"] <= full_info["imagined_frames"]
     flat = PlanConfig(task=task, population=8, generations=4, time_weight=0.0)
     trial = make_trial(flat, 0, 2)
     assert plan_shot(Oracle(1), flat, trial, 0, 2)[1]["imagined_frames"] == 4 * flat.horizon
+
+
+@pytest.mark.parametrize("task", ["reach", "hit"])
+def test_rollouts_stop_exactly_when_the_last_candidate_arrives(task):
+    """CV pushes straight along +x at 4 speeds: the reach target (hit: a resting ball, its
+    centre) 400 px ahead is met at frame 400 / v. Up to then the cost so far is still falling
+    (speed > w), so the rollouts may stop only once the slowest candidate is there: at frame
+    400 / 4 = 100 after the push (a floor 3 frames too high stops early and changes its cost)."""
+    w = World(Table.rectangle(1200, 600), [[100.0, 300.0]] if task == "reach"
+              else [[100.0, 300.0], [500.0, 300.0]])
+    cfg = PlanConfig(task=task, horizon=130, time_weight=2.0)
+    k = 1 if task == "reach" else cfg.context  # frames observed up to the push
+    trial = Trial(w, 0, np.array([500.0, 300.0]) if task == "reach" else None,
+                  None if task == "reach" else 1, np.repeat(w.positions[None], k, 0), w)
+    forces = np.array([[v * w.masses[0], 0.0] for v in (4.0, 5.0, 8.0, 10.0)])  # v px/frame
+    short = imagine_pushes(ConstantVelocity(1), cfg, trial, forces)
+    full = imagine_pushes(ConstantVelocity(1), cfg, trial, forces, early_stop=False)
+    assert short.shape[1] - 1 == 100  # frames after the push
+    assert np.array_equal(_cost(cfg, trial, short, 2.0), _cost(cfg, trial, full, 2.0))
+    floor = 0.0 if task == "reach" else -2 * w.radii[0]
+    assert np.allclose(_cost(cfg, trial, full, 2.0), floor + 2.0 * 400 / np.array([4, 5, 8, 10]))
+
+
+def test_closest_approach_passes_over_diverged_frames():
+    rel = np.array([[[3.0, 0.0], [1.0, 0.0], [np.nan, np.nan]],
+                    [[np.nan, np.nan]] * 3])
+    assert closest_approach(rel)[0] == 1.0 and np.isnan(closest_approach(rel)[1])
+    assert closest_approach(rel, 1.0)[0] == 2.0
 
 
 def test_planning_threads_are_recorded_and_restored():
@@ -120,16 +164,29 @@ def test_planning_threads_are_recorded_and_restored():
 
     cfg = PlanConfig(task="reach", population=4, generations=2, horizon=10)
     before = torch.get_num_threads()
-    res = run_plan("cv", cfg, 2, seed=0, predictor=ConstantVelocity(1), threads=1)
-    assert res["summary"]["threads"] == 1 and torch.get_num_threads() == before
-    assert run_plan("cv", cfg, 1, seed=0, predictor=ConstantVelocity(1),
-                    threads=None)["summary"]["threads"] == before
+    torch.set_num_threads(2)
+    try:
+        res = run_plan("cv", cfg, 2, seed=0, predictor=ConstantVelocity(1), threads=1)
+        assert res["summary"]["threads"] == 1 and torch.get_num_threads() == 2
+        assert run_plan("cv", cfg, 1, seed=0, predictor=ConstantVelocity(1),
+                        threads=None)["summary"]["threads"] == 2
+        with pytest.raises(RuntimeError, match="broken"):  # restored after a failure too
+            run_plan("cv", cfg, 1, seed=0, predictor=_Broken(1), threads=1)
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
     for bad in (0, 1.5, True):
         with pytest.raises(ValueError, match="threads"):
             run_plan("cv", cfg, 1, seed=0, predictor=ConstantVelocity(1), threads=bad)
     for bad in (-1.0, float("nan"), "2"):
         with pytest.raises(ValueError, match="time_weight"):
             PlanConfig(time_weight=bad)
+    assert PlanConfig(time_weight=np.float32(0.5)).time_weight == 0.5
+
+
+class _Broken(ConstantVelocity):
+    def step(self, state, positions, forces=None):
+        raise RuntimeError("broken")
 
 
 def test_the_time_weight_is_resolved_per_predictor_and_recorded():

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import numbers
 import time
 from dataclasses import asdict, dataclass, replace
 
@@ -77,7 +78,7 @@ class PlanConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.time_weight is not None:
             w = self.time_weight
-            if isinstance(w, bool) or not isinstance(w, (int, float)) or not (
+            if isinstance(w, bool) or not isinstance(w, numbers.Real) or not (
                     np.isfinite(w) and w >= 0):
                 raise ValueError(f"time_weight must be a finite number >= 0 or None, got {w!r}")
             object.__setattr__(self, "time_weight", float(w))
@@ -95,9 +96,13 @@ class PlanConfig:
     def resolve(self, predictor: Predictor | None) -> PlanConfig:
         """This config with an auto ``time_weight`` made concrete for ``predictor`` (None:
         random, which plans nothing)."""
+        return self.for_learned(bool(getattr(predictor, "learned", False)))
+
+    def for_learned(self, learned: bool) -> PlanConfig:
+        """This config with an auto ``time_weight`` made concrete for a learned predictor or
+        an exact one (see ``time_weight``)."""
         if self.time_weight is not None:
             return self
-        learned = bool(getattr(predictor, "learned", False))
         return replace(self, time_weight=TIME_WEIGHTS[self.task] if learned else 0.0)
 
 
@@ -168,9 +173,10 @@ def closest_approach(rel: np.ndarray, time_weight: float = 0.0) -> np.ndarray:
     """Smallest distance to the origin of the polylines ``rel`` ``(P, T+1, 2)`` (positions
     relative to the target, frame by frame), over the straight segments between frames.
 
-    With ``time_weight`` ``w`` > 0 (px per frame), the smallest ``distance + w * t`` instead,
-    ``t`` the (fractional) frame of each segment's closest point or of each frame: an early
-    approach beats an equally close later one."""
+    With ``time_weight`` ``w`` > 0 (px per frame), the smallest ``distance + w * t`` over the
+    frames and each segment's closest point, ``t`` its (fractional) frame: an early approach
+    beats an equally close later one. Frames that are not finite (a diverged imagination) are
+    passed over; a polyline with none finite gets NaN."""
     a, b = rel[:, :-1], rel[:, 1:]  # (P, T, 2)
     d = b - a
     dd = np.maximum((d * d).sum(-1), 1e-300)
@@ -179,12 +185,13 @@ def closest_approach(rel: np.ndarray, time_weight: float = 0.0) -> np.ndarray:
     at_frames = np.linalg.norm(rel, axis=-1)  # (P, T+1)
     if time_weight:
         at_frames = at_frames + time_weight * np.arange(rel.shape[1])
+    best = np.fmin.reduce(at_frames, axis=1)  # fmin: NaN only where every value is NaN
     if rel.shape[1] == 1:
-        return at_frames.min(1)
+        return best
     seg = np.linalg.norm(near, axis=-1)  # (P, T)
     if time_weight:
         seg = seg + time_weight * (np.arange(rel.shape[1] - 1) + s)
-    return np.minimum(seg.min(1), at_frames.min(1))
+    return np.fmin(np.fmin.reduce(seg, axis=1), best)
 
 
 def _cost(cfg: PlanConfig, trial: Trial, traj: np.ndarray, time_weight: float = 0.0
@@ -207,7 +214,8 @@ def _settled(cfg: PlanConfig, trial: Trial):
     A frame ``s`` frames after the push costs at least ``time_weight * s`` plus the smallest
     distance there can be (reach: 0; hit: minus the two radii, the balls overlapping wholly), and
     every later frame or segment costs more. So once that floor reaches every candidate's cost so
-    far, the rest of the rollout cannot change any cost, and stopping there is exact."""
+    far, the rest of the rollout cannot change any cost, and stopping there is exact (later
+    frames that are not finite are passed over by :func:`closest_approach` either way)."""
     w = cfg.time_weight
     if w <= 0:
         return None
@@ -227,6 +235,7 @@ def imagine_pushes(predictor: Predictor, cfg: PlanConfig, trial: Trial,
     """Imagined trajectories ``(P, T + 1, N, 2)`` from the push, one per force ``(P, 2)``:
     ``T`` = the horizon, or fewer frames with ``early_stop`` once no candidate's planning cost
     can change (:func:`_settled`)."""
+    cfg = cfg.resolve(predictor)
     p, n = len(forces), trial.world.n_balls
     f = np.zeros((p, n, 2))
     f[:, trial.ball] = forces

@@ -307,7 +307,7 @@ def stages(preset: ReproducePreset) -> list[Stage]:
             out.append(Stage(f"plan-{task}-{method}", "plan", needs,
                              {"trials": preset.trials, "version": __version__,
                               **({"inference": INFERENCE_VERSION} if needs else {}),
-                              **_plan_config(preset, task).to_dict()},
+                              **_plan_config(preset, task).for_learned(bool(needs)).to_dict()},
                              lambda ctx, t=task, m=method: _plan_stage(ctx, t, m)))
     upstream = tuple(s.name for s in out if s.group in ("evaluate", "imagine", "plan"))
     out.append(Stage("report", "report", upstream, {"format": 1, "version": __version__},
