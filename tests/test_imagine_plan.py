@@ -245,6 +245,11 @@ def test_time_weighted_approach_prefers_the_earlier_pass():
     assert closest_approach(rel)[0] == 0.0
     for w in (0.5, 1.0, 3.0):
         assert np.isclose(closest_approach(rel, w)[0], 2.5 * w)
+    # Split at frame 4, with the second part's times offset: the same costs (the planner's
+    # early stop keeps the cost up one segment at a time this way).
+    for w in (0.0, 1.0):
+        parts = np.fmin(closest_approach(rel[:, :5], w), closest_approach(rel[:, 4:], w, t0=4))
+        assert np.array_equal(parts, closest_approach(rel, w))
     # A weight above the speed: waiting is dearer than closing in, so t = 0 wins (10 px).
     assert np.isclose(closest_approach(rel, 5.0)[0], 10.0)
     # Without a pass, the weighted cost of a straight approach is its distance at the end.

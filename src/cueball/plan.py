@@ -169,14 +169,14 @@ def force_of(x: np.ndarray, cfg: PlanConfig) -> np.ndarray:
     return np.stack([np.cos(ang), np.sin(ang)], -1) * mag[..., None]
 
 
-def closest_approach(rel: np.ndarray, time_weight: float = 0.0) -> np.ndarray:
+def closest_approach(rel: np.ndarray, time_weight: float = 0.0, t0: int = 0) -> np.ndarray:
     """Smallest distance to the origin of the polylines ``rel`` ``(P, T+1, 2)`` (positions
     relative to the target, frame by frame), over the straight segments between frames.
 
     With ``time_weight`` ``w`` > 0 (px per frame), the smallest ``distance + w * t`` over the
     frames and each segment's closest point, ``t`` its (fractional) frame: an early approach
-    beats an equally close later one. Frames that are not finite (a diverged imagination) are
-    passed over; a polyline with none finite gets NaN."""
+    beats an equally close later one; ``rel[:, 0]`` is frame ``t0``. Frames that are not finite
+    (a diverged imagination) are passed over; a polyline with none finite gets NaN."""
     a, b = rel[:, :-1], rel[:, 1:]  # (P, T, 2)
     d = b - a
     dd = np.maximum((d * d).sum(-1), 1e-300)
@@ -184,32 +184,34 @@ def closest_approach(rel: np.ndarray, time_weight: float = 0.0) -> np.ndarray:
     near = a + s[..., None] * d
     at_frames = np.linalg.norm(rel, axis=-1)  # (P, T+1)
     if time_weight:
-        at_frames = at_frames + time_weight * np.arange(rel.shape[1])
+        at_frames = at_frames + time_weight * np.arange(t0, t0 + rel.shape[1])
     best = np.fmin.reduce(at_frames, axis=1)  # fmin: NaN only where every value is NaN
     if rel.shape[1] == 1:
         return best
     seg = np.linalg.norm(near, axis=-1)  # (P, T)
     if time_weight:
-        seg = seg + time_weight * (np.arange(rel.shape[1] - 1) + s)
+        seg = seg + time_weight * (np.arange(t0, t0 + rel.shape[1] - 1) + s)
     return np.fmin(np.fmin.reduce(seg, axis=1), best)
 
 
-def _cost(cfg: PlanConfig, trial: Trial, traj: np.ndarray, time_weight: float = 0.0
-          ) -> np.ndarray:
+def _cost(cfg: PlanConfig, trial: Trial, traj: np.ndarray, time_weight: float = 0.0,
+          t0: int = 0) -> np.ndarray:
     """Per candidate ``(P,)``: reach -- closest distance to the target; hit -- closest gap
     between the balls' rims (negative while they overlap, which only imagination allows: deeper
     is a more central hit). ``traj`` (P, T+1, N, 2) from the push on; between frames the balls
     move along straight segments. ``time_weight``: see :func:`closest_approach` (the planner's
-    cost uses ``cfg.time_weight``; scoring uses 0, the paper's measure)."""
+    cost uses ``cfg.time_weight``; scoring uses 0, the paper's measure; ``traj[:, 0]`` is frame
+    ``t0`` after the push)."""
     if cfg.task == "reach":
-        return closest_approach(traj[:, :, trial.ball] - trial.target, time_weight)
+        return closest_approach(traj[:, :, trial.ball] - trial.target, time_weight, t0)
     rel = traj[:, :, trial.ball] - traj[:, :, trial.target_ball]
     radii = trial.world.radii[trial.ball] + trial.world.radii[trial.target_ball]
-    return closest_approach(rel, time_weight) - radii
+    return closest_approach(rel, time_weight, t0) - radii
 
 
 def _settled(cfg: PlanConfig, trial: Trial):
-    """For :func:`imagine`'s ``until``: True once no candidate's cost can change any more.
+    """For one :func:`imagine` call's ``until``: True once no candidate's cost can change any
+    more (it keeps the costs so far, so each rollout needs its own).
 
     A frame ``s`` frames after the push costs at least ``time_weight * s`` plus the smallest
     distance there can be (reach: 0; hit: minus the two radii, the balls overlapping wholly), and
@@ -223,9 +225,16 @@ def _settled(cfg: PlanConfig, trial: Trial):
     floor = 0.0 if cfg.task == "reach" else -float(trial.world.radii[trial.ball]
                                                    + trial.world.radii[trial.target_ball])
 
+    best = None  # each candidate's cost so far, kept up one segment per frame
+
     def until(so_far: np.ndarray) -> bool:
+        nonlocal best
         s = so_far.shape[1] - 1 - push  # frames since the push
-        return s >= 1 and bool(w * s + floor >= _cost(cfg, trial, so_far[:, push:], w).max())
+        if s < 1:
+            return False
+        last = _cost(cfg, trial, so_far[:, -2:], w, t0=s - 1)  # frames s - 1, s and between
+        best = last if best is None else np.fmin(best, last)
+        return bool(w * s + floor >= best.max())
 
     return until
 
