@@ -33,7 +33,7 @@ def test_demo_without_reach_shots_links_only_what_it_wrote(tmp_path):
     md = (tmp_path / "summary.md").read_text()
     for link in re.findall(r"\]\(([^)]+)\)", md):
         assert (tmp_path / link).is_file(), link
-    assert s["models"]["imagination"] == "shipped:oc-rect-1b"
+    assert s["models"]["imagination"] == "shipped:oc-mixed-1b"  # polygon tables: the mixed model
 
 
 def test_demo_on_a_missing_or_wrong_checkpoint_says_how_to_train_one(tmp_path, capsys):

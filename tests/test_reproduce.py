@@ -10,6 +10,7 @@ import pytest
 import cueball.evaluate as ev
 from cueball import reproduce as rp
 from cueball.cli import main
+from cueball.dataset import BilliardsData
 
 
 @pytest.fixture(scope="module")
@@ -43,12 +44,21 @@ def test_every_stage_runs_and_the_report_has_the_papers_numbers(done):
             cfg = json.loads((out / "runs" / f"{kind}-{n}b" / "config.json").read_text())
             assert cfg["init"].endswith(f"runs/{kind}-{n - 1}b/model.pt")
             assert cfg["data"].endswith(f"data/rect-{n}b")
+    # the table-shape models start from the 1-ball rect run, on their own families' data
+    for name, data in (("oc-mixed-1b", "mixed-1b"), ("oc-mixed-convex-1b", "mixed-convex-1b")):
+        cfg = json.loads((out / "runs" / name / "config.json").read_text())
+        assert cfg["init"].endswith("runs/oc-1b/model.pt") and cfg["data"].endswith(data)
+        assert BilliardsData(out / "data" / data).attrs["family"] == data.removesuffix("-1b")
     suite = json.loads((out / "suite" / "results.json").read_text())
+    assert {"oc-mixed-1b@polygon-1b", "oc-mixed-convex-1b@polygon-concave-1b",
+            "oc-1b@polygon-concave-1b"} <= set(suite["results"])
     assert not suite["missing"] and all("checkpoints" not in p for p in suite["models"].values())
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "(5.1°/0.03)" in report  # the paper's OC t+1, beside ours
     assert "(95 / 100 / 100)" in report and "| hit | oc |" in report
     assert "imagine/oc-1b-rect-large/imagination.mp4" in report
+    assert "imagine/oc-mixed-1b-polygon/imagination.mp4" in report
+    assert "oc-mixed-convex-1b@polygon-concave-1b" in report
     for method in rp.METHODS:
         doc = json.loads((out / "plan" / f"reach-{method}.json").read_text())
         assert doc["task"] == "reach" and doc["summary"]["trials"] == 2

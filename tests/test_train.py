@@ -216,6 +216,16 @@ def test_torchrun_two_processes_match_one(tmp_path, data):
         assert torch.allclose(wa[k], wb[k], atol=1e-4), k
 
 
+def test_presets_hide_walls_from_object_centric_glimpses_only():
+    for preset in ("cpu", "paper"):
+        oc, fc = resolve("oc", preset, "x"), resolve("fc", preset, "x")
+        assert oc.window.hide_share == 0.5 and fc.window.hide_share == 0.0
+        assert oc.window.contact_share == fc.window.contact_share == 0.25
+    assert resolve("oc", "cpu", "x").train.steps == 4000
+    assert resolve("fc", "cpu", "x").train.steps == 2500
+    assert resolve("oc", "cpu", "x", steps=7).train.steps == 7
+
+
 @pytest.mark.parametrize("name,balls", [("oc-rect-1b", 1), ("oc-rect-3b", 3)])
 def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path, name, balls):
     """The shipped OC models, on freshly sampled rect worlds (seed disjoint from training),

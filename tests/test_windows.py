@@ -123,6 +123,40 @@ def test_a_share_of_windows_starts_at_the_push(mixed):
     assert item["forces"][0].abs().sum() > 0  # the push is in the window
 
 
+def test_a_share_of_windows_holds_a_ball_contact(two, one):
+    import dataclasses
+
+    cfg = dataclasses.replace(OC, contact_share=0.5)
+    ds = WindowDataset(two, cfg, samples=3000, seed=2, render=False)
+    uniform = WindowDataset(two, OC, samples=3000, seed=2, render=False)
+    shard = two.shards[0]
+
+    def holds_contact(seq, ball, t0) -> bool:
+        ev = shard.seq_events(seq)
+        mine = ev[(ev[:, 2] >= 0) & ((ev[:, 1] == ball) | (ev[:, 2] == ball)), 0]
+        return bool(np.any((mine >= t0) & (mine < t0 + cfg.window)))
+
+    draws = [ds.draw(i) for i in range(len(ds))]
+    share = np.mean([holds_contact(*d) for d in draws])
+    base = np.mean([holds_contact(*uniform.draw(i)) for i in range(len(uniform))])
+    # Half the draws hold one by construction, the other half as often as uniform draws do.
+    expected = 0.5 + 0.5 * base
+    assert abs(share - expected) < 5 * np.sqrt(expected * (1 - expected) / len(draws))
+    assert base < 0.5 < share
+    assert all(0 <= t0 <= int(shard.lengths[s]) - cfg.window for s, _, t0 in draws)
+    # Every listed contact is a ball-ball event of that ball.
+    for seq, ball, frame in ds.contacts[:50]:
+        ev = shard.seq_events(int(seq))
+        assert any(f == frame and ball in (i, j) and j >= 0 for f, i, j in ev)
+    # A zero share draws exactly what the uniform sampler draws.
+    zero = WindowDataset(two, dataclasses.replace(OC, contact_share=0.0), samples=50, seed=2)
+    assert [zero.draw(i) for i in range(50)] == [uniform.draw(i) for i in range(50)]
+    # One ball: no ball-ball contact, so every window is drawn uniformly.
+    lone = WindowDataset(one, cfg, samples=50, seed=2)
+    assert [lone.draw(i) for i in range(50)] == [
+        WindowDataset(one, OC, samples=50, seed=2).draw(i) for i in range(50)]
+
+
 # -- glimpses -----------------------------------------------------------------------------------
 def ink_centroid(img: np.ndarray) -> tuple[float, np.ndarray]:
     ink = 1 - img
@@ -252,13 +286,131 @@ def test_fc_mask_channel(two):
         assert np.array_equal(x[1:, :3], x[:-1, 1:4])
 
 
+# -- walls that leave the view (hide_share) ----------------------------------------------------
+HIDE = WindowConfig(model="oc", glimpse_px=32, hide_share=1.0, hide_margin=3)
+
+
+def _side_contacts(track: np.ndarray, vel: np.ndarray) -> list[set[int]]:
+    """Reference: frames of a lone ball's contacts with the left, right, top, bottom side of a
+    rectangle, from its stored velocities (elastic, frictionless: a side flips one component)."""
+    out: list[set[int]] = [set(), set(), set(), set()]
+    for c in range(1, len(vel)):
+        for axis in (0, 1):
+            before, after = vel[c - 1, axis], vel[c, axis]
+            if before < 0 < after:
+                out[2 * axis].add(c)  # moving to smaller x (y): the left (top) side
+            elif before > 0 > after:
+                out[2 * axis + 1].add(c)
+    return out
+
+
+def test_hidden_walls_glimpse_a_bigger_table(one):
+    """Each glimpse of a window with hidden walls is the glimpse of the same ball on the
+    rectangle with those sides moved out, and a side hides only from its drawn start and away
+    from the ball's contacts with it (found here from velocity flips)."""
+    from cueball.windows import HIDE_FAR
+
+    ds = WindowDataset(one, HIDE, samples=300, seed=0, render=True)
+    hidden_frames = checked = 0
+    for i in range(0, 300, 5):
+        seq, ball, t0 = ds.draw(i)
+        starts = ds.draw_hide(i)
+        x = ds[i]["inputs"].numpy()[:, -1]  # (W, G, G): each step's newest glimpse
+        shard, j = one.locate(seq)
+        track, vel = shard.frames(j)[:, 0], shard.frames(j, field="velocities")[:, 0]
+        contacts = _side_contacts(track, vel)
+        table = shard.table(j)
+        lo, hi = table.min(0), table.max(0)
+        for w in range(HIDE.window):
+            f = t0 + w
+            lo_f, hi_f = lo.copy(), hi.copy()
+            for side in range(4):
+                hide = (starts[side] >= 0 and w >= starts[side]
+                        and all(abs(c - f) > HIDE.hide_margin for c in contacts[side]))
+                if hide:
+                    hidden_frames += 1
+                    axis, end = divmod(side, 2)
+                    if end == 0:
+                        lo_f[axis] -= HIDE_FAR
+                    else:
+                        hi_f[axis] += HIDE_FAR
+            rect = np.array([[lo_f[0], lo_f[1]], [hi_f[0], lo_f[1]], [hi_f[0], hi_f[1]],
+                             [lo_f[0], hi_f[1]]])
+            from cueball.world import Table
+
+            world = shard.world(j).replace(table=Table(rect), positions=track[f][None])
+            ref = render_glimpses(Scene.from_worlds([world]), track[f][None], 600.0, 32,
+                                  color="grey").numpy()[0, 0]
+            np.testing.assert_allclose(x[w], ref, atol=1e-5)
+            checked += 1
+    assert checked == 60 * HIDE.window and hidden_frames > 100
+
+
+def test_hiding_draws_its_own_stream_and_share(two):
+    import dataclasses
+
+    plain = WindowDataset(two, OC, samples=2000, seed=4, render=False)
+    cfg = dataclasses.replace(OC, hide_share=0.3)
+    ds = WindowDataset(two, cfg, samples=2000, seed=4, render=False)
+    assert [plain.draw(i) for i in range(50)] == [ds.draw(i) for i in range(50)]
+    assert plain.draw_hide(0) is None
+    draws = np.array([ds.draw_hide(i) for i in range(len(ds))])  # (S, 4)
+    on = (draws >= 0).any(1).mean()
+    expected = 0.3 * (1 - 0.5 ** 4)  # a window hides, and at least one side is picked
+    assert abs(on - expected) < 5 * np.sqrt(expected * (1 - expected) / len(draws))
+    assert draws.max() < cfg.window and draws.min() == -1
+    # Items collate whether they hide or not, and the windows' targets are unchanged.
+    a, b = plain[7], ds[7]
+    assert np.array_equal(a["targets"], b["targets"])
+    assert b["states"]["vertices"].shape == (cfg.n_frames, *a["states"]["vertices"].shape)
+    with pytest.raises(ValueError, match="object-centric"):
+        WindowConfig(model="fc", hide_share=0.5)
+
+
+def test_hidden_polygon_leaves_only_the_balls(dirs):
+    """A non-rectangular table leaves the view as a whole: the glimpse is that of the balls on
+    an unbounded table (a huge square), and comes back near the ball's wall contacts."""
+    data = BilliardsData(dirs["poly"])
+    cfg = WindowConfig(model="oc", glimpse_px=32, hide_share=1.0, hide_margin=2)
+    ds = WindowDataset(data, cfg, samples=400, seed=1, render=True)
+    hidden = shown = 0
+    for i in range(400):
+        starts = ds.draw_hide(i)
+        if starts[0] < 0:
+            continue
+        seq, ball, t0 = ds.draw(i)
+        shard, j = data.locate(seq)
+        ev = shard.seq_events(j)
+        walls = ev[(ev[:, 1] == ball) & (ev[:, 2] == -1), 0]
+        x = ds[i]["inputs"].numpy()[:, -1]
+        pos = shard.frames(j)
+        big = 1e5 * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
+        for w in range(starts[0], cfg.window):
+            f = t0 + w
+            if np.any(np.abs(walls - f) <= cfg.hide_margin):
+                shown += 1
+                continue
+            from cueball.world import Table
+
+            world = shard.world(j).replace(table=Table(big + pos[f, ball]), positions=pos[f])
+            ref = render_glimpses(Scene.from_worlds([world]), pos[f, ball][None], 600.0, 32,
+                                  color="grey").numpy()[0, 0]
+            np.testing.assert_allclose(x[w], ref, atol=1e-5)
+            hidden += 1
+        if hidden > 60 and shown > 5:
+            break
+    assert hidden > 60 and shown > 5
+
+
 # -- errors --------------------------------------------------------------------------------------
 @pytest.mark.parametrize(("field", "value", "match"), [
     ("model", "cnn", "model"), ("color", "gray", "color"), ("window", 0, "window"),
     ("horizon", -1, "horizon"), ("history", 2.5, "history"), ("glimpse_px", 0, "glimpse_px"),
     ("frame_px", True, "frame_px"), ("glimpse_world", 0.0, "glimpse_world"),
     ("frame_world", float("nan"), "frame_world"), ("glimpse_world", "600", "glimpse_world"),
-    ("first_frame_share", 1.5, "first_frame_share"),
+    ("first_frame_share", 1.5, "first_frame_share"), ("hide_share", -0.1, "hide_share"),
+    ("contact_share", 2, "contact_share"),
+    ("hide_margin", -1, "hide_margin"),
 ])
 def test_bad_config_values(field, value, match):
     with pytest.raises(ValueError, match=match):

@@ -183,6 +183,34 @@ def test_sampling_is_seeded_and_ignores_global_state():
     assert a != sample_world("polygon", 3, np.random.default_rng(43))
 
 
+def _kind(table: Table) -> str:
+    from cueball.windows import is_rectangle
+
+    if is_rectangle(table.vertices):
+        return "rect"
+    return "concave" if np.any(table.reflex) else "convex"
+
+
+def test_mixtures_draw_their_parts_and_the_held_out_shapes_are_held_out():
+    from cueball.world import HELD_OUT, MIXTURES
+
+    n = 1200
+    kinds = {f: Counter(_kind(sample_table(f, np.random.default_rng([7, i]))) for i in range(n))
+             for f in ("mixed", "mixed-convex", "polygon-concave")}
+    sigma = 5 * np.sqrt(0.25 / n)
+    # mixed: half rectangles, half the polygon family (1 of its 6 shapes convex).
+    assert abs(kinds["mixed"]["rect"] / n - MIXTURES["mixed"]["rect"]) < sigma
+    assert abs(kinds["mixed"]["convex"] / n - 0.5 / 6) < 5 * np.sqrt(0.08 / n)
+    assert kinds["mixed"]["concave"] > 0.3 * n
+    # mixed-convex never has a reflex corner; polygon-concave always has one.
+    assert kinds["mixed-convex"]["concave"] == 0
+    assert abs(kinds["mixed-convex"]["rect"] / n - 0.5) < sigma
+    assert set(kinds["polygon-concave"]) == {"concave"}
+    assert set(HELD_OUT["polygon-concave"]) == set(POLYGON_SHAPES) - {"convex"}
+    with pytest.raises(ValueError, match="shape applies only"):
+        sample_table("mixed", np.random.default_rng(0), shape="L")
+
+
 def test_bad_family_arguments():
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="unknown world family"):

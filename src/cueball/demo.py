@@ -30,7 +30,8 @@ SEED_BASE = 20_000
 @dataclass(frozen=True)
 class DemoConfig:
     """What the demo shows. Models default to the shipped OC checkpoints: ``oc-rect-1b`` for
-    reach, ``oc-rect-3b`` for imagination with several balls and for hit."""
+    reach on rectangular tables (``oc-mixed-1b`` on the other families), ``oc-rect-3b`` for
+    imagination with several balls and for hit."""
 
     model: str | None = None
     """One checkpoint for everything instead of the shipped ones."""
@@ -48,7 +49,10 @@ class DemoConfig:
         """The checkpoint spec for worlds of ``balls`` balls."""
         if self.model is not None:
             return self.model
-        return "shipped:oc-rect-1b" if balls == 1 else "shipped:oc-rect-3b"
+        if balls > 1:
+            return "shipped:oc-rect-3b"
+        return "shipped:oc-rect-1b" if self.worlds in ("rect", "rect-large") else \
+            "shipped:oc-mixed-1b"
 
 
 TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 10000 --seed 0 "

@@ -60,7 +60,7 @@ TEST_SETS = {ts.name: ts for ts in (
     TestSet("rect", 1, 500, 10_001), TestSet("rect", 2, 300, 10_002),
     TestSet("rect", 3, 200, 10_003), TestSet("rect", 4, 150, 10_004),
     TestSet("rect", 6, 100, 10_006), TestSet("rect-large", 1, 300, 10_101),
-    TestSet("polygon", 1, 300, 10_201),
+    TestSet("polygon", 1, 300, 10_201), TestSet("polygon-concave", 1, 300, 10_301),
 )}
 
 

@@ -158,14 +158,16 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int | None = None,
     return write_shard(path, seqs, attrs)
 
 
-GOLDEN = {"sequences": 20, "balls": 3, "seed": 12345}
-"""The golden datasets: 20 sequences of 3 balls per family (tests/golden/datasets.json)."""
+GOLDEN = {"sequences": 20, "balls": 3, "seed": 12345,
+          "families": ("rect", "rect-large", "polygon")}
+"""The golden datasets: 20 sequences of 3 balls per base family (tests/golden/datasets.json);
+the mixtures only recombine these families' tables."""
 
 
 def generate_golden() -> dict[str, Sequences]:
     """The golden datasets, one per family, in memory."""
     out = {}
-    for family in FAMILIES:
+    for family in GOLDEN["families"]:
         cfg = GenerateConfig(family=family, balls=GOLDEN["balls"], sequences=GOLDEN["sequences"],
                              seed=GOLDEN["seed"])
         out[family] = generate_sequences(cfg, np.arange(cfg.sequences))

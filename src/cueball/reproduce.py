@@ -2,10 +2,13 @@
 
 Stages, in order (each writes under the output folder ``DIR``):
 
-- ``data-rect-{1,2,3}b``: the training sets (``DIR/data/rect-Nb``, seeds 0, 1, 2);
-  ``data-test``: the standard test sets of :mod:`cueball.evaluate` (``DIR/data/test``).
+- ``data-rect-{1,2,3}b``, ``data-mixed-1b``, ``data-mixed-convex-1b``: the training sets
+  (``DIR/data/NAME``, seeds in :data:`TRAIN_SETS`); ``data-test``: the standard test sets of
+  :mod:`cueball.evaluate` (``DIR/data/test``).
 - ``train-{oc,fc}-{1,2,3}b``: the curriculum (2 balls start from the 1-ball weights, 3 from the
-  2-ball ones) into ``DIR/runs`` (the layout ``--suite paper --runs`` reads).
+  2-ball ones); ``train-oc-mixed-1b`` (rect and polygon tables) and ``train-oc-mixed-convex-1b``
+  (the held-out-shape experiment: no L, T, U or notched table), both from the 1-ball rect
+  weights; all into ``DIR/runs`` (the layout ``--suite paper --runs`` reads).
 - ``evaluate``: ``--suite paper`` into ``DIR/suite`` (Table 1, nB-on-mB, Figure 4).
 - ``imagine``: imagination errors at frames 5/20/60 and videos into ``DIR/imagine``.
 - ``plan-{reach,hit}-{oracle,random,cv,fc,oc}``: Table 2 into ``DIR/plan``.
@@ -33,9 +36,29 @@ from pathlib import Path
 from cueball import __version__
 from cueball.fileio import atomic_write, write_json
 
-RUNS = ("oc-1b", "oc-2b", "oc-3b", "fc-1b", "fc-2b", "fc-3b")
-DATA_SEEDS = {1: 0, 2: 1, 3: 2}
-"""Generator seed of the n-ball training set (test sets use seeds >= 10 000)."""
+TRAIN_SETS = {"rect-1b": ("rect", 1, 0), "rect-2b": ("rect", 2, 1), "rect-3b": ("rect", 3, 2),
+              "mixed-1b": ("mixed", 1, 4), "mixed-convex-1b": ("mixed-convex", 1, 5)}
+"""Training set name -> (world family, balls, generator seed); test sets use seeds >= 10 000."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One training run of a reproduction: model kind, training set, the run it starts from."""
+
+    kind: str
+    data: str
+    init: str | None = None
+
+
+RUN_SPECS = {
+    "oc-1b": RunSpec("oc", "rect-1b"), "oc-2b": RunSpec("oc", "rect-2b", "oc-1b"),
+    "oc-3b": RunSpec("oc", "rect-3b", "oc-2b"),
+    "fc-1b": RunSpec("fc", "rect-1b"), "fc-2b": RunSpec("fc", "rect-2b", "fc-1b"),
+    "fc-3b": RunSpec("fc", "rect-3b", "fc-2b"),
+    "oc-mixed-1b": RunSpec("oc", "mixed-1b", "oc-1b"),
+    "oc-mixed-convex-1b": RunSpec("oc", "mixed-convex-1b", "oc-1b"),
+}
+RUNS = tuple(RUN_SPECS)
 METHODS = ("oracle", "random", "cv", "fc", "oc")
 PAPER_TABLE2 = {"oracle": (95, 100, 100), "random": (3, 14, 23), "fc": (15, 39, 60),
                 "oc": (30, 56, 85)}
@@ -72,12 +95,14 @@ PRESETS = {
                              workers=1),
     # This 2-core CPU, <= 150 minutes: FC's later stages are shorter, as it trains slower.
     "cpu": ReproducePreset("cpu", sequences=10_000,
-                           steps={"oc-1b": 2500, "oc-2b": 1500, "oc-3b": 1500, "fc-1b": 2500,
-                                  "fc-2b": 800, "fc-3b": 800}),
+                           steps={"oc-1b": 4000, "oc-2b": 1500, "oc-3b": 1500, "fc-1b": 2500,
+                                  "fc-2b": 800, "fc-3b": 800, "oc-mixed-1b": 1000,
+                                  "oc-mixed-convex-1b": 1000}),
     # A GPU, the paper's network and image size.
     "paper": ReproducePreset("paper", sequences=10_000,
                              steps={"oc-1b": 60_000, "oc-2b": 20_000, "oc-3b": 20_000,
-                                    "fc-1b": 60_000, "fc-2b": 20_000, "fc-3b": 20_000}),
+                                    "fc-1b": 60_000, "fc-2b": 20_000, "fc-3b": 20_000,
+                                    "oc-mixed-1b": 20_000, "oc-mixed-convex-1b": 20_000}),
 }
 
 
@@ -110,23 +135,23 @@ class Stage:
 
 
 # -- stages -------------------------------------------------------------------------------------
-def _generate_config(preset: ReproducePreset, balls: int):
+def _generate_config(preset: ReproducePreset, name: str):
     from cueball.generate import GenerateConfig
 
-    return GenerateConfig(family="rect", balls=balls, sequences=preset.sequences,
-                          seed=DATA_SEEDS[balls])
+    family, balls, seed = TRAIN_SETS[name]
+    return GenerateConfig(family=family, balls=balls, sequences=preset.sequences, seed=seed)
 
 
-def _data_stage(ctx: Context, balls: int) -> list[Path]:
+def _data_stage(ctx: Context, name: str) -> list[Path]:
     from tqdm import tqdm
 
     from cueball.generate import generate
 
-    cfg = _generate_config(ctx.preset, balls)
-    out = ctx.out / "data" / f"rect-{balls}b"
+    cfg = _generate_config(ctx.preset, name)
+    out = ctx.out / "data" / name
     if out.exists():
         shutil.rmtree(out)  # stale or partial: regenerate
-    with tqdm(total=cfg.sequences, desc=f"generate rect {balls}b", unit="seq",
+    with tqdm(total=cfg.sequences, desc=f"generate {name}", unit="seq",
               disable=None if ctx.progress else True) as bar:
         return [generate(cfg, out, workers=ctx.preset.workers, progress=bar)]
 
@@ -153,13 +178,13 @@ def _run_config(preset: ReproducePreset, name: str, out: Path | None = None,
     placeholder paths, for the stage key)."""
     from cueball.train import resolve
 
-    kind, n = name.split("-")[0], int(name[-2])
-    data = (out / "data" / f"rect-{n}b").resolve() if out else "DATA"
+    spec = RUN_SPECS[name]
+    data = (out / "data" / spec.data).resolve() if out else "DATA"
     init = None
-    if n > 1:
-        init = str((out / "runs" / f"{kind}-{n - 1}b" / "model.pt").resolve()) if out else "INIT"
-    return resolve(kind, preset.train_preset, data, steps=preset.steps[name], device=device,
-                   init=init)
+    if spec.init is not None:
+        init = str((out / "runs" / spec.init / "model.pt").resolve()) if out else "INIT"
+    return resolve(spec.kind, preset.train_preset, data, steps=preset.steps[name],
+                   device=device, init=init)
 
 
 def _train_stage(ctx: Context, name: str) -> list[Path]:
@@ -201,8 +226,13 @@ def _evaluate_stage(ctx: Context) -> list[Path]:
             out / "figure4_right.png"]
 
 
-IMAGINE_VIDEOS = (("oc-2b", "rect", 2), ("fc-2b", "rect", 2), ("oc-1b", "rect-large", 1))
+IMAGINE_VIDEOS = (("oc-2b", "rect", 2), ("fc-2b", "rect", 2), ("oc-1b", "rect-large", 1),
+                  ("oc-mixed-1b", "polygon", 1), ("oc-mixed-convex-1b", "polygon-concave", 1))
 """(model, world family, balls) of the imagination videos (seed 3); rect-large is figure 7."""
+IMAGINE_SETS = {"rect-1b": ("cv", "fc-1b", "oc-1b"), "rect-3b": ("cv", "fc-3b", "oc-3b"),
+                "rect-large-1b": ("cv", "oc-1b"), "polygon-1b": ("cv", "oc-1b", "oc-mixed-1b"),
+                "polygon-concave-1b": ("cv", "oc-mixed-1b", "oc-mixed-convex-1b")}
+"""Test set -> the predictors whose imagination error is measured on it."""
 
 
 def _imagine_stage(ctx: Context) -> list[Path]:
@@ -217,19 +247,19 @@ def _imagine_stage(ctx: Context) -> list[Path]:
     out = ctx.out / "imagine"
     frames = ctx.preset.imagine_frames
     errors: dict[str, dict] = {}
-    for n in (1, 3):
-        data = BilliardsData(ensure_test_set(ctx.out / "data" / "test", f"rect-{n}b"))
+    for test, models in IMAGINE_SETS.items():
+        data = BilliardsData(ensure_test_set(ctx.out / "data" / "test", test))
         seqs = range(min(ctx.preset.imagine_sequences, data.n_sequences))
-        for model in ("cv", f"fc-{n}b", f"oc-{n}b"):
+        for model in models:
             spec = "cv" if model == "cv" else str(ctx.run_dir(model) / "model.pt")
             pred = get(spec, horizon=1, device=ctx.device)
-            errors[f"{model}@rect-{n}b"] = imagination_error(pred, data, frames, seqs)
+            errors[f"{model}@{test}"] = imagination_error(pred, data, frames, seqs)
     paths = [write_json(out / "errors.json", {
         "cueball_version": __version__, "command": "reproduce imagine",
         "config": {"frames": frames, "sequences": ctx.preset.imagine_sequences,
                    "models": {m: str(ctx.run_dir(m) / "model.pt") for m in RUNS},
-                   "test_sets": {f"rect-{n}b": str(ctx.out / "data" / "test" / f"rect-{n}b")
-                                 for n in (1, 3)}},
+                   "test_sets": {t: str(ctx.out / "data" / "test" / t)
+                                 for t in IMAGINE_SETS}},
         "frames": frames, "errors": errors})]
     for model, family, balls in IMAGINE_VIDEOS:
         pred = get(str(ctx.run_dir(model) / "model.pt"), horizon=1, device=ctx.device)
@@ -280,13 +310,12 @@ def stages(preset: ReproducePreset) -> list[Stage]:
     from cueball.predictors import INFERENCE_VERSION
 
     out: list[Stage] = []
-    for n in (1, 2, 3):
-        out.append(Stage(f"data-rect-{n}b", "data", (), _generate_config(preset, n).to_dict(),
-                         lambda ctx, n=n: _data_stage(ctx, n)))
+    for name in TRAIN_SETS:
+        out.append(Stage(f"data-{name}", "data", (), _generate_config(preset, name).to_dict(),
+                         lambda ctx, name=name: _data_stage(ctx, name)))
     out.append(Stage("data-test", "data", (), {"protocol": _protocol()}, _test_data_stage))
-    for name in RUNS:
-        kind, n = name.split("-")[0], int(name[-2])
-        needs = (f"data-rect-{n}b",) + ((f"train-{kind}-{n - 1}b",) if n > 1 else ())
+    for name, spec in RUN_SPECS.items():
+        needs = (f"data-{spec.data}",) + ((f"train-{spec.init}",) if spec.init else ())
         run = _run_config(preset, name).to_dict()
         run.pop("device")  # where it trains does not change what it learns
         out.append(Stage(f"train-{name}", "train", needs, run,
@@ -299,7 +328,8 @@ def stages(preset: ReproducePreset) -> list[Stage]:
                      {"sequences": preset.imagine_sequences, "frames": preset.imagine_frames,
                       "video_frames": preset.video_frames, "version": __version__,
                       "inference": INFERENCE_VERSION,
-                      "videos": [list(v) for v in IMAGINE_VIDEOS]}, _imagine_stage))
+                      "videos": [list(v) for v in IMAGINE_VIDEOS],
+                      "sets": {k: list(v) for k, v in IMAGINE_SETS.items()}}, _imagine_stage))
     for task in ("reach", "hit"):
         n = 1 if task == "reach" else 2
         for method in METHODS:

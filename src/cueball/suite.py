@@ -2,8 +2,10 @@
 Figure-4 curves. The metrics themselves live in :mod:`cueball.evaluate`.
 
 Models come from a runs folder laid out as ``cueball reproduce`` and the README train them:
-``RUNS/{oc,fc}-{1,2,3}b/model.pt``; a missing 1- or 3-ball OC model falls back to the shipped
-checkpoint. Whatever is still missing is skipped and listed in ``results.json``.
+``RUNS/{oc,fc}-{1,2,3}b/model.pt``, ``RUNS/oc-mixed-1b/model.pt`` (rect and polygon tables) and
+``RUNS/oc-mixed-convex-1b/model.pt`` (no non-convex table: the held-out-shape experiment); a
+missing model with a shipped checkpoint (:data:`SHIPPED_AS`) falls back to it. Whatever is still
+missing is skipped and listed in ``results.json``.
 """
 
 from __future__ import annotations
@@ -38,6 +40,13 @@ PAPER_TABLE1 = {
 }
 
 
+MODELS = ("oc-1b", "oc-2b", "oc-3b", "fc-1b", "fc-2b", "fc-3b", "oc-mixed-1b",
+          "oc-mixed-convex-1b")
+"""The suite's model names (folders of a runs folder)."""
+SHIPPED_AS = {"oc-1b": "oc-rect-1b", "oc-3b": "oc-rect-3b", "oc-mixed-1b": "oc-mixed-1b"}
+"""Suite model -> the shipped checkpoint standing in for it when a runs folder lacks it."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Entry:
     """One evaluation of the suite: ``model`` (``cv`` or ``oc-2b`` ...) on test set ``test``."""
@@ -56,9 +65,14 @@ def _groups() -> dict[str, list[Entry]]:
     gen = [Entry(f"{m}-{n}b", f"rect-{k}b") for n, k in ((2, 3), (2, 4), (2, 6), (3, 4), (3, 6))
            for m in ("fc", "oc")] + [Entry("cv", "rect-4b"), Entry("cv", "rect-6b")]
     other = [Entry(m, t) for t in ("rect-large-1b", "polygon-1b") for m in ("cv", "fc-1b", "oc-1b")]
+    shapes = ([Entry("oc-mixed-1b", t) for t in ("rect-1b", "rect-large-1b", "polygon-1b",
+                                                  "polygon-concave-1b")]
+              + [Entry(m, "polygon-concave-1b") for m in ("cv", "oc-1b", "oc-mixed-convex-1b")])
     return {"n-ball models on n-ball worlds (Figure 4, left)": nn,
             "nB-on-mB: generalisation to more balls (Figure 4, right)": gen,
-            "Bigger (800-1200 px) and polygonal tables": other}
+            "Bigger (800-1200 px) and polygonal tables": other,
+            "Trained on rect and polygon tables (mixed); held-out shapes (mixed-convex: no L, "
+            "T, U or notched table in training, tested on them only)": shapes}
 
 
 def paper_entries() -> list[Entry]:
@@ -72,13 +86,11 @@ def find_models(runs: Path | None, shipped: bool = True) -> dict[str, Path]:
     from cueball.train import SHIPPED
 
     found: dict[str, Path] = {}
-    for kind in ("oc", "fc"):
-        for n in (1, 2, 3):
-            name = f"{kind}-{n}b"
-            if runs is not None and (runs / name / "model.pt").is_file():
-                found[name] = runs / name / "model.pt"
-            elif shipped and kind == "oc" and (SHIPPED / f"oc-rect-{n}b.pt").is_file():
-                found[name] = SHIPPED / f"oc-rect-{n}b.pt"
+    for name in MODELS:
+        if runs is not None and (runs / name / "model.pt").is_file():
+            found[name] = runs / name / "model.pt"
+        elif shipped and name in SHIPPED_AS and (SHIPPED / f"{SHIPPED_AS[name]}.pt").is_file():
+            found[name] = SHIPPED / f"{SHIPPED_AS[name]}.pt"
     return found
 
 

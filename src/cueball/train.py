@@ -94,19 +94,25 @@ PRESETS: dict[str, Preset] = {
     # This 2-core CPU: a strided 32-64-96-128 CNN on 32-px glimpses, 2 x 256 LSTM.
     # A quarter of the windows start at the push (frame 0), so the force input is trained: with
     # uniform start frames only ~1 % do, and the model predicted half the push's velocity.
+    # OC: half the windows hide walls from the glimpse for stretches, so that the LSTM learns to
+    # carry the velocity where the view cannot show it (bigger tables), and 4000 steps, which
+    # that harder task needs to match the in-distribution accuracy (docs/generalisation.md).
+    # A quarter of the other windows hold a ball-ball contact (multi-ball data only).
     "cpu": Preset(
-        window=WindowConfig(glimpse_px=32, frame_px=32, first_frame_share=0.25),
+        window=WindowConfig(glimpse_px=32, frame_px=32, first_frame_share=0.25,
+                            contact_share=0.25, hide_share=0.5),
         conv=(ConvLayer(32, 5, 2, 2), ConvLayer(64, 3, 2, 1), ConvLayer(96, 3, 2, 1),
               ConvLayer(128, 3, 2, 1)),
         encoder=256, lstm=256,
         train=TrainConfig(steps=2500, bf16=True, channels_last=True),
         # FC in fp32: 135 windows/s against 85 with bf16 autocast (this CPU, 32-px frames; two
         # separate runs, and this VM's speed drifts, so a rough figure).
-        kind_train={"fc": {"bf16": False}},
+        kind_train={"oc": {"steps": 4000}, "fc": {"bf16": False}},
     ),
     # The paper's AlexNet-style layout at 227 px, for a GPU (conv2/conv3 take AlexNet weights).
     "paper": Preset(
-        window=WindowConfig(glimpse_px=227, frame_px=227, first_frame_share=0.25),
+        window=WindowConfig(glimpse_px=227, frame_px=227, first_frame_share=0.25,
+                            contact_share=0.25, hide_share=0.5),
         conv=(ConvLayer(64, 11, 4, 2, pool=3), ConvLayer(192, 5, 1, 2, pool=3),
               ConvLayer(384, 3, 1, 1), ConvLayer(128, 3, 1, 1, pool=3)),
         encoder=1024, lstm=1024,
@@ -150,7 +156,9 @@ def resolve(kind: str, preset: str, data: str | os.PathLike, **overrides) -> Run
     train_over = {**p.kind_train.get(kind, {}),
                   **{k: v for k, v in overrides.items() if k in train_fields and v is not None}}
     run_over = {k: v for k, v in overrides.items() if k not in train_fields}
-    window = dataclasses.replace(p.window, model=kind)
+    # Hiding walls from the view is an object-centric augmentation; FC sees whole frames.
+    window = dataclasses.replace(p.window, model=kind,
+                                 **({"hide_share": 0.0} if kind == "fc" else {}))
     model = ModelConfig(kind=kind, in_channels=window.input_shape()[1],
                         image_px=window.input_shape()[2], conv=p.conv, encoder=p.encoder,
                         lstm=p.lstm, lstm_layers=p.lstm_layers, horizon=window.horizon)

@@ -37,7 +37,10 @@ G = ``glimpse_px``, P = ``frame_px``; a DataLoader adds a leading batch dimensio
     and ``ball ()`` int64, ``frame_center (2,)`` float64 (the table's bounding-box centre).
 
 Sampling: windows are uniform over (sequence, ball, start) triples, except that a share
-``first_frame_share`` of them (default 0) starts at frame 0, uniform over (sequence, ball).
+``first_frame_share`` of them (default 0) starts at frame 0, uniform over (sequence, ball), and a
+share ``contact_share`` of the rest (default 0) holds a ball-ball contact of its ball, uniform
+over the contacts. ``hide_share`` hides walls from the glimpses of a share of windows
+(:func:`hidden_walls`) from a stream of its own, ``[seed, epoch, index, 1]``.
 Item i draws from ``np.random.default_rng([seed, epoch, i])``, so a batch depends only
 on (seed, epoch, indices) -- never on the number of workers, their order or torch's per-worker
 seeds (which are therefore irrelevant; no ``worker_init_fn`` is needed). Shards open their HDF5
@@ -122,6 +125,20 @@ class WindowConfig:
     """Share of sampled windows that start at frame 0 (the push), the rest uniform over start
     frames. Uniform starts put ~1 % of windows at the push, so the force input is barely
     trained; a larger share teaches the push -> velocity mapping that imagination starts from."""
+    contact_share: float = 0.0
+    """Share of sampled windows drawn around a ball-ball contact of their ball: uniform over the
+    dataset's (contact, ball) pairs, the contact at a uniform step of the window. Uniform starts
+    put few ball-ball contacts in a batch; the multi-ball models are judged near them. A dataset
+    without ball-ball contacts (one ball) draws every window uniformly."""
+    hide_share: float = 0.0
+    """OC only: share of windows in which walls leave the glimpse for stretches (see
+    :func:`hidden_walls`). On a 300-550 px table a 600-px glimpse always shows walls of both
+    axes, so the whole velocity can be read off the stack and the LSTM never has to remember it;
+    on bigger tables it must (``docs/generalisation.md``)."""
+    hide_margin: int = 20
+    """A hidden wall comes back into view this many frames either side of the ball's contact
+    with it, so a blank view never hides a bounce within the prediction horizon (as on a big
+    table, where a wall is in view for >= 27 frames before and after a contact)."""
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -130,9 +147,14 @@ class WindowConfig:
             raise ValueError(f"color must be one of {COLORS}, got {self.color!r}")
         for name in ("window", "horizon", "history", "glimpse_px", "frame_px"):
             _check_int(name, getattr(self, name), 1)
-        share = self.first_frame_share
-        if isinstance(share, bool) or not isinstance(share, int | float) or not 0 <= share <= 1:
-            raise ValueError(f"first_frame_share must lie in [0, 1], got {share!r}")
+        for name in ("first_frame_share", "contact_share", "hide_share"):
+            share = getattr(self, name)
+            if (isinstance(share, bool) or not isinstance(share, int | float)
+                    or not 0 <= share <= 1):
+                raise ValueError(f"{name} must lie in [0, 1], got {share!r}")
+        _check_int("hide_margin", self.hide_margin, 0)
+        if self.hide_share > 0 and self.model != "oc":
+            raise ValueError("hide_share applies to object-centric glimpses only (model 'oc')")
         for name in ("glimpse_world", "frame_world"):
             value = getattr(self, name)
             if (isinstance(value, bool) or not isinstance(value, int | float | np.number)
@@ -201,8 +223,25 @@ class WindowDataset(torch.utils.data.Dataset):
             raise ValueError(f"no sequence of this dataset is long enough for a window of "
                              f"{config.window} frames (longest: {int(self.lengths.max())} "
                              "frames); use a shorter window or longer sequences")
+        self.contacts = self._contacts(keep if sequences is not None else None)
         self.max_vertices = max(int(np.diff(s.table_offsets).max()) for s in shards)
         self.max_balls = max(s.n_balls for s in shards)
+
+    def _contacts(self, keep: np.ndarray | None) -> np.ndarray:
+        """``(C, 3)`` (global sequence, ball, frame) of every ball-ball contact, once per ball,
+        in the sequences windows are drawn from."""
+        rows = []
+        for shard, offset in zip(self.data.shards, self.data.offsets, strict=False):
+            ev = shard.events
+            ev = ev[ev[:, 3] >= 0]  # (sequence, frame, i, j), ball-ball only
+            for col in (2, 3):
+                rows.append(np.stack([ev[:, 0] + offset, ev[:, col], ev[:, 1]], 1))
+        out = np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 3), np.int64)
+        ok = self.starts[out[:, 0]] > 0
+        if keep is not None:
+            ok &= keep[out[:, 0]]
+        out = out[ok]
+        return out[np.lexsort((out[:, 2], out[:, 1], out[:, 0]))]
 
     @property
     def n_windows(self) -> int:
@@ -225,17 +264,36 @@ class WindowDataset(torch.utils.data.Dataset):
             u = int(rng.integers(self.pair_cumulative[-1]))
             seq = int(np.searchsorted(self.pair_cumulative, u, side="right") - 1)
             return seq, u - int(self.pair_cumulative[seq]), 0
+        contact = self.config.contact_share
+        if contact > 0 and len(self.contacts) and rng.random() < contact:  # around a contact
+            seq, ball, frame = (int(v) for v in self.contacts[rng.integers(len(self.contacts))])
+            t0 = frame - int(rng.integers(self.config.window))  # the contact at a uniform step
+            return seq, ball, int(np.clip(t0, 0, self.starts[seq] - 1))
         u = int(rng.integers(self.n_windows))
         seq = int(np.searchsorted(self.cumulative, u, side="right") - 1)
         local = u - int(self.cumulative[seq])
         n_starts = int(self.starts[seq])
         return seq, local // n_starts, local % n_starts
 
+    def draw_hide(self, index: int) -> np.ndarray | None:
+        """Item ``index``'s hiding draw (None without ``hide_share``): per wall group (a
+        rectangle's left, right, top, bottom side; one group for other tables) the window step
+        from which it may leave the view, -1 for never. A stream of its own
+        (``[seed, epoch, index, 1]``), so the windows drawn do not depend on ``hide_share``."""
+        cfg = self.config
+        if cfg.hide_share == 0:
+            return None
+        rng = np.random.default_rng([self.seed, self.epoch, index, 1])
+        on = rng.random() < cfg.hide_share
+        picked = rng.random(N_WALL_GROUPS) < 0.5
+        starts = rng.integers(0, cfg.window, N_WALL_GROUPS)
+        return np.where(on & picked, starts, -1).astype(np.int64)
+
     def __getitem__(self, index: int) -> dict:
         index = int(index)
         if not 0 <= index < self.samples:
             raise IndexError(f"item {index} out of range [0, {self.samples})")
-        return self.window(*self.draw(index))
+        return self.window(*self.draw(index), hide=self.draw_hide(index))
 
     def __getitems__(self, indices) -> list[dict]:
         """A DataLoader batch's items; with ``render`` and ``render_batches`` their inputs are
@@ -245,7 +303,8 @@ class WindowDataset(torch.utils.data.Dataset):
         for i in indices:
             if not 0 <= int(i) < self.samples:
                 raise IndexError(f"item {int(i)} out of range [0, {self.samples})")
-        items = [self.window(*self.draw(int(i)), render=False) for i in indices]
+        items = [self.window(*self.draw(int(i)), render=False, hide=self.draw_hide(int(i)))
+                 for i in indices]
         states = torch.utils.data.default_collate([it.pop("states") for it in items])
         inputs = render_inputs(states, self.config, device="cpu")
         for it, x in zip(items, inputs, strict=True):
@@ -253,10 +312,11 @@ class WindowDataset(torch.utils.data.Dataset):
         return items
 
     def window(self, seq: int, ball: int, t0: int, render: bool | None = None,
-               length: int | None = None) -> dict:
+               length: int | None = None, hide: np.ndarray | None = None) -> dict:
         """The item for window (global sequence ``seq``, ``ball``, start ``t0``); ``render``
         (default: the dataset's) chooses ``inputs`` or ``states``; ``length`` overrides the
-        config's window length (e.g. a whole sequence, for evaluation)."""
+        config's window length (e.g. a whole sequence, for evaluation); ``hide`` is a
+        :meth:`draw_hide` draw (walls that leave the view; None: all stay)."""
         cfg = self.config if length is None else dataclasses.replace(self.config, window=length)
         n_w, n_k, n_h = cfg.window, cfg.history, cfg.horizon
         length = int(self.lengths[seq])
@@ -283,7 +343,18 @@ class WindowDataset(torch.utils.data.Dataset):
             "velocities": torch.from_numpy(vel.astype(np.float32)),
             "index": torch.tensor([seq, ball, t0], dtype=torch.int64),
         }
-        states = self.states(shard, j, ball, pos[frames - lo])
+        tables = None
+        if cfg.hide_share > 0:  # per-frame tables for every item, so that items collate
+            table = shard.table(j)
+            hidden = np.zeros((len(frames), N_WALL_GROUPS), bool)
+            if hide is not None and (np.asarray(hide) >= 0).any():
+                track = shard.frames(j)[:, ball]  # (L, 2) the ball's whole trajectory
+                contacts = wall_contacts(table, shard.seq_events(j), ball, track,
+                                         float(shard.radii[j][ball]))
+                starts = np.where(np.asarray(hide) >= 0, t0 + np.asarray(hide), -1)
+                hidden = hidden_walls(frames, starts, contacts, cfg.hide_margin)
+            tables = view_tables(table, hidden, pos[frames - lo, ball])
+        states = self.states(shard, j, ball, pos[frames - lo], tables)
         if self.render if render is None else render:
             one = {k: v[None] for k, v in states.items()}
             item["inputs"] = render_inputs(one, cfg, device="cpu")[0]
@@ -291,19 +362,100 @@ class WindowDataset(torch.utils.data.Dataset):
             item["states"] = states
         return item
 
-    def states(self, shard, j: int, ball: int, pos: np.ndarray) -> dict:
+    def states(self, shard, j: int, ball: int, pos: np.ndarray, tables=None) -> dict:
         """:func:`window_states` padded to this dataset's vertex and ball counts."""
-        return window_states(shard, j, ball, pos, self.max_vertices, self.max_balls)
+        return window_states(shard, j, ball, pos, self.max_vertices, self.max_balls, tables)
 
 
-def window_states(shard, j: int, ball: int, pos: np.ndarray, n_v: int, n_n: int) -> dict:
+# -- walls that leave the view (WindowConfig.hide_share) ------------------------------------------
+N_WALL_GROUPS = 4
+"""Walls that leave the view together: a rectangle's left, right, top and bottom side; every
+other table has one group (column 0: all its walls), the rest unused."""
+HIDE_FAR = 10_000.0
+"""World px a hidden side of a rectangle is moved out by (far beyond any glimpse)."""
+HIDE_SCALE = 100.0
+"""Another table leaves the view scaled by this about the ball (which stays inside it)."""
+
+
+def is_rectangle(table: np.ndarray) -> bool:
+    """An axis-aligned rectangle: 4 vertices, each at the bounding box's corners."""
+    t = np.asarray(table)
+    lo, hi = t.min(0), t.max(0)
+    return len(t) == 4 and bool(np.all((t == lo) | (t == hi))) and bool(np.all(hi > lo))
+
+
+def wall_contacts(table: np.ndarray, events: np.ndarray, ball: int, track: np.ndarray,
+                  radius: float) -> list[np.ndarray]:
+    """Frames of ``ball``'s wall contacts per wall group (see :data:`N_WALL_GROUPS`), from a
+    sequence's events ``(E, 3)`` and the ball's trajectory ``track`` ``(L, 2)``: a contact in
+    frame c goes to every side of a rectangle within ``radius`` plus one frame's travel of the
+    ball at frame c (a corner touches two)."""
+    ev = np.asarray(events, dtype=np.int64).reshape(-1, 3)
+    frames = ev[(ev[:, 1] == ball) & (ev[:, 2] == -1), 0]
+    groups = [np.zeros(0, np.int64) for _ in range(N_WALL_GROUPS)]
+    if not is_rectangle(table):
+        groups[0] = frames
+        return groups
+    lo, hi = table.min(0), table.max(0)
+    p = track[frames]  # (C, 2)
+    step = np.linalg.norm(np.diff(track, axis=0), axis=-1)  # (L-1,) travel per frame
+    reach = radius + np.maximum(step[np.clip(frames - 1, 0, len(step) - 1)],
+                                step[np.clip(frames, 0, len(step) - 1)]) + 1e-6
+    sides = np.stack([p[:, 0] - lo[0], hi[0] - p[:, 0], p[:, 1] - lo[1], hi[1] - p[:, 1]], 1)
+    for g in range(4):
+        groups[g] = frames[sides[:, g] <= reach]
+    return groups
+
+
+def hidden_walls(frames: np.ndarray, starts: np.ndarray, contacts: list[np.ndarray],
+                 margin: int) -> np.ndarray:
+    """``(F, N_WALL_GROUPS)`` bool: wall group g is out of view at frame ``frames[i]`` if it
+    hides from frame ``starts[g]`` on (-1 or less: never) and the ball meets none of its walls
+    within ``margin`` frames either side."""
+    f = np.asarray(frames, dtype=np.int64)[:, None]
+    out = np.zeros((len(f), N_WALL_GROUPS), bool)
+    for g, (start, c) in enumerate(zip(np.asarray(starts), contacts, strict=True)):
+        if start < 0:
+            continue
+        near = (np.abs(f - np.asarray(c)[None]) <= margin).any(1) if len(c) else False
+        out[:, g] = (f[:, 0] >= start) & ~near
+    return out
+
+
+def view_tables(table: np.ndarray, hidden: np.ndarray, centers: np.ndarray) -> np.ndarray:
+    """``(F, V, 2)``: the table as the glimpse of each frame sees it -- a rectangle with its
+    hidden sides moved out by :data:`HIDE_FAR` (a bigger table), another table scaled by
+    :data:`HIDE_SCALE` about the ball (``centers`` ``(F, 2)``) while its group 0 is hidden."""
+    t = np.asarray(table, dtype=np.float64)
+    out = np.repeat(t[None], len(hidden), 0)
+    if is_rectangle(t):
+        lo, hi = t.min(0), t.max(0)
+        for g, (axis, side, sign) in enumerate(((0, lo, -1), (0, hi, 1), (1, lo, -1),
+                                                (1, hi, 1))):
+            on = t[:, axis] == side[axis]  # the vertices on that side
+            out[:, on, axis] += np.where(hidden[:, g], sign * HIDE_FAR, 0.0)[:, None]
+        return out
+    c = np.asarray(centers, dtype=np.float64)[:, None]  # (F, 1, 2)
+    scaled = c + (t[None] - c) * HIDE_SCALE
+    return np.where(hidden[:, :1, None], scaled, out)
+
+
+def window_states(shard, j: int, ball: int, pos: np.ndarray, n_v: int, n_n: int,
+                  tables: np.ndarray | None = None) -> dict:
     """What drawing a window of ball ``ball`` of sequence ``j`` of ``shard`` needs, with the
     frames' positions ``pos`` ``(F, n, 2)``, padded to ``n_v`` vertices and ``n_n`` balls (the
-    ``states`` of a ``render=False`` item)."""
+    ``states`` of a ``render=False`` item). ``tables`` ``(F, V, 2)``, if given, are the table
+    as each frame's glimpse sees it (:func:`view_tables`): ``vertices`` is then per frame."""
     table = shard.table(j)
     nv, nn = len(table), shard.n_balls
-    verts, vmask = np.zeros((n_v, 2)), np.zeros(n_v, bool)
-    verts[:nv], vmask[:nv] = table, True
+    vmask = np.zeros(n_v, bool)
+    vmask[:nv] = True
+    if tables is None:
+        verts = np.zeros((n_v, 2))
+        verts[:nv] = table
+    else:
+        verts = np.zeros((len(tables), n_v, 2))
+        verts[:, :nv] = tables
     positions = np.zeros((len(pos), n_n, 2))
     positions[:, :nn] = pos
     radii, bmask = np.ones(n_n), np.zeros(n_n, bool)
@@ -345,7 +497,9 @@ def render_inputs(batch: dict, config: WindowConfig, device=None,
     def per_frame(x, dt=dtype):  # (B, ...) -> (B * F, ...), item b * F + f
         return put(x, dt).repeat_interleave(n_f, 0)
 
-    scene = Scene(per_frame(st["vertices"]), per_frame(st["vertex_mask"], torch.bool),
+    verts = st["vertices"]  # (B, V, 2), or (B, F, V, 2) for per-frame views (hide_share)
+    verts = put(verts).flatten(0, 1) if verts.dim() == 4 else per_frame(verts)
+    scene = Scene(verts, per_frame(st["vertex_mask"], torch.bool),
                   positions.reshape(n_b * n_f, n_n, 2), per_frame(st["radii"]),
                   per_frame(st["ball_mask"], torch.bool),
                   per_frame(st["ball_colors"]), per_frame(st["wall_color"]))

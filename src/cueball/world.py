@@ -30,7 +30,17 @@ WALL_BAND = 30.0
 FORCE_RANGE = (30_000.0, 80_000.0)
 """Force magnitude range in newtons (paper)."""
 SIDE_RANGES = {"rect": (300.0, 550.0), "rect-large": (800.0, 1200.0), "polygon": (300.0, 550.0)}
-FAMILIES = tuple(SIDE_RANGES)
+MIXTURES = {
+    # The paper trained on rectangular and non-rectangular tables (section 3.1): half of each.
+    "mixed": {"rect": 0.5, "polygon": 0.5},
+    # The held-out-shape experiment trains here: rectangles and convex polygons only ...
+    "mixed-convex": {"rect": 0.5, "convex": 0.5},
+}
+"""Families drawn as a mixture: ``{part: probability}``, a part being a family of
+:data:`SIDE_RANGES` or a polygon shape."""
+HELD_OUT = {"polygon-concave": ("L", "T", "U", "notch", "vnotch")}
+"""... and is tested on the shapes it never saw: polygon families restricted to these shapes."""
+FAMILIES = (*SIDE_RANGES, *MIXTURES, *HELD_OUT)
 _TOL = 1e-9
 
 
@@ -397,14 +407,28 @@ _SHAPES = {"convex": _convex, "L": _l_shape, "T": _t_shape, "U": _u_shape, "notc
 
 
 def sample_table(family: str, rng: np.random.Generator, shape: str | None = None) -> Table:
-    """Draw a table of a named family (``rect``, ``rect-large`` or ``polygon``).
+    """Draw a table of a named family (one of :data:`FAMILIES`).
 
     ``polygon`` picks uniformly among convex 5-8-gons and L, T, U, notched and V-notched
     rectangles, each randomly rotated by a multiple of 90 degrees and mirrored; ``shape`` forces
-    one of :data:`POLYGON_SHAPES`.
+    one of :data:`POLYGON_SHAPES`. ``mixed`` is a rect or a polygon table (half each);
+    ``mixed-convex`` a rect or a convex polygon (half each); ``polygon-concave`` a polygon of
+    the shapes ``mixed-convex`` never has (L, T, U, notched, V-notched, uniformly).
     """
-    if family not in SIDE_RANGES:
+    if family not in FAMILIES:
         raise ValueError(f"unknown world family {family!r}; choose from {', '.join(FAMILIES)}")
+    if family in MIXTURES or family in HELD_OUT:
+        if shape is not None:
+            raise ValueError(f"shape applies only to the polygon family, not {family!r}")
+        if family in HELD_OUT:
+            shapes = HELD_OUT[family]
+            return sample_table("polygon", rng, shapes[int(rng.integers(len(shapes)))])
+        parts, probs = zip(*MIXTURES[family].items(), strict=True)
+        part = parts[min(int(np.searchsorted(np.cumsum(probs), rng.random(), side="right")),
+                         len(parts) - 1)]
+        if part in SIDE_RANGES:
+            return sample_table(part, rng)
+        return sample_table("polygon", rng, part)
     if family != "polygon":
         if shape is not None:
             raise ValueError(f"shape applies only to the polygon family, not {family!r}")
