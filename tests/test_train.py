@@ -226,10 +226,14 @@ def test_presets_hide_walls_from_object_centric_glimpses_only():
     assert resolve("oc", "cpu", "x", steps=7).train.steps == 7
 
 
-@pytest.mark.parametrize("name,balls", [("oc-rect-1b", 1), ("oc-rect-3b", 3)])
-def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path, name, balls):
-    """The shipped OC models, on freshly sampled rect worlds (seed disjoint from training),
-    beat constant velocity at t+5 and t+20, overall and near collisions."""
+@pytest.mark.parametrize("name,family,balls", [
+    ("oc-rect-1b", "rect", 1), ("oc-rect-3b", "rect", 3),
+    ("oc-rect-1b", "rect-large", 1),  # tables twice the training size: memory, not the view
+    ("oc-mixed-1b", "polygon", 1)])
+def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path, name, family, balls):
+    """The shipped OC models, on freshly sampled worlds (seed disjoint from training), beat
+    constant velocity at t+5 and t+20, overall and near collisions -- the 1-ball rect model on
+    tables bigger than any it was trained on too."""
     from cueball.dataset import BilliardsData
     from cueball.evaluate import evaluate
     from cueball.predictors import ConstantVelocity, ModelPredictor
@@ -239,7 +243,7 @@ def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path, name, balls):
     ckpt = read_checkpoint(path)
     run = RunConfig.from_dict(ckpt["run_config"])
     assert run.preset == "cpu" and run.model.kind == "oc"
-    generate(GenerateConfig(family="rect", balls=balls, sequences=12 // balls, seed=987_654),
+    generate(GenerateConfig(family=family, balls=balls, sequences=24 // balls, seed=987_654),
              tmp_path, workers=1)
     data = BilliardsData(tmp_path)
     oc = evaluate(ModelPredictor.load(path), data)
@@ -251,7 +255,7 @@ def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path, name, balls):
         shipped_checkpoint("nope")
 
 
-@pytest.mark.parametrize("name", ["oc-rect-1b", "oc-rect-3b"])
+@pytest.mark.parametrize("name", ["oc-rect-1b", "oc-rect-3b", "oc-mixed-1b"])
 def test_shipped_checkpoint_predicts_the_push_at_frame_0(name):
     """At the push (frame 0, balls at rest) the shipped models predict the push's velocity F / m
     (training windows start at the push a quarter of the time; with uniform starts the model

@@ -340,7 +340,7 @@ def stages(preset: ReproducePreset) -> list[Stage]:
                               **_plan_config(preset, task).for_learned(bool(needs)).to_dict()},
                              lambda ctx, t=task, m=method: _plan_stage(ctx, t, m)))
     upstream = tuple(s.name for s in out if s.group in ("evaluate", "imagine", "plan"))
-    out.append(Stage("report", "report", upstream, {"format": 1, "version": __version__},
+    out.append(Stage("report", "report", upstream, {"format": 2, "version": __version__},
                      _report_stage))
     return out
 
@@ -526,7 +526,9 @@ def report_text(ctx: Context) -> str:
         lines += ["", "## Evaluation (Table 1, Figure 4)"]
         lines += [("#" + x) if x.startswith("## ") else x for x in body]
         lines += ["", "![Figure 4, left](suite/figure4_left.png) "
-                  "![Figure 4, right](suite/figure4_right.png)"]
+                  "![Figure 4, right](suite/figure4_right.png)", "",
+                  "Why the OC model needs the hidden-wall windows to carry over to bigger "
+                  "tables, and the ablation behind the `cpu` preset: docs/generalisation.md."]
     lines += ["", "## Planning (Table 2)", "",
               "Trials of seed 0 (the same worlds and targets for every method); % of trials "
               "whose true closest approach lies within 10 / 25 / 50 px; the paper's reach "
