@@ -151,6 +151,9 @@ def test_a_share_of_windows_holds_a_ball_contact(two, one):
     # A zero share draws exactly what the uniform sampler draws.
     zero = WindowDataset(two, dataclasses.replace(OC, contact_share=0.0), samples=50, seed=2)
     assert [zero.draw(i) for i in range(50)] == [uniform.draw(i) for i in range(50)]
+    # A share of 1: every window holds a contact of its ball.
+    every = WindowDataset(two, dataclasses.replace(OC, contact_share=1.0), samples=200, seed=5)
+    assert all(holds_contact(*every.draw(i)) for i in range(200))
     # One ball: no ball-ball contact, so every window is drawn uniformly.
     lone = WindowDataset(one, cfg, samples=50, seed=2)
     assert [lone.draw(i) for i in range(50)] == [
@@ -245,7 +248,10 @@ def test_loaders_are_deterministic_across_workers(two):
 @pytest.mark.parametrize(("data", "cfg"), [
     ("mixed", OC), ("mixed", FC), ("mixed", WindowConfig(model="fc", color="rgb", frame_px=48)),
     ("poly", OC), ("poly", FC),
-], ids=["oc", "fc", "fc-rgb", "polygon-oc", "polygon-fc"])
+    ("mixed", WindowConfig(model="oc", hide_share=1.0, hide_margin=2, horizon=2,
+                           contact_share=0.5)),
+    ("poly", WindowConfig(model="oc", hide_share=1.0, hide_margin=2, horizon=2)),
+], ids=["oc", "fc", "fc-rgb", "polygon-oc", "polygon-fc", "oc-hidden", "polygon-oc-hidden"])
 def test_render_paths_agree(request, dirs, data, cfg):
     source = request.getfixturevalue("mixed") if data == "mixed" else BilliardsData(dirs[data])
     rendered = WindowDataset(source, cfg, samples=8, seed=2, render=True, render_batches=False)
@@ -287,7 +293,7 @@ def test_fc_mask_channel(two):
 
 
 # -- walls that leave the view (hide_share) ----------------------------------------------------
-HIDE = WindowConfig(model="oc", glimpse_px=32, hide_share=1.0, hide_margin=3)
+HIDE = WindowConfig(model="oc", glimpse_px=32, hide_share=1.0, hide_margin=3, horizon=3)
 
 
 def _side_contacts(track: np.ndarray, vel: np.ndarray) -> list[set[int]]:
@@ -365,13 +371,15 @@ def test_hiding_draws_its_own_stream_and_share(two):
     assert b["states"]["vertices"].shape == (cfg.n_frames, *a["states"]["vertices"].shape)
     with pytest.raises(ValueError, match="object-centric"):
         WindowConfig(model="fc", hide_share=0.5)
+    with pytest.raises(ValueError, match="hide_margin"):  # would hide bounces in the targets
+        WindowConfig(hide_share=0.5, hide_margin=5)
 
 
 def test_hidden_polygon_leaves_only_the_balls(dirs):
     """A non-rectangular table leaves the view as a whole: the glimpse is that of the balls on
     an unbounded table (a huge square), and comes back near the ball's wall contacts."""
     data = BilliardsData(dirs["poly"])
-    cfg = WindowConfig(model="oc", glimpse_px=32, hide_share=1.0, hide_margin=2)
+    cfg = WindowConfig(model="oc", glimpse_px=32, hide_share=1.0, hide_margin=2, horizon=2)
     ds = WindowDataset(data, cfg, samples=400, seed=1, render=True)
     hidden = shown = 0
     for i in range(400):

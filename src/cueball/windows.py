@@ -138,7 +138,9 @@ class WindowConfig:
     hide_margin: int = 20
     """A hidden wall comes back into view this many frames either side of the ball's contact
     with it, so a blank view never hides a bounce within the prediction horizon (as on a big
-    table, where a wall is in view for >= 27 frames before and after a contact)."""
+    table, where a wall is in view for >= 27 frames before and after a contact); at least
+    ``horizon``. A non-rectangular table is one wall group: it hides in ``hide_share / 2`` of the
+    windows (a rectangle's sides in ``hide_share * 15/16``)."""
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
@@ -155,6 +157,10 @@ class WindowConfig:
         _check_int("hide_margin", self.hide_margin, 0)
         if self.hide_share > 0 and self.model != "oc":
             raise ValueError("hide_share applies to object-centric glimpses only (model 'oc')")
+        if self.hide_share > 0 and self.hide_margin < self.horizon:
+            raise ValueError(f"hide_margin ({self.hide_margin}) must be >= horizon "
+                             f"({self.horizon}): a hidden wall must not hide a bounce that the "
+                             "targets hold")
         for name in ("glimpse_world", "frame_world"):
             value = getattr(self, name)
             if (isinstance(value, bool) or not isinstance(value, int | float | np.number)
