@@ -93,10 +93,13 @@ def main() -> None:
     ap.add_argument("model", help="a checkpoint or shipped:NAME")
     ap.add_argument("data", help="a 1-ball dataset of rectangular tables")
     args = ap.parse_args()
-    pred = get(args.model)
+    try:
+        pred, data = get(args.model), BilliardsData(args.data)
+    except ValueError as exc:  # a missing or unreadable checkpoint or dataset
+        raise SystemExit(f"blank_glimpse_diagnosis: {exc}") from None
     if not isinstance(pred, ModelPredictor) or pred.window.model != "oc":
         raise SystemExit("an object-centric checkpoint is needed")
-    r = rows(pred, BilliardsData(args.data))
+    r = rows(pred, data)
     print(f"{args.model} on {args.data}: {len(r)} scored frames")
     print("\n".join(table(r, pred.horizon)))
 

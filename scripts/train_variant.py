@@ -28,8 +28,12 @@ def main() -> None:
     ap.add_argument("--train", default="{}", help="TrainConfig fields, as a JSON object")
     ap.add_argument("--resume", action="store_true")
     args = ap.parse_args()
-    run = resolve(args.model, args.preset, args.data, init=args.init, **json.loads(args.train))
-    window = dataclasses.replace(run.window, **json.loads(args.window))
+    try:
+        run = resolve(args.model, args.preset, args.data, init=args.init,
+                      **json.loads(args.train))
+        window = dataclasses.replace(run.window, **json.loads(args.window))
+    except (TypeError, ValueError) as exc:  # bad JSON, an unknown field or a bad value
+        raise SystemExit(f"train_variant: {exc}") from None
     shape = window.input_shape()  # the network follows the images it is given
     model = dataclasses.replace(run.model, in_channels=shape[1], image_px=shape[2],
                                 horizon=window.horizon)

@@ -49,6 +49,9 @@ def test_every_stage_runs_and_the_report_has_the_papers_numbers(done):
         cfg = json.loads((out / "runs" / name / "config.json").read_text())
         assert cfg["init"].endswith("runs/oc-1b/model.pt") and cfg["data"].endswith(data)
         assert BilliardsData(out / "data" / data).attrs["family"] == data.removesuffix("-1b")
+    from cueball.suite import MODELS
+
+    assert rp.RUNS == MODELS  # the suite reads every run a reproduction trains
     suite = json.loads((out / "suite" / "results.json").read_text())
     assert {"oc-mixed-1b@polygon-1b", "oc-mixed-convex-1b@polygon-concave-1b",
             "oc-1b@polygon-concave-1b"} <= set(suite["results"])

@@ -229,24 +229,21 @@ class WindowDataset(torch.utils.data.Dataset):
             raise ValueError(f"no sequence of this dataset is long enough for a window of "
                              f"{config.window} frames (longest: {int(self.lengths.max())} "
                              "frames); use a shorter window or longer sequences")
-        self.contacts = self._contacts(keep if sequences is not None else None)
+        self.contacts = self._contacts(counts > 0)
         self.max_vertices = max(int(np.diff(s.table_offsets).max()) for s in shards)
         self.max_balls = max(s.n_balls for s in shards)
 
-    def _contacts(self, keep: np.ndarray | None) -> np.ndarray:
+    def _contacts(self, drawn: np.ndarray) -> np.ndarray:
         """``(C, 3)`` (global sequence, ball, frame) of every ball-ball contact, once per ball,
-        in the sequences windows are drawn from."""
+        in the sequences windows are drawn from (``drawn``, per global sequence)."""
         rows = []
-        for shard, offset in zip(self.data.shards, self.data.offsets, strict=False):
+        for shard, offset in zip(self.data.shards, self.data.offsets[:-1], strict=True):
             ev = shard.events
             ev = ev[ev[:, 3] >= 0]  # (sequence, frame, i, j), ball-ball only
             for col in (2, 3):
                 rows.append(np.stack([ev[:, 0] + offset, ev[:, col], ev[:, 1]], 1))
         out = np.concatenate(rows).astype(np.int64) if rows else np.zeros((0, 3), np.int64)
-        ok = self.starts[out[:, 0]] > 0
-        if keep is not None:
-            ok &= keep[out[:, 0]]
-        out = out[ok]
+        out = out[drawn[out[:, 0]]]
         return out[np.lexsort((out[:, 2], out[:, 1], out[:, 0]))]
 
     @property
@@ -404,9 +401,10 @@ def wall_contacts(table: np.ndarray, events: np.ndarray, ball: int, track: np.nd
         return groups
     lo, hi = table.min(0), table.max(0)
     p = track[frames]  # (C, 2)
-    step = np.linalg.norm(np.diff(track, axis=0), axis=-1)  # (L-1,) travel per frame
-    reach = radius + np.maximum(step[np.clip(frames - 1, 0, len(step) - 1)],
-                                step[np.clip(frames, 0, len(step) - 1)]) + 1e-6
+    before = track[np.maximum(frames - 1, 0)]
+    after = track[np.minimum(frames + 1, len(track) - 1)]
+    travel = np.maximum(np.linalg.norm(p - before, axis=-1), np.linalg.norm(after - p, axis=-1))
+    reach = radius + travel + 1e-6
     sides = np.stack([p[:, 0] - lo[0], hi[0] - p[:, 0], p[:, 1] - lo[1], hi[1] - p[:, 1]], 1)
     for g in range(4):
         groups[g] = frames[sides[:, g] <= reach]
