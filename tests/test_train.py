@@ -219,7 +219,7 @@ def test_torchrun_two_processes_match_one(tmp_path, data):
 def test_presets_hide_walls_from_object_centric_glimpses_only():
     for preset in ("cpu", "paper"):
         oc, fc = resolve("oc", preset, "x"), resolve("fc", preset, "x")
-        assert oc.window.hide_share == 0.5 and fc.window.hide_share == 0.0
+        assert oc.window.hide_share == 0.75 and fc.window.hide_share == 0.0
         assert oc.window.contact_share == fc.window.contact_share == 0.25
     assert resolve("oc", "cpu", "x").train.steps == 4000
     assert resolve("fc", "cpu", "x").train.steps == 2500

@@ -94,13 +94,14 @@ PRESETS: dict[str, Preset] = {
     # This 2-core CPU: a strided 32-64-96-128 CNN on 32-px glimpses, 2 x 256 LSTM.
     # A quarter of the windows start at the push (frame 0), so the force input is trained: with
     # uniform start frames only ~1 % do, and the model predicted half the push's velocity.
-    # OC: half the windows hide walls from the glimpse for stretches, so that the LSTM learns to
-    # carry the velocity where the view cannot show it (bigger tables), and 4000 steps, which
-    # that harder task needs to match the in-distribution accuracy (docs/generalisation.md).
+    # OC: three quarters of the windows hide walls from the glimpse for stretches, so that the
+    # LSTM learns to carry the velocity where the view cannot show it (bigger tables), and 4000
+    # steps, which that harder task needs to match the in-distribution accuracy (ablation in
+    # docs/generalisation.md: 0.75 beat 0.5 on both rect-1b and rect-large-1b).
     # A quarter of the other windows hold a ball-ball contact (multi-ball data only).
     "cpu": Preset(
         window=WindowConfig(glimpse_px=32, frame_px=32, first_frame_share=0.25,
-                            contact_share=0.25, hide_share=0.5),
+                            contact_share=0.25, hide_share=0.75),
         conv=(ConvLayer(32, 5, 2, 2), ConvLayer(64, 3, 2, 1), ConvLayer(96, 3, 2, 1),
               ConvLayer(128, 3, 2, 1)),
         encoder=256, lstm=256,
@@ -112,7 +113,7 @@ PRESETS: dict[str, Preset] = {
     # The paper's AlexNet-style layout at 227 px, for a GPU (conv2/conv3 take AlexNet weights).
     "paper": Preset(
         window=WindowConfig(glimpse_px=227, frame_px=227, first_frame_share=0.25,
-                            contact_share=0.25, hide_share=0.5),
+                            contact_share=0.25, hide_share=0.75),
         conv=(ConvLayer(64, 11, 4, 2, pool=3), ConvLayer(192, 5, 1, 2, pool=3),
               ConvLayer(384, 3, 1, 1), ConvLayer(128, 3, 1, 1, pool=3)),
         encoder=1024, lstm=1024,
