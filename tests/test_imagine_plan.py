@@ -98,7 +98,7 @@ def test_planning_in_worker_processes_gives_the_same_results():
         run_plan("cv", cfg, 2, seed=0, predictor=_Unsendable(1), workers=2)
 
 
-@pytest.mark.parametrize(("task", "w"), [("reach", 2.0), ("hit", 8.0)])
+@pytest.mark.parametrize(("task", "w"), [("reach", 2.0), ("hit", 8.0), ("bank", 8.0)])
 def test_early_stopped_rollouts_change_no_cost(task, w):
     """Stopping a generation's rollouts once the time floor passes every candidate's cost so far
     is exact: every candidate's cost equals its cost rolled out to the horizon, and so do the
@@ -115,7 +115,8 @@ def test_early_stopped_rollouts_change_no_cost(task, w):
             full = imagine_pushes(Oracle(1), cfg, trial, forces, early_stop=False)
             assert full.shape[1] == cfg.horizon + 1 and short.shape[1] <= full.shape[1]
             assert np.array_equal(short, full[:, : short.shape[1]])
-            assert np.array_equal(_cost(cfg, trial, short, w), _cost(cfg, trial, full, w))
+            assert np.array_equal(_cost(cfg, trial, short, w, forces=forces),
+                                  _cost(cfg, trial, full, w, forces=forces), equal_nan=True)
             stopped += short.shape[1] < full.shape[1]
     assert stopped >= 3  # the stop is exercised, not just allowed
     for i in (2, 19):

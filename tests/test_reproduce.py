@@ -58,13 +58,21 @@ def test_every_stage_runs_and_the_report_has_the_papers_numbers(done):
     assert not suite["missing"] and all("checkpoints" not in p for p in suite["models"].values())
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "(5.1°/0.03)" in report  # the paper's OC t+1, beside ours
-    assert "(95 / 100 / 100)" in report and "| hit | oc |" in report
+    assert "(95 / 100 / 100)" in report and "| hit | rect | oc |" in report
+    assert "| bank | rect | oc |" in report and "| reach | polygon | oc |" in report
+    assert "| reach | rect-large | oc |" in report
     assert "imagine/oc-1b-rect-large/imagination.mp4" in report
     assert "imagine/oc-mixed-1b-polygon/imagination.mp4" in report
     assert "oc-mixed-convex-1b@polygon-concave-1b" in report
     for method in rp.METHODS:
         doc = json.loads((out / "plan" / f"reach-{method}.json").read_text())
         assert doc["task"] == "reach" and doc["summary"]["trials"] == 2
+    assert {f"plan/{spec.file}" for spec in rp.PLANS} <= {
+        str(p.relative_to(out)) for p in (out / "plan").glob("*.json")}
+    poly = json.loads((out / "plan" / "reach-polygon-oc.json").read_text())
+    assert poly["model"] == "oc-mixed-1b" and poly["config"]["family"] == "polygon"
+    bank = json.loads((out / "plan" / "bank-oc.json").read_text())
+    assert bank["task"] == "bank" and "wall_contact" in bank["summary"]
 
 
 def test_a_rerun_skips_everything_and_a_lost_file_reruns_its_stage_only(done):

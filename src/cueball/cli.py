@@ -341,12 +341,13 @@ def _add_plan(sub) -> None:
 
     p = sub.add_parser(
         "plan",
-        help="plan pushes with CMA-ES over imagined rollouts (reach a target, hit a ball)",
-        description="Plan shots with a predictor (CMA-ES over its imagined rollouts; one batched "
-        "imagination per generation) or at random, execute each chosen push in the simulator and "
-        "score it: reach -- hit within 10/25/50 px of the target; hit -- a collision with the "
-        "moving ball. Writes JSON with every trial (docs/planning.md). The same --seed gives the "
-        "same trials for every method.",
+        help="plan pushes with CMA-ES over imagined rollouts (reach a target, hit a ball, bank)",
+        description="Plan shots with a predictor (CMA-ES over its imagined rollouts; the trials "
+        "run in lockstep, every trial's population of a generation imagined in one batch) or at "
+        "random, execute each chosen push in the simulator and score it: reach -- hit within "
+        "10/25/50 px of the target; hit -- a collision with the moving ball; bank -- reach, "
+        "counting only what follows the ball's first wall contact. Writes JSON with every trial "
+        "(docs/planning.md). The same --seed gives the same trials for every method.",
     )
     from cueball.world import FAMILIES
 
@@ -369,9 +370,13 @@ def _add_plan(sub) -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--workers", type=_positive_int, default=1,
                    help="processes planning trials in parallel (the results do not change)")
-    p.add_argument("--threads", type=_positive_int, default=1,
-                   help="torch threads per planning process (default 1: a population is too "
-                        "small a batch to split)")
+    p.add_argument("--threads", type=_positive_int,
+                   help="torch threads per planning process (default: the machine's, shared "
+                        "out among the workers)")
+    p.add_argument("--lockstep", type=_positive_int, metavar="N",
+                   help="trials planned side by side in one batch (default: as many as fit "
+                        "4096 candidate rollouts and 2 GiB of images; 1 plans them one by one; "
+                        "the results do not change)")
     p.set_defaults(func=_cmd_plan)
 
 
@@ -393,7 +398,7 @@ def _cmd_plan(args) -> int:
         method = "random" if pred is None else pred.name
         res = run_plan(method, cfg, args.trials, args.seed, pred, progress=True,
                        keep_first=args.figure is not None, workers=args.workers,
-                       threads=args.threads)
+                       threads=args.threads, lockstep=args.lockstep)
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
     write_json(args.out, plan_document(args.model, method, cfg, args.seed, res))

@@ -32,7 +32,11 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
     last observed frame (frame 0 without ``observed``). ``progress`` (a tqdm bar) is advanced
     per frame. ``until(so_far)``, given the frames so far ``(B, t + 1, N, 2)`` after each new
     frame ``t``, may end the rollout early by returning True: then only those frames are returned
-    (the planner stops once no candidate's cost can change).
+    (the planner stops once no candidate's cost can change). It may also return a ``(B,)`` bool
+    array, True for the worlds it no longer needs: those stop being stepped (when the predictor
+    can :meth:`~cueball.predictors.Predictor.select`; their later frames are then NaN); the
+    rollout ends once every world is done. Worlds never interact, so stopping some changes
+    nothing of the others.
     """
     worlds = list(worlds)
     if int(frames) != frames or frames < 0:
@@ -51,16 +55,33 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
     out[:, 0] = pos if obs is None else obs[:, 0]
     push = 0 if obs is None else obs.shape[1] - 1
     state = predictor.reset(worlds)
+    rows = np.arange(len(worlds))  # the worlds the predictor steps (its state's, in order)
+    done = np.zeros(len(worlds), bool)
     for t in range(int(frames)):
-        u, state = predictor.step(state, out[:, t], f0 if t == push else None)
-        nxt = out[:, t] + u[:, :, 0]
+        every = len(rows) == len(worlds)
+        u, state = predictor.step(state, out[:, t] if every else out[rows, t],
+                                  (f0 if every else f0[rows]) if t == push else None)
+        nxt = out[rows, t] + u[:, :, 0]
         if obs is not None and t + 1 < obs.shape[1]:
-            nxt = obs[:, t + 1]
-        out[:, t + 1] = nxt
+            nxt = obs[rows, t + 1]
+        if not every:
+            out[:, t + 1] = np.nan  # worlds no longer stepped
+        out[rows, t + 1] = nxt
         if progress is not None:
             progress.update(1)
-        if until is not None and until(out[:, : t + 2]):
+        if until is None:
+            continue
+        finished = until(out[:, : t + 2])
+        if np.ndim(finished) == 0:
+            finished = np.full(len(worlds), bool(finished))
+        done |= np.asarray(finished, bool)
+        if done.all():
             return out[:, : t + 2]
+        keep = ~done[rows]
+        if not keep.all():
+            narrowed = predictor.select(state, keep)
+            if narrowed is not None:
+                state, rows = narrowed, rows[keep]
     return out
 
 

@@ -110,6 +110,11 @@ class PackedWorlds:
     def n_balls(self) -> int:
         return self.positions.shape[1]
 
+    def take(self, rows: np.ndarray) -> PackedWorlds:
+        """Worlds ``rows`` (indices or a boolean mask over the B worlds) only."""
+        return PackedWorlds(**{f.name: getattr(self, f.name)[rows]
+                               for f in dataclasses.fields(self)})
+
     def with_velocities(self, velocities: np.ndarray) -> PackedWorlds:
         """The same worlds started with other ``v_0`` (``(B, N, 2)``, px/frame)."""
         v = np.asarray(velocities, dtype=np.float64)

@@ -10,11 +10,19 @@ Tasks (the trials depend only on ``(seed, trial)``, so every method meets identi
   motion before the push); push the first so that it collides with the second within the horizon.
   Scored by whether the true simulation has that collision, and by the closest approach (gap
   between the balls' rims; hit at p px if it falls within p).
+- ``bank``: reach (the same worlds and targets), but the ball must meet a cushion first: only the
+  part of the true trajectory after the ball's first wall contact counts -- the frames from the
+  first one after the contact to the horizon, and the straight segments between them. A shot
+  that meets no wall scores nothing (``min_distance`` null).
 
 Methods: any predictor (``oracle``, ``cv``, a trained OC/FC checkpoint) planned with CMA-ES (pycma,
-ask/tell; each generation's whole population is one batched :func:`cueball.imagine.imagine`
-call), or ``random`` (a uniformly random push). The chosen push is executed in the simulator.
-pycma draws from numpy's global generator, seeded per trial from ``(seed, trial)``.
+ask/tell), or ``random`` (a uniformly random push). The chosen push is executed in the simulator.
+Planning is *lockstep*: the CMA-ES of many trials run side by side, and each generation the
+populations of all of them are imagined in one batched :func:`cueball.imagine.imagine` call
+(:func:`plan_shots`). A trial keeps its own random streams (its start from ``(seed, trial)``;
+pycma's draws from numpy's global generator are swapped in and out per trial), so its result does
+not depend on the trials beside it: exactly so for the Oracle and CV, up to the floating-point
+effects of batch size for a network.
 """
 
 from __future__ import annotations
@@ -23,21 +31,22 @@ import contextlib
 import functools
 import numbers
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
 from cueball.imagine import imagine
-from cueball.physics import PhysicsConfig, simulate
+from cueball.physics import PhysicsConfig, pack, simulate
 from cueball.predictors import Predictor
 from cueball.world import FAMILIES, FORCE_RANGE, World, sample_positions, sample_world
 
-TASKS = ("reach", "hit")
+TASKS = ("reach", "hit", "bank")
 THRESHOLDS = (10, 25, 50)
-HORIZONS = {"reach": 65, "hit": 40}
+HORIZONS = {"reach": 65, "hit": 40, "bank": 65}
 """Frames simulated after the push, per task (the reach horizon is calibrated so that Random's
 accuracy lands near the paper's; see docs/planning.md)."""
-TIME_WEIGHTS = {"reach": 2.0, "hit": 1.0}
+TIME_WEIGHTS = {"reach": 2.0, "hit": 1.0, "bank": 2.0}
 """The time weight (px per frame) learned models plan with by default, per task, chosen on seed 1
 (not the reported seed 0) with the OC checkpoints; see docs/planning.md."""
 
@@ -120,22 +129,22 @@ class Trial:
 
 def make_trial(cfg: PlanConfig, seed: int, index: int) -> Trial:
     """Trial ``index`` of ``seed`` (the same for every method)."""
-    rng = np.random.default_rng([seed, index, 0 if cfg.task == "reach" else 1])
+    rng = np.random.default_rng([seed, index, 1 if cfg.task == "hit" else 0])  # bank: reach's
     return sample_trial(cfg, rng)
 
 
 def sample_trial(cfg: PlanConfig, rng: np.random.Generator, balls: int | None = None) -> Trial:
     """A task instance drawn from ``rng``: a ``cfg.family`` world of ``balls`` balls (default 1
     for reach, 2 for hit) at rest; ball 0 is pushed. reach: a target point (clear of the other
-    balls); hit: ball 1 moves."""
-    n = (1 if cfg.task == "reach" else 2) if balls is None else int(balls)
-    if n < (1 if cfg.task == "reach" else 2):
-        raise ValueError(f"the {cfg.task} task needs at least {2 if cfg.task == 'hit' else 1} "
-                         f"balls, got {n}")
+    balls); hit: ball 1 moves. bank: as reach."""
+    least = 2 if cfg.task == "hit" else 1
+    n = least if balls is None else int(balls)
+    if n < least:
+        raise ValueError(f"the {cfg.task} task needs at least {least} balls, got {n}")
     w = sample_world(cfg.family, n, rng)
     w = w.replace(forces=np.zeros((n, 2)), velocities=np.zeros((n, 2)))
     far = max(THRESHOLDS)  # no free hits: the target (or the other rim) starts beyond 50 px
-    if cfg.task == "reach":
+    if cfg.task != "hit":
         for _ in range(1000):
             target = sample_positions(w.table, np.array([w.radii[0]]), rng)[0]
             gaps = np.linalg.norm(w.positions[1:] - target, axis=1) - w.radii[1:] - w.radii[0]
@@ -194,98 +203,316 @@ def closest_approach(rel: np.ndarray, time_weight: float = 0.0, t0: int = 0) -> 
     return np.fmin(np.fmin.reduce(seg, axis=1), best)
 
 
+def _walls(trials: Sequence[Trial], counts: Sequence[int]) -> dict:
+    """Each trial's walls (edges and touchable corners, :func:`cueball.physics.pack`'s arrays),
+    repeated over its ``counts[i]`` rows: ``(R, V, ...)`` arrays."""
+    packed = pack([t.world for t in trials])
+    idx = np.repeat(np.arange(len(trials)), counts)
+    return {k: getattr(packed, k)[idx] for k in ("edge_start", "edge_dir", "edge_len",
+                                                  "edge_normal", "edge_mask", "corners",
+                                                  "corner_mask")}
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
+def bounces(path: np.ndarray, walls: dict, radius: np.ndarray,
+            push: np.ndarray | None = None) -> np.ndarray:
+    """``(R, T + 1)`` bool: the ball of ``path`` ``(R, T + 1, 2)`` turns off a wall at frame t --
+    for some edge or touchable corner within reach of it (radius + the two displacements), the
+    displacement into the wall ``u_t`` is followed by one not into it ``u_{t+1}``. How the
+    planner tells an imagined bounce (an imagined rollout has no events). ``push`` ``(R, 2)``
+    px/frame, the velocity the push gives, stands in for ``u_0`` so that a bounce within the
+    first frame is seen too; without it frame 0 is never one. Frame T never is (it lacks
+    ``u_{T+1}``), nor is a NaN frame."""
+    d = path[:, 1:] - path[:, :-1]  # (R, T, 2): u_1 .. u_T
+    lo = 1
+    if push is not None:
+        d, lo = np.concatenate([push[:, None], d], 1), 0  # u_0 .. u_T
+    d_in, d_out = d[:, :-1, None], d[:, 1:, None]  # (R, T-lo, 1, 2): u_t, u_{t+1}
+    p = path[:, lo:-1, None]  # (R, T-lo, 1, 2): frames lo .. T-1
+    reach = (radius[:, None] + np.hypot(d_in[..., 0, 0], d_in[..., 0, 1])
+             + np.hypot(d_out[..., 0, 0], d_out[..., 0, 1]))[..., None]  # (R, T-lo, 1)
+    start, along = walls["edge_start"][:, None], walls["edge_dir"][:, None]  # (R, 1, V, 2)
+    rel = p - start  # (R, T-lo, V, 2)
+    s = np.clip(_dot(rel, along), 0.0, walls["edge_len"][:, None])
+    off = rel - s[..., None] * along
+    n = walls["edge_normal"][:, None]
+    turn = ((_dot(d_in, n) < 0) & (_dot(d_out, n) >= 0)
+            & (np.hypot(off[..., 0], off[..., 1]) <= reach) & walls["edge_mask"][:, None])
+    out = np.zeros(path.shape[:2], bool)
+    out[:, lo:-1] = turn.any(-1)
+    if walls["corner_mask"].any():
+        # A corner's normal turns with the ball: taken at frame t and at t + 1 (a glancing
+        # bounce can look "into" at one and "not into" at the other across the same frames).
+        for q in (p, path[:, lo + 1:, None]):
+            rel = q - walls["corners"][:, None]  # (R, T-lo, C, 2)
+            dist = np.hypot(rel[..., 0], rel[..., 1])
+            n = rel / np.maximum(dist, 1e-12)[..., None]
+            turn = ((_dot(d_in, n) < 0) & (_dot(d_out, n) >= 0) & (dist <= reach)
+                    & walls["corner_mask"][:, None])
+            out[:, lo:-1] |= turn.any(-1)
+    return out
+
+
+def _after_bounce(path: np.ndarray, walls: dict, radius: np.ndarray,
+                  push: np.ndarray | None = None) -> np.ndarray:
+    """``(R,)``: the first frame after the first imagined bounce (T + 1 where there is none)."""
+    b = bounces(path, walls, radius, push)
+    return np.where(b.any(1), b.argmax(1) + 1, path.shape[1])
+
+
+def _goal(cfg: PlanConfig, trials: Sequence[Trial], counts: Sequence[int],
+          forces: np.ndarray | None = None) -> dict:
+    """Per row (candidate) of the trials' stacked candidates: what its cost is measured from.
+    ``forces`` ``(R, 2)``, the rows' pushes: bank sees a bounce in the first frame with them."""
+    idx = np.repeat(np.arange(len(trials)), counts)
+    ball = np.array([t.ball for t in trials])[idx]
+    goal = {"ball": ball, "radius": np.array([t.world.radii[t.ball] for t in trials])[idx]}
+    if cfg.task == "hit":
+        goal["other"] = np.array([t.target_ball for t in trials])[idx]
+        goal["gap"] = np.array([t.world.radii[t.ball] + t.world.radii[t.target_ball]
+                                for t in trials])[idx]
+    else:
+        goal["target"] = np.stack([t.target for t in trials])[idx]
+    if cfg.task == "bank":
+        goal["walls"] = _walls(trials, counts)
+        if forces is not None:
+            mass = np.array([t.world.masses[t.ball] for t in trials])[idx]
+            goal["push"] = np.asarray(forces, dtype=np.float64) / mass[:, None]
+    return goal
+
+
+def _relative(cfg: PlanConfig, goal: dict, traj: np.ndarray) -> np.ndarray:
+    """``(R, T+1, 2)``: reach, bank -- the pushed ball from the target; hit -- from the other
+    ball."""
+    rows = np.arange(len(traj))
+    me = traj[rows, :, goal["ball"]]  # (R, T+1, 2)
+    if cfg.task == "hit":
+        return me - traj[rows, :, goal["other"]]
+    return me - goal["target"][:, None]
+
+
 def _cost(cfg: PlanConfig, trial: Trial, traj: np.ndarray, time_weight: float = 0.0,
-          t0: int = 0) -> np.ndarray:
+          t0: int = 0, forces: np.ndarray | None = None) -> np.ndarray:
     """Per candidate ``(P,)``: reach -- closest distance to the target; hit -- closest gap
     between the balls' rims (negative while they overlap, which only imagination allows: deeper
-    is a more central hit). ``traj`` (P, T+1, N, 2) from the push on; between frames the balls
-    move along straight segments. ``time_weight``: see :func:`closest_approach` (the planner's
-    cost uses ``cfg.time_weight``; scoring uses 0, the paper's measure; ``traj[:, 0]`` is frame
-    ``t0`` after the push)."""
-    if cfg.task == "reach":
-        return closest_approach(traj[:, :, trial.ball] - trial.target, time_weight, t0)
-    rel = traj[:, :, trial.ball] - traj[:, :, trial.target_ball]
-    radii = trial.world.radii[trial.ball] + trial.world.radii[trial.target_ball]
-    return closest_approach(rel, time_weight, t0) - radii
+    is a more central hit); bank -- reach's, over the frames after the first bounce
+    (:func:`bounces`, which sees one within the first frame given the pushes ``forces``
+    ``(P, 2)``; NaN without one). ``traj`` (P, T+1, N, 2) from the push on; between frames the
+    balls move along straight segments. ``time_weight``: see :func:`closest_approach` (the
+    planner's cost uses ``cfg.time_weight``; scoring uses 0, the paper's measure; ``traj[:, 0]``
+    is frame ``t0`` after the push)."""
+    return _costs(cfg, _goal(cfg, [trial], [len(traj)], forces), traj, time_weight, t0)
 
 
-def _settled(cfg: PlanConfig, trial: Trial):
-    """For one :func:`imagine` call's ``until``: True once no candidate's cost can change any
-    more (it keeps the costs so far, so each rollout needs its own).
+def _costs(cfg: PlanConfig, goal: dict, traj: np.ndarray, time_weight: float = 0.0,
+           t0: int = 0) -> np.ndarray:
+    """:func:`_cost` of stacked candidates of several trials (``goal`` from :func:`_goal`)."""
+    rel = _relative(cfg, goal, traj)
+    if cfg.task == "bank":
+        first = _after_bounce(traj[np.arange(len(traj)), :, goal["ball"]], goal["walls"],
+                              goal["radius"], goal.get("push"))
+        rel = np.where((np.arange(rel.shape[1])[None] >= first[:, None])[..., None], rel, np.nan)
+    c = closest_approach(rel, time_weight, t0)
+    return c - goal["gap"] if cfg.task == "hit" else c
+
+
+class _Settled:
+    """For one :func:`imagine` call's ``until`` over the stacked candidates of several trials:
+    which trials' rollouts can stop because no candidate's cost can change any more (each row
+    of a settled trial is done).
 
     A frame ``s`` frames after the push costs at least ``time_weight * s`` plus the smallest
-    distance there can be (reach: 0; hit: minus the two radii, the balls overlapping wholly), and
-    every later frame or segment costs more. So once that floor reaches every candidate's cost so
-    far, the rest of the rollout cannot change any cost, and stopping there is exact (later
-    frames that are not finite are passed over by :func:`closest_approach` either way)."""
-    w = cfg.time_weight
-    if w <= 0:
-        return None
-    push = len(trial.past) - 1
-    floor = 0.0 if cfg.task == "reach" else -float(trial.world.radii[trial.ball]
-                                                   + trial.world.radii[trial.target_ball])
+    distance there can be (reach, bank: 0; hit: minus the two radii, the balls overlapping
+    wholly), and every later frame or segment costs more. So once that floor reaches every
+    candidate's cost so far, the rest of the rollout cannot change any cost, and stopping there
+    is exact (later frames that are not finite are passed over by :func:`closest_approach`
+    either way). The cost so far is kept up one segment per frame; for bank, a bounce at frame
+    s - 1 is known at frame s (it needs ``u_s``) and counts from frame s, so the frames not yet
+    known to count cost at least the same floor. Trials whose ``early_stop`` is False run to
+    the horizon."""
 
-    best = None  # each candidate's cost so far, kept up one segment per frame
+    def __init__(self, cfg: PlanConfig, trials: Sequence[Trial], counts: Sequence[int],
+                 early_stop: Sequence[bool], forces: np.ndarray) -> None:
+        self.cfg, self.push = cfg, len(trials[0].past) - 1
+        self.goal = _goal(cfg, trials, counts, forces)
+        self.bounds = np.concatenate([[0], np.cumsum(counts)])
+        self.trial_of = np.repeat(np.arange(len(trials)), counts)
+        self.floor = (np.zeros(len(trials)) if cfg.task != "hit" else
+                      -np.array([t.world.radii[t.ball] + t.world.radii[t.target_ball]
+                                 for t in trials]))
+        self.best = np.full(len(self.trial_of), np.inf)  # each candidate's cost so far
+        self.first = np.full(len(self.trial_of), np.iinfo(np.int64).max)  # bank: counts from
+        self.live = np.asarray(early_stop, bool).copy()  # trials that may still stop
+        self.frames = np.full(len(trials), -1)  # frames after the push when each stopped
 
-    def until(so_far: np.ndarray) -> bool:
-        nonlocal best
-        s = so_far.shape[1] - 1 - push  # frames since the push
-        if s < 1:
-            return False
-        last = _cost(cfg, trial, so_far[:, -2:], w, t0=s - 1)  # frames s - 1, s and between
-        best = last if best is None else np.fmin(best, last)
-        return bool(w * s + floor >= best.max())
+    def __call__(self, so_far: np.ndarray) -> np.ndarray:
+        s = so_far.shape[1] - 1 - self.push  # frames since the push
+        done = self.frames[self.trial_of] >= 0
+        if s < 1 or not self.live.any():
+            return done
+        rows = np.flatnonzero(self.live[self.trial_of])
+        goal = {k: (v[rows] if k != "walls" else {w: a[rows] for w, a in v.items()})
+                for k, v in self.goal.items()}
+        pair = so_far[rows, -2:]  # frames s - 1 and s: (A, 2, N, 2)
+        rel = _relative(self.cfg, goal, pair)
+        if self.cfg.task == "bank":  # a bounce at frame s - 1 counts from frame s on
+            if s >= 2:
+                me = so_far[rows, -3:][np.arange(len(rows)), :, goal["ball"]]
+                turned = bounces(me, goal["walls"], goal["radius"])[:, 1]
+            else:  # frame 0: the push stands in for u_0
+                me = so_far[rows, -2:][np.arange(len(rows)), :, goal["ball"]]
+                turned = bounces(me, goal["walls"], goal["radius"], goal["push"])[:, 0]
+            self.first[rows] = np.where(turned & (self.first[rows] > s), s, self.first[rows])
+            counts_from = self.first[rows]
+            rel = np.where((np.array([s - 1, s])[None] >= counts_from[:, None])[..., None],
+                           rel, np.nan)
+        w = self.cfg.time_weight
+        last = closest_approach(rel, w, t0=s - 1)  # frames s - 1, s and between
+        if self.cfg.task == "hit":
+            last = last - goal["gap"]
+        self.best[rows] = np.fmin(self.best[rows], last)
+        worst = np.maximum.reduceat(self.best, self.bounds[:-1])  # per trial
+        settled = self.live & (w * s + self.floor >= worst)
+        self.frames[settled] = s
+        self.live &= ~settled
+        return self.frames[self.trial_of] >= 0
 
-    return until
+
+def imagine_trials(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial],
+                   forces: Sequence[np.ndarray], early_stop: bool | Sequence[bool] = True
+                   ) -> tuple[list[np.ndarray], list[int]]:
+    """Imagined trajectories from the push of several trials' candidate pushes, in one batched
+    :func:`imagine` call: per trial ``(P_i, T_i + 1, N_i, 2)`` for its forces ``(P_i, 2)``, and
+    ``T_i``. ``T_i`` is the horizon, or fewer frames with ``early_stop`` once none of the
+    trial's candidate costs can change (:class:`_Settled`); a trial that has stopped is no
+    longer stepped while the others go on."""
+    cfg = cfg.resolve(predictor)
+    trials = list(trials)
+    flags = ([bool(early_stop)] * len(trials) if isinstance(early_stop, bool)
+             else [bool(e) for e in early_stop])
+    k = len(trials[0].past)
+    if any(len(t.past) != k for t in trials):
+        raise ValueError("trials imagined together must observe the same number of frames")
+    counts = [len(f) for f in forces]
+    n = max(t.world.n_balls for t in trials)
+    f = np.zeros((sum(counts), n, 2))
+    obs = np.zeros((sum(counts), k, n, 2))
+    worlds = []
+    r = 0
+    for t, fc, c in zip(trials, forces, counts, strict=True):
+        f[r: r + c, t.ball] = fc
+        obs[r: r + c, :, : t.world.n_balls] = t.past
+        worlds += [t.start] * c
+        r += c
+    stop = (_Settled(cfg, trials, counts, flags, np.concatenate(forces))
+            if cfg.time_weight > 0 and any(flags) else None)
+    traj = imagine(predictor, worlds, k - 1 + cfg.horizon, forces=f, observed=obs, until=stop)
+    out, used = [], []
+    for i, (t, a) in enumerate(zip(trials, np.cumsum([0, *counts[:-1]]), strict=True)):
+        frames = traj.shape[1] - k if stop is None or stop.frames[i] < 0 else stop.frames[i]
+        out.append(traj[a: a + counts[i], k - 1: k + frames, : t.world.n_balls])
+        used.append(int(frames))
+    return out, used
 
 
 def imagine_pushes(predictor: Predictor, cfg: PlanConfig, trial: Trial,
                    forces: np.ndarray, early_stop: bool = True) -> np.ndarray:
-    """Imagined trajectories ``(P, T + 1, N, 2)`` from the push, one per force ``(P, 2)``:
-    ``T`` = the horizon, or fewer frames with ``early_stop`` once no candidate's planning cost
-    can change (:func:`_settled`)."""
+    """Imagined trajectories ``(P, T + 1, N, 2)`` of one trial from the push, one per force
+    ``(P, 2)`` (:func:`imagine_trials` of one trial)."""
+    return imagine_trials(predictor, cfg, [trial], [forces], early_stop)[0][0]
+
+
+def _swap_global_state(state):
+    """Set numpy's global generator to ``state``; return the state it had (pycma's generator:
+    the global one is the only one it draws from)."""
+    before = np.random.get_state()  # noqa: NPY002
+    np.random.set_state(state)  # noqa: NPY002
+    return before
+
+
+class _Search:
+    """One trial's CMA-ES (pycma, ask/tell) with its own random stream: pycma draws from numpy's
+    global generator (seeded from the trial's key when it starts), so the generator's state is
+    swapped in for each call and out after it; searches run interleaved then draw exactly what
+    each would alone, and the caller's global state is left as it was."""
+
+    def __init__(self, cfg: PlanConfig, seed: int, index: int) -> None:
+        import cma
+
+        rng = np.random.default_rng([seed, index, 2])
+        x0 = [rng.uniform(-1, 1), 0.5]
+        outer = np.random.get_state()  # noqa: NPY002 (pycma seeds the global generator)
+        try:
+            self.es = cma.CMAEvolutionStrategy(
+                x0, cfg.sigma0, {"popsize": cfg.population,
+                                 "seed": int(rng.integers(1, 2**31 - 1)),
+                                 "bounds": [[-np.inf, 0.0], [np.inf, 1.0]], "verbose": -9,
+                                 "maxiter": cfg.generations, "tolfun": 0, "tolx": 0})
+        finally:
+            self.state = _swap_global_state(outer)
+
+    def _call(self, fn, *args):
+        outer = _swap_global_state(self.state)
+        try:
+            return fn(*args)
+        finally:
+            self.state = _swap_global_state(outer)
+
+    def ask(self) -> np.ndarray:
+        return np.array(self._call(self.es.ask))
+
+    def tell(self, xs: np.ndarray, costs: np.ndarray) -> None:
+        self._call(self.es.tell, list(xs), costs.tolist())
+
+
+def plan_shots(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial],
+               keys: Sequence[tuple[int, int]], keep_last: Sequence[bool] | None = None,
+               progress=None) -> list[tuple[np.ndarray, dict]]:
+    """CMA-ES over the push of every trial in lockstep: each generation, the populations of all
+    trials are imagined in one batched call (:func:`imagine_trials`), then each trial's search
+    is told its own costs. ``keys[i]`` = ``(seed, index)`` of trial i, which seeds its search.
+    Per trial: the chosen force ``(2,)`` and a record (cost, frames imagined, last generation).
+    ``keep_last[i]`` keeps trial i's last generation's whole imagined trajectories (for the
+    figure; its rollouts then run to the horizon, which changes no cost). ``progress`` (a tqdm
+    bar counting shots) advances by ``len(trials) / generations`` each generation."""
     cfg = cfg.resolve(predictor)
-    p, n = len(forces), trial.world.n_balls
-    f = np.zeros((p, n, 2))
-    f[:, trial.ball] = forces
-    k = len(trial.past)
-    obs = np.repeat(trial.past[None], p, axis=0)
-    traj = imagine(predictor, [trial.start] * p, k - 1 + cfg.horizon, forces=f, observed=obs,
-                   until=_settled(cfg, trial) if early_stop else None)
-    return traj[:, k - 1:]
+    trials = list(trials)
+    keep = [False] * len(trials) if keep_last is None else [bool(k) for k in keep_last]
+    searches = [_Search(cfg, seed, index) for seed, index in keys]
+    if len(searches) != len(trials) or len(keep) != len(trials):
+        raise ValueError("plan_shots needs one key and one keep_last flag per trial")
+    best_x, best_c = [None] * len(trials), np.full(len(trials), np.inf)
+    best_traj, last, frames = [None] * len(trials), [None] * len(trials), [0] * len(trials)
+    for _ in range(cfg.generations):
+        xs = [s.ask() for s in searches]
+        forces = [force_of(x, cfg) for x in xs]
+        trajs, used = imagine_trials(predictor, cfg, trials, forces, [not k for k in keep])
+        for i, (trial, traj) in enumerate(zip(trials, trajs, strict=True)):
+            frames[i] += used[i]
+            cost = np.nan_to_num(_cost(cfg, trial, traj, cfg.time_weight, forces=forces[i]),
+                                 nan=1e9, posinf=1e9, neginf=-1e9)
+            searches[i].tell(xs[i], cost)
+            j = int(np.argmin(cost))
+            if cost[j] < best_c[i]:
+                best_x[i], best_c[i], best_traj[i] = xs[i][j], float(cost[j]), traj[j]
+            if keep[i]:
+                last[i] = {"forces": forces[i], "trajectories": traj, "costs": cost}
+        if progress is not None:
+            progress.update(len(trials) / cfg.generations)
+    return [(force_of(best_x[i], cfg),
+             {"imagined_cost": float(best_c[i]), "imagined_frames": frames[i],
+              "last_generation": last[i], "chosen_imagined": best_traj[i] if keep[i] else None})
+            for i in range(len(trials))]
 
 
 def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, index: int,
               keep_last: bool = False) -> tuple[np.ndarray, dict]:
-    """CMA-ES over the push: the chosen force ``(2,)`` and a record (cost, frames imagined, last
-    generation). ``keep_last`` keeps the last generation's whole imagined trajectories (for
-    the figure; the rollouts then run to the horizon, which changes no cost)."""
-    import cma
-
-    cfg = cfg.resolve(predictor)
-    rng = np.random.default_rng([seed, index, 2])
-    x0 = [rng.uniform(-1, 1), 0.5]
-    es = cma.CMAEvolutionStrategy(
-        x0, cfg.sigma0, {"popsize": cfg.population, "seed": int(rng.integers(1, 2**31 - 1)),
-                         "bounds": [[-np.inf, 0.0], [np.inf, 1.0]], "verbose": -9,
-                         "maxiter": cfg.generations, "tolfun": 0, "tolx": 0})
-    best_x, best_c, best_traj, last, frames = None, np.inf, None, None, 0
-    for _ in range(cfg.generations):
-        xs = np.array(es.ask())
-        forces = force_of(xs, cfg)
-        traj = imagine_pushes(predictor, cfg, trial, forces, early_stop=not keep_last)
-        frames += traj.shape[1] - 1
-        cost = np.nan_to_num(_cost(cfg, trial, traj, cfg.time_weight), nan=1e9, posinf=1e9,
-                             neginf=-1e9)
-        es.tell(list(xs), cost.tolist())
-        i = int(np.argmin(cost))
-        if cost[i] < best_c:
-            best_x, best_c, best_traj = xs[i], float(cost[i]), traj[i]
-        if keep_last:
-            last = {"forces": forces, "trajectories": traj, "costs": cost}
-    info = {"imagined_cost": best_c, "imagined_frames": frames, "last_generation": last,
-            "chosen_imagined": best_traj if keep_last else None}
-    return force_of(best_x, cfg), info
+    """CMA-ES over the push of one trial (:func:`plan_shots` of one): the chosen force ``(2,)``
+    and a record (cost, frames imagined, last generation)."""
+    return plan_shots(predictor, cfg, [trial], [(seed, index)], [keep_last])[0]
 
 
 def random_push(cfg: PlanConfig, seed: int, index: int) -> np.ndarray:
@@ -305,20 +532,42 @@ def pushed(trial: Trial, force: np.ndarray) -> World:
 def execute(cfg: PlanConfig, trial: Trial, force: np.ndarray,
             physics: PhysicsConfig | None = None) -> dict:
     """Run the push in the simulator and score it (the trial record's outcome fields)."""
-    roll = simulate(pushed(trial, force), cfg.horizon, physics)
+    return execute_all(cfg, [trial], [force], physics)[0]
+
+
+def execute_all(cfg: PlanConfig, trials: Sequence[Trial], forces: Sequence[np.ndarray],
+                physics: PhysicsConfig | None = None) -> list[dict]:
+    """:func:`execute` of many trials, simulated in one batch (worlds never interact)."""
+    roll = simulate([pushed(t, f) for t, f in zip(trials, forces, strict=True)], cfg.horizon,
+                    physics)
+    return [_score(cfg, trial, roll.world(i)) for i, trial in enumerate(trials)]
+
+
+def _score(cfg: PlanConfig, trial: Trial, roll) -> dict:
+    """The outcome of one simulated shot (``roll`` a one-world rollout)."""
     traj = roll.positions[:1]
-    d = max(float(_cost(cfg, trial, traj)[0]), 0.0)
-    collided = None
+    ev = roll.events
+    extra: dict = {"collided": None}
+    if cfg.task == "bank":
+        wall = ev[(ev[:, 2] == trial.ball) & (ev[:, 3] == -1), 1]
+        first = int(wall.min()) if len(wall) else None  # the contact lies in (first - 1, first]
+        extra["wall_contact_frame"] = first
+        if first is None:
+            return {"min_distance": None, **{f"hit_{p}": False for p in THRESHOLDS}, **extra,
+                    "true_trajectory": traj[0]}
+        rel = traj[:, first:, trial.ball] - trial.target
+        d = float(closest_approach(rel)[0])
+    else:
+        d = max(float(_cost(cfg, trial, traj)[0]), 0.0)
     if cfg.task == "hit":
-        ev = roll.events
         i, j = trial.ball, trial.target_ball
         collided = bool(np.any(((ev[:, 2] == i) & (ev[:, 3] == j)) |
                                ((ev[:, 2] == j) & (ev[:, 3] == i))))
         if collided:
             d = 0.0  # the rims touched (the frame samples may straddle the contact)
-    out = {"min_distance": d, **{f"hit_{p}": bool(d <= p) for p in THRESHOLDS},
-           "collided": collided}
-    return {**out, "true_trajectory": traj[0]}
+        extra["collided"] = collided
+    return {"min_distance": d, **{f"hit_{p}": bool(d <= p) for p in THRESHOLDS}, **extra,
+            "true_trajectory": traj[0]}
 
 
 def trial_record(trial: Trial, force: np.ndarray, outcome: dict) -> dict:
@@ -332,40 +581,50 @@ def trial_record(trial: Trial, force: np.ndarray, outcome: dict) -> dict:
             **{k: v for k, v in outcome.items() if k != "true_trajectory"}}
 
 
-def _shot(method: str, cfg: PlanConfig, seed: int, predictor: Predictor | None,
-          keep_first: bool, keep_executed: bool, i: int) -> dict:
-    """Plan, time and execute trial ``i``: its JSON record, seconds, and what is kept."""
-    trial = make_trial(cfg, seed, i)
+def _shots(method: str, cfg: PlanConfig, seed: int, predictor: Predictor | None,
+           keep_first: bool, keep_executed: bool, indices: Sequence[int], progress=None
+           ) -> list[dict]:
+    """Plan trials ``indices`` in lockstep, time and execute them: per trial its JSON record,
+    seconds (the lockstep's planning time, shared out evenly) and what is kept."""
+    indices = [int(i) for i in indices]
+    trials = [make_trial(cfg, seed, i) for i in indices]
     t = time.perf_counter()
     if method == "random":
-        force, info = random_push(cfg, seed, i), {}
+        plans = [(random_push(cfg, seed, i), {}) for i in indices]
+        if progress is not None:
+            progress.update(len(indices))
     else:
-        force, info = plan_shot(predictor, cfg, trial, seed, i, keep_last=keep_first and i == 0)
-    seconds = time.perf_counter() - t
-    outcome = execute(cfg, trial, force)
-    rec = trial_record(trial, force, outcome)
-    if "imagined_cost" in info:
-        rec["imagined_cost"] = info["imagined_cost"]
-        rec["imagined_frames"] = info["imagined_frames"]
-    first = ({"trial": trial, "force": force, "outcome": outcome, **info}
-             if keep_first and i == 0 else None)
-    executed = (pushed(trial, force), outcome["true_trajectory"]) if keep_executed else None
-    return {"record": rec, "seconds": seconds, "first": first, "executed": executed}
+        plans = plan_shots(predictor, cfg, trials, [(seed, i) for i in indices],
+                           [keep_first and i == 0 for i in indices], progress=progress)
+    seconds = (time.perf_counter() - t) / len(indices)
+    outcomes = execute_all(cfg, trials, [force for force, _ in plans])
+    shots = []
+    for i, trial, (force, info), outcome in zip(indices, trials, plans, outcomes, strict=True):
+        rec = trial_record(trial, force, outcome)
+        if "imagined_cost" in info:
+            rec["imagined_cost"] = info["imagined_cost"]
+            rec["imagined_frames"] = info["imagined_frames"]
+        first = ({"trial": trial, "force": force, "outcome": outcome, **info}
+                 if keep_first and i == 0 else None)
+        executed = (pushed(trial, force), outcome["true_trajectory"]) if keep_executed else None
+        shots.append({"record": rec, "seconds": seconds, "first": first, "executed": executed})
+    return shots
 
 
 _WORKER: dict = {}
-"""A planning worker process's ``shot(i)`` (sent once, with the predictor, by the initializer)."""
+"""A planning worker process's ``shots(indices)`` (sent once, with the predictor, by the
+initializer)."""
 
 
-def _init_worker(shot, threads: int) -> None:
+def _init_worker(shots, threads: int) -> None:
     import torch
 
     torch.set_num_threads(threads)  # spawn does not inherit the parent's setting
-    _WORKER["shot"] = shot
+    _WORKER["shots"] = shots
 
 
-def _worker_shot(i: int) -> dict:
-    return _WORKER["shot"](i)
+def _worker_shots(indices: list[int]) -> list[dict]:
+    return _WORKER["shots"](indices)
 
 
 @contextlib.contextmanager
@@ -382,22 +641,44 @@ def torch_threads(n: int | None):
         torch.set_num_threads(before)
 
 
+LOCKSTEP_ROWS = 4096
+"""Most candidate rollouts imagined in one batch by default (population x trials planned in
+lockstep), so that memory stays bounded; fewer for a model whose images are big
+(:func:`lockstep_trials`)."""
+LOCKSTEP_BYTES = 2 * 2**30
+"""The image memory a lockstep batch may take by default (a rough bound: the model's input
+stack per row, times 8 for the activations of its first layers)."""
+
+
+def lockstep_trials(cfg: PlanConfig, predictor: Predictor | None) -> int:
+    """How many trials :func:`run_plan` plans in one lockstep batch by default: as many as fit
+    ``LOCKSTEP_ROWS`` candidate rows and ``LOCKSTEP_BYTES`` of images."""
+    rows = LOCKSTEP_ROWS
+    window = getattr(predictor, "window", None)
+    if window is not None:
+        px = window.glimpse_px if window.model == "oc" else window.frame_px
+        per_row = 8 * 4 * window.history * window.channels * px * px
+        rows = min(rows, LOCKSTEP_BYTES // per_row)
+    return max(1, rows // cfg.population)
+
+
 def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
              predictor: Predictor | None = None, progress: bool = False,
              keep_first: bool = False, keep_executed: bool = False, workers: int = 1,
-             threads: int | None = 1) -> dict:
+             threads: int | None = None, lockstep: int | None = None) -> dict:
     """Plan and execute ``trials`` shots with ``method`` (``random`` or a predictor's name).
 
-    ``keep_first``: the result's ``first`` holds trial 0 in full (for :func:`plan_figure`);
-    ``keep_executed``: ``executed`` holds every shot as ``(pushed world, true trajectory
-    (T+1, N, 2))``. ``workers`` > 1 plans trials in that many CPU processes (each gets a copy
-    of ``predictor``; a script calling this needs an ``if __name__ == "__main__":`` guard); the
-    trials and pushes are the same as with one, since a trial depends only on ``(seed, trial)``
-    (up to the last-bit rounding of torch kernels run with other thread counts). ``threads``:
-    torch's threads in each planning process (``None``: the parent's, shared out among the
-    workers). The default is 1: a planning step is a batch of one population (16), too small
-    to split, and on a 2-core CPU one thread planned a shot in 4.6 s against 9.6 s with two.
-    Seconds per shot are each shot's own planning time."""
+    Trials are planned in lockstep (:func:`plan_shots`), ``lockstep`` of them at a time
+    (default :func:`lockstep_trials`; 1 plans them one by one); a trial's push does not depend
+    on which trials share its batch (exactly for the Oracle and CV, up to floating-point
+    batching effects for a network). ``keep_first``: the result's ``first`` holds trial 0 in
+    full (for :func:`plan_figure`); ``keep_executed``: ``executed`` holds every shot as
+    ``(pushed world, true trajectory (T+1, N, 2))``. ``workers`` > 1 plans blocks of trials in
+    that many CPU processes (each gets a copy of ``predictor``; a script calling this needs an
+    ``if __name__ == "__main__":`` guard); the trials and pushes are the same as with one.
+    ``threads``: torch's threads in each planning process (``None``: the parent's, shared out
+    among the workers). Seconds per shot: each lockstep batch's planning time over its
+    trials."""
     import torch
     from tqdm import tqdm
 
@@ -405,57 +686,66 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
         raise ValueError(f"method {method!r} needs a predictor")
     if int(trials) < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
-    if not isinstance(workers, int) or isinstance(workers, bool) or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
-    if threads is not None and (not isinstance(threads, int) or isinstance(threads, bool)
-                                or threads < 1):
-        raise ValueError(f"threads must be a positive integer or None, got {threads!r}")
+    for name, v, none_ok in (("workers", workers, False), ("threads", threads, True),
+                             ("lockstep", lockstep, True)):
+        if (v is None and not none_ok) or (v is not None and (
+                not isinstance(v, int) or isinstance(v, bool) or v < 1)):
+            raise ValueError(f"{name} must be a positive integer{' or None' * none_ok}, "
+                             f"got {v!r}")
     device = getattr(predictor, "device", None)
     if workers > 1 and device is not None and getattr(device, "type", "cpu") != "cpu":
         raise ValueError(f"workers > 1 plans on CPU processes; with a {device} model use 1")
     cfg = cfg.resolve(predictor)
-    shot = functools.partial(_shot, method, cfg, seed, predictor, keep_first, keep_executed)
-    jobs = range(int(trials))
-    bar = tqdm(total=len(jobs), desc=f"plan {cfg.task} {method}", unit="shot",
-               disable=None if progress else True)
+    group = lockstep or lockstep_trials(cfg, predictor)
+    n_jobs = min(workers, int(trials))
+    per = min(group, -(-int(trials) // n_jobs))  # every worker gets work
+    blocks = [list(range(a, min(a + per, int(trials)))) for a in range(0, int(trials), per)]
+    shots_of = functools.partial(_shots, method, cfg, seed, predictor, keep_first, keep_executed)
+    bar = tqdm(total=int(trials), desc=f"plan {cfg.task} {method}", unit="shot",
+               disable=None if progress else True,
+               bar_format="{l_bar}{bar}| {n:.0f}/{total} [{elapsed}<{remaining}]")
     shots = []
+    t = time.perf_counter()
     with bar:
-        if workers == 1 or len(jobs) == 1:
+        if n_jobs == 1:
             with torch_threads(threads):
                 threads = torch.get_num_threads()
-                for i in jobs:
-                    shots.append(shot(i))
-                    bar.update(1)
+                for block in blocks:
+                    shots += shots_of(block, progress=bar)
         else:
             import multiprocessing
             from concurrent.futures import ProcessPoolExecutor
             from concurrent.futures.process import BrokenProcessPool
 
-            n = min(workers, len(jobs))
             if threads is None:
-                threads = max(1, torch.get_num_threads() // n)
+                threads = max(1, torch.get_num_threads() // n_jobs)
             # spawn, not fork: a forked copy of a process that has run torch's thread pool can hang.
             ctx = multiprocessing.get_context("spawn")
             try:
-                with ProcessPoolExecutor(n, mp_context=ctx, initializer=_init_worker,
-                                         initargs=(shot, threads)) as pool:
-                    for shot in pool.map(_worker_shot, jobs):
-                        shots.append(shot)
-                        bar.update(1)
+                with ProcessPoolExecutor(n_jobs, mp_context=ctx, initializer=_init_worker,
+                                         initargs=(shots_of, threads)) as pool:
+                    for part in pool.map(_worker_shots, blocks):
+                        shots += part
+                        bar.update(len(part))
             except BrokenProcessPool as exc:
                 raise ValueError(f"a planning worker process died ({exc}); out of memory, or a "
                                  "predictor that cannot be sent to another process? Try "
                                  "workers=1") from None
+    wall = time.perf_counter() - t
     records = [s["record"] for s in shots]
     times = [s["seconds"] for s in shots]
+    scored = [r["min_distance"] for r in records if r["min_distance"] is not None]
     summary = {"trials": len(records),
                **{f"hit_{p}": float(np.mean([r[f"hit_{p}"] for r in records])) for p in THRESHOLDS},
-               "mean_min_distance": float(np.mean([r["min_distance"] for r in records])),
+               "mean_min_distance": float(np.mean(scored)) if scored else None,
                "seconds_per_trial": float(np.mean(times)),
-               "median_seconds_per_trial": float(np.median(times)), "workers": workers,
-               "threads": threads}
+               "median_seconds_per_trial": float(np.median(times)), "wall_seconds": wall,
+               "workers": n_jobs, "threads": threads, "lockstep": per}
     if cfg.task == "hit":
         summary["collided"] = float(np.mean([r["collided"] for r in records]))
+    if cfg.task == "bank":
+        summary["wall_contact"] = float(np.mean([r["wall_contact_frame"] is not None
+                                                 for r in records]))
     out = {"summary": summary, "trials": records, "first": shots[0]["first"], "config": cfg}
     if keep_executed:
         out["executed"] = [s["executed"] for s in shots]
@@ -477,6 +767,8 @@ def summary_line(cfg: PlanConfig, method: str, summary: dict) -> str:
     """One printed line: hit rates, collisions, seconds per shot."""
     line = ", ".join(f"{p} px {100 * summary[f'hit_{p}']:.0f} %" for p in THRESHOLDS)
     extra = f"; collided {100 * summary['collided']:.0f} %" if "collided" in summary else ""
+    if "wall_contact" in summary:
+        extra = f"; met a wall {100 * summary['wall_contact']:.0f} %"
     return (f"{cfg.task} with {method}: {summary['trials']} trials, within {line}{extra}; "
             f"median {summary['median_seconds_per_trial']:.2f} s per shot")
 

@@ -63,6 +63,12 @@ class Predictor(ABC):
              forces: np.ndarray) -> tuple[np.ndarray, Any]:
         """Observe frame t -> (displacements ``(B, N, h, 2)`` float64, next state)."""
 
+    def select(self, state: Any, keep: np.ndarray) -> Any:
+        """The state of the worlds ``keep`` (a boolean mask over the B) only, so that a rollout
+        can stop stepping worlds it no longer needs (the planner's early stop). ``None``: not
+        supported (the caller then keeps stepping every world)."""
+        return None
+
 
 def _worlds(worlds: Sequence[World]) -> list[World]:
     worlds = list(worlds)
@@ -97,6 +103,9 @@ class _Padded:
         mask = per_ball(worlds, "radii") > 0  # radii are > 0; padding is 0
         return cls(per_ball(worlds, "masses", fill=1.0), mask)
 
+    def take(self, keep: np.ndarray) -> _Padded:
+        return _Padded(self.masses[keep], self.ball_mask[keep])
+
 
 def _check_obs(positions, forces, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     pos = np.asarray(positions, dtype=np.float64)
@@ -128,6 +137,11 @@ class ConstantVelocity(Predictor):
         out = np.repeat(u[:, :, None], self.horizon, axis=2)  # (B, N, h, 2)
         return out, {"padded": pad, "previous": pos}
 
+    def select(self, state, keep):
+        prev = state["previous"]
+        return {"padded": state["padded"].take(keep),
+                "previous": None if prev is None else prev[keep]}
+
 
 class Oracle(Predictor):
     """The simulator as a predictor: from the observed positions and the velocities it has
@@ -152,6 +166,10 @@ class Oracle(Predictor):
         roll = simulate_packed(packed, self.horizon, self.physics)
         u = np.diff(roll.positions, axis=1).transpose(0, 2, 1, 3)  # (B, N, h, 2)
         return u, {**state, "velocities": roll.velocities[:, 1]}
+
+    def select(self, state, keep):
+        return {"packed": state["packed"].take(keep), "padded": state["padded"].take(keep),
+                "velocities": state["velocities"][keep]}
 
 
 class ModelPredictor(Predictor):
@@ -232,6 +250,18 @@ class ModelPredictor(Predictor):
         out[b_idx, n_idx] = u[:, 0].float().cpu().numpy()
         return out, {**state, "images": imgs, "lstm": lstm}
 
+    def select(self, state, keep):
+        keep = np.asarray(keep, bool)
+        b_idx, n_idx = state["pairs"]
+        pk = keep[b_idx]  # the (world, ball) pairs of the kept worlds
+        renumber = np.cumsum(keep) - 1
+        pt = torch.from_numpy(np.flatnonzero(pk))
+        lstm = state["lstm"]
+        return {"padded": state["padded"].take(keep), "pairs": (renumber[b_idx[pk]], n_idx[pk]),
+                "static": {k: v[pt] for k, v in state["static"].items()},
+                "images": None if state["images"] is None else state["images"][pt.to(
+                    state["images"].device)],
+                "lstm": None if lstm is None else tuple(x[:, pt.to(x.device)] for x in lstm)}
 
     @torch.no_grad()
     def observe_sequences(self, states: dict, forces: torch.Tensor, chunk: int = 2000

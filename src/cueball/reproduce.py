@@ -11,7 +11,8 @@ Stages, in order (each writes under the output folder ``DIR``):
   weights; all into ``DIR/runs`` (the layout ``--suite paper --runs`` reads).
 - ``evaluate``: ``--suite paper`` into ``DIR/suite`` (Table 1, nB-on-mB, Figure 4).
 - ``imagine``: imagination errors at frames 5/20/60 and videos into ``DIR/imagine``.
-- ``plan-{reach,hit}-{oracle,random,cv,fc,oc}``: Table 2 into ``DIR/plan``.
+- ``plan-{reach,hit,bank}-{oracle,random,cv,fc,oc}``: Table 2 into ``DIR/plan``; and
+  ``plan-reach-{polygon,rect-large}-{oracle,random,cv,oc}``: reach on the other families.
 - ``report``: ``DIR/report.md`` with our tables beside the paper's.
 
 A stage is skipped when ``DIR/stages.json`` says it finished with the same key -- a checksum of
@@ -63,6 +64,45 @@ METHODS = ("oracle", "random", "cv", "fc", "oc")
 PAPER_TABLE2 = {"oracle": (95, 100, 100), "random": (3, 14, 23), "fc": (15, 39, 60),
                 "oc": (30, 56, 85)}
 """The paper's Table 2 (reach), % of trials within 10 / 25 / 50 px."""
+
+
+@dataclass(frozen=True)
+class PlanSpec:
+    """One planning stage: a task on a family's trials with a method (and the run it plans
+    with, for fc and oc)."""
+
+    task: str
+    family: str
+    method: str
+    run: str | None = None
+
+    @property
+    def name(self) -> str:
+        """``plan-{task}-{method}`` on rect (the paper's table), else with the family."""
+        fam = "" if self.family == "rect" else f"{self.family}-"
+        return f"plan-{self.task}-{fam}{self.method}"
+
+    @property
+    def file(self) -> str:
+        return self.name.removeprefix("plan-") + ".json"
+
+
+def _learned_run(task: str, method: str) -> str | None:
+    return f"{method}-{2 if task == 'hit' else 1}b" if method in ("fc", "oc") else None
+
+
+PLANS = (*(PlanSpec(task, "rect", m, _learned_run(task, m))
+           for task in ("reach", "hit", "bank") for m in METHODS),
+         *(PlanSpec("reach", "polygon", m, "oc-mixed-1b" if m == "oc" else None)
+           for m in ("oracle", "random", "cv", "oc")),
+         *(PlanSpec("reach", "rect-large", m, "oc-1b" if m == "oc" else None)
+           for m in ("oracle", "random", "cv", "oc")))
+"""Table 2 (reach, hit and bank on the paper's rect tables, every method) and reach on the
+other families with the model that generalises to them (polygon: the mixed-family model;
+rect-large: the 1-ball model, trained on small tables only)."""
+PLANNER_VERSION = 2
+"""Bumped when planning's results or timings change for the same inputs (plan stages re-run).
+2: lockstep planning, every trial's population of a generation in one batch."""
 GROUPS = ("data", "train", "evaluate", "imagine", "plan", "report")
 
 
@@ -272,30 +312,32 @@ def _imagine_stage(ctx: Context) -> list[Path]:
     return paths
 
 
-def _plan_config(preset: ReproducePreset, task: str):
+def _plan_config(preset: ReproducePreset, task: str, family: str = "rect"):
     from cueball.plan import PlanConfig
 
-    return PlanConfig(task=task, population=preset.population, generations=preset.generations)
+    return PlanConfig(task=task, family=family, population=preset.population,
+                      generations=preset.generations)
 
 
-def _plan_stage(ctx: Context, task: str, method: str) -> list[Path]:
+def _plan_stage(ctx: Context, spec: PlanSpec) -> list[Path]:
     from cueball.plan import plan_document, plan_figure, run_plan, summary_line
     from cueball.predictors import get
 
     p = ctx.preset
-    cfg = _plan_config(p, task)
-    n = 1 if task == "reach" else 2
-    model = {"fc": f"fc-{n}b", "oc": f"oc-{n}b"}.get(method, method)
-    spec = str(ctx.run_dir(model) / "model.pt") if method in ("fc", "oc") else method
-    pred = None if method == "random" else get(spec, horizon=1, device=ctx.device)
-    figure = method in ("oracle", "oc")
-    res = run_plan(method, cfg, p.trials, 0, pred, progress=ctx.progress, keep_first=figure)
-    out = ctx.out / "plan" / f"{task}-{method}.json"
-    paths = [write_json(out, plan_document(model, method, cfg, 0, res))]
+    cfg = _plan_config(p, spec.task, spec.family)
+    model = spec.run or spec.method
+    path = str(ctx.run_dir(spec.run) / "model.pt") if spec.run else spec.method
+    pred = None if spec.method == "random" else get(path, horizon=1, device=ctx.device)
+    figure = spec.method in ("oracle", "oc")
+    res = run_plan(spec.method, cfg, p.trials, 0, pred, progress=ctx.progress,
+                   keep_first=figure)
+    out = ctx.out / "plan" / spec.file
+    paths = [write_json(out, plan_document(model, spec.method, cfg, 0, res))]
     if figure:
-        plan_figure(cfg, res["first"], out.with_suffix(".png"), title=f"{task}, {method}, trial 0")
+        title = f"{spec.task} on {spec.family}, {spec.method}, trial 0"
+        plan_figure(cfg, res["first"], out.with_suffix(".png"), title=title)
         paths.append(out.with_suffix(".png"))
-    ctx.log("   " + summary_line(cfg, method, res["summary"]))
+    ctx.log("   " + summary_line(cfg, spec.method, res["summary"]))
     return paths
 
 
@@ -330,15 +372,14 @@ def stages(preset: ReproducePreset) -> list[Stage]:
                       "inference": INFERENCE_VERSION,
                       "videos": [list(v) for v in IMAGINE_VIDEOS],
                       "sets": {k: list(v) for k, v in IMAGINE_SETS.items()}}, _imagine_stage))
-    for task in ("reach", "hit"):
-        n = 1 if task == "reach" else 2
-        for method in METHODS:
-            needs = (f"train-{method}-{n}b",) if method in ("fc", "oc") else ()
-            out.append(Stage(f"plan-{task}-{method}", "plan", needs,
-                             {"trials": preset.trials, "version": __version__,
-                              **({"inference": INFERENCE_VERSION} if needs else {}),
-                              **_plan_config(preset, task).for_learned(bool(needs)).to_dict()},
-                             lambda ctx, t=task, m=method: _plan_stage(ctx, t, m)))
+    for spec in PLANS:
+        needs = (f"train-{spec.run}",) if spec.run else ()
+        cfg = _plan_config(preset, spec.task, spec.family).for_learned(bool(needs))
+        out.append(Stage(spec.name, "plan", needs,
+                         {"trials": preset.trials, "version": __version__,
+                          "planner": PLANNER_VERSION,
+                          **({"inference": INFERENCE_VERSION} if needs else {}), **cfg.to_dict()},
+                         lambda ctx, spec=spec: _plan_stage(ctx, spec)))
     upstream = tuple(s.name for s in out if s.group in ("evaluate", "imagine", "plan"))
     out.append(Stage("report", "report", upstream, {"format": 2, "version": __version__},
                      _report_stage))
@@ -530,27 +571,32 @@ def report_text(ctx: Context) -> str:
                   "Why the OC model needs the hidden-wall windows to carry over to bigger "
                   "tables, and the ablation behind the `cpu` preset: docs/generalisation.md."]
     lines += ["", "## Planning (Table 2)", "",
-              "Trials of seed 0 (the same worlds and targets for every method); % of trials "
-              "whose true closest approach lies within 10 / 25 / 50 px; the paper's reach "
-              "figures in brackets. Reach uses the 1-ball models, hit the 2-ball ones. The time "
-              "weight is the planner's cost per frame of delay (px; docs/planning.md).", "",
-              "| task | method | trials | within 10 / 25 / 50 px | collided | "
-              "mean closest (px) | median s/shot | time weight |",
-              "|---|---|---|---|---|---|---|---|"]
-    for task in ("reach", "hit"):
-        for method in METHODS:
-            doc = _read(out / "plan" / f"{task}-{method}.json")
-            if doc is None:
-                continue
-            s = doc["summary"]
-            hits = " / ".join(f"{100 * s[f'hit_{p}']:.0f}" for p in (10, 25, 50))
-            if task == "reach" and method in PAPER_TABLE2:
-                hits += " (" + " / ".join(str(v) for v in PAPER_TABLE2[method]) + ")"
-            coll = f"{100 * s['collided']:.0f} %" if "collided" in s else "-"
-            lines.append(f"| {task} | {method} | {s['trials']} | {hits} | {coll} | "
-                         f"{s['mean_min_distance']:.1f} | "
-                         f"{s['median_seconds_per_trial']:.2f} | "
-                         f"{doc['config'].get('time_weight', 0.0) or 0:g} |")
+              "Trials of seed 0 (the same worlds and targets for every method of a row group; "
+              "bank's are reach's); % of trials whose true closest approach lies within 10 / "
+              "25 / 50 px (bank: after the ball's first wall contact); the paper's reach "
+              "figures in brackets. Reach and bank use the 1-ball models, hit the 2-ball ones; "
+              "reach on polygon tables the mixed-family OC model, on rect-large the 1-ball one "
+              "(trained on small tables only). The time weight is the planner's cost per frame "
+              "of delay (px); seconds per shot are each lockstep batch's time over its trials "
+              "(docs/planning.md).", "",
+              "| task | tables | method | trials | within 10 / 25 / 50 px | collided / met a "
+              "wall | mean closest (px) | s/shot | time weight |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for spec in PLANS:
+        doc = _read(out / "plan" / spec.file)
+        if doc is None:
+            continue
+        s = doc["summary"]
+        hits = " / ".join(f"{100 * s[f'hit_{p}']:.0f}" for p in (10, 25, 50))
+        if (spec.task, spec.family) == ("reach", "rect") and spec.method in PAPER_TABLE2:
+            hits += " (" + " / ".join(str(v) for v in PAPER_TABLE2[spec.method]) + ")"
+        share = s.get("collided", s.get("wall_contact"))
+        share = "-" if share is None else f"{100 * share:.0f} %"
+        closest = s["mean_min_distance"]
+        lines.append(f"| {spec.task} | {spec.family} | {spec.method} | {s['trials']} | {hits} | "
+                     f"{share} | {'-' if closest is None else f'{closest:.1f}'} | "
+                     f"{s['median_seconds_per_trial']:.2f} | "
+                     f"{doc['config'].get('time_weight', 0.0) or 0:g} |")
     figs = sorted((out / "plan").glob("*.png")) if (out / "plan").is_dir() else []
     if figs:
         lines += ["", " ".join(f"![{p.stem}](plan/{p.name})" for p in figs)]

@@ -1,0 +1,212 @@
+"""Lockstep planning and the bank task: a trial's result does not depend on the trials planned
+beside it; rows that stop early change nothing of the others; the bank rule counts only what
+follows the first wall contact, and the planner's imagined bounces match the simulator's."""
+
+import numpy as np
+import pytest
+
+from cueball.imagine import imagine
+from cueball.physics import simulate
+from cueball.plan import (
+    PlanConfig,
+    Trial,
+    _after_bounce,
+    _cost,
+    _walls,
+    bounces,
+    execute,
+    force_of,
+    imagine_pushes,
+    imagine_trials,
+    make_trial,
+    plan_document,
+    run_plan,
+)
+from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
+from cueball.train import build, resolve
+from cueball.world import Table, World, sample_world
+
+
+def _debug_model(seed: int = 0) -> ModelPredictor:
+    import torch
+
+    torch.manual_seed(seed)
+    run = resolve("oc", "debug", "x")
+    return ModelPredictor(build(run.model), run.window)
+
+
+@pytest.mark.parametrize("task", ["reach", "hit", "bank"])
+@pytest.mark.parametrize("name", ["oracle", "cv"])
+def test_a_trial_alone_and_in_lockstep_give_identical_results(task, name):
+    """Exact predictors: planning 5 trials one by one, in one lockstep batch, or in blocks of 2
+    gives the very same records (pushes, outcomes, frames imagined)."""
+    pred = Oracle(1) if name == "oracle" else ConstantVelocity(1)
+    cfg = PlanConfig(task=task, population=6, generations=3,
+                     time_weight=8.0 if task == "hit" else 2.0)
+    alone = run_plan(name, cfg, 5, seed=4, predictor=pred, lockstep=1)
+    together = run_plan(name, cfg, 5, seed=4, predictor=pred)
+    blocks = run_plan(name, cfg, 5, seed=4, predictor=pred, lockstep=2)
+    assert together["summary"]["lockstep"] == 5 and alone["summary"]["lockstep"] == 1
+    assert alone["trials"] == together["trials"] == blocks["trials"]
+    if task != "bank":  # (bank's rollouts seldom stop: a candidate yet to bounce may still)
+        assert len({r["imagined_frames"] for r in together["trials"]}) > 1  # they stop apart
+
+
+def test_a_learned_trial_in_lockstep_imagines_what_it_imagines_alone():
+    """A network's rollouts of one trial's candidates, alone or stacked with other trials' (of
+    other worlds), agree to float32 rounding; the planned pushes of a whole run stay close."""
+    model = _debug_model()
+    cfg = PlanConfig(task="hit", population=5, generations=2, horizon=12)
+    trials = [make_trial(cfg, 0, i) for i in range(3)]
+    rng = np.random.default_rng(0)
+    forces = [force_of(rng.uniform([-1, 0], [1, 1], (5, 2)), cfg) for _ in trials]
+    together, _ = imagine_trials(model, cfg, trials, forces, early_stop=False)
+    for trial, f, t in zip(trials, forces, together, strict=True):
+        alone = imagine_pushes(model, cfg, trial, f, early_stop=False)
+        assert alone.shape == t.shape and np.allclose(alone, t, atol=1e-3)
+
+
+def test_rows_that_stop_early_change_nothing_of_the_others():
+    """imagine(until=mask): the stopped worlds are NaN after their stop, the others equal the
+    full rollout: exactly with CV and the Oracle, to float32 rounding of batch size with the
+    network (its state narrowed by select)."""
+    rng = np.random.default_rng(3)
+    worlds = [sample_world("rect", n, rng) for n in (1, 2, 2, 1, 2)]
+    for pred in (_debug_model(), ConstantVelocity(), Oracle()):
+        full = imagine(pred, worlds, 12)
+        stop_at = {1: 3, 3: 6}  # world -> the frame after which it is no longer needed
+
+        def until(so_far, stop_at=stop_at):
+            t = so_far.shape[1] - 1
+            return np.array([i in stop_at and t >= stop_at[i] for i in range(len(worlds))])
+
+        part = imagine(pred, worlds, 12, until=until)
+        assert part.shape == full.shape
+        same = np.allclose if pred.learned else np.array_equal
+        for i in range(len(worlds)):
+            if i in stop_at:
+                k = stop_at[i] + 1
+                assert same(part[i, :k], full[i, :k])
+                assert np.isnan(part[i, k:]).all()
+            else:
+                assert same(part[i], full[i]), (pred.name, i)
+
+
+def test_bank_counts_only_what_follows_the_first_wall_contact():
+    """A ball pushed straight up at 10 px/frame passes a target 100 px above it at frame 10,
+    meets the top cushion, and comes back through the target. reach scores the first pass;
+    bank only the second, so with a horizon that ends before the ball is back it misses; and a
+    shot that meets no wall scores nothing at all."""
+    w = World(Table.rectangle(1200, 600), [[100.0, 300.0]])
+    r, m = w.radii[0], w.masses[0]
+    trial = Trial(w, 0, np.array([100.0, 200.0]), None, w.positions[None], w)
+    up = np.array([0.0, -10.0 * m])
+    contact = (300.0 - r) / 10.0  # y = r at this time
+    back = int(np.ceil(contact + (200.0 - r) / 10.0))  # back at the target's height
+    long_, short = PlanConfig(task="bank", horizon=back + 2), PlanConfig(task="bank",
+                                                                          horizon=back - 8)
+    out = execute(long_, trial, up)
+    assert out["wall_contact_frame"] == int(np.ceil(contact))
+    assert out["hit_10"] and out["min_distance"] < 1e-6
+    out = execute(short, trial, up)
+    assert out["wall_contact_frame"] == int(np.ceil(contact)) and not out["hit_50"]
+    assert np.isclose(out["min_distance"], 80.0)  # the end of the horizon, 8 frames short
+    reach = execute(PlanConfig(task="reach", horizon=back - 8), trial, up)
+    assert reach["hit_10"]  # the pass on the way up
+    # Sideways along the middle of a long table: no wall within the horizon.
+    side = Trial(w, 0, np.array([300.0, 300.0]), None, w.positions[None], w)
+    along = np.array([10.0 * m, 0.0])
+    assert execute(PlanConfig(task="reach", horizon=30), side, along)["hit_10"]
+    none = execute(PlanConfig(task="bank", horizon=30), side, along)
+    assert none["min_distance"] is None and none["wall_contact_frame"] is None
+    assert not any(none[f"hit_{p}"] for p in (10, 25, 50))
+    # The imagined cost (the Oracle's rollout) follows the same rule; none without a bounce.
+    for cfg, f, trial_, expect in ((long_, up, trial, 0.0), (short, up, trial, 80.0),
+                                   (PlanConfig(task="bank", horizon=30), along, side, np.nan)):
+        traj = imagine_pushes(Oracle(1), cfg, trial_, f[None], early_stop=False)
+        assert np.allclose(_cost(cfg, trial_, traj), expect, atol=1e-6, equal_nan=True)
+
+
+def test_imagined_bounces_are_found_off_edges_and_corners_only():
+    """bounces(): a reflection off an edge at a known frame, none for a straight path or one
+    gliding along a wall, one off the reflex corner of an L table; not fooled by the nearer
+    wall in a corner of the table."""
+    rect = World(Table.rectangle(400, 300), [[200.0, 150.0]])
+    walls = _walls([Trial(rect, 0, np.zeros(2), None, rect.positions[None], rect)], [1])
+    r = np.array([rect.radii[0]])
+    t = np.arange(11.0)
+    straight = np.stack([200 + 5 * t, np.full_like(t, 150)], -1)[None]
+    assert not bounces(straight, walls, r).any()
+    # Into the top cushion (y = r) at 8 px/frame, reflected at time 5.5 between frames 5 and 6.
+    y = np.abs((r[0] + 44.0) - 8 * t - r[0]) + r[0]
+    path = np.stack([np.full_like(t, 200), y], -1)[None]
+    assert bounces(path, walls, r)[0].nonzero()[0].tolist() == [5]
+    assert _after_bounce(path, walls, r)[0] == 6
+    glide = np.stack([200 + 5 * t, np.full_like(t, r[0])], -1)[None]
+    assert not bounces(glide, walls, r).any()
+    # Near the top-left corner, nearer the left wall, bouncing off the top one.
+    corner = np.stack([r[0] + 3 + 0.5 * t, y], -1)[None]
+    assert bounces(corner, walls, r)[0].nonzero()[0].tolist() == [5]
+    # Into the reflex corner of an L head-on (from inside the cone of its two edges' normals)
+    # and straight back; found by the corner alone too (edges left out).
+    ell = Table([[0, 0], [400, 0], [400, 200], [200, 200], [200, 400], [0, 400]])
+    c, d = np.array([200.0, 200.0]), np.array([1.0, 1.0]) / np.sqrt(2)
+    dist = np.abs(30.0 - 6 * t)  # in, touching at frame 5, out
+    path = (c - d * (r[0] + dist[:, None]))[None]
+    w = World(ell, path[:, 0])
+    walls = _walls([Trial(w, 0, np.zeros(2), None, w.positions[None], w)], [1])
+    assert bounces(path, walls, r)[0].nonzero()[0].tolist() == [5]
+    corner_only = {**walls, "edge_mask": np.zeros_like(walls["edge_mask"])}
+    assert bounces(path, corner_only, r)[0].nonzero()[0].tolist() == [5]
+    assert not bounces(path[:, :5], corner_only, r).any()  # not before it turns
+
+
+def test_the_oracles_imagined_bounce_is_the_simulators_contact():
+    """On 200 random pushes (rect and polygon tables) the planner's imagined bounce, read off the
+    Oracle's frames, counts from the simulator's first-contact frame or the one after (never
+    before it: what it counts the truth counts too)."""
+    rng = np.random.default_rng(11)
+    checked = 0
+    for family in ("rect", "polygon"):
+        cfg = PlanConfig(task="bank", family=family)
+        for i in range(100):
+            trial = make_trial(cfg, 5, i)
+            f = force_of(rng.uniform([-1, 0], [1, 1], (1, 2)), cfg)
+            traj = imagine_pushes(Oracle(1), cfg, trial, f, early_stop=False)
+            first = execute(cfg, trial, f[0])["wall_contact_frame"]
+            walls = _walls([trial], [1])
+            seen = _after_bounce(traj[:, :, 0], walls, trial.world.radii[:1],
+                                 f / trial.world.masses[0])[0]
+            if first is None:
+                assert seen == traj.shape[1]
+                continue
+            checked += 1
+            assert seen - first in (0, 1) or seen == traj.shape[1] and first >= cfg.horizon - 1
+    assert checked > 150
+
+
+def test_bank_trials_are_the_reach_trials_and_the_json_records_the_contact():
+    for i in range(3):
+        a, b = make_trial(PlanConfig(task="reach"), 0, i), make_trial(PlanConfig(task="bank"), 0, i)
+        assert np.array_equal(a.world.positions, b.world.positions)
+        assert np.array_equal(a.target, b.target)
+    cfg = PlanConfig(task="bank")
+    res = run_plan("oracle", cfg, 4, seed=0, predictor=Oracle(1))
+    doc = plan_document("oracle", "oracle", cfg, 0, res)
+    assert doc["task"] == "bank" and "wall_contact" in doc["summary"]
+    for t in doc["trials"]:
+        assert "wall_contact_frame" in t
+        # re-checked with the simulator from the JSON alone
+        w = World(Table(t["table"]), t["positions"], radii=t["radii"], masses=t["masses"],
+                  velocities=t["velocities"], forces=[t["force"]])
+        roll = simulate(w, doc["horizon"])
+        ev = roll.events[(roll.events[:, 3] == -1)]
+        assert t["wall_contact_frame"] == (int(ev[:, 1].min()) if len(ev) else None)
+    assert res["summary"]["hit_50"] == 1.0  # the Oracle banks
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True])
+def test_bad_lockstep_is_refused(bad):
+    with pytest.raises(ValueError, match="lockstep"):
+        run_plan("cv", PlanConfig(population=4, generations=1), 1, seed=0,
+                 predictor=ConstantVelocity(1), lockstep=bad)
