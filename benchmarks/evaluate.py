@@ -29,7 +29,7 @@ from cueball.evaluate import TEST_SETS, evaluate
 from cueball.generate import GenerateConfig, generate
 from cueball.predictors import ConstantVelocity, ModelPredictor
 from cueball.suite import paper_entries
-from cueball.train import shipped_checkpoint
+from cueball.checkpoint import shipped_checkpoint
 from cueball.windows import WindowDataset
 
 

@@ -21,7 +21,7 @@ import torch
 
 from cueball.plan import PlanConfig, run_plan
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
-from cueball.train import shipped_checkpoint
+from cueball.checkpoint import shipped_checkpoint
 
 
 def main() -> None:

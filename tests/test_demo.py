@@ -54,6 +54,6 @@ def test_demo_refuses_a_frame_centric_model(tmp_path, capsys):
     from cueball.train import resolve, save_checkpoint
 
     run = resolve("fc", "debug", tmp_path)
-    path = save_checkpoint(tmp_path / "fc.pt", build(run.model), run, 0)
+    path = save_checkpoint(tmp_path / "fc.safetensors", build(run.model), run, 0)
     assert main(["demo", "--model", str(path), "--out", str(tmp_path / "d")]) == 2
     assert "is a fc model" in capsys.readouterr().err

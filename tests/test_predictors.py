@@ -97,11 +97,11 @@ def test_get_and_bad_specs(tmp_path):
 
 
 def test_shipped_spec_names_a_shipped_checkpoint():
+    from cueball.checkpoint import shipped_checkpoint
     from cueball.predictors import ModelPredictor, checkpoint_path, get
-    from cueball.train import shipped_checkpoint
 
     assert checkpoint_path("shipped:oc-rect-1b") == str(shipped_checkpoint("oc-rect-1b"))
-    assert checkpoint_path("runs/x/model.pt") == "runs/x/model.pt"
+    assert checkpoint_path("runs/x/model.safetensors") == "runs/x/model.safetensors"
     assert isinstance(get("shipped:oc-rect-1b"), ModelPredictor)
     with pytest.raises(ValueError, match="no shipped checkpoint 'nope'"):
         get("shipped:nope")
@@ -110,7 +110,7 @@ def test_shipped_spec_names_a_shipped_checkpoint():
 def test_a_shipped_checkpoint_predicts_in_float32_on_cpu_and_agrees_with_bf16():
     """bf16-trained checkpoints default to float32 on CPU (faster there for small batches); the
     two precisions predict the same push to within bf16 rounding."""
-    from cueball.train import read_checkpoint, shipped_checkpoint
+    from cueball.checkpoint import read_checkpoint, shipped_checkpoint
     from cueball.world import sample_world
 
     path = shipped_checkpoint("oc-rect-1b")

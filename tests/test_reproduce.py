@@ -42,12 +42,12 @@ def test_every_stage_runs_and_the_report_has_the_papers_numbers(done):
     for kind in ("oc", "fc"):
         for n in (2, 3):
             cfg = json.loads((out / "runs" / f"{kind}-{n}b" / "config.json").read_text())
-            assert cfg["init"].endswith(f"runs/{kind}-{n - 1}b/model.pt")
+            assert cfg["init"].endswith(f"runs/{kind}-{n - 1}b/model.safetensors")
             assert cfg["data"].endswith(f"data/rect-{n}b")
     # the table-shape models start from the 1-ball rect run, on their own families' data
     for name, data in (("oc-mixed-1b", "mixed-1b"), ("oc-mixed-convex-1b", "mixed-convex-1b")):
         cfg = json.loads((out / "runs" / name / "config.json").read_text())
-        assert cfg["init"].endswith("runs/oc-1b/model.pt") and cfg["data"].endswith(data)
+        assert cfg["init"].endswith("runs/oc-1b/model.safetensors") and cfg["data"].endswith(data)
         assert BilliardsData(out / "data" / data).attrs["family"] == data.removesuffix("-1b")
     from cueball.suite import MODELS
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from cueball.checkpoint import load, read_checkpoint, shipped_checkpoint
 from cueball.cli import main
 from cueball.generate import GenerateConfig, generate
 from cueball.models import ConstantVelocity, ModelConfig, build, load_alexnet
@@ -16,9 +17,7 @@ from cueball.train import (
     PRESETS,
     _Run,
     horizon_weights,
-    load,
     prediction_loss,
-    read_checkpoint,
     resolve,
     split_sequences,
     train,
@@ -134,7 +133,7 @@ def test_train_command_writes_a_self_describing_run(tmp_path, data, kind):
     assert all(np.isfinite(r["loss"]) for r in rows if "loss" in r)
     config = json.loads((out / "config.json").read_text())
     assert config["model"]["kind"] == kind and config["preset"] == "debug"
-    model = load(out / "model.pt")  # needs nothing but the file
+    model = load(out / "model.safetensors")  # needs nothing but the file
     ckpt = read_checkpoint(out / "ckpt.pt")
     assert ckpt["step"] == 12 and ckpt["optimizer"] is not None
     assert ckpt["cueball_version"] and ckpt["run_config"]["train"]["seed"] == 0
@@ -157,12 +156,12 @@ def test_sigkilled_run_resumes_to_the_same_weights(tmp_path, data):
                             capture_output=True, text=True)
     assert killed.returncode == -9, killed.stderr
     assert read_checkpoint(tmp_path / "a" / "ckpt.pt")["step"] == 4  # the last one before 7
-    assert not (tmp_path / "a" / "model.pt").exists()
+    assert not (tmp_path / "a" / "model.safetensors").exists()
     subprocess.run([*common, "--out", str(tmp_path / "a"), "--resume"], check=True,
                    capture_output=True, env=env)
     subprocess.run([*common, "--out", str(tmp_path / "b")], check=True, capture_output=True,
                    env=env)
-    a, b = load(tmp_path / "a" / "model.pt"), load(tmp_path / "b" / "model.pt")
+    a, b = load(tmp_path / "a" / "model.safetensors"), load(tmp_path / "b" / "model.safetensors")
     for k, v in a.state_dict().items():
         assert torch.equal(v, b.state_dict()[k]), k
     rows_a = (tmp_path / "a" / "metrics.jsonl").read_text().splitlines()
@@ -211,7 +210,7 @@ def test_torchrun_two_processes_match_one(tmp_path, data):
     (a, va), (b, vb) = losses(tmp_path / "one"), losses(tmp_path / "two")
     assert len(a) == len(b) and np.allclose(a, b, rtol=1e-4, atol=1e-6), (a, b)
     assert np.allclose(va, vb, rtol=1e-4, atol=1e-6)
-    wa, wb = load(one).state_dict(), load(tmp_path / "two" / "model.pt").state_dict()
+    wa, wb = load(one).state_dict(), load(tmp_path / "two" / "model.safetensors").state_dict()
     for k in wa:
         assert torch.allclose(wa[k], wb[k], atol=1e-4), k
 
@@ -237,7 +236,7 @@ def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path, name, family, ba
     from cueball.dataset import BilliardsData
     from cueball.evaluate import evaluate
     from cueball.predictors import ConstantVelocity, ModelPredictor
-    from cueball.train import RunConfig, shipped_checkpoint
+    from cueball.train import RunConfig
 
     path = shipped_checkpoint(name)
     ckpt = read_checkpoint(path)
@@ -262,7 +261,6 @@ def test_shipped_checkpoint_predicts_the_push_at_frame_0(name):
     predicted about half of it)."""
     from cueball.evaluate import angle_error_deg
     from cueball.predictors import ModelPredictor
-    from cueball.train import shipped_checkpoint
     from cueball.world import sample_world
 
     rng = np.random.default_rng(4321)

@@ -194,7 +194,8 @@ def _add_train(sub) -> None:
         help="train the object-centric (oc) or frame-centric (fc) model",
         description="Train a model on a dataset folder (from `cueball generate`) with a named "
         "preset. The run folder gets config.json, metrics.jsonl, ckpt.pt (latest, for --resume), "
-        "model.pt (final) and TensorBoard scalars in tb/.",
+        "model.safetensors (final; weights and config, safe to share) and TensorBoard scalars "
+        "in tb/.",
     )
     p.add_argument("--model", choices=("oc", "fc"), required=True)
     p.add_argument("--data", type=Path, required=True, help="dataset folder or shard file")
@@ -238,7 +239,8 @@ def _add_evaluate(sub) -> None:
         "Table-1-style table and writes JSON. --suite paper runs the paper's whole set of "
         "models and test sets (generated when missing) into a folder.",
     )
-    p.add_argument("--model", help="checkpoint (model.pt or shipped:NAME), cv or oracle")
+    p.add_argument("--model",
+                   help="checkpoint (.safetensors, a run folder, shipped:NAME), cv or oracle")
     p.add_argument("--data", type=Path, help="test dataset folder or shard file")
     p.add_argument("--out", type=Path, required=True,
                    help="results .json (or, with --suite, a folder)")
@@ -304,7 +306,7 @@ def _add_imagine(sub) -> None:
         "force arrows) and DIR/imagine.json (world, positions, errors at frames 5, 20, 60).",
     )
     p.add_argument("--model", required=True,
-                   help="checkpoint (model.pt or shipped:NAME), oracle or cv")
+                   help="checkpoint (.safetensors, a run folder, shipped:NAME), oracle or cv")
     _add_world_options(p, balls=2)
     p.add_argument("--frames", type=_positive_int, default=60)
     p.add_argument("--out", type=Path, required=True, help="output folder")
@@ -355,7 +357,8 @@ def _add_plan(sub) -> None:
     p.add_argument("--worlds", choices=FAMILIES, default="rect",
                    help="world family of the trials (default rect, the paper's)")
     p.add_argument("--model", required=True,
-                   help="checkpoint (model.pt or shipped:NAME), oracle, cv or random")
+                   help="checkpoint (.safetensors, a run folder, shipped:NAME), oracle, cv or "
+                        "random")
     p.add_argument("--trials", type=_positive_int, default=100)
     p.add_argument("--seed", type=_nonneg_int, default=0)
     p.add_argument("--horizon", type=_positive_int, help="frames after the push (task default)")

@@ -248,9 +248,13 @@ def physics_of(data: BilliardsData) -> PhysicsConfig:
 def check_disjoint(model_path: str | Path, data: BilliardsData) -> None:
     """``ValueError`` if ``data`` was generated like the model's own training data (same family,
     ball count and seed): testing on training worlds would flatter the model."""
-    from cueball.train import RunConfig, read_checkpoint
+    from cueball.checkpoint import read_checkpoint
+    from cueball.train import RunConfig
 
-    run = RunConfig.from_dict(read_checkpoint(model_path)["run_config"])
+    try:
+        run = RunConfig.from_dict(read_checkpoint(model_path)["run_config"])
+    except (TypeError, KeyError) as exc:
+        raise ValueError(f"{model_path}: bad run_config ({exc})") from None
     try:
         train_attrs = BilliardsData(run.data, in_memory=False).attrs
     except (DataFormatError, OSError, KeyError, TypeError, ValueError):
@@ -303,16 +307,17 @@ def table_rows(results: dict[str, dict], horizons=TABLE_HORIZONS) -> list[str]:
 
 def evaluate_run(run_dir, sequences: int | None = None, device: str = "cpu") -> dict:
     """Score a training run's final model and CV on the run's held-out validation sequences."""
+    from cueball.checkpoint import MODEL_FILE, read_checkpoint
     from cueball.predictors import ConstantVelocity, ModelPredictor
-    from cueball.train import RunConfig, read_checkpoint, split_sequences
+    from cueball.train import RunConfig, split_sequences
 
     run_dir = Path(run_dir)
-    ckpt = read_checkpoint(run_dir / "model.pt")
+    ckpt = read_checkpoint(run_dir / MODEL_FILE)
     run = RunConfig.from_dict(ckpt["run_config"])
     data = BilliardsData(run.data)
     _, val = split_sequences(data.n_sequences, run.train.val_fraction)
     val = val if sequences is None else val[:sequences]
-    model = ModelPredictor.load(run_dir / "model.pt", device)
+    model = ModelPredictor.load(run_dir / MODEL_FILE, device)
     return {run.model.kind: evaluate(model, data, val),
             "cv": evaluate(ConstantVelocity(model.horizon), data, val),
             "sequences": val.tolist()}

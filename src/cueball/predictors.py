@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from cueball.checkpoint import model_from_checkpoint, read_checkpoint, shipped_checkpoint
 from cueball.models import Predictor as Network
 from cueball.physics import PhysicsConfig, pack, simulate_packed
 from cueball.render import Scene
@@ -195,18 +196,23 @@ class ModelPredictor(Predictor):
     @classmethod
     def load(cls, path, device: str | torch.device = "cpu", bf16: bool | None = None
              ) -> ModelPredictor:
-        """From a checkpoint (``cueball train``'s ``model.pt``) alone, in the memory layout it
-        was trained with (channels-last or not). ``bf16`` (autocast) defaults to the training
-        precision on a GPU and to float32 on CPU: there, planning with the 1-ball OC checkpoint
-        measured 3.4 s per shot in float32 against 6.4 s with bf16 autocast (2-core CPU)."""
-        from cueball.train import RunConfig, model_from_checkpoint, read_checkpoint
+        """From a checkpoint (``cueball train``'s ``model.safetensors``) alone, in the memory
+        layout it was trained with (channels-last or not). ``bf16`` (autocast) defaults to the
+        training precision on a GPU and to float32 on CPU: there, planning with the 1-ball OC
+        checkpoint measured 3.4 s per shot in float32 against 6.4 s with bf16 autocast (2-core
+        CPU)."""
+        from cueball.train import RunConfig
 
         ckpt = read_checkpoint(path)
-        run = RunConfig.from_dict(ckpt["run_config"])
+        try:
+            run = RunConfig.from_dict(ckpt["run_config"])
+        except (TypeError, ValueError, KeyError) as exc:
+            raise ValueError(f"{path}: bad run_config ({exc})") from None
         dev = torch.device(device)
         if bf16 is None:
             bf16 = run.train.bf16 and dev.type != "cpu"
-        return cls(model_from_checkpoint(ckpt, device), run.window, device, bf16=bf16,
+        return cls(model_from_checkpoint(ckpt, device, where=str(path)), run.window, device,
+                   bf16=bf16,
                    channels_last=run.train.channels_last)
 
     def reset(self, worlds):
@@ -320,7 +326,5 @@ def check_device(device: str | torch.device) -> torch.device:
 def checkpoint_path(spec: str) -> str:
     """The file behind a checkpoint spec: ``shipped:NAME`` -> the shipped file; else ``spec``."""
     if spec.startswith("shipped:"):
-        from cueball.train import shipped_checkpoint
-
         return str(shipped_checkpoint(spec.split(":", 1)[1]))
     return spec

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cueball import __version__
+from cueball.checkpoint import MODEL_FILE, STATE_FILE
 from cueball.fileio import atomic_write, write_json
 
 TRAIN_SETS = {"rect-1b": ("rect", 1, 0), "rect-2b": ("rect", 2, 1), "rect-3b": ("rect", 3, 2),
@@ -222,7 +223,7 @@ def _run_config(preset: ReproducePreset, name: str, out: Path | None = None,
     data = (out / "data" / spec.data).resolve() if out else "DATA"
     init = None
     if spec.init is not None:
-        init = str((out / "runs" / spec.init / "model.pt").resolve()) if out else "INIT"
+        init = str((out / "runs" / spec.init / MODEL_FILE).resolve()) if out else "INIT"
     return resolve(spec.kind, preset.train_preset, data, steps=preset.steps[name],
                    device=device, init=init)
 
@@ -233,7 +234,7 @@ def _train_stage(ctx: Context, name: str) -> list[Path]:
     run = _run_config(ctx.preset, name, ctx.out, ctx.device)
     out = ctx.run_dir(name)
     resume = False
-    if (out / "ckpt.pt").exists():
+    if (out / STATE_FILE).exists():
         try:
             key = (out / "stage-key").read_text().strip()
             config = json.loads((out / "config.json").read_text())
@@ -291,18 +292,18 @@ def _imagine_stage(ctx: Context) -> list[Path]:
         data = BilliardsData(ensure_test_set(ctx.out / "data" / "test", test))
         seqs = range(min(ctx.preset.imagine_sequences, data.n_sequences))
         for model in models:
-            spec = "cv" if model == "cv" else str(ctx.run_dir(model) / "model.pt")
+            spec = "cv" if model == "cv" else str(ctx.run_dir(model) / MODEL_FILE)
             pred = get(spec, horizon=1, device=ctx.device)
             errors[f"{model}@{test}"] = imagination_error(pred, data, frames, seqs)
     paths = [write_json(out / "errors.json", {
         "cueball_version": __version__, "command": "reproduce imagine",
         "config": {"frames": frames, "sequences": ctx.preset.imagine_sequences,
-                   "models": {m: str(ctx.run_dir(m) / "model.pt") for m in RUNS},
+                   "models": {m: str(ctx.run_dir(m) / MODEL_FILE) for m in RUNS},
                    "test_sets": {t: str(ctx.out / "data" / "test" / t)
                                  for t in IMAGINE_SETS}},
         "frames": frames, "errors": errors})]
     for model, family, balls in IMAGINE_VIDEOS:
-        pred = get(str(ctx.run_dir(model) / "model.pt"), horizon=1, device=ctx.device)
+        pred = get(str(ctx.run_dir(model) / MODEL_FILE), horizon=1, device=ctx.device)
         world = sample_world(family, balls, np.random.default_rng(3))
         rec = write_imagination(pred, world, ctx.preset.video_frames, out / f"{model}-{family}",
                                 title=f"{model}: imagined (x) vs true (o), {family}, seed 3",
@@ -326,7 +327,7 @@ def _plan_stage(ctx: Context, spec: PlanSpec) -> list[Path]:
     p = ctx.preset
     cfg = _plan_config(p, spec.task, spec.family)
     model = spec.run or spec.method
-    path = str(ctx.run_dir(spec.run) / "model.pt") if spec.run else spec.method
+    path = str(ctx.run_dir(spec.run) / MODEL_FILE) if spec.run else spec.method
     pred = None if spec.method == "random" else get(path, horizon=1, device=ctx.device)
     figure = spec.method in ("oracle", "oc")
     res = run_plan(spec.method, cfg, p.trials, 0, pred, progress=ctx.progress,

@@ -2,10 +2,10 @@
 Figure-4 curves. The metrics themselves live in :mod:`cueball.evaluate`.
 
 Models come from a runs folder laid out as ``cueball reproduce`` and the README train them:
-``RUNS/{oc,fc}-{1,2,3}b/model.pt``, ``RUNS/oc-mixed-1b/model.pt`` (rect and polygon tables) and
-``RUNS/oc-mixed-convex-1b/model.pt`` (no non-convex table: the held-out-shape experiment); a
-missing model with a shipped checkpoint (:data:`SHIPPED_AS`) falls back to it. Whatever is still
-missing is skipped and listed in ``results.json``.
+``RUNS/{oc,fc}-{1,2,3}b/model.safetensors``, ``RUNS/oc-mixed-1b/model.safetensors`` (rect and
+polygon tables) and ``RUNS/oc-mixed-convex-1b/model.safetensors`` (no non-convex table: the
+held-out-shape experiment); a missing model with a shipped checkpoint (:data:`SHIPPED_AS`) falls
+back to it. Whatever is still missing is skipped and listed in ``results.json``.
 """
 
 from __future__ import annotations
@@ -83,14 +83,15 @@ def paper_entries() -> list[Entry]:
 def find_models(runs: Path | None, shipped: bool = True) -> dict[str, Path]:
     """``{"oc-1b": path, ...}`` of the models present in ``runs`` (and, with ``shipped``, the
     shipped OC checkpoints for those missing)."""
-    from cueball.train import SHIPPED
+    from cueball.checkpoint import MODEL_FILE, SHIPPED
 
     found: dict[str, Path] = {}
     for name in MODELS:
-        if runs is not None and (runs / name / "model.pt").is_file():
-            found[name] = runs / name / "model.pt"
-        elif shipped and name in SHIPPED_AS and (SHIPPED / f"{SHIPPED_AS[name]}.pt").is_file():
-            found[name] = SHIPPED / f"{SHIPPED_AS[name]}.pt"
+        shipped_file = SHIPPED / f"{SHIPPED_AS.get(name)}.safetensors"
+        if runs is not None and (runs / name / MODEL_FILE).is_file():
+            found[name] = runs / name / MODEL_FILE
+        elif shipped and name in SHIPPED_AS and shipped_file.is_file():
+            found[name] = shipped_file
     return found
 
 

@@ -1,8 +1,9 @@
 """Training: presets, the loss, the loop, self-describing checkpoints, exact resume.
 
 A run folder holds ``config.json`` (the resolved run config), ``metrics.jsonl`` (one JSON row per
-log interval and validation), ``ckpt.pt`` (the latest checkpoint, written atomically),
-``model.pt`` (the final one) and, when tensorboard is installed, ``tb/`` scalars.
+log interval and validation), ``ckpt.pt`` (the latest resume state, written atomically),
+``model.safetensors`` (the final model) and, when tensorboard is installed, ``tb/`` scalars
+(file formats: :mod:`cueball.checkpoint`).
 
 Exact resume: the windows of step k are items ``k*B .. k*B+B-1`` of a dataset whose items depend
 only on (seed, index), the model starts from ``torch.manual_seed(seed)`` and nothing else draws
@@ -25,6 +26,14 @@ import numpy as np
 import torch
 
 from cueball import __version__
+from cueball.checkpoint import (
+    MODEL_FILE,
+    STATE_FILE,
+    model_from_checkpoint,
+    read_checkpoint,
+    save_model,
+    save_state,
+)
 from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, write_json
 from cueball.models import ConvLayer, ModelConfig, Predictor, build, load_alexnet
@@ -195,59 +204,18 @@ def prediction_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
 
 # -- checkpoints --------------------------------------------------------------------------------
 def save_checkpoint(path: Path, model: Predictor, run: RunConfig, step: int,
-                    optimizer=None, scheduler=None, extra: dict | None = None) -> Path:
-    """Write a self-describing checkpoint atomically."""
-    state = {
-        "cueball_version": __version__,
-        "model_config": run.model.to_dict(),
-        "run_config": run.to_dict(),
-        "model": model.state_dict(),
-        "step": step,
+                    optimizer=None, scheduler=None) -> Path:
+    """Write a self-describing checkpoint atomically: a model checkpoint (safetensors) for a
+    ``.safetensors`` path, else a resume state (torch's format, tensors and plain containers
+    only) with the optimizer, scheduler and RNG state."""
+    if Path(path).suffix == ".safetensors":
+        return save_model(path, model, run.model.to_dict(), run.to_dict(), step)
+    return save_state(path, {
+        "cueball_version": __version__, "model_config": run.model.to_dict(),
+        "run_config": run.to_dict(), "model": model.state_dict(), "step": step,
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "scheduler": scheduler.state_dict() if scheduler is not None else None,
-        "rng": {"torch": torch.get_rng_state()},
-        **(extra or {}),
-    }
-    return atomic_write(path, lambda tmp: torch.save(state, tmp))
-
-
-def read_checkpoint(path: str | os.PathLike) -> dict:
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"checkpoint {path} does not exist")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises many kinds on a bad file
-        raise ValueError(f"{path} is not a readable cueball checkpoint: {exc}") from None
-    if not isinstance(ckpt, dict) or "model_config" not in ckpt or "model" not in ckpt:
-        raise ValueError(f"{path} is not a cueball checkpoint (no model_config / model)")
-    return ckpt
-
-
-SHIPPED = Path(__file__).resolve().parent / "checkpoints"
-"""Checkpoints shipped with cueball (see checkpoints/README.md there)."""
-
-
-def shipped_checkpoint(name: str = "oc-rect-1b") -> Path:
-    """Path of a shipped checkpoint; ``ValueError`` naming the choices if there is none."""
-    path = SHIPPED / f"{name}.pt"
-    if not path.is_file():
-        have = sorted(p.stem for p in SHIPPED.glob("*.pt"))
-        raise ValueError(f"no shipped checkpoint {name!r} (have {have}); train one with "
-                         "`cueball train --model oc --data DIR --preset cpu --out DIR`")
-    return path
-
-
-def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> Predictor:
-    """Rebuild the model of a checkpoint from the file alone, in eval mode."""
-    return model_from_checkpoint(read_checkpoint(path), device)
-
-
-def model_from_checkpoint(ckpt: dict, device: str | torch.device = "cpu") -> Predictor:
-    """The model of a checkpoint already read by :func:`read_checkpoint`, in eval mode."""
-    model = build(ModelConfig.from_dict(ckpt["model_config"]))
-    model.load_state_dict(ckpt["model"])
-    return model.to(device).eval()
+        "rng": {"torch": torch.get_rng_state()}})
 
 
 # -- the loop -----------------------------------------------------------------------------------
@@ -320,7 +288,7 @@ class _Run:
                                      weight_decay=cfg.weight_decay)
         self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, _schedule(cfg))
         self.step = 0
-        ckpt_path = out / "ckpt.pt"
+        ckpt_path = out / STATE_FILE
         if resume and ckpt_path.exists():
             ckpt = read_checkpoint(ckpt_path)
             if ckpt["run_config"] != run.to_dict():
@@ -334,6 +302,7 @@ class _Run:
         else:
             if run.init:
                 src = read_checkpoint(run.init)
+                model_from_checkpoint(src, where=f"--init {run.init}")  # checks the weights
                 if ModelConfig.from_dict(src["model_config"]) != run.model:
                     raise ValueError(f"--init {run.init}: its model does not match this one "
                                      "(same --model and --preset needed)")
@@ -382,8 +351,8 @@ class _Run:
         self.model.train()
         return float(np.mean(losses))
 
-    def checkpoint(self, name: str = "ckpt.pt") -> Path:
-        return save_checkpoint(self.out / name, self.model, self.run, self.step, self.opt,
+    def checkpoint(self) -> Path:
+        return save_checkpoint(self.out / STATE_FILE, self.model, self.run, self.step, self.opt,
                                self.sched)
 
 
@@ -395,14 +364,15 @@ def _kill_switch() -> int | None:
 
 def train(run: RunConfig, out: str | os.PathLike, resume: bool = False,
           progress: bool = True) -> Path:
-    """Train ``run`` into folder ``out``; returns the final checkpoint ``out/model.pt``.
+    """Train ``run`` into folder ``out``; returns the final checkpoint
+    ``out/model.safetensors``.
 
     Under ``torchrun`` (``WORLD_SIZE > 1``) the processes split every minibatch
     (DistributedDataParallel; gloo on CPU, nccl on GPU) and rank 0 alone writes.
     """
     dist = _Dist.from_env()
     out = Path(out)
-    if (out / "ckpt.pt").exists() and not resume:
+    if (out / STATE_FILE).exists() and not resume:
         raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
                               "choose another --out")
     if dist.world > 1:
@@ -462,12 +432,12 @@ def _loop(run: RunConfig, out: Path, resume: bool, progress: bool, dist: _Dist) 
             os.kill(os.getpid(), signal.SIGKILL)
     bar.close()
     if not dist.main:
-        return out / "model.pt"
+        return out / MODEL_FILE
     metrics.close()
     if tb is not None:
         tb.close()
     r.checkpoint()
-    return save_checkpoint(out / "model.pt", r.model, run, r.step)
+    return save_checkpoint(out / MODEL_FILE, r.model, run, r.step)
 
 
 def _truncate_metrics(path: Path, step: int) -> None:

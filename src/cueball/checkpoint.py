@@ -1,0 +1,240 @@
+"""Checkpoint files: weights as safetensors, configuration as JSON -- data, never code.
+
+A **model checkpoint** (``model.safetensors``, what ``cueball train`` writes last and what every
+command that takes ``--model`` reads) is one safetensors file: the network's tensors, and in the
+file's JSON header, under the metadata key ``"cueball"``, the JSON text of ``{"format",
+"cueball_version", "model_config", "run_config", "step"}``. It can be shared, inspected (the
+header is plain JSON: ``python -m cueball.checkpoint FILE`` prints it) and loaded without trusting
+whoever made it: nothing in it is code. The training folder beside it also holds the run config
+as ``config.json`` (the Hugging Face convention of ``config.json`` + ``model.safetensors``); a
+folder passed where a checkpoint is expected means its ``model.safetensors``.
+
+The **resume state** (``ckpt.pt``: weights, optimizer, scheduler and RNG state, what ``train
+--resume`` continues from) stays in torch's format, which the optimizer's state needs, and is
+read with ``torch.load(weights_only=True)``: tensors and plain containers only, so a file that
+holds any other pickled object is refused before anything in it runs. Older ``.pt`` model
+checkpoints load through the same path.
+
+Everything read is checked: the configuration must describe the weights (names and shapes), and
+every weight must be finite; a bad file gets a one-line ``ValueError`` naming it.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from pathlib import Path
+
+import torch
+
+from cueball import __version__
+from cueball.fileio import atomic_write
+from cueball.models import ModelConfig, Predictor, build
+
+FORMAT = 1
+"""The model checkpoint format (the ``"format"`` of its metadata)."""
+MODEL_FILE = "model.safetensors"
+"""A training run's final model checkpoint, inside its folder."""
+STATE_FILE = "ckpt.pt"
+"""A training run's resume state, inside its folder."""
+SUFFIXES = (".safetensors", ".pt")
+"""What a checkpoint file may be: safetensors (the format), or torch's (read weights-only)."""
+
+
+def save_model(path: str | os.PathLike, model: torch.nn.Module, model_config: dict,
+               run_config: dict, step: int) -> Path:
+    """Write ``model``'s weights and its configuration as a safetensors file, atomically. The
+    same weights and configuration give the same bytes."""
+    from safetensors.torch import save
+
+    tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    meta = {"format": FORMAT, "cueball_version": __version__, "model_config": model_config,
+            "run_config": run_config, "step": int(step)}
+    data = save(tensors, metadata={"cueball": json.dumps(meta, sort_keys=True)})
+    return atomic_write(Path(path), lambda tmp: tmp.write_bytes(data))
+
+
+def save_state(path: str | os.PathLike, state: dict) -> Path:
+    """Write a resume state (tensors and plain containers only) in torch's format, atomically;
+    serialised in memory first, so the bytes do not depend on the temporary file's name."""
+    buf = io.BytesIO()
+    torch.save(state, buf)
+    data = buf.getvalue()
+    return atomic_write(Path(path), lambda tmp: tmp.write_bytes(data))
+
+
+def checkpoint_file(path: str | os.PathLike) -> Path:
+    """The checkpoint file behind ``path``: itself, or a folder's ``model.safetensors``."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / MODEL_FILE
+    if not path.is_file():
+        raise ValueError(f"checkpoint {path} does not exist")
+    if path.suffix not in SUFFIXES:
+        raise ValueError(f"{path} is not a checkpoint (expected a .safetensors or .pt file)")
+    return path
+
+
+def read_checkpoint(path: str | os.PathLike) -> dict:
+    """A checkpoint's contents: ``model_config``, ``run_config`` (dicts), ``model`` (the state
+    dict), ``step``, ``cueball_version``; from a resume state also ``optimizer``, ``scheduler``
+    and ``rng``. Nothing is unpickled but tensors and plain containers."""
+    path = checkpoint_file(path)
+    ckpt = _read_safetensors(path) if path.suffix == ".safetensors" else _read_torch(path)
+    for key in ("model_config", "run_config"):
+        if not isinstance(ckpt.get(key), dict):
+            raise ValueError(f"{path} is not a cueball checkpoint (no {key})")
+    if not isinstance(ckpt.get("model"), dict) or not all(
+            isinstance(v, torch.Tensor) for v in ckpt["model"].values()):
+        raise ValueError(f"{path} is not a cueball checkpoint (no model weights)")
+    return ckpt
+
+
+def _read_safetensors(path: Path) -> dict:
+    from safetensors import SafetensorError
+    from safetensors.torch import load
+
+    try:
+        data = path.read_bytes()
+        header = _safetensors_metadata(data)
+        weights = load(data)
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise ValueError(f"{path} is not a readable safetensors file: {exc}") from None
+    text = header.get("cueball")
+    if text is None:
+        raise ValueError(f"{path} is a safetensors file without cueball's metadata (not a "
+                         "cueball checkpoint)")
+    try:
+        meta = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: cueball metadata is not JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: cueball metadata is not a JSON object")
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path}: checkpoint format {meta.get('format')!r}; this cueball "
+                         f"reads format {FORMAT}")
+    return {**meta, "model": weights}
+
+
+def _safetensors_metadata(data: bytes) -> dict:
+    """The ``__metadata__`` of a safetensors file's header (str -> str)."""
+    if len(data) < 8:
+        raise ValueError("too short for a safetensors header")
+    n = int.from_bytes(data[:8], "little")
+    if n > len(data) - 8:
+        raise ValueError("header longer than the file")
+    try:
+        header = json.loads(data[8: 8 + n])
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"header is not JSON ({exc})") from None
+    meta = header.get("__metadata__", {}) if isinstance(header, dict) else None
+    if not isinstance(meta, dict):
+        raise ValueError("header metadata is not an object")
+    return meta
+
+
+def _read_torch(path: Path) -> dict:
+    import pickle
+
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path} holds pickled objects other than tensors and plain "
+                         f"containers; cueball does not load it, since unpickling can run code "
+                         f"({first})") from None
+    except Exception as exc:  # torch raises many kinds on a bad file
+        raise ValueError(f"{path} is not a readable checkpoint: {exc}") from None
+    if not isinstance(ckpt, dict):
+        raise ValueError(f"{path} is not a cueball checkpoint (not a dict)")
+    return ckpt
+
+
+def model_from_checkpoint(ckpt: dict, device: str | torch.device = "cpu",
+                          where: str = "checkpoint") -> Predictor:
+    """The network of a checkpoint read by :func:`read_checkpoint`, in eval mode; a
+    ``ValueError`` if its configuration does not describe its weights or a weight is not
+    finite."""
+    try:
+        cfg = ModelConfig.from_dict(ckpt["model_config"])
+        model = build(cfg)
+    except (TypeError, ValueError, KeyError) as exc:
+        raise ValueError(f"{where}: bad model_config ({exc})") from None
+    weights = ckpt["model"]
+    want = model.state_dict()
+    missing = sorted(set(want) - set(weights))
+    extra = sorted(set(weights) - set(want))
+    wrong = sorted(k for k in set(want) & set(weights)
+                   if tuple(want[k].shape) != tuple(weights[k].shape))
+    if missing or extra or wrong:
+        parts = [f"{name}: {', '.join(keys[:3])}{' ...' if len(keys) > 3 else ''}"
+                 for name, keys in (("missing", missing), ("unexpected", extra),
+                                    ("wrong shape", wrong)) if keys]
+        raise ValueError(f"{where}: its model_config does not match its weights "
+                         f"({'; '.join(parts)})")
+    bad = sorted(k for k, v in weights.items() if v.is_floating_point()
+                 and not bool(torch.isfinite(v).all()))
+    if bad:
+        raise ValueError(f"{where}: non-finite weights in {', '.join(bad[:3])}")
+    model.load_state_dict(weights)
+    return model.to(device).eval()
+
+
+def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> Predictor:
+    """Rebuild the network of a checkpoint from the file alone, in eval mode."""
+    return model_from_checkpoint(read_checkpoint(path), device, where=str(path))
+
+
+SHIPPED = Path(__file__).resolve().parent / "checkpoints"
+"""Checkpoints shipped with cueball (see checkpoints/README.md there)."""
+
+
+def shipped_checkpoint(name: str = "oc-rect-1b") -> Path:
+    """Path of a shipped checkpoint; ``ValueError`` naming the choices if there is none."""
+    path = SHIPPED / f"{name}.safetensors"
+    if not path.is_file():
+        have = sorted(p.stem for p in SHIPPED.glob("*.safetensors"))
+        raise ValueError(f"no shipped checkpoint {name!r} (have {have}); train one with "
+                         "`cueball train --model oc --data DIR --preset cpu --out DIR`")
+    return path
+
+
+def convert(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
+    """Rewrite a checkpoint (an older ``.pt`` model or resume state, read weights-only) as a
+    model checkpoint in safetensors; the weights are checked against their config first."""
+    dst = Path(dst)
+    if dst.suffix != ".safetensors":
+        raise ValueError(f"{dst}: the converted checkpoint must be a .safetensors file")
+    ckpt = read_checkpoint(src)
+    model = model_from_checkpoint(ckpt, where=str(src))
+    return save_model(dst, model, ckpt["model_config"], ckpt["run_config"],
+                      int(ckpt.get("step", 0)))
+
+
+def _main(argv: list[str] | None = None) -> int:
+    """``python -m cueball.checkpoint FILE``: print a checkpoint's metadata and tensor shapes;
+    ``python -m cueball.checkpoint FILE --to NEW.safetensors``: convert it."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m cueball.checkpoint")
+    ap.add_argument("path")
+    ap.add_argument("--to", help="write it as this .safetensors model checkpoint")
+    args = ap.parse_args(argv)
+    try:
+        if args.to:
+            print(f"wrote {convert(args.path, args.to)}")
+            return 0
+        ckpt = read_checkpoint(args.path)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    shapes = {k: list(v.shape) for k, v in ckpt["model"].items()}
+    meta = {k: v for k, v in ckpt.items() if k not in ("model", "optimizer", "scheduler", "rng")}
+    print(json.dumps({**meta, "tensors": shapes}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(_main())
