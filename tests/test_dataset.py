@@ -138,7 +138,7 @@ def test_physics_options_are_recorded_and_used(tmp_path):
     shard = Shard(generate(cfg, tmp_path, workers=1))
     assert shard.attrs["physics"]["friction"] == 0.01
     assert shard.attrs["physics"]["wall_restitution"] == 0.9
-    assert json.loads(shard.attrs["config"])["physics"]["restitution"] == 0.8
+    assert shard.attrs["config"]["physics"]["restitution"] == 0.8
     v = np.linalg.norm(shard.frames(0, field="velocities")[:, 0], axis=-1)
     assert v[-1] < v[0] * 0.99 ** 28
 
@@ -253,3 +253,108 @@ def test_generate_bad_arguments(tmp_path, capsys, extra, message):
     except SystemExit as exc:
         code = exc.code
     assert code == 2 and message in capsys.readouterr().err
+
+
+# -- a dataset is a whole ----------------------------------------------------------------------
+SMALL = GenerateConfig(family="rect", balls=2, sequences=6, seed=3, min_frames=20, max_frames=30)
+
+
+def test_shards_of_two_generations_in_one_folder_are_refused(tmp_path):
+    import dataclasses
+    import shutil
+
+    generate(dataclasses.replace(SMALL, seed=10_001), tmp_path / "a", workers=1, shard=(0, 2))
+    generate(SMALL, tmp_path / "b", workers=1, shard=(1, 2))
+    mix = tmp_path / "mix"
+    mix.mkdir()
+    for f in [*(tmp_path / "a").glob("*.h5"), *(tmp_path / "b").glob("*.h5")]:
+        shutil.copy(f, mix / f.name)
+    with pytest.raises(DataFormatError, match="different generations.*generator_seed"):
+        BilliardsData(mix)
+    # the same shard twice, once under another shard's name
+    twice = tmp_path / "twice"
+    twice.mkdir()
+    src = next((tmp_path / "a").glob("*.h5"))
+    shutil.copy(src, twice / shard_name(0, 2))
+    shutil.copy(src, twice / shard_name(1, 2))
+    with pytest.raises(DataFormatError, match="both shard 0"):
+        BilliardsData(twice)
+    with pytest.raises(DataFormatError, match="appears more than once"):
+        BilliardsData([src, twice / shard_name(1, 2)])  # a list: the same sequences twice
+
+
+def test_the_leak_guard_reads_every_shard(tmp_path):
+    """A list whose second file is the model's own training data is refused, not just a first
+    file that is."""
+    import dataclasses
+
+    from cueball.evaluate import check_disjoint
+    from cueball.models import build
+    from cueball.train import resolve, save_checkpoint
+
+    generate(SMALL, tmp_path / "train", workers=1)
+    generate(dataclasses.replace(SMALL, seed=10_003), tmp_path / "test", workers=1)
+    run = resolve("oc", "debug", tmp_path / "train")
+    model = save_checkpoint(tmp_path / "m.safetensors", build(run.model), run, 0)
+    test = next((tmp_path / "test").glob("*.h5"))
+    check_disjoint(model, BilliardsData(test))  # other worlds: fine
+    train = next((tmp_path / "train").glob("*.h5"))
+    with pytest.raises(ValueError, match="same family, ball count and seed"):
+        check_disjoint(model, BilliardsData([test, train]))
+
+
+def _flip_byte(path: Path, field: str, at: int = 100) -> None:
+    with h5py.File(path, "r") as f:
+        offset = f[field].id.get_offset()
+    with path.open("r+b") as fh:
+        fh.seek(offset + at)
+        b = fh.read(1)
+        fh.seek(offset + at)
+        fh.write(bytes([b[0] ^ 0x10]))
+
+
+def test_a_flipped_byte_fails_the_checksum(tmp_path):
+    generate(SMALL, tmp_path, workers=1)
+    path = next(tmp_path.glob("*.h5"))
+    Shard(path)  # intact
+    _flip_byte(path, "positions")
+    with pytest.raises(DataFormatError, match="'positions' does not match its recorded checksum"):
+        BilliardsData(tmp_path)
+
+
+def _rewritten(tmp_path, change) -> Path:
+    """A shard of SMALL with its contents changed by ``change(seqs)`` and written afresh (so its
+    checksums are right: the value checks must catch it)."""
+    from cueball.dataset import write_shard
+
+    generate(SMALL, tmp_path / "src", workers=1)
+    shard = Shard(next((tmp_path / "src").glob("*.h5")))
+    seqs = shard.load()
+    change(seqs)
+    attrs = {k: v for k, v in shard.attrs.items()
+             if k not in ("format", "format_version", "cueball_version", "checksums")}
+    return write_shard(tmp_path / "bad" / shard_name(0, 1), seqs, attrs)
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    (lambda s: s.positions.__setitem__((s.frame_offsets[2] + 3, 1, 0), np.nan),
+     "sequence 2: positions are not finite"),
+    (lambda s: s.velocities.__setitem__((5, 0, 1), np.inf), "sequence 0: velocities are not"),
+    (lambda s: s.events.__setitem__((0, 2), 99), "names a frame or ball that does not exist"),
+    (lambda s: s.events.__setitem__((0, 1), 10_000), "names a frame or ball"),
+    (lambda s: s.positions.__setitem__((s.frame_offsets[4], 0), [-500.0, 20.0]),
+     "sequence 4: ball 0 at frame 0 .* is not inside its table"),
+    (lambda s: s.radii.__setitem__((1, 0), 0.0), "sequence 1: radii must be > 0"),
+    (lambda s: s.masses.__setitem__((3, 1), np.nan), "sequence 3: masses are not finite"),
+])
+def test_impossible_values_are_refused_naming_file_and_sequence(tmp_path, change, message):
+    path = _rewritten(tmp_path, change)
+    with pytest.raises(DataFormatError, match=message) as err:
+        BilliardsData(path.parent)
+    assert str(path) in str(err.value)
+    if "positions" in message or "velocities" in message:  # read lazily: still refused
+        with pytest.raises(DataFormatError, match="not finite|not inside"):
+            data = BilliardsData(path.parent, in_memory=False)
+            for i in range(data.n_sequences):
+                data.shards[0].frames(i, field="positions")
+                data.shards[0].frames(i, field="velocities")

@@ -3,10 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 from pathlib import Path
 
 from cueball import __version__
+from cueball.fileio import check_writable
+
+MAX_VIDEO_PX = 8192
+"""The largest video side ``simulate --scale`` may ask for (px)."""
 
 
 class CLIError(Exception):
@@ -37,8 +43,8 @@ def _positive_float(text: str) -> float:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {value}")
+    if not (value > 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {value}")
     return value
 
 
@@ -80,16 +86,25 @@ def _cmd_simulate(args) -> int:
 
     from cueball.fileio import write_json
     from cueball.physics import SimulationError, simulate
-    from cueball.video import check_video_path, rollout_frames, write_video
+    from cueball.video import check_video_path, iter_rollout_frames, write_video
     from cueball.world import World, sample_world
 
     try:
-        out = check_video_path(args.out)
+        out = check_writable(check_video_path(args.out))
+        sidecar = check_writable(out.with_suffix(".json"))
+        if args.world is not None and sidecar.resolve() == args.world.resolve():
+            raise ValueError(f"--out {out} would write its JSON sidecar over the input world "
+                             f"{args.world}; choose another --out name")
         config = _physics(args)
         if args.world is not None:
             world = World.load(args.world)
         else:
             world = sample_world(args.worlds, args.balls, np.random.default_rng(args.seed))
+        v = world.table.vertices
+        side = float((v.max(axis=0) - v.min(axis=0)).max()) * args.scale
+        if side > MAX_VIDEO_PX:
+            raise ValueError(f"--scale {args.scale:g} makes a {side:.0f}-px video; at most "
+                             f"{MAX_VIDEO_PX} px a side")
     except ValueError as exc:
         raise CLIError(str(exc)) from exc
     try:
@@ -97,11 +112,10 @@ def _cmd_simulate(args) -> int:
     except SimulationError as exc:
         raise CLIError(str(exc)) from exc
     bar = tqdm(total=args.frames + 1, desc="render", unit="frame", disable=None)
-    frames = rollout_frames(world, rollout.positions[0], trail=args.trail,
+    frames = iter_rollout_frames(world, rollout.positions[0], trail=args.trail,
                             pixel_size=1.0 / args.scale, color="grey" if args.grey else "rgb",
                             progress=bar)
     write_video(out, frames, fps=args.fps)
-    sidecar = out.with_suffix(".json")
     write_json(sidecar, {
         "cueball_version": __version__,
         "command": "simulate",
@@ -171,6 +185,7 @@ def _cmd_generate(args) -> int:
     from cueball.generate import GenerateConfig, generate, shard_range
 
     try:
+        check_writable(args.out, folder=True)
         cfg = GenerateConfig(family=args.worlds, balls=args.balls, sequences=args.sequences,
                              seed=args.seed, min_frames=args.min_frames,
                              max_frames=args.max_frames, physics=_physics(args))
@@ -218,6 +233,7 @@ def _cmd_train(args) -> int:
 
     try:
         check_device(args.device)
+        check_writable(args.out, folder=True)
         run = resolve(args.model, args.preset, args.data, steps=args.steps, seed=args.seed,
                       workers=args.workers, device=args.device,
                       init=str(args.init) if args.init else None,
@@ -266,6 +282,7 @@ def _cmd_evaluate(args) -> int:
             if args.model or args.data or args.sequences:
                 raise ValueError("--suite chooses its own models and data: use --runs instead "
                                  "of --model/--data/--sequences")
+            check_writable(args.out, folder=True)
             summary = run_suite(args.out, args.runs, args.data_root, device=args.device)
             print((args.out / "table.md").read_text())
             if summary["missing"]:
@@ -279,6 +296,7 @@ def _cmd_evaluate(args) -> int:
             raise ValueError("--runs and --data-root go with --suite")
         if args.out.suffix != ".json":
             raise ValueError(f"--out must be a .json file, got {args.out}")
+        check_writable(args.out)
         data = BilliardsData(args.data)
         if args.model not in ("cv", "oracle"):
             check_disjoint(checkpoint_path(args.model), data)
@@ -323,6 +341,7 @@ def _cmd_imagine(args) -> int:
     from cueball.world import sample_world
 
     try:
+        check_writable(args.out, folder=True)
         pred = get(args.model, horizon=1, device=args.device)  # imagination uses t+1 only
         world = sample_world(args.worlds, args.balls, np.random.default_rng(args.seed))
     except ValueError as exc:
@@ -393,6 +412,9 @@ def _cmd_plan(args) -> int:
             raise ValueError(f"--out must be a .json file, got {args.out}")
         if args.figure is not None and args.figure.suffix != ".png":
             raise ValueError(f"--figure must be a .png file, got {args.figure}")
+        check_writable(args.out)
+        if args.figure is not None:
+            check_writable(args.figure)
         extra = {} if args.time_weight is None else {"time_weight": args.time_weight}
         cfg = PlanConfig(task=args.task, family=args.worlds, horizon=args.horizon or 0,
                          population=args.population, generations=args.generations, **extra)
@@ -434,6 +456,7 @@ def _cmd_demo(args) -> int:
     from cueball.demo import DemoConfig, run_demo
 
     try:
+        check_writable(args.out, folder=True)
         cfg = DemoConfig(model=args.model, worlds=args.worlds, balls=args.balls, seed=args.seed,
                          frames=args.frames, reach_shots=args.shots, device=args.device)
         run_demo(cfg, args.out)
@@ -470,6 +493,7 @@ def _cmd_reproduce(args) -> int:
     if args.stages is not None:
         only = [s.strip() for s in args.stages.split(",") if s.strip()]
     try:
+        check_writable(args.out, folder=True)
         res = reproduce(args.out, args.preset, only, device=args.device)
     except (ValueError, FileExistsError, DataFormatError) as exc:
         raise CLIError(str(exc)) from exc
@@ -504,9 +528,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    from cueball.dataset import DataFormatError
+    from cueball.physics import SimulationError
+
     try:
         return int(args.func(args) or 0)
     except CLIError as exc:
+        print(f"cueball {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except (SimulationError, DataFormatError, OSError) as exc:
+        # What bad inputs and a full disk or a killed worker raise from deep inside: one line
+        # (CUEBALL_DEBUG=1 shows the traceback).
+        if os.environ.get("CUEBALL_DEBUG"):
+            raise
         print(f"cueball {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

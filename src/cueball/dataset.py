@@ -2,13 +2,16 @@
 
 States are stored, not pixels: per sequence the table, balls, colours, forces, every frame's
 positions and velocities, and the collision events. Sequences are concatenated with offset
-indices, one file per shard with a fixed ball count. Readers check the format name and version
-and every field's shape before use and raise :class:`DataFormatError` with a clear message;
-they never let a raw h5py error through.
+indices, one file per shard with a fixed ball count. Readers check the format name and version,
+every field's shape, every value (finite, balls inside their tables, events naming balls and
+frames that exist) and each field's checksum before use, and a folder's shards against each other
+(one generation, no shard twice); a bad file raises :class:`DataFormatError` with a clear
+message naming it (and the sequence), never a raw h5py error.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -114,9 +117,22 @@ def shard_name(index: int, count: int) -> str:
     return f"shard-{index:05d}-of-{count:05d}.h5"
 
 
+def checksum(values: np.ndarray) -> str:
+    """sha256 of an array's values (little-endian, C order) and shape: what a shard's
+    ``checksums`` attribute records per field."""
+    a = np.ascontiguousarray(values)
+    a = a.astype(a.dtype.newbyteorder("<"), copy=False)
+    h = hashlib.sha256(repr((a.dtype.str, a.shape)).encode())
+    h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def write_shard(path: str | Path, seqs: Sequences, attrs: dict) -> Path:
-    """Write one shard atomically (temporary name, then rename). Dict attributes become JSON."""
+    """Write one shard atomically (temporary name, then rename), with every field's checksum.
+    Dict attributes become JSON."""
     import h5py
+
+    sums = {name: checksum(getattr(seqs, name)) for name in SCHEMA}
 
     def write(tmp: Path) -> None:
         with h5py.File(tmp, "w") as f:
@@ -127,6 +143,7 @@ def write_shard(path: str | Path, seqs: Sequences, attrs: dict) -> Path:
             f.attrs["cueball_version"] = __version__
             for key, value in attrs.items():
                 f.attrs[key] = json.dumps(value) if isinstance(value, dict) else value
+            f.attrs["checksums"] = json.dumps(sums)
 
     return atomic_write(path, write)
 
@@ -204,7 +221,9 @@ class Shard:
             for name in SCHEMA:
                 if name not in frames or in_memory:
                     self._cache[name] = self._read(name)
+            self._check_checksums()
             self._check_offsets()
+            self._check_values()
         except DataFormatError:
             self.close()
             raise
@@ -256,10 +275,13 @@ class Shard:
             elif isinstance(v, np.generic):
                 v = v.item()
             out[k] = v
-        try:
-            out["physics"] = json.loads(out["physics"])
-        except (TypeError, ValueError):
-            raise DataFormatError(f"{self.path}: attribute 'physics' is not JSON") from None
+        for key in ("physics", "config", "checksums"):
+            if key not in out and key != "physics":
+                continue
+            try:
+                out[key] = json.loads(out[key])
+            except (TypeError, ValueError):
+                raise DataFormatError(f"{self.path}: attribute {key!r} is not JSON") from None
         return out
 
     def _check_offsets(self) -> None:
@@ -271,6 +293,81 @@ class Shard:
         ev = self.events
         if len(ev) and (ev[:, 0].min() < 0 or ev[:, 0].max() >= self.n_sequences):
             raise DataFormatError(f"{self.path}: events refer to sequences that do not exist")
+
+    def _check_checksums(self) -> None:
+        """Every field read so far matches the checksum recorded when it was written (shards
+        written before checksums existed have none to check)."""
+        sums = self.attrs.get("checksums")
+        if sums is None:
+            return
+        for name, values in self._cache.items():
+            if name in sums and checksum(values) != sums[name]:
+                raise DataFormatError(f"{self.path}: field {name!r} does not match its recorded "
+                                      "checksum (the file was altered or corrupted)")
+
+    def _bad(self, what: str, seq_of: np.ndarray, where: np.ndarray) -> DataFormatError:
+        """The error for values ``where`` (a bool mask) failing check ``what``."""
+        i = int(np.flatnonzero(where.reshape(len(where), -1).any(axis=1))[0])
+        return DataFormatError(f"{self.path}: sequence {int(seq_of[i])}: {what}")
+
+    def _check_values(self) -> None:
+        """Values a simulation can have: finite numbers, positive radii and masses, colours in
+        [0, 1], events that name existing frames and balls, balls inside their tables."""
+        s = np.arange(self.n_sequences)
+        for name in ("radii", "masses", "forces", "ball_colors", "wall_colors"):
+            bad = ~np.isfinite(self._cache[name])
+            if bad.any():
+                raise self._bad(f"{name} are not finite", s, bad)
+        for name in ("radii", "masses"):
+            bad = self._cache[name] <= 0
+            if bad.any():
+                raise self._bad(f"{name} must be > 0", s, bad)
+        for name in ("ball_colors", "wall_colors"):
+            bad = (self._cache[name] < 0) | (self._cache[name] > 1)
+            if bad.any():
+                raise self._bad(f"{name} lie outside [0, 1]", s, bad)
+        t_seq = np.repeat(s, np.diff(self.table_offsets))
+        bad = ~np.isfinite(self.table_vertices)
+        if bad.any():
+            raise self._bad("table vertices are not finite", t_seq, bad)
+        ev = self.events
+        if len(ev):
+            n = self.n_balls
+            length = self.lengths[ev[:, 0]]
+            bad = ((ev[:, 1] < 0) | (ev[:, 1] >= length) | (ev[:, 2] < 0) | (ev[:, 2] >= n)
+                   | (ev[:, 3] < -1) | (ev[:, 3] >= n) | (ev[:, 2] == ev[:, 3]))
+            if bad.any():
+                i = int(np.flatnonzero(bad)[0])
+                raise DataFormatError(f"{self.path}: sequence {int(ev[i, 0])}: event "
+                                      f"{ev[i, 1:].tolist()} (frame, ball, ball or -1) names a "
+                                      f"frame or ball that does not exist ({n} balls, "
+                                      f"{int(length[i])} frames)")
+        if "positions" in self._cache:
+            self._check_frames(0, self.n_sequences)
+
+    def _check_frames(self, first: int, last: int) -> None:
+        """Frames of sequences ``first .. last - 1``: finite, every ball inside its table (to
+        within a rounding tolerance)."""
+        lo, hi = int(self.frame_offsets[first]), int(self.frame_offsets[last])
+        pos, vel = self._cache["positions"][lo:hi], self._cache["velocities"][lo:hi]
+        f_seq = np.repeat(np.arange(first, last), self.lengths[first:last])
+        for name, values in (("positions", pos), ("velocities", vel)):
+            bad = ~np.isfinite(values)
+            if bad.any():
+                raise self._bad(f"{name} are not finite", f_seq, bad)
+        from cueball.geometry import distance_to_boundary, points_in_polygon
+
+        for seq in range(first, last):
+            a, b = (int(self.frame_offsets[seq]) - lo, int(self.frame_offsets[seq + 1]) - lo)
+            table = self.table(seq)
+            p = pos[a:b]  # (T, N, 2)
+            tol = 1e-6 * max(1.0, float(np.abs(table).max()))
+            ok = points_in_polygon(p, table) & (
+                distance_to_boundary(p, table) >= self.radii[seq] - tol)
+            if not ok.all():
+                t, n = np.argwhere(~ok)[0]
+                raise DataFormatError(f"{self.path}: sequence {seq}: ball {int(n)} at frame "
+                                      f"{int(t)} ({p[t, n].tolist()}) is not inside its table")
 
     def close(self) -> None:
         if self._file is not None and self._pid == os.getpid():
@@ -295,7 +392,10 @@ class Shard:
         sl = slice(lo + start, hi if stop is None else lo + stop)
         if field in self._cache:
             return self._cache[field][sl]
-        return self._read(field, sl)
+        values = self._read(field, sl)  # read lazily: checked as it is read
+        if not np.isfinite(values).all():
+            raise DataFormatError(f"{self.path}: sequence {seq}: {field} are not finite")
+        return values
 
     def table(self, seq: int) -> np.ndarray:
         """``(V, 2)`` table vertices of sequence ``seq``."""
@@ -323,16 +423,27 @@ class Shard:
                             for name in SCHEMA})
 
 
+GENERATION_ATTRS = ("family", "n_balls", "physics", "generator_seed", "n_sequences",
+                    "num_shards", "frames_range", "force_range", "seeding", "config")
+"""What every shard of one dataset (a folder) shares: the generation config and shard count."""
+
+
 class BilliardsData:
     """A dataset: one shard file, a folder of shards, or a list of files, as one sequence list.
 
-    Shards may differ in ball count. A folder must hold every shard its files announce
-    (``shard-i-of-k``), unless ``allow_partial``.
+    A folder is one generation: its shards must agree on :data:`GENERATION_ATTRS` and hold every
+    shard their names announce (``shard-i-of-k``, unless ``allow_partial``). A list of files may
+    join several generations (and ball counts), but no sequence -- ``(generator seed, index)``
+    -- may appear twice, whatever the files are called.
     """
 
     def __init__(self, path: str | os.PathLike | Sequence[str | os.PathLike],
                  in_memory: bool = True, allow_partial: bool = False) -> None:
-        self.shards = [Shard(p, in_memory=in_memory) for p in _resolve(path, allow_partial)]
+        files = _resolve(path, allow_partial)
+        self.shards = [Shard(p, in_memory=in_memory) for p in files]
+        if isinstance(path, str | os.PathLike) and Path(path).is_dir():
+            _check_one_generation(Path(path), self.shards)
+        _check_no_repeats(self.shards)
         counts = [s.n_sequences for s in self.shards]
         self.offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
 
@@ -375,6 +486,37 @@ def _resolve(path, allow_partial: bool) -> list[Path]:
     if not files:
         raise DataFormatError("no dataset files given")
     return files
+
+
+def _check_one_generation(folder: Path, shards: list[Shard]) -> None:
+    """Every shard of ``folder`` comes from one generation (same config, same shard count,
+    each index once), and holds the sequences its index says."""
+    first = shards[0]
+    for s in shards[1:]:
+        diff = [k for k in GENERATION_ATTRS if s.attrs.get(k) != first.attrs.get(k)]
+        if diff:
+            raise DataFormatError(
+                f"{folder}: {s.path.name} and {first.path.name} come from different generations "
+                f"(their {', '.join(diff)} differ); keep one dataset per folder")
+    seen: dict[int, Path] = {}
+    for s in shards:
+        i = int(s.attrs["shard_index"])
+        if i in seen:
+            raise DataFormatError(f"{folder}: {s.path.name} and {seen[i].name} are both shard "
+                                  f"{i} of the same generation")
+        seen[i] = s.path
+
+
+def _check_no_repeats(shards: list[Shard]) -> None:
+    """No ``(generator seed, sequence index)`` appears twice: each names one world."""
+    keys = np.concatenate([s.sequence_seeds for s in shards])
+    uniq, first, counts = np.unique(keys, axis=0, return_index=True, return_counts=True)
+    if (counts > 1).any():
+        key = uniq[np.flatnonzero(counts > 1)[0]]
+        owners = [s.path.name for s in shards
+                  if (s.sequence_seeds == key).all(axis=1).any()]
+        raise DataFormatError(f"sequence {int(key[1])} of generator seed {int(key[0])} appears "
+                              f"more than once (in {', '.join(owners)}): a shard given twice?")
 
 
 def _check_complete(folder: Path, files: list[Path]) -> None:

@@ -78,9 +78,9 @@ def load_predictor(path: str, device: str = "cpu"):
 
 
 def _video(world, positions: np.ndarray, path: Path) -> Path:
-    from cueball.video import rollout_frames, write_video
+    from cueball.video import iter_rollout_frames, write_video
 
-    write_video(path, rollout_frames(world, positions, trail=40), fps=30)
+    write_video(path, iter_rollout_frames(world, positions, trail=40), fps=30)
     return path
 
 

@@ -259,14 +259,14 @@ def check_disjoint(model_path: str | Path, data: BilliardsData) -> None:
         train_attrs = BilliardsData(run.data, in_memory=False).attrs
     except (DataFormatError, OSError, KeyError, TypeError, ValueError):
         return  # the training data is not on this machine (or unreadable): nothing to compare
-    a = data.attrs
-    same = all(str(a.get(k)) == str(train_attrs.get(k))
-               for k in ("family", "n_balls", "generator_seed"))
-    if same:
-        raise ValueError(f"{data.shards[0].path.parent} was generated with the same family, "
-                         f"ball count and seed ({a.get('generator_seed')}) as the model's "
-                         f"training data {run.data}; evaluate on other worlds (e.g. the "
-                         "standard test sets: --suite paper)")
+    for shard in data.shards:  # every one: a folder or list may join several generations
+        a = shard.attrs
+        if all(str(a.get(k)) == str(train_attrs.get(k))
+               for k in ("family", "n_balls", "generator_seed")):
+            raise ValueError(f"{shard.path} was generated with the same family, ball count and "
+                             f"seed ({a.get('generator_seed')}) as the model's training data "
+                             f"{run.data}; evaluate on other worlds (e.g. the standard test "
+                             "sets: --suite paper)")
 
 
 def result_record(model: str, data_path: str, scores: dict, predictor: Predictor,

@@ -9,14 +9,57 @@ from collections.abc import Callable
 from pathlib import Path
 
 
+def check_writable(path: str | Path, folder: bool = False) -> Path:
+    """``ValueError`` unless ``path`` can be written: a file (or, with ``folder``, a folder) that
+    is not the other kind, under a folder where files can be created (tried with a temporary
+    file in the nearest folder that exists; nothing is created on the way). Commands call it
+    before their work, so a bad ``--out`` fails at once rather than after it."""
+    path = Path(path)
+    kind = "folder" if folder else "file"
+    if path.exists() and path.is_dir() != folder:
+        raise ValueError(f"{path} exists and is not a {kind}")
+    probe = path if folder and path.is_dir() else path.parent
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise ValueError(f"cannot write {path}: {probe} is not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as exc:
+        raise ValueError(f"cannot write {path}: {probe} is not writable "
+                         f"({exc.strerror or exc})") from None
+    return path
+
+
+def _temp_prefix(path: Path) -> str:
+    return f".{path.name}."
+
+
+def remove_stale_temps(path: str | Path) -> list[Path]:
+    """Remove the temporary files that killed writes of ``path`` left beside it
+    (``.NAME.*.tmp*``); one writer per path is the rule, so none of them is live."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        return []
+    prefix, suffix = _temp_prefix(path), f".tmp{path.suffix}"
+    stale = [p for p in path.parent.iterdir()
+             if p.name.startswith(prefix) and p.name.endswith(suffix) and p.is_file()]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
+
+
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path`` (same suffix), then rename.
 
-    An interrupted write leaves no file under the final name.
+    An interrupted write leaves no file under the final name; the temporary files of earlier
+    writes of ``path`` that were killed are removed first.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}",
+    remove_stale_temps(path)
+    fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(path), suffix=f".tmp{path.suffix}",
                                dir=path.parent)
     os.close(fd)
     tmp = Path(tmp)

@@ -110,9 +110,17 @@ def iter_chunks(cfg: GenerateConfig, start: int, stop: int, workers: int = 1,
     if workers <= 1 or len(jobs) <= 1:
         yield from map(_work, jobs)
         return
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-    with mp.get_context(method).Pool(min(workers, len(jobs))) as pool:
-        yield from pool.imap(_work, jobs)
+    try:
+        with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=mp.get_context(method)
+                                 ) as pool:
+            yield from pool.map(_work, jobs)
+    except BrokenProcessPool as exc:
+        raise ValueError(f"a generate worker process died ({exc}); out of memory? Try fewer "
+                         "--workers") from None
 
 
 def generate(cfg: GenerateConfig, out: str | Path, workers: int | None = None,

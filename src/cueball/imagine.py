@@ -123,15 +123,17 @@ def imagination_error(predictor: Predictor, data, frames: int = max(REPORT_FRAME
 
 
 def side_by_side(world: World, imagined: np.ndarray, true: np.ndarray, trail: int = 30,
-                 progress=None) -> np.ndarray:
-    """Video frames ``(T+1, H, 2W + gap, 3)``: the imagination (left) beside the truth (right),
-    drawn by the one renderer with fading trails."""
-    from cueball.video import rollout_frames
+                 progress=None):
+    """Video frames, a chunk ``(t, H, 2W + gap, 3)`` at a time (a generator, so a long video
+    never sits in memory): the imagination (left) beside the truth (right), drawn by the one
+    renderer with fading trails."""
+    from cueball.video import iter_rollout_frames
 
-    left = rollout_frames(world, imagined, trail=trail, progress=progress)
-    right = rollout_frames(world, true, trail=trail)
-    gap = np.ones((*left.shape[:2], 12, left.shape[3]), dtype=left.dtype)
-    return np.concatenate([left, gap, right], axis=2)
+    left = iter_rollout_frames(world, imagined, trail=trail, progress=progress)
+    right = iter_rollout_frames(world, true, trail=trail)
+    for a, b in zip(left, right, strict=True):
+        gap = np.ones((*a.shape[:2], 12, a.shape[3]), dtype=a.dtype)
+        yield np.concatenate([a, gap, b], axis=2)
 
 
 def trajectory_figure(world: World, imagined: np.ndarray, true: np.ndarray, path,

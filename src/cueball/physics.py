@@ -264,10 +264,12 @@ def simulate_packed(packed: PackedWorlds, frames: int,
         # Every active world has one collision per pass, so passes count collisions.
         n_iter += 1
         if n_iter > config.max_events:
-            raise SimulationError(
-                f"world(s) {ids.tolist()[:10]} exceeded {config.max_events} collisions "
-                "(inelastic collapse?); raise PhysicsConfig.max_events or use restitution 1"
-            )
+            elastic = config.restitution == 1 and config.wall_restitution == 1
+            hint = ("raise PhysicsConfig.max_events" if elastic else
+                    "inelastic collapse? raise PhysicsConfig.max_events or use a restitution "
+                    "nearer 1")
+            raise SimulationError(f"world(s) {ids.tolist()[:10]} exceeded {config.max_events} "
+                                  f"collisions; {hint}")
         # Advance to the collision and apply it.
         p = p + w * dt[:, None, None]
         s_now = s_now + dt

@@ -388,9 +388,9 @@ def train(run: RunConfig, out: str | os.PathLike, resume: bool = False,
 def _loop(run: RunConfig, out: Path, resume: bool, progress: bool, dist: _Dist) -> Path:
     from tqdm import tqdm
 
-    if dist.main:
+    r = _Run(run, out, resume, dist)  # reads the data and checkpoints first: bad inputs fail
+    if dist.main:  # before the folder is made
         out.mkdir(parents=True, exist_ok=True)
-    r = _Run(run, out, resume, dist)
     cfg = run.train
     metrics = tb = None
     if dist.main:
@@ -441,11 +441,24 @@ def _loop(run: RunConfig, out: Path, resume: bool, progress: bool, dist: _Dist) 
 
 
 def _truncate_metrics(path: Path, step: int) -> None:
-    """On resume, drop rows written after the checkpoint (they will be written again)."""
+    """On resume, drop rows written after the checkpoint (they will be written again), and a
+    last row torn by the kill (not JSON, or no step); a torn row before the last is damage
+    this run did not make, and an error."""
     if not path.exists():
         return
-    rows = [line for line in path.read_text().splitlines()
-            if line.strip() and json.loads(line)["step"] <= step]
+    lines = [line for line in path.read_text(errors="replace").splitlines() if line.strip()]
+    rows = []
+    for i, line in enumerate(lines):
+        try:
+            row = json.loads(line)
+            at = int(row["step"])
+        except (ValueError, TypeError, KeyError):
+            if i == len(lines) - 1:
+                break  # the kill tore the last write: it is rewritten by the resumed run
+            raise ValueError(f"{path}: line {i + 1} is not a metrics row; move the file away "
+                             "to resume") from None
+        if at <= step:
+            rows.append(line)
     atomic_write(path, lambda tmp: tmp.write_text("".join(r + "\n" for r in rows)))
 
 

@@ -1,8 +1,9 @@
-"""Writing frame stacks to MP4 (imageio-ffmpeg) or GIF (pillow), atomically."""
+"""Writing frame stacks to MP4 (imageio-ffmpeg) or GIF (pillow), atomically and streamed: frames
+go to the encoder a chunk at a time, so memory does not grow with the video's length."""
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -41,7 +42,18 @@ def _pad_to_multiple(frames: np.ndarray, k: int) -> np.ndarray:
 
 def rollout_frames(world, positions, *, trail: int = 40, pixel_size: float = 1.0,
                    color: str = "rgb", chunk: int = 16, progress=None) -> np.ndarray:
-    """Render a simulated world at every frame with fading trails: ``(T+1, H, W, C)`` floats.
+    """Render a simulated world at every frame with fading trails: ``(T+1, H, W, C)`` floats
+    (:func:`iter_rollout_frames`, all at once)."""
+    return np.concatenate(list(iter_rollout_frames(world, positions, trail=trail,
+                                                   pixel_size=pixel_size, color=color,
+                                                   chunk=chunk, progress=progress)), axis=0)
+
+
+def iter_rollout_frames(world, positions, *, trail: int = 40, pixel_size: float = 1.0,
+                        color: str = "rgb", chunk: int = 16, progress=None
+                        ) -> Iterator[np.ndarray]:
+    """Render a simulated world at every frame with fading trails, ``chunk`` frames at a time:
+    ``(t, H, W, C)`` floats per chunk.
 
     ``positions`` ``(T+1, N, 2)`` are the ball centres per frame (a ``Rollout`` row); each frame
     shows the last ``trail`` positions of every ball as a line fading from transparent to 0.6
@@ -55,48 +67,66 @@ def rollout_frames(world, positions, *, trail: int = 40, pixel_size: float = 1.0
     if pos.ndim != 3 or pos.shape[1:] != (world.n_balls, 2):
         raise ValueError(f"positions must be (T+1, {world.n_balls}, 2), got {pos.shape}")
     n_frames, k = len(pos), int(trail) + 1
-    # Trail points for frame t: positions t-trail .. t, padding before frame 0 hidden (alpha 0).
-    idx = np.arange(n_frames)[:, None] + np.arange(-trail, 1)[None, :]  # (T+1, K)
-    alpha = np.where(idx >= 0, 0.6 * (np.arange(k) + 1) / k, 0.0)  # (T+1, K)
-    pts = pos[np.clip(idx, 0, None)]  # (T+1, K, N, 2)
-    pts = np.transpose(pts, (0, 2, 1, 3))  # (T+1, N, K, 2)
-    alpha = np.repeat(alpha[:, None, :], world.n_balls, axis=1)  # (T+1, N, K)
+    weights = 0.6 * (np.arange(k) + 1) / k  # trail opacity, oldest first
     origin, size = frame_window(Scene.from_worlds([world]), pixel_size)  # one window per video
-    out = []
     for start in range(0, n_frames, chunk):
         sl = slice(start, min(start + chunk, n_frames))
+        # Trail points for frame t: positions t-trail .. t, before frame 0 hidden (alpha 0).
+        idx = np.arange(sl.start, sl.stop)[:, None] + np.arange(-trail, 1)[None, :]  # (t, K)
+        alpha = np.where(idx >= 0, weights, 0.0)  # (t, K)
+        pts = np.transpose(pos[np.clip(idx, 0, None)], (0, 2, 1, 3))  # (t, N, K, 2)
+        alpha = np.repeat(alpha[:, None, :], world.n_balls, axis=1)  # (t, N, K)
         scene = Scene.from_worlds([world] * (sl.stop - sl.start), positions=pos[sl])
         images = render_frames(scene, pixel_size, origin=origin, size=size, color=color,
-                               trails=torch.as_tensor(pts[sl]),
-                               trail_alpha=torch.as_tensor(alpha[sl]))
-        out.append(images.permute(0, 2, 3, 1).cpu().numpy())
+                               trails=torch.as_tensor(pts), trail_alpha=torch.as_tensor(alpha))
+        yield images.permute(0, 2, 3, 1).cpu().numpy()
         if progress is not None:
             progress.update(sl.stop - sl.start)
     if progress is not None:
         progress.close()
-    return np.concatenate(out, axis=0)
 
 
 def write_video(path: str | Path, frames: Iterable[np.ndarray] | np.ndarray,
                 fps: float = 30.0) -> Path:
-    """Write float frames in [0, 1] (``(T, H, W, C)``) to an .mp4 (H.264) or .gif, atomically."""
+    """Write float frames in [0, 1] to an .mp4 (H.264) or .gif, atomically. ``frames``: an array
+    ``(T, H, W, C)``, or an iterable of frames ``(H, W, C)`` or chunks ``(t, H, W, C)``, drawn
+    and encoded one item at a time (a generator keeps memory independent of T)."""
     import imageio.v2 as imageio
 
     path = check_video_path(path)
-    if not fps > 0:
-        raise ValueError(f"fps must be > 0, got {fps}")
-    data = to_uint8(np.asarray(list(frames) if not isinstance(frames, np.ndarray) else frames))
-    if len(data) == 0:
+    if not (fps > 0 and np.isfinite(fps)):
+        raise ValueError(f"fps must be a finite number > 0, got {fps}")
+    chunks = iter([frames] if isinstance(frames, np.ndarray) else frames)
+    first = next(chunks, None)
+    if first is None or len(first) == 0:
         raise ValueError("no frames to write")
+
+    def as_chunk(item) -> np.ndarray:
+        a = np.asarray(item)
+        return to_uint8(a[None] if a.ndim == 3 else a)
 
     def write(tmp: Path) -> None:
         if path.suffix.lower() == ".mp4":
-            padded = _pad_to_multiple(data, 16)
-            with imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                    quality=7, pixelformat="yuv420p", macro_block_size=16) as w:
-                for frame in padded:
-                    w.append_data(frame)
+            w = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
+                                   quality=7, pixelformat="yuv420p", macro_block_size=16)
         else:
-            imageio.mimsave(tmp, list(data), format="GIF", duration=1000.0 / fps, loop=0)
+            w = imageio.get_writer(tmp, format="GIF", mode="I", duration=1000.0 / fps, loop=0)
+        with w:
+            shape = None
+            for item in _chain(first, chunks):
+                data = as_chunk(item)
+                if shape is None:
+                    shape = data.shape[1:]
+                elif data.shape[1:] != shape:
+                    raise ValueError(f"frames change size: {data.shape[1:]} after {shape}")
+                if path.suffix.lower() == ".mp4":
+                    data = _pad_to_multiple(data, 16)
+                for frame in data:
+                    w.append_data(frame)
 
     return atomic_write(path, write)
+
+
+def _chain(first, rest):
+    yield first
+    yield from rest

@@ -49,16 +49,27 @@ def mass_for_radius(radius) -> np.ndarray:
     return 8000.0 * (np.asarray(radius, dtype=np.float64) / DEFAULT_RADIUS) ** 2
 
 
+MAX_MAGNITUDE = 1e9
+"""The largest magnitude any world number may have (px, px/frame, N, kg): far beyond any real
+table, and small enough that the simulator's squares and products stay exact enough."""
+
+
 def _as_float_array(value, shape_tail: tuple[int, ...], name: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be numeric, got {value!r}") from exc
+    except (TypeError, ValueError, OverflowError) as exc:
+        text = repr(value)
+        text = text if len(text) <= 60 else text[:57] + "..."
+        raise ValueError(f"{name} must be numeric, of magnitude <= {MAX_MAGNITUDE:g}, got "
+                         f"{text}") from exc
     if arr.ndim != 1 + len(shape_tail) or arr.shape[1:] != shape_tail:
         want = "(n, " + ", ".join(map(str, shape_tail)) + ")" if shape_tail else "(n,)"
         raise ValueError(f"{name} must have shape {want}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} contains non-finite numbers")
+    if arr.size and np.abs(arr).max() > MAX_MAGNITUDE:
+        raise ValueError(f"{name} contains a number of magnitude {np.abs(arr).max():.3g}, "
+                         f"above the {MAX_MAGNITUDE:g} cueball accepts")
     return arr
 
 
@@ -190,7 +201,12 @@ class Table:
         if not isinstance(d, dict) or "vertices" not in d:
             raise ValueError("a table dict needs a 'vertices' list")
         clearance = d.get("clearance", 2 * DEFAULT_RADIUS)
-        return cls(np.asarray(d["vertices"], dtype=np.float64), clearance)
+        try:
+            clearance = float(clearance)
+        except (TypeError, ValueError, OverflowError):
+            raise ValueError(f"table clearance must be a number, got {str(clearance)[:40]}"
+                             ) from None
+        return cls(_as_float_array(d["vertices"], (2,), "table vertices"), clearance)
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Table):

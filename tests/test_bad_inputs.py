@@ -1,0 +1,236 @@
+"""Bad inputs and faults, as a hostile user would try them: each case is a command and the one-line
+error it must print (exit status 2, no traceback), checked before any work is done where the
+input is an output path. Dataset contents and checkpoints have their own files
+(test_dataset.py, test_checkpoint.py)."""
+
+import json
+import os
+import signal
+
+import numpy as np
+import pytest
+import torch
+
+from cueball.cli import main
+
+WORLD = {"table": {"vertices": [[0, 0], [300, 0], [300, 200], [0, 200]]},
+         "positions": [[50.0, 50.0]], "forces": [[30000.0, 0.0]]}
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A tiny dataset, a debug checkpoint of each kind, a world file, a plain file."""
+    from cueball.generate import GenerateConfig, generate
+    from cueball.models import build
+    from cueball.train import resolve, save_checkpoint
+
+    root = tmp_path_factory.mktemp("tiny")
+    generate(GenerateConfig(family="rect", balls=1, sequences=4, seed=9, min_frames=30,
+                            max_frames=40), root / "data", workers=1)
+    run = resolve("oc", "debug", root / "data")
+    torch.manual_seed(0)
+    model = build(run.model)
+    save_checkpoint(root / "oc.safetensors", model, run, 0)
+    torch.save({"model_config": run.model.to_dict(), "model": model.state_dict()},
+               root / "noconfig.pt")
+    fc = resolve("fc", "debug", root / "data")
+    from cueball.checkpoint import save_model
+
+    save_model(root / "mismatch.safetensors", model, fc.model.to_dict(), fc.to_dict(), 0)
+    with torch.no_grad():
+        for p in model.parameters():
+            p.fill_(float("nan"))
+    save_checkpoint(root / "nan.safetensors", model, run, 0)
+    (root / "world.json").write_text(json.dumps(WORLD))
+    (root / "afile").write_text("not a folder")
+    big = {**WORLD, "positions": [[1e300, 50.0]]}
+    (root / "huge.json").write_text(json.dumps(big))
+    (root / "digits.json").write_text(json.dumps(WORLD).replace("300, 0]", "3" + "0" * 400
+                                                                + ", 0]"))
+    return root
+
+
+def _args(template, root):
+    return [a.format(r=root) for a in template]
+
+
+UNDER_A_FILE = "{r}/afile/out"  # a path whose parent is a regular file: cannot be written
+
+CASES = [
+    # unwritable outputs, refused before the work
+    ("simulate-out", ["simulate", "--frames", "5", "--out", UNDER_A_FILE + ".mp4"],
+     "is not a folder"),
+    ("generate-out", ["generate", "--sequences", "2", "--out", UNDER_A_FILE], "is not a folder"),
+    ("train-out", ["train", "--model", "oc", "--data", "{r}/data", "--preset", "debug",
+                   "--out", UNDER_A_FILE], "is not a folder"),
+    ("evaluate-out", ["evaluate", "--model", "cv", "--data", "{r}/data",
+                      "--out", UNDER_A_FILE + ".json"], "is not a folder"),
+    ("suite-out", ["evaluate", "--suite", "paper", "--out", UNDER_A_FILE], "is not a folder"),
+    ("imagine-out", ["imagine", "--model", "cv", "--frames", "5", "--out", UNDER_A_FILE],
+     "is not a folder"),
+    ("plan-out", ["plan", "--model", "cv", "--trials", "1", "--out", UNDER_A_FILE + ".json"],
+     "is not a folder"),
+    ("plan-figure", ["plan", "--model", "cv", "--trials", "1", "--out", "{r}/p.json",
+                     "--figure", UNDER_A_FILE + ".png"], "is not a folder"),
+    ("demo-out", ["demo", "--out", UNDER_A_FILE], "is not a folder"),
+    ("reproduce-out", ["reproduce", "--preset", "debug", "--out", UNDER_A_FILE],
+     "is not a folder"),
+    ("imagine-existing-file", ["imagine", "--model", "cv", "--out", "{r}/afile"],
+     "exists and is not a folder"),
+    # simulate's own
+    ("simulate-over-its-world", ["simulate", "--world", "{r}/world.json",
+                                 "--out", "{r}/world.mp4"], "over the input world"),
+    ("simulate-fps-inf", ["simulate", "--fps", "inf", "--out", "{r}/s.mp4"],
+     "expected a finite number > 0"),
+    ("simulate-fps-nan", ["simulate", "--fps", "nan", "--out", "{r}/s.mp4"],
+     "expected a finite number > 0"),
+    ("simulate-scale-huge", ["simulate", "--scale", "1e6", "--out", "{r}/s.mp4"],
+     "at most 8192 px"),
+    ("world-1e300", ["simulate", "--world", "{r}/huge.json", "--out", "{r}/h.mp4"],
+     "magnitude 1e+300"),
+    ("world-400-digits", ["simulate", "--world", "{r}/digits.json", "--out", "{r}/d.mp4"],
+     "must be numeric, of magnitude"),
+    # checkpoints that are not what they claim
+    ("checkpoint-no-run-config", ["evaluate", "--model", "{r}/noconfig.pt", "--data",
+                                  "{r}/data", "--out", "{r}/e.json"], "no run_config"),
+    ("checkpoint-config-mismatch", ["imagine", "--model", "{r}/mismatch.safetensors",
+                                    "--out", "{r}/im"], "does not match its weights"),
+    ("demo-nan-weights", ["demo", "--model", "{r}/nan.safetensors", "--out", "{r}/demo"],
+     "non-finite weights"),
+    ("train-missing-data", ["train", "--model", "oc", "--data", "{r}/nodata", "--preset",
+                            "debug", "--out", "{r}/never-made"], "no such dataset"),
+]
+
+
+@pytest.mark.parametrize(("name", "argv", "message"), CASES, ids=[c[0] for c in CASES])
+def test_bad_input_gets_one_clear_line(tiny, capsys, name, argv, message):
+    before = sorted(p.name for p in tiny.iterdir())
+    world_before = (tiny / "world.json").read_bytes()
+    usage = False
+    try:
+        code = main(_args(argv, tiny))
+    except SystemExit as exc:  # argparse's own errors: usage, then the error line
+        code, usage = exc.code, True
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert message in err, err
+    assert "Traceback" not in err
+    assert usage or len(err.strip().splitlines()) == 1, err
+    assert (tiny / "world.json").read_bytes() == world_before  # never overwritten
+    if name != "imagine-existing-file":
+        made = sorted(p.name for p in tiny.iterdir())
+        assert made == before, f"{name} wrote {set(made) - set(before)}"  # before any work
+
+
+def test_a_simulation_error_inside_generate_is_one_line(tmp_path, capsys, monkeypatch):
+    import cueball.generate as gen
+    from cueball.physics import SimulationError
+
+    def boom(cfg, indices):
+        raise SimulationError("world(s) [0] exceeded 100000 collisions; inelastic collapse?")
+
+    monkeypatch.setattr(gen, "generate_sequences", boom)
+    assert main(["generate", "--sequences", "2", "--workers", "1", "--out",
+                 str(tmp_path / "g")]) == 2
+    err = capsys.readouterr().err
+    assert "exceeded 100000 collisions" in err and "Traceback" not in err
+
+
+def test_the_collision_cap_suggests_restitution_only_for_inelastic_worlds():
+    from cueball.physics import PhysicsConfig, SimulationError, simulate
+    from cueball.world import Table, World
+
+    w = World(Table.rectangle(200, 200), [[50.0, 100.0], [150.0, 100.0]],
+              velocities=[[20.0, 0.0], [-20.0, 0.0]])
+    with pytest.raises(SimulationError) as elastic:
+        simulate(w, 60, PhysicsConfig(max_events=3))
+    assert "restitution" not in str(elastic.value) and "max_events" in str(elastic.value)
+    with pytest.raises(SimulationError) as inelastic:
+        simulate(w, 60, PhysicsConfig(max_events=3, restitution=0.5))
+    assert "restitution nearer 1" in str(inelastic.value)
+
+
+_PARENT: dict = {}
+
+
+def _dying_work(args):
+    """generate's unit of work, but a worker process kills itself (SIGKILL, as the OOM killer
+    would) instead."""
+    import cueball.generate as gen
+
+    if os.getpid() != _PARENT["pid"]:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return gen.generate_sequences(*args)
+
+
+def test_a_dead_generate_worker_is_an_error_not_a_hang(tmp_path, monkeypatch):
+    """A worker killed (as the OOM killer would) ends generate with a clear error."""
+    import multiprocessing as mp
+
+    import cueball.generate as gen
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("needs fork to hand the patched worker to the children")
+    monkeypatch.setattr(gen, "_work", _dying_work)
+    monkeypatch.setitem(_PARENT, "pid", os.getpid())
+    cfg = gen.GenerateConfig(family="rect", balls=1, sequences=6, seed=1, min_frames=20,
+                             max_frames=30)
+    with pytest.raises(ValueError, match="worker process died"):
+        gen.generate(cfg, tmp_path, workers=2, chunk=2)
+    assert not list(tmp_path.glob("shard-*.h5"))
+
+
+def test_killed_writes_leave_no_temp_files_behind(tmp_path):
+    from cueball.generate import GenerateConfig, generate
+
+    stale = tmp_path / ".shard-00000-of-00001.h5.x1y2.tmp.h5"
+    stale.write_bytes(b"half a shard")
+    other = tmp_path / ".shard-00001-of-00002.h5.zz.tmp.h5"  # another shard's: left alone
+    other.write_bytes(b"another writer's")
+    generate(GenerateConfig(family="rect", balls=1, sequences=2, seed=1, min_frames=20,
+                            max_frames=30), tmp_path, workers=1)
+    assert not stale.exists() and other.exists()
+
+
+def test_a_torn_last_metrics_line_does_not_block_resume(tmp_path, tiny, capsys):
+    out = tmp_path / "run"
+    common = ["train", "--model", "oc", "--data", str(tiny / "data"), "--preset", "debug",
+              "--steps", "4", "--out", str(out)]
+    assert main(common) == 0
+    rows = (out / "metrics.jsonl").read_text()
+    (out / "metrics.jsonl").write_text(rows + '{"step": 3, "lo')  # the kill tore this write
+    assert main([*common, "--resume"]) == 0
+    text = (out / "metrics.jsonl").read_text()
+    assert all(json.loads(line)["step"] <= 4 for line in text.splitlines())
+    # a damaged line before the last is not the kill's doing: refused, clearly
+    (out / "metrics.jsonl").write_text("garbage\n" + rows)
+    assert main([*common, "--resume"]) == 2
+    assert "line 1 is not a metrics row" in capsys.readouterr().err
+
+
+def test_video_memory_does_not_grow_with_the_frames(tmp_path):
+    """simulate streams frames to the encoder: 10x the frames take about the same peak
+    memory (numpy's allocations, which tracemalloc sees)."""
+    import tracemalloc
+
+    def peak(frames):
+        tracemalloc.start()
+        try:
+            assert main(["simulate", "--frames", str(frames), "--seed", "2", "--out",
+                         str(tmp_path / f"v{frames}.mp4")]) == 0
+            return tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+
+    small, large = peak(30), peak(300)
+    assert large < 2 * small, (small, large)
+    assert (tmp_path / "v300.mp4").stat().st_size > 0
+
+
+def test_world_numbers_are_bounded():
+    from cueball.world import World
+
+    for bad in ([[1e300, 50.0]], [[float("inf"), 50.0]], [[10**400, 50.0]]):
+        with pytest.raises(ValueError, match="magnitude|non-finite"):
+            World.from_dict({**WORLD, "positions": bad})
+    assert np.allclose(World.from_dict(WORLD).positions, [[50.0, 50.0]])
