@@ -1,56 +1,64 @@
-"""Planning speed: seconds per planned shot for the shipped OC model, against the Oracle.
+"""Planning speed: a whole table of trials in lockstep, and one shot alone, for the shipped OC
+model against the Oracle measured in the same run.
 
-Workload: ``reach`` and ``hit`` trials (seed 0) planned with the default CMA-ES budget
-(population 16, 10 generations: 160 imagined rollouts of the task's horizon per shot, one
-batched imagination per generation). Reference, measured in the same run on the same trials:
-the Oracle (CMA-ES on the simulator itself, through the same imagination loop), and CV.
-Planning runs with one torch thread (``run_plan``'s default); ``--threads-too`` also plans OC
-with torch's own thread count, as a second reference. Printed: median seconds per shot and the
-OC / Oracle ratio (target for OC: under 5 s), with the frames imagined per shot (fewer than
-generations x horizon when the rollouts stop early).
+Workload: ``reach`` (and ``bank``, ``hit``) trials of seed 0 with the default CMA-ES budget
+(population 16, 10 generations). Two figures per method:
 
-    python benchmarks/plan.py            # 10 trials per task
-    python benchmarks/plan.py --quick    # 3
+- **lockstep**: ``--trials`` trials planned side by side (``run_plan``'s default: every trial's
+  population of a generation imagined in one batch), wall seconds for all of them;
+- **alone**: the first ``--alone`` trials planned one by one (``lockstep=1``), median seconds per
+  shot.
+
+Reference: the Oracle (CMA-ES on the simulator itself, through the same imagination loop) on the
+same trials and in the same mode; printed as OC / Oracle ratios. Targets (issue 14, this 2-core
+CPU): 100 reach trials in <= 60 s; one shot <= 1 s, i.e. <= 4x the Oracle's.
+
+    python benchmarks/plan.py                  # reach: 100 trials in lockstep, 5 alone
+    python benchmarks/plan.py --tasks reach,bank,hit --trials 20 --alone 3
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 
 import torch
 
-from cueball.plan import PlanConfig, run_plan
-from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
 from cueball.checkpoint import shipped_checkpoint
+from cueball.plan import PlanConfig, run_plan
+from cueball.predictors import ModelPredictor, Oracle
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--threads-too", action="store_true",
-                    help="also plan OC with torch's thread count")
+    ap.add_argument("--tasks", default="reach")
+    ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--alone", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch threads (default: torch's own)")
     args = ap.parse_args()
-    n = 3 if args.quick else 10
+    if args.threads:
+        torch.set_num_threads(args.threads)
     oc = ModelPredictor.load(shipped_checkpoint())
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; {n} trials per task")
-    for task in ("reach", "hit"):
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; shipped oc-rect-1b")
+    for task in args.tasks.split(","):
         cfg = PlanConfig(task=task)
-        times, frames = {}, {}
-        runs = [("oracle", Oracle(1), 1), ("cv", ConstantVelocity(1), 1), ("oc", oc, 1)]
-        if args.threads_too:
-            runs.append(("oc", oc, None))
-        for name, pred, threads in runs:
-            res = run_plan(name, cfg, n, seed=0, predictor=pred, threads=threads)
-            key = name if threads == 1 else f"{name} ({res['summary']['threads']} threads)"
-            times[key] = res["summary"]["median_seconds_per_trial"]
-            frames[key] = sum(r["imagined_frames"] for r in res["trials"]) / n
-        print(f"{task} (horizon {cfg.horizon}, population {cfg.population} x "
-              f"{cfg.generations} generations, OC time weight {cfg.resolve(oc).time_weight}): "
-              "median s/shot "
-              + ", ".join(f"{k} {v:.2f}" for k, v in times.items())
-              + f"; oc / oracle {times['oc'] / times['oracle']:.2f}x; frames imagined per shot "
-              + ", ".join(f"{k} {v:.0f}" for k, v in frames.items())
-              + f" (of {cfg.generations * cfg.horizon})")
+        row = {}
+        for name, pred in (("oracle", Oracle(1)), ("oc", oc)):
+            t = time.perf_counter()
+            many = run_plan(name, cfg, args.trials, seed=0, predictor=pred)
+            wall = time.perf_counter() - t
+            alone = run_plan(name, cfg, args.alone, seed=0, predictor=pred, lockstep=1)
+            same = sum(a == b for a, b in zip(alone["trials"], many["trials"][: args.alone]))
+            row[name] = (wall, alone["summary"]["median_seconds_per_trial"], same,
+                         many["summary"])
+        (ow, oa, osame, osum), (cw, ca, csame, csum) = row["oracle"], row["oc"]
+        print(f"{task}: {args.trials} trials in lockstep: oracle {ow:.1f} s, oc {cw:.1f} s "
+              f"(oc / oracle {cw / ow:.2f}x; oc hits {100 * csum['hit_10']:.0f} / "
+              f"{100 * csum['hit_25']:.0f} / {100 * csum['hit_50']:.0f} %); one shot alone "
+              f"(median of {args.alone}): oracle {oa:.2f} s, oc {ca:.2f} s (oc / oracle "
+              f"{ca / oa:.2f}x); records equal alone and in lockstep: oracle {osame}/"
+              f"{args.alone}, oc {csame}/{args.alone}")
 
 
 if __name__ == "__main__":

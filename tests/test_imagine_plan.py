@@ -114,7 +114,10 @@ def test_early_stopped_rollouts_change_no_cost(task, w):
             short = imagine_pushes(Oracle(1), cfg, trial, forces)
             full = imagine_pushes(Oracle(1), cfg, trial, forces, early_stop=False)
             assert full.shape[1] == cfg.horizon + 1 and short.shape[1] <= full.shape[1]
-            assert np.array_equal(short, full[:, : short.shape[1]])
+            # each candidate equals the full rollout until it stops, then is NaN to the end
+            seen = np.isfinite(short).all(axis=(2, 3))  # (P, T+1)
+            assert np.array_equal(seen, np.cumprod(seen, axis=1).astype(bool))
+            assert np.array_equal(short[seen], full[:, : short.shape[1]][seen])
             assert np.array_equal(_cost(cfg, trial, short, w, forces=forces),
                                   _cost(cfg, trial, full, w, forces=forces), equal_nan=True)
             stopped += short.shape[1] < full.shape[1]

@@ -321,18 +321,17 @@ def _costs(cfg: PlanConfig, goal: dict, traj: np.ndarray, time_weight: float = 0
 
 class _Settled:
     """For one :func:`imagine` call's ``until`` over the stacked candidates of several trials:
-    which trials' rollouts can stop because no candidate's cost can change any more (each row
-    of a settled trial is done).
+    which candidates' rollouts can stop because their cost cannot change any more.
 
     A frame ``s`` frames after the push costs at least ``time_weight * s`` plus the smallest
     distance there can be (reach, bank: 0; hit: minus the two radii, the balls overlapping
-    wholly), and every later frame or segment costs more. So once that floor reaches every
-    candidate's cost so far, the rest of the rollout cannot change any cost, and stopping there
-    is exact (later frames that are not finite are passed over by :func:`closest_approach`
-    either way). The cost so far is kept up one segment per frame; for bank, a bounce at frame
-    s - 1 is known at frame s (it needs ``u_s``) and counts from frame s, so the frames not yet
-    known to count cost at least the same floor. Trials whose ``early_stop`` is False run to
-    the horizon."""
+    wholly), and every later frame or segment costs more. So once that floor reaches a
+    candidate's cost so far, the rest of its rollout cannot change its cost, and stopping it
+    there is exact (its later frames are NaN, which :func:`closest_approach` passes over). A
+    trial is done when its last candidate is: its frames imagined are that frame. The cost so
+    far is kept up one segment per frame; for bank, a bounce at frame s - 1 is known at frame s
+    (it needs ``u_s``) and counts from frame s, so the frames not yet known to count cost at
+    least the same floor. Trials whose ``early_stop`` is False run to the horizon."""
 
     def __init__(self, cfg: PlanConfig, trials: Sequence[Trial], counts: Sequence[int],
                  early_stop: Sequence[bool], forces: np.ndarray) -> None:
@@ -345,15 +344,16 @@ class _Settled:
                                  for t in trials]))
         self.best = np.full(len(self.trial_of), np.inf)  # each candidate's cost so far
         self.first = np.full(len(self.trial_of), np.iinfo(np.int64).max)  # bank: counts from
-        self.live = np.asarray(early_stop, bool).copy()  # trials that may still stop
-        self.frames = np.full(len(trials), -1)  # frames after the push when each stopped
+        # Candidates that may still stop: those of trials allowed to, until they do.
+        self.stoppable = np.asarray(early_stop, bool)[self.trial_of]
+        self.live = self.stoppable.copy()
+        self.frames = np.full(len(trials), -1)  # frames after the push when each trial ended
 
     def __call__(self, so_far: np.ndarray) -> np.ndarray:
         s = so_far.shape[1] - 1 - self.push  # frames since the push
-        done = self.frames[self.trial_of] >= 0
         if s < 1 or not self.live.any():
-            return done
-        rows = np.flatnonzero(self.live[self.trial_of])
+            return self.frames[self.trial_of] >= 0
+        rows = np.flatnonzero(self.live)
         goal = {k: (v[rows] if k != "walls" else {w: a[rows] for w, a in v.items()})
                 for k, v in self.goal.items()}
         pair = so_far[rows, -2:]  # frames s - 1 and s: (A, 2, N, 2)
@@ -374,11 +374,13 @@ class _Settled:
         if self.cfg.task == "hit":
             last = last - goal["gap"]
         self.best[rows] = np.fmin(self.best[rows], last)
-        worst = np.maximum.reduceat(self.best, self.bounds[:-1])  # per trial
-        settled = self.live & (w * s + self.floor >= worst)
-        self.frames[settled] = s
-        self.live &= ~settled
-        return self.frames[self.trial_of] >= 0
+        self.live[rows] = w * s + self.floor[self.trial_of[rows]] < self.best[rows]
+        # A trial ends once none of its candidates is live (and it was allowed to stop).
+        ended = (np.add.reduceat(self.live.astype(np.int64), self.bounds[:-1]) == 0) & (
+            self.frames < 0)
+        ended &= np.maximum.reduceat(self.stoppable, self.bounds[:-1])
+        self.frames[ended] = s
+        return ~self.live & self.stoppable
 
 
 def imagine_trials(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial],
@@ -387,8 +389,8 @@ def imagine_trials(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial
     """Imagined trajectories from the push of several trials' candidate pushes, in one batched
     :func:`imagine` call: per trial ``(P_i, T_i + 1, N_i, 2)`` for its forces ``(P_i, 2)``, and
     ``T_i``. ``T_i`` is the horizon, or fewer frames with ``early_stop`` once none of the
-    trial's candidate costs can change (:class:`_Settled`); a trial that has stopped is no
-    longer stepped while the others go on."""
+    trial's candidate costs can change (:class:`_Settled`); a candidate whose cost can no longer
+    change is not stepped any more (its later frames are NaN) while the others go on."""
     cfg = cfg.resolve(predictor)
     trials = list(trials)
     flags = ([bool(early_stop)] * len(trials) if isinstance(early_stop, bool)
