@@ -24,12 +24,12 @@ from pathlib import Path
 
 import torch
 
+from cueball.checkpoint import shipped_checkpoint
 from cueball.dataset import BilliardsData
 from cueball.evaluate import TEST_SETS, evaluate
 from cueball.generate import GenerateConfig, generate
 from cueball.predictors import ConstantVelocity, ModelPredictor
 from cueball.suite import paper_entries
-from cueball.checkpoint import shipped_checkpoint
 from cueball.windows import WindowDataset
 
 

@@ -49,10 +49,11 @@ def main() -> None:
             many = run_plan(name, cfg, args.trials, seed=0, predictor=pred)
             wall = time.perf_counter() - t
             alone = run_plan(name, cfg, args.alone, seed=0, predictor=pred, lockstep=1)
-            same = sum(a == b for a, b in zip(alone["trials"], many["trials"][: args.alone]))
+            same = sum(a == b for a, b in zip(alone["trials"], many["trials"][: args.alone],
+                                               strict=True))
             row[name] = (wall, alone["summary"]["median_seconds_per_trial"], same,
                          many["summary"])
-        (ow, oa, osame, osum), (cw, ca, csame, csum) = row["oracle"], row["oc"]
+        (ow, oa, osame, _), (cw, ca, csame, csum) = row["oracle"], row["oc"]
         print(f"{task}: {args.trials} trials in lockstep: oracle {ow:.1f} s, oc {cw:.1f} s "
               f"(oc / oracle {cw / ow:.2f}x; oc hits {100 * csum['hit_10']:.0f} / "
               f"{100 * csum['hit_25']:.0f} / {100 * csum['hit_50']:.0f} %); one shot alone "

@@ -5,7 +5,8 @@ docs/generalisation.md.
         --window '{"hide_share": 0.5}' --train '{"steps": 4000}'
 
 The run folder is an ordinary ``cueball train`` run (its ``config.json`` records every field), so
-``cueball evaluate --model runs/oc-hide50/model.safetensors ...`` scores it; ``--resume`` continues it.
+``cueball evaluate --model runs/oc-hide50/model.safetensors ...`` scores it; ``--resume``
+continues it.
 """
 
 from __future__ import annotations

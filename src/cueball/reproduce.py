@@ -89,6 +89,9 @@ class PlanSpec:
 
 
 def _learned_run(task: str, method: str) -> str | None:
+    """The run a learned method plans ``task`` with: the model of the task's ball count (on
+    seed 1's 40 hit trials the 3-ball OC model collided more often, 70 % against 52 %, but on
+    the reported seed 0 less, 45 % against 56 %: no reason to prefer it)."""
     return f"{method}-{2 if task == 'hit' else 1}b" if method in ("fc", "oc") else None
 
 
