@@ -12,7 +12,7 @@ import time
 import torch
 
 import cueball.train as T
-from cueball.models import build
+from cueball.models import DisplacementNet
 
 
 def preset_step(preset: str = "cpu", kind: str = "oc"):
@@ -21,7 +21,7 @@ def preset_step(preset: str = "cpu", kind: str = "oc"):
     run = T.resolve(kind, preset, data="")
     cfg, b = run.train, run.train.batch
     torch.manual_seed(0)
-    model = build(run.model)
+    model = DisplacementNet(run.model)
     if cfg.channels_last:
         model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)

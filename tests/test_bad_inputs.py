@@ -21,7 +21,7 @@ WORLD = {"table": {"vertices": [[0, 0], [300, 0], [300, 200], [0, 200]]},
 def tiny(tmp_path_factory):
     """A tiny dataset, a debug checkpoint of each kind, a world file, a plain file."""
     from cueball.generate import GenerateConfig, generate
-    from cueball.models import build
+    from cueball.models import DisplacementNet
     from cueball.train import resolve, save_checkpoint
 
     root = tmp_path_factory.mktemp("tiny")
@@ -29,7 +29,7 @@ def tiny(tmp_path_factory):
                             max_frames=40), root / "data", workers=1)
     run = resolve("oc", "debug", root / "data")
     torch.manual_seed(0)
-    model = build(run.model)
+    model = DisplacementNet(run.model)
     save_checkpoint(root / "oc.safetensors", model, run, 0)
     torch.save({"model_config": run.model.to_dict(), "model": model.state_dict()},
                root / "noconfig.pt")

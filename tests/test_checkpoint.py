@@ -17,7 +17,7 @@ from cueball.checkpoint import (
     shipped_checkpoint,
 )
 from cueball.cli import main
-from cueball.models import ModelConfig, build
+from cueball.models import DisplacementNet, ModelConfig
 from cueball.train import RunConfig, resolve, save_checkpoint
 
 
@@ -45,7 +45,7 @@ def data(tmp_path_factory):
 def _model(seed=0):
     torch.manual_seed(seed)
     run = resolve("oc", "debug", "x")
-    return run, build(run.model)
+    return run, DisplacementNet(run.model)
 
 
 def test_a_model_checkpoint_round_trips_and_is_deterministic(tmp_path):

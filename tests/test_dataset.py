@@ -289,13 +289,13 @@ def test_the_leak_guard_reads_every_shard(tmp_path):
     import dataclasses
 
     from cueball.evaluate import check_disjoint
-    from cueball.models import build
+    from cueball.models import DisplacementNet
     from cueball.train import resolve, save_checkpoint
 
     generate(SMALL, tmp_path / "train", workers=1)
     generate(dataclasses.replace(SMALL, seed=10_003), tmp_path / "test", workers=1)
     run = resolve("oc", "debug", tmp_path / "train")
-    model = save_checkpoint(tmp_path / "m.safetensors", build(run.model), run, 0)
+    model = save_checkpoint(tmp_path / "m.safetensors", DisplacementNet(run.model), run, 0)
     test = next((tmp_path / "test").glob("*.h5"))
     check_disjoint(model, BilliardsData(test))  # other worlds: fine
     train = next((tmp_path / "train").glob("*.h5"))

@@ -50,10 +50,10 @@ def test_demo_on_a_missing_or_wrong_checkpoint_says_how_to_train_one(tmp_path, c
 
 
 def test_demo_refuses_a_frame_centric_model(tmp_path, capsys):
-    from cueball.models import build
+    from cueball.models import DisplacementNet
     from cueball.train import resolve, save_checkpoint
 
     run = resolve("fc", "debug", tmp_path)
-    path = save_checkpoint(tmp_path / "fc.safetensors", build(run.model), run, 0)
+    path = save_checkpoint(tmp_path / "fc.safetensors", DisplacementNet(run.model), run, 0)
     assert main(["demo", "--model", str(path), "--out", str(tmp_path / "d")]) == 2
     assert "is a fc model" in capsys.readouterr().err

@@ -9,9 +9,10 @@ from cueball.cli import main
 from cueball.dataset import BilliardsData
 from cueball.evaluate import Scores, angle_error_deg, evaluate, near_collision, physics_of
 from cueball.generate import GenerateConfig, generate
+from cueball.models import DisplacementNet
 from cueball.physics import PhysicsConfig
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
-from cueball.train import build, resolve
+from cueball.train import resolve
 
 
 def rotate(v, deg):
@@ -118,7 +119,7 @@ def test_batching_does_not_change_the_scores(data):
 
 def test_a_model_runs_along_whole_sequences(data):
     run = resolve("oc", "debug", "x")
-    model = ModelPredictor(build(run.model), run.window)
+    model = ModelPredictor(DisplacementNet(run.model), run.window)
     r = evaluate(model, data, [0, 1])
     assert len(r["overall"]["angle_deg"]) == run.window.horizon
     cv = evaluate(ConstantVelocity(run.window.horizon), data, [0, 1])
@@ -234,7 +235,7 @@ def test_the_teacher_forced_fast_path_equals_stepping(data, kind):
 
     torch.manual_seed(1)
     run = resolve(kind, "debug", "x")
-    model = ModelPredictor(build(run.model), run.window)
+    model = ModelPredictor(DisplacementNet(run.model), run.window)
     shard, js = data.shards[0], [0, 3, 5]
     n_t = max(int(shard.lengths[j]) for j in js)
     pos = np.stack([shard.frames(j)[np.minimum(np.arange(n_t), shard.lengths[j] - 1)]

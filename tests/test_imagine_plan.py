@@ -9,6 +9,7 @@ from cueball.cli import main
 from cueball.dataset import BilliardsData
 from cueball.generate import GenerateConfig, generate
 from cueball.imagine import imagination_error, imagine, position_error
+from cueball.models import DisplacementNet
 from cueball.physics import simulate
 from cueball.plan import (
     TIME_WEIGHTS,
@@ -25,7 +26,7 @@ from cueball.plan import (
     run_plan,
 )
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
-from cueball.train import build, resolve
+from cueball.train import resolve
 from cueball.world import Table, World, sample_world
 
 
@@ -83,7 +84,7 @@ def test_planning_in_worker_processes_gives_the_same_results():
     """Trials depend on (seed, trial) only, so 2 spawned workers reproduce one process exactly,
     a torch model sent to them included."""
     run = resolve("oc", "debug", "x")
-    model = ModelPredictor(build(run.model), run.window)
+    model = ModelPredictor(DisplacementNet(run.model), run.window)
     cfg = PlanConfig(task="hit", population=4, generations=2, horizon=10)
     one = run_plan("oc", cfg, 3, seed=2, predictor=model, keep_first=True, keep_executed=True)
     two = run_plan("oc", cfg, 3, seed=2, predictor=model, keep_first=True, keep_executed=True,
@@ -197,7 +198,7 @@ def test_the_time_weight_is_resolved_per_predictor_and_recorded():
     """Auto: learned models weigh time (their imagination error grows with it), the exact
     models do not; the resolved weight is what the JSON records."""
     run = resolve("oc", "debug", "x")
-    learned = ModelPredictor(build(run.model), run.window)
+    learned = ModelPredictor(DisplacementNet(run.model), run.window)
     for task in ("reach", "hit"):
         cfg = PlanConfig(task=task)
         assert cfg.time_weight is None
@@ -320,7 +321,7 @@ def test_plan_and_imagine_errors(tmp_path, capsys):
 
 def test_imagine_command_with_a_model(tmp_path):
     run = resolve("oc", "debug", "x")
-    pred = ModelPredictor(build(run.model), run.window)
+    pred = ModelPredictor(DisplacementNet(run.model), run.window)
     im = imagine(pred, [sample_world("rect", 2, np.random.default_rng(0))], 8)
     assert im.shape == (1, 9, 2, 2) and np.all(np.isfinite(im))
     assert main(["imagine", "--model", "oracle", "--balls", "2", "--frames", "12", "--seed", "3",

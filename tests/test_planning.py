@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cueball.imagine import imagine
+from cueball.models import DisplacementNet
 from cueball.physics import simulate
 from cueball.plan import (
     PlanConfig,
@@ -23,7 +24,7 @@ from cueball.plan import (
     run_plan,
 )
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
-from cueball.train import build, resolve
+from cueball.train import resolve
 from cueball.world import Table, World, sample_world
 
 
@@ -32,7 +33,7 @@ def _debug_model(seed: int = 0) -> ModelPredictor:
 
     torch.manual_seed(seed)
     run = resolve("oc", "debug", "x")
-    return ModelPredictor(build(run.model), run.window)
+    return ModelPredictor(DisplacementNet(run.model), run.window)
 
 
 @pytest.mark.parametrize("task", ["reach", "hit", "bank"])

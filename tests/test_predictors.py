@@ -6,8 +6,9 @@ import torch
 
 from cueball.dataset import BilliardsData
 from cueball.generate import GenerateConfig, generate
+from cueball.models import DisplacementNet
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle, get
-from cueball.train import build, resolve
+from cueball.train import resolve
 from cueball.windows import WindowDataset
 from cueball.world import Table, World
 
@@ -37,7 +38,7 @@ def _run(pred, data, seqs):
 def test_stepping_a_model_equals_running_it_on_the_whole_sequence(data, kind):
     torch.manual_seed(0)
     run = resolve(kind, "debug", "x")
-    net = build(run.model)
+    net = DisplacementNet(run.model)
     pred = ModelPredictor(net, run.window)
     seqs = [0, 1, 2]
     stepped, lengths = _run(pred, data, seqs)
@@ -81,7 +82,8 @@ def test_worlds_with_fewer_balls_are_padded():
     forces = np.zeros((2, 2, 2))
     forces[0, :1], forces[1] = a.forces, b.forces
     run = resolve("oc", "debug", "x")
-    for pred in (Oracle(5), ConstantVelocity(5), ModelPredictor(build(run.model), run.window)):
+    net = ModelPredictor(DisplacementNet(run.model), run.window)
+    for pred in (Oracle(5), ConstantVelocity(5), net):
         u, _ = pred.step(pred.reset([a, b]), pos, forces)
         assert u.shape == (2, 2, 5, 2) and np.all(u[0, 1] == 0), pred.name
     with pytest.raises(ValueError, match="shape"):

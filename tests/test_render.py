@@ -251,6 +251,15 @@ def test_to_uint8_and_errors():
     frames = render_frames(sc, 4.0)
     out = to_uint8(frames)
     assert out.dtype == np.uint8 and out.shape == (2, *frames.shape[2:], 3)
+    # values: [0, 1] to 0..255, rounded half up, clamped; channels last, pixel for pixel
+    assert np.array_equal(out, np.floor(np.clip(frames.permute(0, 2, 3, 1).numpy(), 0, 1)
+                                        * 255 + 0.5).astype(np.uint8))
+    probe = torch.tensor([0.0, 0.2, 0.5, 1.0, -0.5, 1.5, 0.998]).view(1, 1, 1, 7)
+    assert to_uint8(probe)[0, 0, :, 0].tolist() == [0, 51, 128, 255, 0, 255, 254]
+    from cueball.video import _rgb_uint8  # video frames (T, H, W, 1|3) go through it too
+
+    grey = probe.permute(0, 2, 3, 1).numpy()  # (1, 1, 7, 1)
+    assert np.array_equal(_rgb_uint8(grey)[0, 0, :, 2], to_uint8(probe)[0, 0, :, 0])
     with pytest.raises(ValueError):
         render_frames(sc, color="hsv")
     with pytest.raises(ValueError):

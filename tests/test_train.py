@@ -12,7 +12,7 @@ import torch
 from cueball.checkpoint import load, read_checkpoint, shipped_checkpoint
 from cueball.cli import main
 from cueball.generate import GenerateConfig, generate
-from cueball.models import ConstantVelocity, ModelConfig, build, load_alexnet
+from cueball.models import DisplacementNet, ModelConfig, load_alexnet
 from cueball.train import (
     PRESETS,
     _Run,
@@ -43,7 +43,7 @@ def weights(model) -> dict:
 @pytest.mark.parametrize("kind", ["oc", "fc"])
 def test_models_have_the_shapes_of_their_preset(preset, kind):
     run = resolve(kind, preset, "unused")
-    model = build(run.model)
+    model = DisplacementNet(run.model)
     w = run.window
     x = torch.zeros(2, 3, *w.input_shape()[1:])
     pred, (h, c) = model(x, torch.zeros(2, 3, 2))
@@ -65,17 +65,11 @@ def test_model_config_round_trip_and_errors():
     with pytest.raises(ValueError, match="kind"):
         ModelConfig(kind="xx")
     with pytest.raises(ValueError, match="leave nothing"):
-        build(ModelConfig(image_px=8))
-
-
-def test_constant_velocity_repeats_the_last_displacement():
-    u = torch.tensor([[1.0, 2.0], [3.0, -1.0]])
-    out = ConstantVelocity(20)(u)
-    assert out.shape == (2, 20, 2) and torch.equal(out[:, 7], u)
+        DisplacementNet(ModelConfig(image_px=8))
 
 
 def test_alexnet_weights_load_into_conv2_and_conv3(tmp_path):
-    model = build(resolve("oc", "paper", "x").model)
+    model = DisplacementNet(resolve("oc", "paper", "x").model)
     g = torch.Generator().manual_seed(0)
     state = {  # torchvision's AlexNet layout, written by the test (nothing is downloaded)
         "features.0.weight": torch.randn(64, 3, 11, 11, generator=g),
@@ -92,7 +86,7 @@ def test_alexnet_weights_load_into_conv2_and_conv3(tmp_path):
     assert torch.equal(convs[1].weight, state["features.3.weight"])
     assert torch.equal(convs[2].bias, state["features.6.bias"])
     with pytest.raises(ValueError, match="shape"):
-        load_alexnet(build(resolve("oc", "cpu", "x").model), path)
+        load_alexnet(DisplacementNet(resolve("oc", "cpu", "x").model), path)
     torch.save({"features.3.weight": state["features.3.weight"]}, path)
     with pytest.raises(ValueError, match="features.3.bias"):
         load_alexnet(model, path)

@@ -24,13 +24,16 @@ from __future__ import annotations
 import io
 import json
 import os
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from cueball import __version__
 from cueball.fileio import atomic_write
-from cueball.models import ModelConfig, Predictor, build
+from cueball.models import DisplacementNet, ModelConfig
+from cueball.windows import WindowConfig
 
 FORMAT = 1
 """The model checkpoint format (the ``"format"`` of its metadata)."""
@@ -42,6 +45,78 @@ SUFFIXES = (".safetensors", ".pt")
 """What a checkpoint file may be: safetensors (the format), or torch's (read weights-only)."""
 
 
+# -- the run configuration a checkpoint carries ---------------------------------------------
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimisation and bookkeeping of one run."""
+
+    steps: int = 5000
+    batch: int = 50
+    """Windows per minibatch (paper: 50 windows of 20 frames)."""
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    clip: float = 1.0
+    """Gradient-norm clipping."""
+    warmup: int = 200
+    """Linear warm-up steps, then cosine decay to ``min_lr_ratio * lr``."""
+    min_lr_ratio: float = 0.1
+    val_fraction: float = 0.05
+    """Share of the dataset's sequences held out for validation (the last ones)."""
+    val_every: int = 500
+    val_batches: int = 10
+    ckpt_every: int = 250
+    log_every: int = 25
+    seed: int = 0
+    bf16: bool = False
+    """bfloat16 autocast (CPU and GPU)."""
+    channels_last: bool = False
+    workers: int = 0
+    """DataLoader worker processes."""
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch", "val_every", "val_batches", "ckpt_every", "log_every"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"train {name} must be >= 1, got {getattr(self, name)}")
+        if not (self.lr > 0 and 0 <= self.min_lr_ratio <= 1 and self.clip > 0):
+            raise ValueError("need lr > 0, clip > 0 and 0 <= min_lr_ratio <= 1")
+        if not 0 < self.val_fraction < 1:
+            raise ValueError(f"val_fraction must lie in (0, 1), got {self.val_fraction}")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The resolved configuration of a run: saved as ``config.json`` and in every checkpoint."""
+
+    model: ModelConfig
+    window: WindowConfig
+    train: TrainConfig
+    preset: str
+    data: str
+    init: str | None = None
+    alexnet_weights: str | None = None
+    device: str = "cpu"
+    cueball_version: str = field(default=__version__)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RunConfig:
+        return cls(model=ModelConfig.from_dict(d["model"]), window=WindowConfig(**d["window"]),
+                   train=TrainConfig(**d["train"]),
+                   **{k: v for k, v in d.items() if k not in ("model", "window", "train")})
+
+
+def split_sequences(n: int, val_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Train and validation sequence ids: the last ``val_fraction`` (at least one) is held out."""
+    if n < 2:
+        raise ValueError("need at least 2 sequences to hold some out for validation")
+    n_val = min(n - 1, max(1, round(n * val_fraction)))
+    ids = np.arange(n)
+    return ids[: n - n_val], ids[n - n_val:]
+
+
+# -- files -----------------------------------------------------------------------------------
 def save_model(path: str | os.PathLike, model: torch.nn.Module, model_config: dict,
                run_config: dict, step: int) -> Path:
     """Write ``model``'s weights and its configuration as a safetensors file, atomically. The
@@ -152,13 +227,13 @@ def _read_torch(path: Path) -> dict:
 
 
 def model_from_checkpoint(ckpt: dict, device: str | torch.device = "cpu",
-                          where: str = "checkpoint") -> Predictor:
+                          where: str = "checkpoint") -> DisplacementNet:
     """The network of a checkpoint read by :func:`read_checkpoint`, in eval mode; a
     ``ValueError`` if its configuration does not describe its weights or a weight is not
     finite."""
     try:
         cfg = ModelConfig.from_dict(ckpt["model_config"])
-        model = build(cfg)
+        model = DisplacementNet(cfg)
     except (TypeError, ValueError, KeyError) as exc:
         raise ValueError(f"{where}: bad model_config ({exc})") from None
     weights = ckpt["model"]
@@ -181,13 +256,34 @@ def model_from_checkpoint(ckpt: dict, device: str | torch.device = "cpu",
     return model.to(device).eval()
 
 
-def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> Predictor:
+def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> DisplacementNet:
     """Rebuild the network of a checkpoint from the file alone, in eval mode."""
     return model_from_checkpoint(read_checkpoint(path), device, where=str(path))
 
 
+def check_device(device: str | torch.device) -> torch.device:
+    """The torch device named ``device``; a ``ValueError`` for a bad name or an absent GPU."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"unknown device {device!r}; use cpu, cuda, cuda:1, ...") from None
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise ValueError(f"device {device!r}: no CUDA device here")
+        if dev.index is not None and dev.index >= torch.cuda.device_count():
+            raise ValueError(f"device {device!r}: this machine has "
+                             f"{torch.cuda.device_count()} CUDA device(s)")
+    elif dev.type != "cpu":
+        raise ValueError(f"device {device!r}: cueball runs on cpu or cuda")
+    return dev
+
+
 SHIPPED = Path(__file__).resolve().parent / "checkpoints"
 """Checkpoints shipped with cueball (see checkpoints/README.md there)."""
+
+
+SHIPPED_AS = {"oc-1b": "oc-rect-1b", "oc-3b": "oc-rect-3b", "oc-mixed-1b": "oc-mixed-1b"}
+"""Which ``cueball reproduce`` run each shipped checkpoint is (run name -> shipped name)."""
 
 
 def shipped_checkpoint(name: str = "oc-rect-1b") -> Path:

@@ -228,7 +228,7 @@ def _add_train(sub) -> None:
 
 
 def _cmd_train(args) -> int:
-    from cueball.predictors import check_device
+    from cueball.checkpoint import check_device
     from cueball.train import resolve, train
 
     try:

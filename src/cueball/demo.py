@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from cueball import __version__
+from cueball.checkpoint import SHIPPED_AS
 from cueball.fileio import atomic_write, write_json
 
 SEED_BASE = 20_000
@@ -50,9 +51,9 @@ class DemoConfig:
         if self.model is not None:
             return self.model
         if balls > 1:
-            return "shipped:oc-rect-3b"
-        return "shipped:oc-rect-1b" if self.worlds in ("rect", "rect-large") else \
-            "shipped:oc-mixed-1b"
+            return f"shipped:{SHIPPED_AS['oc-3b']}"
+        run = "oc-1b" if self.worlds in ("rect", "rect-large") else "oc-mixed-1b"
+        return f"shipped:{SHIPPED_AS[run]}"
 
 
 TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 10000 --seed 0 "
@@ -64,7 +65,8 @@ TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 
 def load_predictor(path: str, device: str = "cpu"):
     """The OC predictor of checkpoint ``path``; a ``ValueError`` saying how to train one if it is
     missing, unreadable or not an object-centric model of this cueball."""
-    from cueball.predictors import check_device, get
+    from cueball.checkpoint import check_device
+    from cueball.predictors import get
 
     check_device(device)  # a device problem is not a checkpoint problem
     try:

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from cueball import __version__
+from cueball.checkpoint import MODEL_FILE, RunConfig, read_checkpoint
 from cueball.dataset import BilliardsData, DataFormatError
 from cueball.physics import NEAR_COLLISION_WINDOW, PhysicsConfig
 from cueball.predictors import ModelPredictor, Predictor
@@ -248,9 +249,6 @@ def physics_of(data: BilliardsData) -> PhysicsConfig:
 def check_disjoint(model_path: str | Path, data: BilliardsData) -> None:
     """``ValueError`` if ``data`` was generated like the model's own training data (same family,
     ball count and seed): testing on training worlds would flatter the model."""
-    from cueball.checkpoint import read_checkpoint
-    from cueball.train import RunConfig
-
     try:
         run = RunConfig.from_dict(read_checkpoint(model_path)["run_config"])
     except (TypeError, KeyError) as exc:
@@ -307,9 +305,8 @@ def table_rows(results: dict[str, dict], horizons=TABLE_HORIZONS) -> list[str]:
 
 def evaluate_run(run_dir, sequences: int | None = None, device: str = "cpu") -> dict:
     """Score a training run's final model and CV on the run's held-out validation sequences."""
-    from cueball.checkpoint import MODEL_FILE, read_checkpoint
+    from cueball.checkpoint import split_sequences
     from cueball.predictors import ConstantVelocity, ModelPredictor
-    from cueball.train import RunConfig, split_sequences
 
     run_dir = Path(run_dir)
     ckpt = read_checkpoint(run_dir / MODEL_FILE)

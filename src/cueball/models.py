@@ -1,6 +1,7 @@
-"""The predictive models: object-centric (OC), frame-centric (FC) and constant velocity (CV).
+"""The network of the object-centric (OC) and frame-centric (FC) models (paper, figure 2).
 
-OC and FC share one network (paper, figure 2), sized entirely by :class:`ModelConfig`:
+OC and FC share one network, :class:`DisplacementNet`, sized entirely by :class:`ModelConfig`
+(constant velocity needs none: :class:`cueball.predictors.ConstantVelocity`):
 
     images (B, W, C, P, P) --CNN--> features --rescale--> [features, force / force_scale]
         --encoder (FC layer)--> 2 LSTM layers --decoder--> (B, W, h, 2) future displacements
@@ -128,8 +129,9 @@ class Backbone(nn.Module):
         return f / f.abs().amax(dim=1, keepdim=True).clamp_min(1e-6)
 
 
-class Predictor(nn.Module):
-    """OC or FC: images and forces of W frames -> displacements for h frames at each frame."""
+class DisplacementNet(nn.Module):
+    """OC or FC: images and forces of W frames -> displacements for h frames at each frame (the
+    network; :class:`cueball.predictors.Predictor` is the forward-model interface around it)."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -156,28 +158,11 @@ class Predictor(nn.Module):
         return u * self.config.velocity_scale, state
 
 
-class ConstantVelocity:
-    """CV: every future displacement equals the last observed one (the paper's baseline)."""
-
-    def __init__(self, horizon: int = 20) -> None:
-        self.horizon = horizon
-
-    def __call__(self, last_displacement: torch.Tensor) -> torch.Tensor:
-        """(..., 2) -> (..., h, 2)."""
-        return last_displacement.unsqueeze(-2).expand(*last_displacement.shape[:-1],
-                                                      self.horizon, 2)
-
-
-def build(cfg: ModelConfig) -> Predictor:
-    """The network for ``cfg`` (OC and FC differ only in their inputs)."""
-    return Predictor(cfg)
-
-
 # torchvision's AlexNet: features.3 is conv2 (192x64x5x5), features.6 is conv3 (384x192x3x3).
 ALEXNET_KEYS = {1: "features.3", 2: "features.6"}
 
 
-def load_alexnet(model: Predictor, path) -> list[str]:
+def load_alexnet(model: DisplacementNet, path) -> list[str]:
     """Initialise conv2 and conv3 from a torchvision-format AlexNet state dict on disk.
 
     Nothing is downloaded: ``path`` is a file saved with ``torch.save(alexnet.state_dict())``.

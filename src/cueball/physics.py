@@ -1,4 +1,4 @@
-"""The exact, batched, event-driven billiards simulator (the physics contract of DESIGN.md).
+"""The exact, batched, event-driven billiards simulator (the physics contract: docs/physics.md).
 
 Balls move in straight lines between collisions. Instead of stepping frames, each world jumps
 from one collision to the next at its exact time of impact (ball-edge, ball-vertex, ball-ball),

@@ -1,4 +1,4 @@
-"""One predictor interface over OC, FC, CV and the Oracle (DESIGN.md, "Predictors").
+"""One predictor interface over OC, FC, CV and the Oracle (docs/design.md, "Contracts").
 
 A predictor is a batched forward model of B worlds. :meth:`Predictor.reset` takes the worlds
 (tables, balls, appearance) and returns a fresh state; :meth:`Predictor.step` takes what is
@@ -33,8 +33,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from cueball.checkpoint import model_from_checkpoint, read_checkpoint, shipped_checkpoint
-from cueball.models import Predictor as Network
+from cueball.checkpoint import (
+    RunConfig,
+    check_device,
+    model_from_checkpoint,
+    read_checkpoint,
+    shipped_checkpoint,
+)
+from cueball.models import DisplacementNet
 from cueball.physics import PhysicsConfig, pack, simulate_packed
 from cueball.render import Scene
 from cueball.windows import WindowConfig, render_inputs
@@ -178,8 +184,9 @@ class ModelPredictor(Predictor):
 
     learned = True
 
-    def __init__(self, model: Network, window: WindowConfig, device: str | torch.device = "cpu",
-                 bf16: bool = False, channels_last: bool = False) -> None:
+    def __init__(self, model: DisplacementNet, window: WindowConfig,
+                 device: str | torch.device = "cpu", bf16: bool = False,
+                 channels_last: bool = False) -> None:
         if model.config.kind != window.model:
             raise ValueError(f"a {model.config.kind} model with {window.model} windows")
         self.device = torch.device(device)
@@ -201,8 +208,6 @@ class ModelPredictor(Predictor):
         training precision on a GPU and to float32 on CPU: there, planning with the 1-ball OC
         checkpoint measured 3.4 s per shot in float32 against 6.4 s with bf16 autocast (2-core
         CPU)."""
-        from cueball.train import RunConfig
-
         ckpt = read_checkpoint(path)
         try:
             run = RunConfig.from_dict(ckpt["run_config"])
@@ -304,23 +309,6 @@ def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
     if spec == "oracle":
         return Oracle(horizon, physics)
     return ModelPredictor.load(checkpoint_path(spec), device)
-
-
-def check_device(device: str | torch.device) -> torch.device:
-    """The torch device named ``device``; a ``ValueError`` for a bad name or an absent GPU."""
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError):
-        raise ValueError(f"unknown device {device!r}; use cpu, cuda, cuda:1, ...") from None
-    if dev.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ValueError(f"device {device!r}: no CUDA device here")
-        if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise ValueError(f"device {device!r}: this machine has "
-                             f"{torch.cuda.device_count()} CUDA device(s)")
-    elif dev.type != "cpu":
-        raise ValueError(f"device {device!r}: cueball runs on cpu or cuda")
-    return dev
 
 
 def checkpoint_path(spec: str) -> str:

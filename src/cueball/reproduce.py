@@ -470,7 +470,7 @@ def reproduce(out: str | Path, preset: str = "cpu", only: list[str] | None = Non
               device: str = "cpu", progress: bool = True, log=print) -> dict:
     """Run (or resume) a reproduction into ``out``. Returns ``{"ran": [...], "skipped":
     [...], "stages": records}`` (the records as in ``stages.json``)."""
-    from cueball.predictors import check_device
+    from cueball.checkpoint import check_device
 
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")

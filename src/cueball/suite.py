@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from cueball import __version__
+from cueball.checkpoint import MODEL_FILE, SHIPPED, SHIPPED_AS
 from cueball.dataset import BilliardsData
 from cueball.evaluate import (
     PROTOCOL_VERSION,
@@ -43,7 +44,6 @@ PAPER_TABLE1 = {
 MODELS = ("oc-1b", "oc-2b", "oc-3b", "fc-1b", "fc-2b", "fc-3b", "oc-mixed-1b",
           "oc-mixed-convex-1b")
 """The suite's model names (folders of a runs folder)."""
-SHIPPED_AS = {"oc-1b": "oc-rect-1b", "oc-3b": "oc-rect-3b", "oc-mixed-1b": "oc-mixed-1b"}
 """Suite model -> the shipped checkpoint standing in for it when a runs folder lacks it."""
 
 
@@ -83,8 +83,6 @@ def paper_entries() -> list[Entry]:
 def find_models(runs: Path | None, shipped: bool = True) -> dict[str, Path]:
     """``{"oc-1b": path, ...}`` of the models present in ``runs`` (and, with ``shipped``, the
     shipped OC checkpoints for those missing)."""
-    from cueball.checkpoint import MODEL_FILE, SHIPPED
-
     found: dict[str, Path] = {}
     for name in MODELS:
         shipped_file = SHIPPED / f"{SHIPPED_AS.get(name)}.safetensors"

@@ -19,62 +19,28 @@ import math
 import os
 import signal
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from cueball import __version__
-from cueball.checkpoint import (
+from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig: re-exported)
     MODEL_FILE,
     STATE_FILE,
+    RunConfig,
+    TrainConfig,
     model_from_checkpoint,
     read_checkpoint,
     save_model,
     save_state,
+    split_sequences,
 )
 from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, write_json
-from cueball.models import ConvLayer, ModelConfig, Predictor, build, load_alexnet
+from cueball.models import ConvLayer, DisplacementNet, ModelConfig, load_alexnet
 from cueball.windows import WindowConfig, WindowDataset, render_inputs
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Optimisation and bookkeeping of one run."""
-
-    steps: int = 5000
-    batch: int = 50
-    """Windows per minibatch (paper: 50 windows of 20 frames)."""
-    lr: float = 1e-3
-    weight_decay: float = 1e-4
-    clip: float = 1.0
-    """Gradient-norm clipping."""
-    warmup: int = 200
-    """Linear warm-up steps, then cosine decay to ``min_lr_ratio * lr``."""
-    min_lr_ratio: float = 0.1
-    val_fraction: float = 0.05
-    """Share of the dataset's sequences held out for validation (the last ones)."""
-    val_every: int = 500
-    val_batches: int = 10
-    ckpt_every: int = 250
-    log_every: int = 25
-    seed: int = 0
-    bf16: bool = False
-    """bfloat16 autocast (CPU and GPU)."""
-    channels_last: bool = False
-    workers: int = 0
-    """DataLoader worker processes."""
-
-    def __post_init__(self) -> None:
-        for name in ("steps", "batch", "val_every", "val_batches", "ckpt_every", "log_every"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"train {name} must be >= 1, got {getattr(self, name)}")
-        if not (self.lr > 0 and 0 <= self.min_lr_ratio <= 1 and self.clip > 0):
-            raise ValueError("need lr > 0, clip > 0 and 0 <= min_lr_ratio <= 1")
-        if not 0 < self.val_fraction < 1:
-            raise ValueError(f"val_fraction must lie in (0, 1), got {self.val_fraction}")
 
 
 @dataclass(frozen=True)
@@ -132,30 +98,6 @@ PRESETS: dict[str, Preset] = {
 }
 
 
-@dataclass(frozen=True)
-class RunConfig:
-    """The resolved configuration of a run: saved as ``config.json`` and in every checkpoint."""
-
-    model: ModelConfig
-    window: WindowConfig
-    train: TrainConfig
-    preset: str
-    data: str
-    init: str | None = None
-    alexnet_weights: str | None = None
-    device: str = "cpu"
-    cueball_version: str = field(default=__version__)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> RunConfig:
-        return cls(model=ModelConfig.from_dict(d["model"]), window=WindowConfig(**d["window"]),
-                   train=TrainConfig(**d["train"]),
-                   **{k: v for k, v in d.items() if k not in ("model", "window", "train")})
-
-
 def resolve(kind: str, preset: str, data: str | os.PathLike, **overrides) -> RunConfig:
     """The run config of model ``kind`` (``oc``/``fc``) on ``preset``, with ``TrainConfig``
     field overrides (e.g. ``steps=100``) and run fields (``init``, ``device``, ...)."""
@@ -203,7 +145,7 @@ def prediction_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
 
 
 # -- checkpoints --------------------------------------------------------------------------------
-def save_checkpoint(path: Path, model: Predictor, run: RunConfig, step: int,
+def save_checkpoint(path: Path, model: DisplacementNet, run: RunConfig, step: int,
                     optimizer=None, scheduler=None) -> Path:
     """Write a self-describing checkpoint atomically: a model checkpoint (safetensors) for a
     ``.safetensors`` path, else a resume state (torch's format, tensors and plain containers
@@ -227,15 +169,6 @@ def _schedule(cfg: TrainConfig):
         return cfg.min_lr_ratio + (1 - cfg.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * t))
 
     return factor
-
-
-def split_sequences(n: int, val_fraction: float) -> tuple[np.ndarray, np.ndarray]:
-    """Train and validation sequence ids: the last ``val_fraction`` (at least one) is held out."""
-    if n < 2:
-        raise ValueError("need at least 2 sequences to hold some out for validation")
-    n_val = min(n - 1, max(1, round(n * val_fraction)))
-    ids = np.arange(n)
-    return ids[: n - n_val], ids[n - n_val:]
 
 
 @dataclass(frozen=True)
@@ -281,7 +214,7 @@ class _Run:
         self.val_set = WindowDataset(self.data, run.window, cfg.val_batches * cfg.batch,
                                      cfg.seed + 1, render=False, sequences=val_ids)
         torch.manual_seed(cfg.seed)
-        self.model = build(run.model).to(self.device)
+        self.model = DisplacementNet(run.model).to(self.device)
         if cfg.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr,

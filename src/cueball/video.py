@@ -22,14 +22,19 @@ def check_video_path(path: str | Path) -> Path:
     return path
 
 
-def to_uint8(frames) -> np.ndarray:
-    """Float images in [0, 1] (``(T, H, W, C)``, C = 1 or 3) to RGB uint8."""
+def _rgb_uint8(frames) -> np.ndarray:
+    """Float frames in [0, 1] ``(T, H, W, C)``, C = 1 or 3, as RGB uint8 (the renderer's
+    :func:`cueball.render.to_uint8`, on frames laid out for video writers)."""
+    import torch
+
+    from cueball.render import to_uint8
+
     arr = np.asarray(frames, dtype=np.float32)
     if arr.ndim != 4 or arr.shape[-1] not in (1, 3):
         raise ValueError(f"frames must be (T, H, W, 1|3), got {arr.shape}")
     if arr.shape[-1] == 1:
         arr = np.repeat(arr, 3, axis=-1)
-    return np.round(np.clip(arr, 0.0, 1.0) * 255.0).astype(np.uint8)
+    return to_uint8(torch.from_numpy(np.ascontiguousarray(arr)).permute(0, 3, 1, 2))
 
 
 def _pad_to_multiple(frames: np.ndarray, k: int) -> np.ndarray:
@@ -103,7 +108,7 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray] | np.ndarray,
 
     def as_chunk(item) -> np.ndarray:
         a = np.asarray(item)
-        return to_uint8(a[None] if a.ndim == 3 else a)
+        return _rgb_uint8(a[None] if a.ndim == 3 else a)
 
     def write(tmp: Path) -> None:
         if path.suffix.lower() == ".mp4":
