@@ -204,6 +204,8 @@ def _cmd_generate(args) -> int:
 
 
 def _add_train(sub) -> None:
+    from cueball.train import PRESETS
+
     p = sub.add_parser(
         "train",
         help="train the object-centric (oc) or frame-centric (fc) model",
@@ -214,7 +216,7 @@ def _add_train(sub) -> None:
     )
     p.add_argument("--model", choices=("oc", "fc"), required=True)
     p.add_argument("--data", type=Path, required=True, help="dataset folder or shard file")
-    p.add_argument("--preset", choices=("debug", "cpu", "paper"), default="cpu")
+    p.add_argument("--preset", choices=tuple(PRESETS), default="cpu")
     p.add_argument("--out", type=Path, required=True, help="run folder")
     p.add_argument("--init", type=Path, help="start from this checkpoint's weights (curriculum)")
     p.add_argument("--alexnet-weights", type=Path, metavar="FILE",
@@ -358,7 +360,7 @@ def _cmd_imagine(args) -> int:
 
 
 def _add_plan(sub) -> None:
-    from cueball.plan import TASKS
+    from cueball.plan import TASKS, PlanConfig
 
     p = sub.add_parser(
         "plan",
@@ -381,8 +383,10 @@ def _add_plan(sub) -> None:
     p.add_argument("--trials", type=_positive_int, default=100)
     p.add_argument("--seed", type=_nonneg_int, default=0)
     p.add_argument("--horizon", type=_positive_int, help="frames after the push (task default)")
-    p.add_argument("--population", type=_int_at_least(2), default=16, help="CMA-ES population")
-    p.add_argument("--generations", type=_positive_int, default=10, help="CMA-ES generations")
+    p.add_argument("--population", type=_int_at_least(2), default=PlanConfig.population,
+                   help=f"CMA-ES population (default {PlanConfig.population})")
+    p.add_argument("--generations", type=_positive_int, default=PlanConfig.generations,
+                   help=f"CMA-ES generations (default {PlanConfig.generations})")
     p.add_argument("--time-weight", type=float, metavar="W",
                    help="planner's cost: closest distance + W px per frame of its time (default "
                         "PlanConfig's; 0 for the distance alone)")

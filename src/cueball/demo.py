@@ -24,6 +24,7 @@ import numpy as np
 from cueball import __version__
 from cueball.checkpoint import SHIPPED_AS
 from cueball.fileio import atomic_write, write_json
+from cueball.plan import PlanConfig
 
 SEED_BASE = 20_000
 
@@ -42,8 +43,8 @@ class DemoConfig:
     seed: int = 0
     frames: int = 60
     reach_shots: int = 3
-    population: int = 16
-    generations: int = 10
+    population: int = PlanConfig.population
+    generations: int = PlanConfig.generations
     device: str = "cpu"
 
     def checkpoint(self, balls: int) -> str:

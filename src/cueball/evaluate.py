@@ -32,11 +32,10 @@ import numpy as np
 from cueball import __version__
 from cueball.checkpoint import MODEL_FILE, RunConfig, read_checkpoint
 from cueball.dataset import BilliardsData, DataFormatError
-from cueball.physics import NEAR_COLLISION_WINDOW, PhysicsConfig
+from cueball.physics import NEAR_COLLISION_WINDOW, PhysicsConfig, near_collision_mask
 from cueball.predictors import ModelPredictor, Predictor
 
 PROTOCOL_VERSION = 1
-HORIZON = 20
 TABLE_HORIZONS = (1, 5, 20)
 BATCH = 256
 """Balls predicted together (sequences per batch: ``BATCH // balls``)."""
@@ -135,13 +134,9 @@ class Scores:
 def near_collision(events: np.ndarray, n_balls: int, length: int) -> np.ndarray:
     """``(length, n_balls)`` bool: frame f lies within ``NEAR_COLLISION_WINDOW`` frames of a
     collision of that ball; ``events`` rows ``(frame, ball_i, ball_j)`` (``-1``: a wall)."""
-    near = np.zeros((length + 2 * NEAR_COLLISION_WINDOW + 1, n_balls), bool)
-    w = NEAR_COLLISION_WINDOW
-    for f, i, j in np.asarray(events, dtype=np.int64).reshape(-1, 3):
-        for ball in (i, j):
-            if ball >= 0:
-                near[f: f + 2 * w + 1, ball] = True  # frames f-w .. f+w, shifted by w
-    return near[w: w + length]
+    ev = np.asarray(events, dtype=np.int64).reshape(-1, 3)
+    ev = np.concatenate([np.zeros((len(ev), 1), np.int64), ev], axis=1)  # one world
+    return near_collision_mask(ev, (1, length, n_balls), NEAR_COLLISION_WINDOW)[0]
 
 
 # -- running a predictor along sequences ----------------------------------------------------------
@@ -293,14 +288,17 @@ def table_rows(results: dict[str, dict], horizons=TABLE_HORIZONS) -> list[str]:
     for k in horizons:
         cells = []
         for group in ("overall", "near_collision"):
-            for n in names:
-                g = results[n][group]
-                if k <= len(g["angle_deg"]) and g["angle_deg"][k - 1] is not None:
-                    cells.append(f"{g['angle_deg'][k - 1]:.1f}°/{g['magnitude_rel'][k - 1]:.2f}")
-                else:
-                    cells.append("-")
+            cells += [table_cell(results[n], group, k) for n in names]
         rows.append(f"| t+{k} | " + " | ".join(cells) + " |")
     return rows
+
+
+def table_cell(record: dict, group: str, k: int) -> str:
+    """``angle°/magnitude`` of an evaluation record at horizon ``k`` (``-`` where unscored)."""
+    g = record[group]
+    if k > len(g["angle_deg"]) or g["angle_deg"][k - 1] is None:
+        return "-"
+    return f"{g['angle_deg'][k - 1]:.1f}°/{g['magnitude_rel'][k - 1]:.2f}"
 
 
 def evaluate_run(run_dir, sequences: int | None = None, device: str = "cpu") -> dict:

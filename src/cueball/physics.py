@@ -211,19 +211,26 @@ class Rollout:
 
     def near_collision(self, window: int = NEAR_COLLISION_WINDOW) -> np.ndarray:
         """``(B, T+1, N)`` bool: the ball has an event within ``[t - window, t + window]``."""
-        b, t1, n = self.positions.shape[:3]
-        hit = np.zeros((b, t1 + 2 * window + 1, n), dtype=np.int64)
-        ev = self.events
-        for col in (2, 3):
-            sel = ev[:, col] >= 0
-            np.add.at(hit, (ev[sel, 0], ev[sel, 1], ev[sel, col]), 1)
-        # An event at frame e marks frames e-window..e+window: a sliding window sum.
-        c = np.cumsum(hit, axis=1)
-        c = np.concatenate([np.zeros((b, 1, n), np.int64), c], axis=1)
-        idx = np.arange(t1)
-        lo = np.clip(idx - window, 0, None)
-        hi = np.clip(idx + window + 1, None, t1 + 2 * window + 1)
-        return (c[:, hi] - c[:, lo]) > 0
+        return near_collision_mask(self.events, self.positions.shape[:3], window)
+
+
+def near_collision_mask(events: np.ndarray, shape: tuple[int, int, int],
+                        window: int = NEAR_COLLISION_WINDOW) -> np.ndarray:
+    """``shape`` = ``(B, T, N)`` bool: ball n of world b has an event (rows ``(world, frame,
+    ball_i, ball_j)``, ``ball_j = -1`` a wall) within ``[t - window, t + window]``."""
+    b, t1, n = shape
+    hit = np.zeros((b, t1 + 2 * window + 1, n), dtype=np.int64)
+    ev = np.asarray(events, dtype=np.int64).reshape(-1, 4)
+    for col in (2, 3):
+        sel = ev[:, col] >= 0
+        np.add.at(hit, (ev[sel, 0], ev[sel, 1], ev[sel, col]), 1)
+    # An event at frame e marks frames e-window..e+window: a sliding window sum.
+    c = np.cumsum(hit, axis=1)
+    c = np.concatenate([np.zeros((b, 1, n), np.int64), c], axis=1)
+    idx = np.arange(t1)
+    lo = np.clip(idx - window, 0, None)
+    hi = np.clip(idx + window + 1, None, t1 + 2 * window + 1)
+    return (c[:, hi] - c[:, lo]) > 0
 
 
 def simulate_packed(packed: PackedWorlds, frames: int,

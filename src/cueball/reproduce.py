@@ -37,6 +37,7 @@ from pathlib import Path
 from cueball import __version__
 from cueball.checkpoint import MODEL_FILE, STATE_FILE
 from cueball.fileio import atomic_write, write_json
+from cueball.plan import PlanConfig
 
 TRAIN_SETS = {"rect-1b": ("rect", 1, 0), "rect-2b": ("rect", 2, 1), "rect-3b": ("rect", 3, 2),
               "mixed-1b": ("mixed", 1, 4), "mixed-convex-1b": ("mixed-convex", 1, 5)}
@@ -120,8 +121,8 @@ class ReproducePreset:
     steps: dict = field(default_factory=dict)
     """Training steps per run (``oc-1b`` ...)."""
     trials: int = 100
-    population: int = 16
-    generations: int = 10
+    population: int = PlanConfig.population
+    generations: int = PlanConfig.generations
     suite_sequences: int | None = None
     """Score only the first N sequences of each test set (None: the whole protocol)."""
     imagine_sequences: int = 200

@@ -27,6 +27,7 @@ from cueball.evaluate import (
     evaluate,
     physics_of,
     result_record,
+    table_cell,
 )
 from cueball.fileio import atomic_write, save_figure, write_json
 
@@ -138,13 +139,6 @@ def run_suite(out: str | Path, runs: str | Path | None = None, data_root: str | 
     return summary
 
 
-def _cell(rec: dict, group: str, k: int) -> str:
-    g = rec[group]
-    if k > len(g["angle_deg"]) or g["angle_deg"][k - 1] is None:
-        return "-"
-    return f"{g['angle_deg'][k - 1]:.1f}°/{g['magnitude_rel'][k - 1]:.2f}"
-
-
 def tables(results: dict[str, dict], missing: list[str]) -> list[str]:
     """``table.md``: Table 1 beside the paper's, n-on-n, nB-on-mB, other tables."""
     lines = ["# cueball evaluation: the paper's suite", "",
@@ -159,7 +153,7 @@ def tables(results: dict[str, dict], missing: list[str]) -> list[str]:
             for m in ("cv", "fc", "oc"):
                 key = f"{'cv' if m == 'cv' else m + '-1b'}@rect-1b"
                 a, b = PAPER_TABLE1[m][group][i]
-                ours = _cell(results[key], group, k) if key in results else "-"
+                ours = table_cell(results[key], group, k) if key in results else "-"
                 cells.append(f"{ours} ({a:.1f}°/{b:.2f})")
         lines.append(f"| t+{k} | " + " | ".join(cells) + " |")
 
@@ -174,7 +168,8 @@ def tables(results: dict[str, dict], missing: list[str]) -> list[str]:
                       "|---|" + "---|" * (2 * len(TABLE_HORIZONS) + 1)])
         for key in keys:
             r = results[key]
-            cells = [_cell(r, g, k) for g in ("overall", "near_collision") for k in TABLE_HORIZONS]
+            cells = [table_cell(r, g, k) for g in ("overall", "near_collision")
+                     for k in TABLE_HORIZONS]
             lines.append(f"| {key} | " + " | ".join(cells) + f" | {r['overall']['count'][0]} |")
 
     for title, entries in _groups().items():
