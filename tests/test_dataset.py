@@ -139,8 +139,54 @@ def test_physics_options_are_recorded_and_used(tmp_path):
     assert shard.attrs["physics"]["friction"] == 0.01
     assert shard.attrs["physics"]["wall_restitution"] == 0.9
     assert shard.attrs["config"]["physics"]["restitution"] == 0.8
+    # Used, not only recorded: the stored sequence is the world simulated with these options,
+    # and not with the defaults (friction decays the speed by exactly 0.99 a frame between
+    # collisions).
+    world = shard.world(0)
+    n = int(shard.lengths[0])
+    with_options = simulate(world, n - 1, cfg.physics)
+    default = simulate(world, n - 1)
+    assert np.allclose(shard.frames(0), with_options.positions[0], atol=1e-9)
+    assert not np.allclose(shard.frames(0), default.positions[0], atol=1e-3)
     v = np.linalg.norm(shard.frames(0, field="velocities")[:, 0], axis=-1)
-    assert v[-1] < v[0] * 0.99 ** 28
+    quiet = [t for t in range(1, n) if not shard.seq_events(0)[:, 0].tolist().count(t)]
+    assert np.allclose(v[quiet], v[np.array(quiet) - 1] * 0.99, rtol=1e-9)
+
+
+def test_sequence_i_of_seed_s_is_the_world_of_rng_s_i():
+    """The seeding contract, directly: sequence i of seed s is the world drawn from
+    ``default_rng([s, i])`` (then its length from the same generator), simulated; and the
+    standard training sets (seeds 0, 1, 2) and test sets share no (seed, index) and no world."""
+    from cueball.evaluate import TEST_SETS
+    from cueball.world import sample_world
+
+    cfg = GenerateConfig(family="polygon", balls=2, sequences=3, seed=11, min_frames=20,
+                         max_frames=40)
+    seqs = generate_sequences(cfg, np.array([0, 2]))
+    for k, i in enumerate((0, 2)):
+        rng = np.random.default_rng([11, i])
+        w = sample_world("polygon", 2, rng, radius=cfg.radius, force_range=cfg.force_range)
+        n = int(rng.integers(20, 41))
+        assert seqs.lengths[k] == n and seqs.sequence_seeds[k].tolist() == [11, i]
+        lo = seqs.frame_offsets[k]
+        assert np.array_equal(seqs.positions[lo: lo + n], simulate(w, n - 1).positions[0])
+    # seed s + i is not seed s's sequence i (the bug the [s, i] key prevents)
+    a = generate_sequences(GenerateConfig(sequences=2, seed=0), np.array([1]))
+    b = generate_sequences(GenerateConfig(sequences=2, seed=1), np.array([0]))
+    assert not np.array_equal(a.table_vertices, b.table_vertices)
+    # The standard sets: training seeds 0, 1, 2 (10 000 sequences each) and the test seeds
+    # (>= 10 000). Where an additive key would make them meet (train seed s, sequence t - s is
+    # test seed t's sequence 0), the worlds differ.
+    train_seeds = (0, 1, 2)
+    test_seeds = sorted({t.seed for t in TEST_SETS.values()})
+    assert not set(train_seeds) & set(test_seeds) and min(test_seeds) >= 10_000
+    for t in test_seeds[:3]:
+        test0 = generate_sequences(GenerateConfig(sequences=1, seed=t), np.array([0]))
+        for s in train_seeds:
+            if t - s < 10_000:
+                train = generate_sequences(GenerateConfig(sequences=10_000, seed=s),
+                                           np.array([t - s]))
+                assert not np.array_equal(train.table_vertices, test0.table_vertices), (s, t)
 
 
 # -- corrupt files ------------------------------------------------------------------------------

@@ -23,6 +23,19 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path):
     assert set(s["imagination_error_px"]) == {"5"}  # frames 5, 20, 60 that exist
     assert s["models"] == {"reach": "shipped:oc-rect-1b", "imagination": "shipped:oc-rect-3b",
                            "hit": "shipped:oc-rect-3b"}
+    # Each shot's outcome is its push executed in the simulator: re-checked from the record
+    import numpy as np
+
+    from cueball.plan import PlanConfig, execute, make_trial
+
+    for sh in s["shots"]:
+        pc = PlanConfig(task=sh["task"], family=cfg.worlds)
+        out = execute(pc, make_trial(pc, s["seed"], sh["index"]), np.array(sh["force_newtons"]))
+        # (the record rounds the force to 1 N: a few hundredths of a px at most)
+        assert np.isclose(out["min_distance"], sh["min_distance_px"], atol=0.05)
+        assert [out[f"hit_{p}"] for p in (10, 25, 50)] == [sh[f"hit_{p}"] for p in (10, 25, 50)]
+        assert out["collided"] == sh["collided"]
+        assert 30_000 - 1e-6 <= np.linalg.norm(sh["force_newtons"]) <= 80_000 + 1e-6
 
 
 def test_demo_without_reach_shots_links_only_what_it_wrote(tmp_path):

@@ -100,11 +100,47 @@ def test_the_truth_scores_zero_and_a_rotation_its_angle(data):
     assert turned["overall"]["count"] == truth["overall"]["count"]
 
 
+def _bounce_data(tmp_path):
+    """One hand-made sequence of 25 frames: a ball at 10 px/frame along +x, 53 px from the
+    right cushion (contact at t = 5.3), back along -x; the next wall is 38 frames away. Frame 6
+    straddles the bounce: u_6 = -4 px while the speed stays 10 px/frame."""
+    from cueball.dataset import write_shard
+    from cueball.generate import simulate_sequences
+    from cueball.world import Table, World
+
+    w = World(Table.rectangle(400, 100), [[337.0, 50.0]], radii=[10.0])
+    w = w.replace(forces=np.array([[10.0 * w.masses[0], 0.0]]))
+    seqs = simulate_sequences([w], [25], [[99, 0]])
+    assert np.allclose(np.diff(seqs.positions[:, 0, 0])[4:7], [10, -4, -10])
+    attrs = {"family": "rect", "n_balls": 1, "physics": PhysicsConfig().to_dict(),
+             "generator_seed": 99, "n_sequences": 1, "shard_index": 0, "num_shards": 1,
+             "frames_range": [25, 25], "force_range": [0, 1e9], "seeding": "hand-made"}
+    write_shard(tmp_path / "shard-00000-of-00001.h5", seqs, attrs)
+    return BilliardsData(tmp_path)
+
+
+def test_metrics_on_a_hand_made_bounce(tmp_path):
+    """CV at t+1 on the bounce sequence, computed by hand: entries t = 1..23 predict u_{t+1}
+    with u_t. Only t = 5 (10 vs -4: 180 degrees, | 10 - 4 | / 10 = 0.6) and t = 6 (-4 vs -10: 0
+    degrees, 0.6) are wrong; the magnitude error divides by the speed (10), not by |u| (4).
+    Near collisions (targets within 4 frames of the event frame 6: t = 1..9)."""
+    r = evaluate(ConstantVelocity(1), _bounce_data(tmp_path))
+    assert r["overall"]["count"] == [23] and r["near_collision"]["count"] == [9]
+    assert r["overall"]["angle_deg"][0] == pytest.approx(180 / 23, abs=1e-9)
+    assert r["overall"]["magnitude_rel"][0] == pytest.approx(1.2 / 23, abs=1e-9)
+    assert r["near_collision"]["angle_deg"][0] == pytest.approx(180 / 9, abs=1e-9)
+    assert r["near_collision"]["magnitude_rel"][0] == pytest.approx(1.2 / 9, abs=1e-9)
+
+
 def test_cv_is_exact_between_collisions_and_wrong_after_them(data):
+    """Away from collisions CV's error is exactly zero: the whole overall sum sits in the near-
+    collision entries (frictionless data, so straight segments repeat exactly)."""
     r = evaluate(ConstantVelocity(), data)
-    # At t+1 CV is wrong only when a collision lies in (t, t+1]: its overall error is small,
-    # and most of it sits near collisions.
-    assert r["overall"]["angle_deg"][0] < r["near_collision"]["angle_deg"][0]
+    for key in ("angle_deg", "magnitude_rel"):
+        overall = np.array(r["overall"][key][:1]) * r["overall"]["count"][:1]
+        near = np.array(r["near_collision"][key][:1]) * r["near_collision"]["count"][:1]
+        assert np.allclose(overall, near, rtol=1e-9, atol=1e-9), key
+        assert near[0] > 0
     assert r["overall"]["count"][0] > r["near_collision"]["count"][0] > 0
     # Errors grow with the horizon.
     assert r["overall"]["angle_deg"][-1] > r["overall"]["angle_deg"][0]
@@ -118,12 +154,29 @@ def test_batching_does_not_change_the_scores(data):
 
 
 def test_a_model_runs_along_whole_sequences(data):
+    """Scored on every entry CV is (all frames of the whole sequences, every horizon), and the
+    scores depend on the state carried from frame 0: restarting the network at every frame
+    (no memory) scores differently."""
     run = resolve("oc", "debug", "x")
     model = ModelPredictor(DisplacementNet(run.model), run.window)
-    r = evaluate(model, data, [0, 1])
+    r = evaluate(model, data, [0, 1], fast=False)
     assert len(r["overall"]["angle_deg"]) == run.window.horizon
     cv = evaluate(ConstantVelocity(run.window.horizon), data, [0, 1])
     assert r["overall"]["count"] == cv["overall"]["count"]  # same entries for every predictor
+    lengths = [int(sh.lengths[j]) for sh, j in (data.locate(s) for s in (0, 1))]
+    balls = data.shards[0].n_balls
+    # entries: every ball, every frame t >= 1 whose target t + k exists (no ball at rest here)
+    assert r["overall"]["count"] == [balls * sum(max(0, n - 1 - k) for n in lengths)
+                                     for k in range(1, run.window.horizon + 1)]
+
+    class Forgetful(ModelPredictor):  # the same network, its LSTM state dropped every frame
+        def step(self, state, positions, forces=None):
+            u, state = super().step(state, positions, forces)
+            return u, {**state, "lstm": None}
+
+    amnesiac = evaluate(Forgetful(model.model, run.window), data, [0, 1], fast=False)
+    assert amnesiac["overall"]["count"] == r["overall"]["count"]
+    assert not np.allclose(amnesiac["overall"]["angle_deg"], r["overall"]["angle_deg"])
 
 
 def test_the_oracle_follows_the_data_physics(tmp_path):
@@ -193,13 +246,16 @@ def test_evaluate_command_errors(tmp_path, data, capsys):
     assert "traceback" not in err.lower()
 
 
-def test_evaluating_a_model_on_its_own_training_worlds_is_refused(tmp_path, data):
+def test_evaluating_a_model_on_its_own_training_worlds_is_refused(tmp_path, data, capsys):
     from cueball.train import train
 
     path = data.shards[0].path.parent
     model = train(resolve("oc", "debug", path), tmp_path / "run", progress=False)
     assert main(["evaluate", "--model", str(model), "--data", str(path),
                  "--out", str(tmp_path / "x.json")]) == 2
+    err = capsys.readouterr().err
+    assert "same family, ball count and seed" in err and "training data" in err
+    assert not (tmp_path / "x.json").exists()
 
 
 def test_paper_suite_on_tiny_test_sets(tmp_path, monkeypatch, data):

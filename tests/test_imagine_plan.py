@@ -264,12 +264,20 @@ def test_time_weighted_approach_prefers_the_earlier_pass():
 
 
 def test_execute_scores_the_true_outcome():
+    """A push straight at a target 200 px away at 10 px/frame passes through it (distance 0,
+    every hit); the push away from it never comes nearer than the start (200 px, no hit): on a
+    table too big to bounce back within the horizon."""
+    w = World(Table.rectangle(2000, 1000), [[500.0, 500.0]])
+    trial = Trial(w, 0, np.array([700.0, 500.0]), None, w.positions[None], w)
     cfg = PlanConfig(task="reach", horizon=30)
-    t = make_trial(cfg, 0, 0)
-    d = t.target - t.world.positions[0]
-    force = d / np.linalg.norm(d) * 60000.0  # straight at the target
-    out = execute(cfg, t, force)
-    assert out["hit_10"] or np.linalg.norm(d) > 30 * 60000.0 / t.world.masses[0]
+    m = w.masses[0]
+    at = execute(cfg, trial, np.array([10.0 * m, 0.0]))
+    assert at["min_distance"] < 1e-9 and at["hit_10"] and at["hit_50"]
+    assert np.allclose(at["true_trajectory"][20, 0], [700.0, 500.0])
+    away = execute(cfg, trial, np.array([-10.0 * m, 0.0]))
+    assert np.isclose(away["min_distance"], 200.0) and not away["hit_50"]
+    side = execute(cfg, trial, np.array([0.0, 10.0 * m]))  # along y: closest at the start
+    assert np.isclose(side["min_distance"], 200.0)
     assert np.allclose(force_of(np.array([0.5, 1.0]), cfg), [0.0, 80000.0], atol=1e-6)
 
 

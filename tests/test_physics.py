@@ -158,13 +158,31 @@ def test_friction_is_exact_drag():
 
 
 def test_restitution_scales_normal_speed():
-    cfg = PhysicsConfig(wall_restitution=0.5, restitution=0.5)
+    """Walls and balls take their own coefficient: a wall keeps e_wall of the normal speed (the
+    tangential untouched); a head-on hit of equal masses leaves (1 -+ e) / 2 of the speed."""
+    cfg = PhysicsConfig(wall_restitution=0.5, restitution=0.8)
     r = simulate(one_ball(Table.rectangle(500, 500), (100, 250), (-5, 3)), 40, cfg)
-    assert np.allclose(r.velocities[0, -1, 0], [2.5, 3.0])
+    assert np.allclose(r.velocities[0, -1, 0], [2.5, 3.0])  # 0.5 of 5 back, 3 kept
     w = World(Table.rectangle(3000, 3000), [[1000, 1500], [1100, 1500]],
               velocities=[[4, 0], [0, 0]])
     r = simulate(w, 40, cfg)
-    assert np.allclose(r.velocities[0, -1], [[1, 0], [3, 0]])  # (1 -+ e) / 2 of 4
+    assert np.allclose(r.velocities[0, -1], [[0.4, 0], [3.6, 0]])  # (1 -+ 0.8) / 2 of 4
+
+
+@pytest.mark.parametrize("e", [1.0, 0.6])
+def test_unequal_masses_follow_the_textbook_impulse(e):
+    """Head-on, masses 5120 and 20480 kg (radii 20, 40): v1 = (m1 u1 + m2 u2 - m2 e (u1 - u2)) /
+    (m1 + m2), v2 = (m1 u1 + m2 u2 + m1 e (u1 - u2)) / (m1 + m2)."""
+    w = World(Table.rectangle(3000, 3000), [[1000, 1500], [1200, 1500]], radii=[20, 40],
+              velocities=[[6, 0], [-2, 0]])
+    m1, m2 = w.masses
+    assert np.allclose([m1, m2], [5120.0, 20480.0])
+    u1, u2 = 6.0, -2.0
+    r = simulate(w, 60, PhysicsConfig(restitution=e))
+    assert len(r.events) == 1
+    v1 = (m1 * u1 + m2 * u2 - m2 * e * (u1 - u2)) / (m1 + m2)
+    v2 = (m1 * u1 + m2 * u2 + m1 * e * (u1 - u2)) / (m1 + m2)
+    assert np.allclose(r.velocities[0, -1], [[v1, 0], [v2, 0]], rtol=1e-12, atol=1e-12)
 
 
 def test_inelastic_collapse_is_a_clear_error():
@@ -316,11 +334,19 @@ def test_batched_equals_one_world_at_a_time():
             == 0).all()
 
 
-def test_twin_runs_are_identical():
-    worlds = [sample_world("polygon", 3, np.random.default_rng(7)) for _ in range(2)]
-    a, b = simulate(worlds, 100), simulate(worlds, 100)
-    assert np.array_equal(a.positions, b.positions) and np.array_equal(a.events, b.events)
-    assert np.array_equal(worlds[0].positions, worlds[1].positions)
+def test_a_world_simulates_the_same_whatever_its_batch():
+    """A world alone, and padded among others with more balls and vertices, at another batch
+    position: bit-identical states and events (and twin seeds give twin worlds)."""
+    rng = np.random.default_rng(7)
+    w = sample_world("polygon", 2, rng)
+    others = [sample_world("polygon", 4, rng), sample_world("rect", 1, rng)]
+    alone = simulate(w, 100)
+    batch = simulate([others[0], w, others[1]], 100).world(1)
+    assert np.array_equal(alone.positions, batch.positions)
+    assert np.array_equal(alone.velocities, batch.velocities)
+    assert np.array_equal(alone.events, batch.events)
+    twin = [sample_world("polygon", 3, np.random.default_rng(7)) for _ in range(2)]
+    assert twin[0] == twin[1]
 
 
 def test_near_collision_mask():

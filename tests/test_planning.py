@@ -211,3 +211,22 @@ def test_bad_lockstep_is_refused(bad):
     with pytest.raises(ValueError, match="lockstep"):
         run_plan("cv", PlanConfig(population=4, generations=1), 1, seed=0,
                  predictor=ConstantVelocity(1), lockstep=bad)
+
+
+@pytest.mark.parametrize("task", ["reach", "bank"])
+def test_the_executed_push_is_the_best_one_imagined(task):
+    """With the Oracle and the distance alone as the cost, the executed shot's true closest
+    distance is the best imagined cost (to rounding): the planner executes the best push it
+    saw, not the last generation's; every push lies in the force range."""
+    cfg = PlanConfig(task=task, population=8, generations=6, time_weight=0.0)
+    res = run_plan("oracle", cfg, 6, seed=3, predictor=Oracle(1))
+    lo, hi = cfg.force_range
+    for t in res["trials"]:
+        assert lo - 1e-6 <= np.linalg.norm(t["force"]) <= hi + 1e-6
+        if task == "reach":
+            assert abs(t["min_distance"] - t["imagined_cost"]) < 1e-6, t
+        else:  # bank: the truth counts from the contact, the planner from its bounce frame
+            assert t["min_distance"] <= t["imagined_cost"] + 1e-6, t  # (the same or later)
+    if task == "bank":
+        assert sum(abs(t["min_distance"] - t["imagined_cost"]) < 1e-6
+                   for t in res["trials"]) >= 4

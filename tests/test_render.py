@@ -112,11 +112,27 @@ def test_glimpse_pixel_grid_matches_frames():
 
 
 # -- determinism and batching -----------------------------------------------------------------
-def test_deterministic():
-    sc = Scene.from_worlds(mixed_worlds())
-    assert torch.equal(render_frames(sc), render_frames(sc))
-    a = render_ball_glimpses(sc, None, color="grey")
-    assert torch.equal(a, render_ball_glimpses(sc, None, color="grey"))
+def test_a_world_renders_the_same_in_a_batch_and_in_another_thread():
+    """Frames and glimpses of world 0 drawn in a batch of mixed worlds equal those drawn alone,
+    and a render in another thread equals this one (no hidden shared state)."""
+    import threading
+
+    worlds = mixed_worlds()
+    sc = Scene.from_worlds(worlds)
+    origin, size = frame_window(sc)
+    batch = render_frames(sc, origin=origin, size=size)
+    alone_scene = Scene.from_worlds(worlds[:1])
+    alone = render_frames(alone_scene, origin=origin, size=size)
+    assert torch.equal(batch[:1], alone)
+    g = render_ball_glimpses(sc, None, color="grey")
+    g0 = render_ball_glimpses(alone_scene, None, color="grey")
+    assert torch.equal(g[:1, : worlds[0].n_balls], g0)
+    box = {}
+    t = threading.Thread(target=lambda: box.update(f=render_frames(sc, origin=origin,
+                                                                     size=size)))
+    t.start()
+    t.join()
+    assert torch.equal(box["f"], batch)
 
 
 @pytest.mark.parametrize("color", ["rgb", "grey"])

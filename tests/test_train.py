@@ -125,6 +125,8 @@ def test_train_command_writes_a_self_describing_run(tmp_path, data, kind):
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["step"] == PRESETS["debug"].train.steps and "val_loss" in rows[-1]
     assert all(np.isfinite(r["loss"]) for r in rows if "loss" in r)
+    vals = [r["val_loss"] for r in rows if "val_loss" in r]
+    assert len(vals) == 2 and all(np.isfinite(vals))
     config = json.loads((out / "config.json").read_text())
     assert config["model"]["kind"] == kind and config["preset"] == "debug"
     model = load(out / "model.safetensors")  # needs nothing but the file
@@ -137,6 +139,19 @@ def test_train_command_writes_a_self_describing_run(tmp_path, data, kind):
     # A second run into the same folder is refused without --resume.
     assert main(["train", "--model", kind, "--data", str(data / "1b"), "--preset", "debug",
                  "--out", str(out)]) == 2
+
+
+def test_training_lowers_the_validation_loss(tmp_path):
+    """It learns: over 60 debug steps on 40 sequences the loss on the fixed validation windows
+    ends more than 3 % below its first value and is lowest at the end (measured: 0.719 ->
+    0.679, falling at each of the 10 validations)."""
+    generate(GenerateConfig(family="rect", balls=1, sequences=40, seed=5, min_frames=20,
+                            max_frames=60), tmp_path / "d", workers=1)
+    out = train(resolve("oc", "debug", tmp_path / "d", steps=60), tmp_path / "r",
+                progress=False)
+    rows = [json.loads(x) for x in (out.parent / "metrics.jsonl").read_text().splitlines()]
+    vals = [r["val_loss"] for r in rows if "val_loss" in r]
+    assert len(vals) == 10 and vals[-1] < 0.97 * vals[0] and vals[-1] == min(vals), vals
 
 
 def test_sigkilled_run_resumes_to_the_same_weights(tmp_path, data):

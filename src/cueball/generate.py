@@ -76,8 +76,16 @@ def generate_sequences(cfg: GenerateConfig, indices: np.ndarray) -> Sequences:
         worlds.append(sample_world(cfg.family, cfg.balls, rng, radius=cfg.radius,
                                    force_range=cfg.force_range))
         lengths.append(int(rng.integers(cfg.min_frames, cfg.max_frames + 1)))
-    lengths = np.array(lengths, dtype=np.int64)
-    rollout = simulate_packed(pack(worlds), int(lengths.max()) - 1, cfg.physics)
+    seeds = np.stack([np.full(len(indices), cfg.seed), indices], 1)
+    return simulate_sequences(worlds, lengths, seeds, cfg.physics)
+
+
+def simulate_sequences(worlds: list, lengths, seeds, physics: PhysicsConfig | None = None
+                       ) -> Sequences:
+    """Simulate ``worlds`` (pushed by their own forces) for ``lengths`` frames each and lay them
+    out as :class:`Sequences`, ``seeds`` ``(S, 2)`` their ``(generator seed, index)``."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    rollout = simulate_packed(pack(worlds), int(lengths.max()) - 1, physics)
     keep = np.arange(rollout.positions.shape[1])[None, :] < lengths[:, None]  # (S, T)
     ev = rollout.events
     ev = ev[ev[:, 1] < lengths[ev[:, 0]]]
@@ -94,7 +102,7 @@ def generate_sequences(cfg: GenerateConfig, indices: np.ndarray) -> Sequences:
         table_vertices=np.concatenate(tables),
         table_offsets=np.concatenate([[0], np.cumsum([len(t) for t in tables])]).astype(np.int64),
         events=ev.astype(np.int64),
-        sequence_seeds=np.stack([np.full(len(indices), cfg.seed), indices], 1).astype(np.int64),
+        sequence_seeds=np.asarray(seeds, dtype=np.int64).reshape(len(worlds), 2),
     )
 
 
