@@ -407,8 +407,9 @@ def _add_plan(sub) -> None:
 
 
 def _cmd_plan(args) -> int:
+    from cueball.figures import plan_figure
     from cueball.fileio import write_json
-    from cueball.plan import PlanConfig, plan_document, plan_figure, run_plan, summary_line
+    from cueball.plan import PlanConfig, plan_document, run_plan, summary_line
     from cueball.predictors import get
 
     try:

@@ -89,8 +89,9 @@ def _video(world, positions: np.ndarray, path: Path) -> Path:
 
 def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True) -> dict:
     """Run the demo into folder ``out``; returns ``summary.json``'s content."""
+    from cueball.figures import plan_figure
     from cueball.imagine import write_imagination
-    from cueball.plan import PlanConfig, plan_figure, run_plan
+    from cueball.plan import run_plan
     from cueball.world import sample_world
 
     out = Path(out)

@@ -37,7 +37,8 @@ except ModuleNotFoundError as exc:  # an optional extra
                               "pip install gymnasium)") from exc
 
 from cueball.physics import PhysicsConfig
-from cueball.plan import PlanConfig, Trial, execute, force_of, sample_trial
+from cueball.plan import PlanConfig
+from cueball.tasks import Trial, execute, force_of, sample_trial
 
 ENV_ID = "cueball/Billiards-v0"
 

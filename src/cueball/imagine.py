@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from cueball.figures import trajectory_figure
 from cueball.predictors import Predictor, per_ball
 from cueball.world import World
 
@@ -134,40 +135,6 @@ def side_by_side(world: World, imagined: np.ndarray, true: np.ndarray, trail: in
     for a, b in zip(left, right, strict=True):
         gap = np.ones((*a.shape[:2], 12, a.shape[3]), dtype=a.dtype)
         yield np.concatenate([a, gap, b], axis=2)
-
-
-def trajectory_figure(world: World, imagined: np.ndarray, true: np.ndarray, path,
-                      title: str = "") -> None:
-    """Figure-6-style plot: true (dots) and imagined (crosses) centres coloured by time, the
-    table, and each pushed ball's force arrow; written atomically as PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from cueball.fileio import save_figure
-
-    fig, ax = plt.subplots(figsize=(5.5, 5))
-    v = np.vstack([world.table.vertices, world.table.vertices[:1]])
-    ax.plot(v[:, 0], v[:, 1], color="0.3", lw=2)
-    t = np.arange(len(true))
-    for n in range(world.n_balls):
-        ax.scatter(true[:, n, 0], true[:, n, 1], c=t, cmap="viridis", s=10, marker="o",
-                   label="true" if n == 0 else None)
-        sc = ax.scatter(imagined[:, n, 0], imagined[:, n, 1], c=t, cmap="viridis", s=18,
-                        marker="x", label="imagined" if n == 0 else None)
-        f = world.forces[n]
-        if np.any(f):
-            d = f / np.linalg.norm(f) * 60 * np.linalg.norm(f) / 80_000
-            ax.annotate("", xy=true[0, n] + d, xytext=true[0, n],
-                        arrowprops={"arrowstyle": "->", "color": "red", "lw": 2})
-    fig.colorbar(sc, ax=ax, label="frame")
-    ax.set_aspect("equal")
-    ax.invert_yaxis()  # image convention: y down
-    ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(title, fontsize=9)
-    fig.tight_layout()
-    save_figure(fig, path)
 
 
 def write_imagination(predictor: Predictor, world: World, frames: int, out, gif: bool = False,

@@ -10,7 +10,7 @@ interface only, so every comparison is one loop over predictors.
 
 - :class:`ModelPredictor`: a trained OC or FC network. It renders, at each step, only the newest
   image of each ball (a glimpse centred on it, or the frame and its mask) with the very code that
-  drew the training windows (:func:`cueball.windows.render_inputs`), keeps the last ``history``
+  drew the training windows (:func:`cueball.inputs.render_inputs`), keeps the last ``history``
   images, and advances the LSTM by one frame. Stepping frame by frame equals running the network
   on the whole sequence at once (a test says so). On CPU it predicts in float32 by default: a
   step is a few dozen small images, where bf16 autocast costs more than it saves (see
@@ -40,10 +40,11 @@ from cueball.checkpoint import (
     read_checkpoint,
     shipped_checkpoint,
 )
+from cueball.inputs import render_inputs
 from cueball.models import DisplacementNet
 from cueball.physics import PhysicsConfig, pack, simulate_packed
 from cueball.render import Scene
-from cueball.windows import WindowConfig, render_inputs
+from cueball.windows import WindowConfig
 from cueball.world import World
 
 INFERENCE_VERSION = 2

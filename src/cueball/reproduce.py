@@ -325,7 +325,8 @@ def _plan_config(preset: ReproducePreset, task: str, family: str = "rect"):
 
 
 def _plan_stage(ctx: Context, spec: PlanSpec) -> list[Path]:
-    from cueball.plan import plan_document, plan_figure, run_plan, summary_line
+    from cueball.figures import plan_figure
+    from cueball.plan import plan_document, run_plan, summary_line
     from cueball.predictors import get
 
     p = ctx.preset

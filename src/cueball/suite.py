@@ -14,8 +14,6 @@ import dataclasses
 import time
 from pathlib import Path
 
-import numpy as np
-
 from cueball import __version__
 from cueball.checkpoint import MODEL_FILE, SHIPPED, SHIPPED_AS
 from cueball.dataset import BilliardsData
@@ -29,7 +27,8 @@ from cueball.evaluate import (
     result_record,
     table_cell,
 )
-from cueball.fileio import atomic_write, save_figure, write_json
+from cueball.figures import figure4
+from cueball.fileio import atomic_write, write_json
 
 # The paper's Table 1 (1-ball rect): (angle°, magnitude) at t+1, t+5, t+20.
 PAPER_TABLE1 = {
@@ -177,44 +176,3 @@ def tables(results: dict[str, dict], missing: list[str]) -> list[str]:
     if missing:
         lines.extend(["", "Not evaluated (model not found): " + ", ".join(missing)])
     return lines
-
-
-def figure4(results: dict[str, dict], out: Path) -> list[Path]:
-    """Angle error near collisions vs horizon: left n-on-n (n = 1, 2, 3), right nB-on-mB;
-    OC solid, FC dashed (paper, figure 4)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    panels = {
-        "figure4_left.png": [(f"{m}-{n}b@rect-{n}b", f"{n}B-on-{n}B") for n in (1, 2, 3)
-                             for m in ("oc", "fc")],
-        "figure4_right.png": [(f"{m}-{n}b@rect-{k}b", f"{n}B-on-{k}B")
-                              for n, k in ((2, 3), (2, 4), (2, 6), (3, 4), (3, 6))
-                              for m in ("oc", "fc")],
-    }
-    written = []
-    for name, curves in panels.items():
-        fig, ax = plt.subplots(figsize=(5, 3.6))
-        labels = sorted({label for _, label in curves}, key=[c[1] for c in curves].index)
-        colors = {label: f"C{i}" for i, label in enumerate(labels)}
-        for key, label in curves:
-            if key not in results:
-                continue
-            r = results[key]
-            kind = key.split("-")[0]
-            ys = [np.nan if v is None else v for v in r["near_collision"]["angle_deg"]]
-            ax.plot(r["horizons"], ys, color=colors[label],
-                    linestyle="-" if kind == "oc" else "--", label=f"{kind.upper()} {label}")
-        ax.set_xlabel("horizon (frames)")
-        ax.set_ylabel("angle error near collisions (°)")
-        ax.set_xlim(1, 20)
-        ax.grid(alpha=0.3)
-        if ax.lines:
-            ax.legend(fontsize=7)
-        fig.tight_layout()
-        path = out / name
-        save_figure(fig, path, dpi=120)
-        written.append(path)
-    return written

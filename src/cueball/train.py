@@ -39,8 +39,9 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig: re-expor
 )
 from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, write_json
+from cueball.inputs import render_inputs
 from cueball.models import ConvLayer, DisplacementNet, ModelConfig, load_alexnet
-from cueball.windows import WindowConfig, WindowDataset, render_inputs
+from cueball.windows import WindowConfig, WindowDataset
 
 
 @dataclass(frozen=True)

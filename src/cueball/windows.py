@@ -86,11 +86,10 @@ import numpy as np
 import torch
 
 from cueball.dataset import BilliardsData
-from cueball.render import COLORS, Scene, render_frames, render_glimpses
+from cueball.inputs import STATE_KEYS, render_inputs  # noqa: F401 (re-exported)
+from cueball.render import COLORS
 
 MODELS = ("oc", "fc")
-STATE_KEYS = ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "ball_colors",
-              "wall_color", "ball", "frame_center")
 
 
 def _check_int(name: str, value, low: int) -> None:
@@ -472,71 +471,3 @@ def window_states(shard, j: int, ball: int, pos: np.ndarray, n_v: int, n_n: int,
            "wall_color": np.array(shard.wall_colors[j], dtype=np.float64),
            "ball": np.array(ball, dtype=np.int64), "frame_center": center}
     return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}
-
-
-def render_inputs(batch: dict, config: WindowConfig, device=None,
-                  dtype: torch.dtype = torch.float32) -> torch.Tensor:
-    """Draw the inputs ``(B, *config.input_shape())`` of a collated batch of ``render=False``
-    items (the batch dict, or its ``"states"``) on ``device`` (default: where the states are),
-    in one renderer call. Identical to what ``render=True`` items hold (on the same device)."""
-    st = batch["states"] if "states" in batch else batch
-    missing = [k for k in STATE_KEYS if k not in st]
-    if missing:
-        raise ValueError(f"batch has no window states {missing}; make the dataset with "
-                         "render=False")
-    dev = torch.device(device) if device is not None else st["positions"].device
-
-    def put(x, dt=dtype):
-        return x.to(device=dev, dtype=dt)
-
-    pos64 = st["positions"].to(dev)
-    n_b, n_f, n_n = pos64.shape[:3]
-    n_w, n_k = config.window, config.history
-    if n_f != config.n_frames:
-        raise ValueError(f"states hold {n_f} frames per window, but the config needs "
-                         f"window + history - 1 = {config.n_frames}")
-    positions = put(pos64)  # (B, F, N, 2)
-    ball = st["ball"].to(dev, torch.long).reshape(n_b)
-
-    def per_frame(x, dt=dtype):  # (B, ...) -> (B * F, ...), item b * F + f
-        return put(x, dt).repeat_interleave(n_f, 0)
-
-    verts = st["vertices"]  # (B, V, 2), or (B, F, V, 2) for per-frame views (hide_share)
-    verts = put(verts).flatten(0, 1) if verts.dim() == 4 else per_frame(verts)
-    scene = Scene(verts, per_frame(st["vertex_mask"], torch.bool),
-                  positions.reshape(n_b * n_f, n_n, 2), per_frame(st["radii"]),
-                  per_frame(st["ball_mask"], torch.bool),
-                  per_frame(st["ball_colors"]), per_frame(st["wall_color"]))
-
-    def stacks(imgs):  # (B, F, C, H, W) -> (B, W, K * C, H, W): step w holds frames w .. w+K-1
-        return torch.cat([imgs[:, k:k + n_w] for k in range(n_k)], 2)  # (a copy: cat is fastest)
-
-    if config.model == "oc":
-        centers = positions[torch.arange(n_b, device=dev), :, ball]  # (B, F, 2)
-        imgs = render_glimpses(scene, centers.reshape(-1, 2), config.glimpse_world,
-                               config.glimpse_px, color=config.color)
-        return stacks(imgs.view(n_b, n_f, *imgs.shape[1:]))  # (B, W, K * C, G, G)
-    # FC: the F frames of each window, then the queried ball alone (no table) at its W frames.
-    one = torch.zeros((n_b, n_n), dtype=torch.bool, device=dev)
-    one[torch.arange(n_b, device=dev), ball] = True
-    per_step = n_b * n_w
-
-    def per_w(x):  # (B, ...) -> (B * W, ...)
-        return x.repeat_interleave(n_w, 0)
-
-    masks = Scene(per_w(scene.vertices[::n_f]),
-                  torch.zeros((per_step, scene.vertices.shape[1]), dtype=torch.bool, device=dev),
-                  positions[:, n_k - 1:].reshape(per_step, n_n, 2), per_w(scene.radii[::n_f]),
-                  per_w(one), torch.zeros((per_step, n_n, 3), dtype=dtype, device=dev),
-                  torch.ones((per_step, 3), dtype=dtype, device=dev))
-    both = Scene(*(torch.cat([getattr(scene, f), getattr(masks, f)]) for f in
-                   ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "ball_colors",
-                    "wall_color")))
-    half = config.frame_world / 2
-    origin = put(st["frame_center"], torch.float64) - half  # (B, 2)
-    origin = torch.cat([origin.repeat_interleave(n_f, 0), origin.repeat_interleave(n_w, 0)])
-    imgs = render_frames(both, config.frame_world / config.frame_px, origin=origin,
-                         size=(config.frame_world, config.frame_world), color=config.color)
-    frames = stacks(imgs[: n_b * n_f].view(n_b, n_f, *imgs.shape[1:]))
-    mask = 1 - imgs[n_b * n_f:, :1].view(n_b, n_w, 1, *imgs.shape[2:])
-    return torch.cat([frames, mask], 2)  # (B, W, K * C + 1, P, P)
