@@ -14,8 +14,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from cueball.batch import WorldBatch
 from cueball.figures import trajectory_figure
-from cueball.predictors import Predictor, per_ball
+from cueball.predictors import Predictor
 from cueball.world import World
 
 REPORT_FRAMES = (5, 20, 60)
@@ -44,8 +45,9 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
         raise ValueError(f"frames must be a non-negative integer, got {frames!r}")
     if not worlds:
         raise ValueError("imagine needs at least one world")
-    pos = per_ball(worlds, "positions")
-    f0 = per_ball(worlds, "forces") if forces is None else np.asarray(forces, dtype=np.float64)
+    batch = WorldBatch.of(worlds)
+    pos = batch.positions
+    f0 = batch.forces if forces is None else np.asarray(forces, dtype=np.float64)
     if f0.shape != pos.shape:
         raise ValueError(f"forces must have shape {pos.shape}, got {f0.shape}")
     obs = None if observed is None else np.asarray(observed, dtype=np.float64)

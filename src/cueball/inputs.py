@@ -8,13 +8,12 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from cueball.render import Scene, render_frames, render_glimpses
+from cueball.render import SCENE_FIELDS, Scene, render_frames, render_glimpses
 
 if TYPE_CHECKING:  # the config lives with the window sampling; no import at run time
     from cueball.windows import WindowConfig
 
-STATE_KEYS = ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "ball_colors",
-              "wall_color", "ball", "frame_center")
+STATE_KEYS = (*SCENE_FIELDS, "ball", "frame_center")
 """What a batch of window states holds (:func:`cueball.windows.window_states` makes them)."""
 
 

@@ -125,35 +125,22 @@ class PackedWorlds:
         return dataclasses.replace(self, velocities=np.where(self.ball_mask[..., None], v, 0.0))
 
 
-def _touchable_corners(world: World) -> np.ndarray:
-    """Vertices whose interior angle is at least 180 degrees (convex corners cannot be touched)."""
-    v = world.table.vertices
-    prev = v - np.roll(v, 1, axis=0)
-    nxt = np.roll(v, -1, axis=0) - v
-    cross = prev[:, 0] * nxt[:, 1] - prev[:, 1] * nxt[:, 0]
-    scale = np.linalg.norm(prev, axis=1) * np.linalg.norm(nxt, axis=1)
-    return v[cross <= 1e-9 * scale]
-
-
 def pack(worlds: Sequence[World]) -> PackedWorlds:
-    """Pad ``worlds`` (any ball and vertex counts) into one :class:`PackedWorlds`."""
+    """Pad ``worlds`` (any ball and vertex counts) into one :class:`PackedWorlds`: the balls of
+    their :class:`cueball.batch.WorldBatch`, and the tables as edges and touchable corners."""
+    from cueball.batch import WorldBatch
+
     worlds = list(worlds)
-    if not worlds:
-        raise ValueError("need at least one world")
-    for i, w in enumerate(worlds):
-        if not isinstance(w, World):
-            raise ValueError(f"item {i} is a {type(w).__name__}, not a World")
-    b = len(worlds)
-    n = max(w.n_balls for w in worlds)
-    nv = max(w.table.n_vertices for w in worlds)
-    corners = [_touchable_corners(w) for w in worlds]
+    batch = WorldBatch.of(worlds)
+    b, nv = batch.n_worlds, batch.vertices.shape[1]
+    corners = [w.table.touchable_corners for w in worlds]
     nc = max(len(c) for c in corners)
     out = {
-        "positions": np.zeros((b, n, 2)),
-        "velocities": np.zeros((b, n, 2)),
-        "radii": np.ones((b, n)),
-        "masses": np.ones((b, n)),
-        "ball_mask": np.zeros((b, n), bool),
+        "positions": batch.positions,
+        "velocities": batch.initial_velocities,
+        "radii": batch.radii,
+        "masses": batch.masses,
+        "ball_mask": batch.ball_mask,
         "edge_start": np.zeros((b, nv, 2)),
         "edge_dir": np.zeros((b, nv, 2)),
         "edge_len": np.zeros((b, nv)),
@@ -163,15 +150,10 @@ def pack(worlds: Sequence[World]) -> PackedWorlds:
         "corner_mask": np.zeros((b, nc), bool),
     }
     for i, w in enumerate(worlds):
-        k, v = w.n_balls, w.table.n_vertices
+        v = w.table.n_vertices
         start, end = w.table.edges
         d = end - start
         length = np.linalg.norm(d, axis=1)
-        out["positions"][i, :k] = w.positions
-        out["velocities"][i, :k] = w.initial_velocities()
-        out["radii"][i, :k] = w.radii
-        out["masses"][i, :k] = w.masses
-        out["ball_mask"][i, :k] = True
         out["edge_start"][i, :v] = start
         out["edge_dir"][i, :v] = d / length[:, None]
         out["edge_len"][i, :v] = length

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from cueball.batch import WorldBatch, world_list
 from cueball.checkpoint import (
     RunConfig,
     check_device,
@@ -43,7 +44,6 @@ from cueball.checkpoint import (
 from cueball.inputs import render_inputs
 from cueball.models import DisplacementNet
 from cueball.physics import PhysicsConfig, pack, simulate_packed
-from cueball.render import Scene
 from cueball.windows import WindowConfig
 from cueball.world import World
 
@@ -79,40 +79,7 @@ class Predictor(ABC):
 
 
 def _worlds(worlds: Sequence[World]) -> list[World]:
-    worlds = list(worlds)
-    if not worlds:
-        raise ValueError("a predictor needs at least one world")
-    for i, w in enumerate(worlds):
-        if not isinstance(w, World):
-            raise ValueError(f"item {i} is a {type(w).__name__}, not a World")
-    return worlds
-
-
-def per_ball(worlds: Sequence[World], name: str, fill: float = 0.0) -> np.ndarray:
-    """World field ``name`` (``positions``, ``masses``, ...) of every world, padded with ``fill``
-    to the largest ball count: ``(B, N, ...)``."""
-    n = max(w.n_balls for w in worlds)
-    first = np.asarray(getattr(worlds[0], name))
-    out = np.full((len(worlds), n, *first.shape[1:]), fill, dtype=np.float64)
-    for b, w in enumerate(worlds):
-        out[b, : w.n_balls] = getattr(w, name)
-    return out
-
-
-@dataclasses.dataclass
-class _Padded:
-    """The per-ball arrays of B worlds that stepping needs, padded to the largest ball count."""
-
-    masses: np.ndarray  # (B, N), 1 in padding
-    ball_mask: np.ndarray  # (B, N) bool
-
-    @classmethod
-    def of(cls, worlds: list[World]) -> _Padded:
-        mask = per_ball(worlds, "radii") > 0  # radii are > 0; padding is 0
-        return cls(per_ball(worlds, "masses", fill=1.0), mask)
-
-    def take(self, keep: np.ndarray) -> _Padded:
-        return _Padded(self.masses[keep], self.ball_mask[keep])
+    return world_list(worlds, "a predictor")
 
 
 def _check_obs(positions, forces, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -134,7 +101,7 @@ class ConstantVelocity(Predictor):
 
     def reset(self, worlds):
         worlds = _worlds(worlds)
-        return {"padded": _Padded.of(worlds), "previous": None}
+        return {"padded": WorldBatch.of(worlds), "previous": None}
 
     def step(self, state, positions, forces=None):
         pad = state["padded"]
@@ -164,7 +131,7 @@ class Oracle(Predictor):
     def reset(self, worlds):
         worlds = _worlds(worlds)
         packed = pack([w.replace(forces=np.zeros_like(w.forces)) for w in worlds])
-        return {"packed": packed, "padded": _Padded.of(worlds), "velocities": packed.velocities}
+        return {"packed": packed, "padded": WorldBatch.of(worlds), "velocities": packed.velocities}
 
     def step(self, state, positions, forces=None):
         pad = state["padded"]
@@ -223,11 +190,10 @@ class ModelPredictor(Predictor):
 
     def reset(self, worlds):
         worlds = _worlds(worlds)
-        pad = _Padded.of(worlds)
+        pad = WorldBatch.of(worlds)
         b_idx, n_idx = np.nonzero(pad.ball_mask)  # the (world, ball) pairs, M of them
-        scene = Scene.from_worlds(worlds, dtype=torch.float64)  # padded tables and balls
-        centers = np.stack([(w.table.vertices.min(axis=0) + w.table.vertices.max(axis=0)) / 2
-                            for w in worlds])  # as in training windows
+        scene = pad.to_scene(dtype=torch.float64)  # padded tables and balls
+        centers = pad.centers  # (B, 2), as in training windows
         b_t = torch.from_numpy(b_idx)
         static = {"vertices": scene.vertices[b_t], "vertex_mask": scene.vertex_mask[b_t],
                   "radii": scene.radii[b_t], "ball_mask": scene.ball_mask[b_t],

@@ -58,41 +58,39 @@ class Scene:
     @classmethod
     def from_worlds(cls, worlds: Sequence[World], positions=None, *, device=None,
                     dtype: torch.dtype = torch.float32) -> Scene:
-        """Pack worlds (which may differ in vertex and ball counts) into one padded batch.
+        """Pack worlds (which may differ in vertex and ball counts) into one padded batch
+        (:class:`cueball.batch.WorldBatch`, then :meth:`from_batch`).
 
         ``positions`` optionally replaces the balls' positions, e.g. by a simulated frame: an
         array or tensor ``(B, N', 2)`` with ``N' >= max n_balls`` (world ``b`` uses its first
         ``n_balls`` rows), or a sequence of ``(n_balls, 2)`` arrays.
         """
+        from cueball.batch import WorldBatch
+
         worlds = list(worlds)
         if not worlds:
             raise ValueError("Scene.from_worlds needs at least one world")
+        return cls.from_batch(WorldBatch.of(worlds), positions, device=device, dtype=dtype)
+
+    @classmethod
+    def from_batch(cls, batch, positions=None, *, device=None,
+                   dtype: torch.dtype | None = None) -> Scene:
+        """The scene of a :class:`cueball.batch.WorldBatch` (float32 unless ``dtype``)."""
+        dtype = torch.float32 if dtype is None else dtype
         if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
             raise ValueError(f"dtype must be a torch floating dtype, got {dtype!r}")
         if torch.finfo(dtype).max < 1e37:
             raise ValueError(f"dtype {dtype} has too small a range for world coordinates")
-        n_b, n_v = len(worlds), max(w.table.n_vertices for w in worlds)
-        n_n = max(w.n_balls for w in worlds)
-        verts = np.zeros((n_b, n_v, 2))
-        vmask = np.zeros((n_b, n_v), bool)
-        pos = np.zeros((n_b, n_n, 2))
-        radii = np.ones((n_b, n_n))
-        bmask = np.zeros((n_b, n_n), bool)
-        colors = np.ones((n_b, n_n, 3))
-        wall = np.zeros((n_b, 3))
-        for i, w in enumerate(worlds):
-            nv, nn = w.table.n_vertices, w.n_balls
-            verts[i, :nv], vmask[i, :nv] = w.table.vertices, True
-            pos[i, :nn], radii[i, :nn], bmask[i, :nn] = w.positions, w.radii, True
-            colors[i, :nn], wall[i] = w.ball_colors, w.wall_color
 
         def put(x):
             return _tensor(x, device, dtype if x.dtype != bool else torch.bool)
 
-        scene = cls(put(verts), put(vmask), put(pos), put(radii), put(bmask), put(colors),
-                    put(wall))
+        scene = cls(put(batch.vertices), put(batch.vertex_mask), put(batch.positions),
+                    put(batch.radii), put(batch.ball_mask), put(batch.ball_colors),
+                    put(batch.wall_colors))
         if positions is not None:
-            scene = scene.with_positions(_pad_positions(positions, worlds, scene))
+            counts = batch.ball_mask.sum(axis=1)
+            scene = scene.with_positions(_pad_positions(positions, counts, scene))
         return scene
 
     # -- properties -------------------------------------------------------------------------
@@ -120,7 +118,7 @@ class Scene:
         def move(x):
             return x.to(device=device, dtype=dtype if x.is_floating_point() else None)
 
-        return Scene(*(move(getattr(self, f)) for f in _FIELDS))
+        return Scene(*(move(getattr(self, f)) for f in SCENE_FIELDS))
 
     def with_positions(self, positions) -> Scene:
         """The same worlds with balls at ``positions`` ``(B, N, 2)`` (e.g. one simulated frame)."""
@@ -134,7 +132,7 @@ class Scene:
     def take(self, index) -> Scene:
         """Select (or repeat) batch items: ``index`` ``(M,)`` of ints -> a scene of M items."""
         idx = _tensor(index, self.device, torch.long)
-        return Scene(*(getattr(self, f)[idx] for f in _FIELDS))
+        return Scene(*(getattr(self, f)[idx] for f in SCENE_FIELDS))
 
     def frames(self, positions) -> Scene:
         """Every frame of B trajectories at once: ``positions`` ``(B, T, N, 2)`` -> a scene of
@@ -169,11 +167,12 @@ class Scene:
         return torch.where(valid, self.vertices, far), torch.where(valid, ends, far)
 
 
-_FIELDS = ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "ball_colors",
-           "wall_color")
+SCENE_FIELDS = ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "ball_colors",
+                "wall_color")
+"""A :class:`Scene`'s tensors, in order."""
 
 
-def _pad_positions(positions, worlds: list[World], scene: Scene) -> torch.Tensor:
+def _pad_positions(positions, counts, scene: Scene) -> torch.Tensor:
     """Positions given per world or as one array, as a ``(B, N, 2)`` tensor (padding kept)."""
     n_b, n_n = scene.batch_size, scene.n_balls
     if isinstance(positions, torch.Tensor) or (
@@ -187,11 +186,11 @@ def _pad_positions(positions, worlds: list[World], scene: Scene) -> torch.Tensor
     if len(positions) != n_b:
         raise ValueError(f"got positions for {len(positions)} worlds, expected {n_b}")
     out = scene.positions.detach().to("cpu", torch.float64).numpy().copy()
-    for i, (w, p) in enumerate(zip(worlds, positions, strict=True)):
+    for i, (k, p) in enumerate(zip(counts, positions, strict=True)):
         p = np.asarray(p, dtype=np.float64)
-        if p.shape != (w.n_balls, 2):
-            raise ValueError(f"positions[{i}] must have shape ({w.n_balls}, 2), got {p.shape}")
-        out[i, : w.n_balls] = p
+        if p.shape != (int(k), 2):
+            raise ValueError(f"positions[{i}] must have shape ({int(k)}, 2), got {p.shape}")
+        out[i, : int(k)] = p
     return _tensor(out, scene.device, scene.dtype)
 
 

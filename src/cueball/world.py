@@ -150,9 +150,24 @@ class Table:
     @property
     def reflex(self) -> np.ndarray:
         """``(V,)`` bool: vertices whose interior angle exceeds 180 degrees (inward corners)."""
-        prev = self.vertices - np.roll(self.vertices, 1, axis=0)
-        nxt = np.roll(self.vertices, -1, axis=0) - self.vertices
-        return (prev[:, 0] * nxt[:, 1] - prev[:, 1] * nxt[:, 0]) < 0
+        cross, _ = self._turns()
+        return cross < 0
+
+    @property
+    def touchable_corners(self) -> np.ndarray:
+        """``(C, 2)``: the vertices a ball can touch -- reflex ones and (to rounding) straight
+        ones; a convex corner cannot be touched, its two edges meet the ball first."""
+        cross, scale = self._turns()
+        return self.vertices[cross <= 1e-9 * scale]
+
+    def _turns(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per vertex: the cross product of the incoming and outgoing edges, and the product of
+        their lengths (its scale)."""
+        v = self.vertices
+        prev = v - np.roll(v, 1, axis=0)
+        nxt = np.roll(v, -1, axis=0) - v
+        cross = prev[:, 0] * nxt[:, 1] - prev[:, 1] * nxt[:, 0]
+        return cross, np.linalg.norm(prev, axis=1) * np.linalg.norm(nxt, axis=1)
 
     @property
     def is_convex(self) -> bool:
