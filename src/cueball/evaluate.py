@@ -30,10 +30,10 @@ from pathlib import Path
 import numpy as np
 
 from cueball import __version__
-from cueball.checkpoint import MODEL_FILE, RunConfig, read_checkpoint
+from cueball.checkpoint import MODEL_FILE, RunConfig, read_checkpoint, split_sequences
 from cueball.dataset import BilliardsData, DataFormatError
 from cueball.physics import NEAR_COLLISION_WINDOW, PhysicsConfig, near_collision_mask
-from cueball.predictors import ModelPredictor, Predictor
+from cueball.predictors import ConstantVelocity, ModelPredictor, Predictor
 
 PROTOCOL_VERSION = 1
 TABLE_HORIZONS = (1, 5, 20)
@@ -303,8 +303,6 @@ def table_cell(record: dict, group: str, k: int) -> str:
 
 def evaluate_run(run_dir, sequences: int | None = None, device: str = "cpu") -> dict:
     """Score a training run's final model and CV on the run's held-out validation sequences."""
-    from cueball.checkpoint import split_sequences
-    from cueball.predictors import ConstantVelocity, ModelPredictor
 
     run_dir = Path(run_dir)
     ckpt = read_checkpoint(run_dir / MODEL_FILE)
