@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cueball import __version__
 from cueball.fileio import check_writable
+from cueball.progress import progress_bar
 
 MAX_VIDEO_PX = 8192
 """The largest video side ``simulate --scale`` may ask for (px)."""
@@ -82,7 +83,6 @@ def _add_simulate(sub) -> None:
 
 def _cmd_simulate(args) -> int:
     import numpy as np
-    from tqdm import tqdm
 
     from cueball.fileio import write_json
     from cueball.physics import SimulationError, simulate
@@ -111,7 +111,7 @@ def _cmd_simulate(args) -> int:
         rollout = simulate(world, args.frames, config)
     except SimulationError as exc:
         raise CLIError(str(exc)) from exc
-    bar = tqdm(total=args.frames + 1, desc="render", unit="frame", disable=None)
+    bar = progress_bar(args.frames + 1, "render", "frame")
     frames = iter_rollout_frames(world, rollout.positions[0], trail=args.trail,
                             pixel_size=1.0 / args.scale, color="grey" if args.grey else "rgb",
                             progress=bar)
@@ -180,8 +180,6 @@ def _add_generate(sub) -> None:
 def _cmd_generate(args) -> int:
     import time
 
-    from tqdm import tqdm
-
     from cueball.generate import GenerateConfig, generate, shard_range
 
     try:
@@ -191,8 +189,7 @@ def _cmd_generate(args) -> int:
                              max_frames=args.max_frames, physics=_physics(args))
         start, stop = shard_range(cfg.sequences, *args.shard)
         t0 = time.perf_counter()
-        with tqdm(total=stop - start, desc=f"generate {args.worlds} {args.balls}b", unit="seq",
-                  disable=None) as bar:
+        with progress_bar(stop - start, f"generate {args.worlds} {args.balls}b", "seq") as bar:
             path = generate(cfg, args.out, workers=args.workers, shard=args.shard,
                             overwrite=args.overwrite, progress=bar)
     except (ValueError, FileExistsError) as exc:

@@ -34,6 +34,7 @@ from cueball.checkpoint import MODEL_FILE, RunConfig, read_checkpoint, split_seq
 from cueball.dataset import BilliardsData, DataFormatError
 from cueball.physics import NEAR_COLLISION_WINDOW, PhysicsConfig, near_collision_mask
 from cueball.predictors import ConstantVelocity, ModelPredictor, Predictor
+from cueball.progress import progress_bar
 
 PROTOCOL_VERSION = 1
 TABLE_HORIZONS = (1, 5, 20)
@@ -150,7 +151,6 @@ def evaluate(predictor: Predictor, data: BilliardsData, sequences: Iterable[int]
 
     Returns per-horizon means and counts, overall and near collisions (see the module docstring).
     """
-    from tqdm import tqdm
 
     h = predictor.horizon
     seqs = np.arange(data.n_sequences) if sequences is None else np.asarray(
@@ -164,8 +164,7 @@ def evaluate(predictor: Predictor, data: BilliardsData, sequences: Iterable[int]
     for (shard, j) in located:
         groups.setdefault(id(shard), []).append(j)
     shards = {id(s): s for s, _ in located}
-    bar = tqdm(total=len(seqs), desc=f"evaluate {predictor.name}", unit="seq",
-               disable=None if progress else True)
+    bar = progress_bar(len(seqs), f"evaluate {predictor.name}", "seq", enabled=progress)
     for key, js in groups.items():
         shard = shards[key]
         js = sorted(js, key=lambda j: int(shard.lengths[j]))

@@ -17,6 +17,7 @@ import numpy as np
 from cueball.batch import WorldBatch
 from cueball.figures import trajectory_figure
 from cueball.predictors import Predictor
+from cueball.progress import progress_bar
 from cueball.world import World
 
 REPORT_FRAMES = (5, 20, 60)
@@ -148,8 +149,6 @@ def write_imagination(predictor: Predictor, world: World, frames: int, out, gif:
     20, 60). Returns the JSON record plus the written ``paths``."""
     from pathlib import Path
 
-    from tqdm import tqdm
-
     from cueball import __version__
     from cueball.fileio import write_json
     from cueball.physics import simulate
@@ -157,12 +156,11 @@ def write_imagination(predictor: Predictor, world: World, frames: int, out, gif:
 
     out = Path(out)
     true = simulate(world, frames).positions[0]  # (T+1, N, 2)
-    with tqdm(total=frames, desc=f"imagine {predictor.name}", unit="frame",
-              disable=None if progress else True) as bar:
+    with progress_bar(frames, f"imagine {predictor.name}", "frame", enabled=progress) as bar:
         imagined = imagine(predictor, [world], frames, progress=bar)[0]
     out.mkdir(parents=True, exist_ok=True)
     video = out / ("imagination.gif" if gif else "imagination.mp4")
-    bar = tqdm(total=frames + 1, desc="render", unit="frame", disable=None if progress else True)
+    bar = progress_bar(frames + 1, "render", "frame", enabled=progress)
     write_video(video, side_by_side(world, imagined, true, progress=bar), fps=15)
     figure = out / "trajectories.png"
     trajectory_figure(world, imagined, true, figure, title=title)

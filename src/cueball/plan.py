@@ -24,6 +24,7 @@ import numpy as np
 
 from cueball.imagine import imagine
 from cueball.predictors import Predictor
+from cueball.progress import progress_bar
 from cueball.tasks import (  # noqa: F401 (re-exported: the planner's API names the tasks too)
     HORIZONS,
     TASKS,
@@ -413,7 +414,6 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
     among the workers). Seconds per shot: each lockstep batch's planning time over its
     trials."""
     import torch
-    from tqdm import tqdm
 
     if method != "random" and predictor is None:
         raise ValueError(f"method {method!r} needs a predictor")
@@ -434,9 +434,8 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
     per = min(group, -(-int(trials) // n_jobs))  # every worker gets work
     blocks = [list(range(a, min(a + per, int(trials)))) for a in range(0, int(trials), per)]
     shots_of = functools.partial(_shots, method, cfg, seed, predictor, keep_first, keep_executed)
-    bar = tqdm(total=int(trials), desc=f"plan {cfg.task} {method}", unit="shot",
-               disable=None if progress else True,
-               bar_format="{l_bar}{bar}| {n:.0f}/{total} [{elapsed}<{remaining}]")
+    bar = progress_bar(int(trials), f"plan {cfg.task} {method}", "shot", enabled=progress,
+                       bar_format="{l_bar}{bar}| {n:.0f}/{total} [{elapsed}<{remaining}]")
     shots = []
     t = time.perf_counter()
     with bar:

@@ -38,6 +38,7 @@ from cueball import __version__
 from cueball.checkpoint import MODEL_FILE, STATE_FILE
 from cueball.fileio import atomic_write, write_json
 from cueball.plan import PlanConfig
+from cueball.progress import progress_bar
 
 TRAIN_SETS = {"rect-1b": ("rect", 1, 0), "rect-2b": ("rect", 2, 1), "rect-3b": ("rect", 3, 2),
               "mixed-1b": ("mixed", 1, 4), "mixed-convex-1b": ("mixed-convex", 1, 5)}
@@ -188,7 +189,6 @@ def _generate_config(preset: ReproducePreset, name: str):
 
 
 def _data_stage(ctx: Context, name: str) -> list[Path]:
-    from tqdm import tqdm
 
     from cueball.generate import generate
 
@@ -196,8 +196,7 @@ def _data_stage(ctx: Context, name: str) -> list[Path]:
     out = ctx.out / "data" / name
     if out.exists():
         shutil.rmtree(out)  # stale or partial: regenerate
-    with tqdm(total=cfg.sequences, desc=f"generate {name}", unit="seq",
-              disable=None if ctx.progress else True) as bar:
+    with progress_bar(cfg.sequences, f"generate {name}", "seq", enabled=ctx.progress) as bar:
         return [generate(cfg, out, workers=ctx.preset.workers, progress=bar)]
 
 

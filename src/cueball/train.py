@@ -41,6 +41,7 @@ from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, write_json
 from cueball.inputs import render_inputs
 from cueball.models import ConvLayer, DisplacementNet, ModelConfig, load_alexnet
+from cueball.progress import progress_bar
 from cueball.windows import WindowConfig, WindowDataset
 
 
@@ -320,8 +321,6 @@ def train(run: RunConfig, out: str | os.PathLike, resume: bool = False,
 
 
 def _loop(run: RunConfig, out: Path, resume: bool, progress: bool, dist: _Dist) -> Path:
-    from tqdm import tqdm
-
     r = _Run(run, out, resume, dist)  # reads the data and checkpoints first: bad inputs fail
     if dist.main:  # before the folder is made
         out.mkdir(parents=True, exist_ok=True)
@@ -333,8 +332,9 @@ def _loop(run: RunConfig, out: Path, resume: bool, progress: bool, dist: _Dist) 
         metrics = (out / "metrics.jsonl").open("a")
         tb = _tensorboard(out / "tb")
     kill_at = _kill_switch()
-    bar = tqdm(total=cfg.steps, initial=r.step, desc=f"train {run.model.kind}", unit="step",
-               disable=None if progress and dist.main else True)
+    bar = progress_bar(cfg.steps, f"train {run.model.kind}", "step",
+                       enabled=progress and dist.main, initial=r.step)
+    shown: dict = {}
     t0, n0 = time.perf_counter(), r.step
     for batch in r.batches(r.train_set, r.step, cfg.steps):
         loss, whole = r.forward(batch)
@@ -355,7 +355,12 @@ def _loop(run: RunConfig, out: Path, resume: bool, progress: bool, dist: _Dist) 
         if row is not None and dist.main:
             metrics.write(json.dumps(row) + "\n")
             metrics.flush()
-            bar.set_postfix(loss=f"{row.get('loss', whole.item()):.4f}")
+            shown["loss"] = f"{row.get('loss', whole.item()):.4f}"
+            if "val_loss" in row:
+                shown["val_loss"] = f"{row['val_loss']:.4f}"
+            if "windows_per_s" in row:
+                shown["windows_per_s"] = f"{row['windows_per_s']:.0f}"
+            bar.set_postfix(**shown)
             if tb is not None:
                 for k, v in row.items():
                     if k != "step":
