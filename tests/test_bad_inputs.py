@@ -99,6 +99,25 @@ CASES = [
      "non-finite weights"),
     ("train-missing-data", ["train", "--model", "oc", "--data", "{r}/nodata", "--preset",
                             "debug", "--out", "{r}/never-made"], "no such dataset"),
+    # --set and --config
+    ("set-unknown-field", ["train", "--model", "oc", "--data", "{r}/data", "--preset", "debug",
+                           "--set", "train.lrr=1", "--out", "{r}/t1"], "unknown field train.lrr"),
+    ("set-bad-kind", ["train", "--model", "oc", "--data", "{r}/data", "--preset", "debug",
+                      "--set", "window.glimpse_px=4.5", "--out", "{r}/t2"], "takes an integer"),
+    ("set-bad-value", ["train", "--model", "oc", "--data", "{r}/data", "--preset", "debug",
+                       "--set", "train.lr=-1", "--out", "{r}/t3"], "lr > 0"),
+    ("set-derived", ["train", "--model", "oc", "--data", "{r}/data", "--preset", "debug",
+                     "--set", "model.image_px=40", "--out", "{r}/t4"], "follows the window"),
+    ("set-no-equals", ["train", "--model", "oc", "--data", "{r}/data", "--set", "train.lr",
+                       "--out", "{r}/t5"], "FIELD=VALUE"),
+    ("config-missing", ["train", "--config", "{r}/none.json", "--out", "{r}/t6"],
+     "does not exist"),
+    ("config-not-a-run", ["train", "--config", "{r}/world.json", "--out", "{r}/t7"],
+     "is not a run's config.json"),
+    ("plan-set-unknown", ["plan", "--model", "cv", "--set", "popsize=3", "--out", "{r}/p.json"],
+     "unknown field plan.popsize"),
+    ("plan-set-bad", ["plan", "--model", "cv", "--set", "population=1", "--out", "{r}/p.json"],
+     "population of at least 2"),
 ]
 
 

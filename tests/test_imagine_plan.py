@@ -312,6 +312,20 @@ def test_plan_command_writes_the_documented_json(tmp_path):
     assert (tmp_path / "f.png").stat().st_size > 0
 
 
+def test_plan_takes_an_earlier_plans_config_and_set_overrides(tmp_path):
+    first = tmp_path / "a.json"
+    assert main(["plan", "--task", "hit", "--model", "cv", "--trials", "1", "--population",
+                 "4", "--generations", "2", "--set", "sigma0=0.3", "--out", str(first)]) == 0
+    a = json.loads(first.read_text())
+    assert a["config"]["sigma0"] == 0.3 and a["config"]["horizon"] == 40
+    second = tmp_path / "b.json"
+    assert main(["plan", "--config", str(first), "--model", "cv", "--trials", "1",
+                 "--generations", "3", "--out", str(second)]) == 0
+    b = json.loads(second.read_text())
+    assert b["config"] == {**a["config"], "generations": 3}
+    assert b["trials"][0]["target_ball"] == a["trials"][0]["target_ball"] == 1
+
+
 def test_plan_and_imagine_errors(tmp_path, capsys):
     assert main(["plan", "--task", "reach", "--model", str(tmp_path / "none.pt"),
                  "--out", str(tmp_path / "x.json")]) == 2

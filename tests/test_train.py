@@ -141,6 +141,26 @@ def test_train_command_writes_a_self_describing_run(tmp_path, data, kind):
                  "--out", str(out)]) == 2
 
 
+def test_any_config_field_can_be_set_and_a_run_started_from_another_runs_config(tmp_path,
+                                                                                  data):
+    out = tmp_path / "a"
+    assert main(["train", "--model", "oc", "--data", str(data / "1b"), "--preset", "debug",
+                 "--set", "train.lr=3e-4", "--set", "window.glimpse_px=24", "--set",
+                 "model.lstm=12", "--set", "train.bf16=false", "--steps", "3",
+                 "--out", str(out)]) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["train"]["lr"] == 3e-4 and cfg["train"]["steps"] == 3
+    assert cfg["window"]["glimpse_px"] == 24 and cfg["model"]["image_px"] == 24
+    assert cfg["model"]["lstm"] == 12
+    assert load(out / "model.safetensors").config.lstm == 12
+    # the same run again from its config.json, with one change: everything else equal
+    assert main(["train", "--config", str(out / "config.json"), "--set", "train.seed=5",
+                 "--out", str(tmp_path / "b")]) == 0
+    again = json.loads((tmp_path / "b" / "config.json").read_text())
+    assert again["train"]["seed"] == 5
+    assert {**again, "train": {**again["train"], "seed": 0}} == cfg
+
+
 def test_training_lowers_the_validation_loss(tmp_path):
     """It learns: over 60 debug steps on 40 sequences the loss on the fixed validation windows
     ends more than 3 % below its first value and is lowest at the end (measured: 0.719 ->

@@ -211,9 +211,15 @@ def _add_train(sub) -> None:
         "model.safetensors (final; weights and config, safe to share) and TensorBoard scalars "
         "in tb/.",
     )
-    p.add_argument("--model", choices=("oc", "fc"), required=True)
-    p.add_argument("--data", type=Path, required=True, help="dataset folder or shard file")
+    p.add_argument("--model", choices=("oc", "fc"), help="the model (not with --config)")
+    p.add_argument("--data", type=Path,
+                   help="dataset folder or shard file (with --config: default its data)")
     p.add_argument("--preset", choices=tuple(PRESETS), default="cpu")
+    p.add_argument("--config", type=Path, metavar="RUN/config.json",
+                   help="start from another run's resolved config instead of a preset")
+    p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
+                   help="override any config field, e.g. --set train.lr=3e-4 --set "
+                        "window.glimpse_px=48 --set model.lstm=512 (repeatable; values as JSON)")
     p.add_argument("--out", type=Path, required=True, help="run folder")
     p.add_argument("--init", type=Path, help="start from this checkpoint's weights (curriculum)")
     p.add_argument("--alexnet-weights", type=Path, metavar="FILE",
@@ -222,21 +228,50 @@ def _add_train(sub) -> None:
     p.add_argument("--steps", type=_positive_int, help="override the preset's steps")
     p.add_argument("--seed", type=_nonneg_int, help="override the preset's seed")
     p.add_argument("--workers", type=_nonneg_int, help="DataLoader worker processes")
-    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
+    p.add_argument("--device", help="cpu, cuda, cuda:1, ... (default cpu, or the --config's)")
     p.set_defaults(func=_cmd_train)
+
+
+def _run_config(path: Path):
+    """A run's resolved config from its ``config.json`` (a one-line error for a bad file)."""
+    import json
+
+    from cueball.checkpoint import RunConfig
+
+    try:
+        return RunConfig.from_dict(json.loads(Path(path).read_text()))
+    except FileNotFoundError:
+        raise ValueError(f"--config {path} does not exist") from None
+    except (OSError, ValueError, TypeError, KeyError) as exc:
+        raise ValueError(f"--config {path} is not a run's config.json ({exc})") from None
 
 
 def _cmd_train(args) -> int:
     from cueball.checkpoint import check_device
-    from cueball.train import resolve, train
+    from cueball.overrides import parse_sets
+    from cueball.train import configure, resolve, train
 
     try:
-        check_device(args.device)
         check_writable(args.out, folder=True)
-        run = resolve(args.model, args.preset, args.data, steps=args.steps, seed=args.seed,
-                      workers=args.workers, device=args.device,
-                      init=str(args.init) if args.init else None,
-                      alexnet_weights=str(args.alexnet_weights) if args.alexnet_weights else None)
+        sets = parse_sets(args.set)
+        flags = {"steps": args.steps, "seed": args.seed, "workers": args.workers}
+        sets.setdefault("train", {}).update({k: v for k, v in flags.items() if v is not None})
+        run_flags = {"data": None if args.data is None else str(args.data),
+                     "device": args.device,
+                     "init": str(args.init) if args.init else None,
+                     "alexnet_weights": str(args.alexnet_weights) if args.alexnet_weights
+                     else None}
+        sets.setdefault("", {}).update({k: v for k, v in run_flags.items() if v is not None})
+        if args.config is not None:
+            if args.model is not None:
+                raise ValueError("--config fixes the model; leave out --model (or --set "
+                                 "window.model=oc|fc)")
+            run = configure(_run_config(args.config), sets)
+        else:
+            if args.model is None or args.data is None:
+                raise ValueError("need --model and --data (or --config RUN/config.json)")
+            run = resolve(args.model, args.preset, args.data, sets=sets)
+        check_device(run.device)
         path = train(run, args.out, resume=args.resume)
     except (ValueError, FileExistsError) as exc:
         raise CLIError(str(exc)) from exc
@@ -371,8 +406,8 @@ def _add_plan(sub) -> None:
     )
     from cueball.world import FAMILIES
 
-    p.add_argument("--task", choices=TASKS, default="reach")
-    p.add_argument("--worlds", choices=FAMILIES, default="rect",
+    p.add_argument("--task", choices=TASKS, help="the task (default reach)")
+    p.add_argument("--worlds", choices=FAMILIES,
                    help="world family of the trials (default rect, the paper's)")
     p.add_argument("--model", required=True,
                    help="checkpoint (.safetensors, a run folder, shipped:NAME), oracle, cv or "
@@ -380,10 +415,15 @@ def _add_plan(sub) -> None:
     p.add_argument("--trials", type=_positive_int, default=100)
     p.add_argument("--seed", type=_nonneg_int, default=0)
     p.add_argument("--horizon", type=_positive_int, help="frames after the push (task default)")
-    p.add_argument("--population", type=_int_at_least(2), default=PlanConfig.population,
+    p.add_argument("--population", type=_int_at_least(2),
                    help=f"CMA-ES population (default {PlanConfig.population})")
-    p.add_argument("--generations", type=_positive_int, default=PlanConfig.generations,
+    p.add_argument("--generations", type=_positive_int,
                    help=f"CMA-ES generations (default {PlanConfig.generations})")
+    p.add_argument("--config", type=Path, metavar="PLAN.json",
+                   help="start from the config of an earlier plan's JSON (the flags and --set "
+                        "override it)")
+    p.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                   help="override any PlanConfig field, e.g. --set sigma0=0.3 (repeatable)")
     p.add_argument("--time-weight", type=float, metavar="W",
                    help="planner's cost: closest distance + W px per frame of its time (default "
                         "PlanConfig's; 0 for the distance alone)")
@@ -403,10 +443,41 @@ def _add_plan(sub) -> None:
     p.set_defaults(func=_cmd_plan)
 
 
+def _plan_config(args):
+    """The PlanConfig of ``cueball plan``: defaults or ``--config``'s, then ``--set``, then
+    the flags given."""
+    import json
+
+    from cueball.overrides import override, parse_sets
+    from cueball.plan import PlanConfig
+
+    cfg = PlanConfig()
+    if args.config is not None:
+        try:
+            doc = json.loads(args.config.read_text())
+            d = doc.get("config", doc) if isinstance(doc, dict) else None
+            d = {**d, "force_range": tuple(d["force_range"])} if "force_range" in d else d
+            cfg = PlanConfig(**d)
+        except FileNotFoundError:
+            raise ValueError(f"--config {args.config} does not exist") from None
+        except (OSError, ValueError, TypeError, AttributeError) as exc:
+            raise ValueError(f"--config {args.config} is not a plan's JSON ({exc})") from None
+    sets = parse_sets(args.set)
+    if set(sets) - {""}:
+        raise ValueError("plan's --set takes FIELD=VALUE (PlanConfig has no sections)")
+    flags = {"task": args.task, "family": args.worlds, "horizon": args.horizon,
+             "population": args.population, "generations": args.generations,
+             "time_weight": args.time_weight}
+    given = {k: v for k, v in flags.items() if v is not None}
+    if "task" in given and "horizon" not in given and "horizon" not in sets.get("", {}):
+        given["horizon"] = 0  # a new task: its own default horizon
+    return override(cfg, {**sets.get("", {}), **given}, "plan")
+
+
 def _cmd_plan(args) -> int:
     from cueball.figures import plan_figure
     from cueball.fileio import write_json
-    from cueball.plan import PlanConfig, plan_document, run_plan, summary_line
+    from cueball.plan import plan_document, run_plan, summary_line
     from cueball.predictors import get
 
     try:
@@ -417,9 +488,7 @@ def _cmd_plan(args) -> int:
         check_writable(args.out)
         if args.figure is not None:
             check_writable(args.figure)
-        extra = {} if args.time_weight is None else {"time_weight": args.time_weight}
-        cfg = PlanConfig(task=args.task, family=args.worlds, horizon=args.horizon or 0,
-                         population=args.population, generations=args.generations, **extra)
+        cfg = _plan_config(args)
         # Imagination uses t+1 only: CV and the Oracle need predict no further.
         pred = None if args.model == "random" else get(args.model, horizon=1, device=args.device)
         method = "random" if pred is None else pred.name
@@ -430,7 +499,7 @@ def _cmd_plan(args) -> int:
         raise CLIError(str(exc)) from exc
     write_json(args.out, plan_document(args.model, method, cfg, args.seed, res))
     if args.figure is not None:
-        plan_figure(cfg, res["first"], args.figure, title=f"{args.task}, {method}, trial 0")
+        plan_figure(cfg, res["first"], args.figure, title=f"{cfg.task}, {method}, trial 0")
     print(f"{summary_line(cfg, method, res['summary'])}; wrote {args.out}")
     return 0
 

@@ -100,9 +100,11 @@ PRESETS: dict[str, Preset] = {
 }
 
 
-def resolve(kind: str, preset: str, data: str | os.PathLike, **overrides) -> RunConfig:
+def resolve(kind: str, preset: str, data: str | os.PathLike, sets: dict | None = None,
+            **overrides) -> RunConfig:
     """The run config of model ``kind`` (``oc``/``fc``) on ``preset``, with ``TrainConfig``
-    field overrides (e.g. ``steps=100``) and run fields (``init``, ``device``, ...)."""
+    field overrides (e.g. ``steps=100``), run fields (``init``, ``device``, ...) and ``sets``
+    (``--set`` overrides of any field, :func:`configure`)."""
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
     p = PRESETS[preset]
@@ -116,8 +118,45 @@ def resolve(kind: str, preset: str, data: str | os.PathLike, **overrides) -> Run
     model = ModelConfig(kind=kind, in_channels=window.input_shape()[1],
                         image_px=window.input_shape()[2], conv=p.conv, encoder=p.encoder,
                         lstm=p.lstm, lstm_layers=p.lstm_layers, horizon=window.horizon)
-    return RunConfig(model=model, window=window, train=dataclasses.replace(p.train, **train_over),
-                     preset=preset, data=str(data), **run_over)
+    run = RunConfig(model=model, window=window, train=dataclasses.replace(p.train, **train_over),
+                    preset=preset, data=str(data), **run_over)
+    return configure(run, sets) if sets else run
+
+
+SECTIONS = ("window", "model", "train")
+"""The sections of a run config that ``--set SECTION.FIELD=VALUE`` reaches (a bare ``FIELD``
+is a run field: ``data``, ``init``, ``device``, ...)."""
+DERIVED = ("kind", "in_channels", "image_px", "horizon")
+"""Model fields that follow the window (``window.model``, its image size and horizon)."""
+
+
+def configure(run: RunConfig, sets: dict[str, dict]) -> RunConfig:
+    """``run`` with overrides ``{section: {field: value}}`` (:func:`cueball.overrides.parse_sets`
+    of ``--set`` items): the window first, then the model (its input size and horizon follow
+    the window), the training, the run's own fields. Unknown sections or fields and bad values
+    are ``ValueError``s; every config's own validation runs."""
+    from cueball.overrides import override
+
+    unknown = sorted(set(sets) - {"", *SECTIONS})
+    if unknown:
+        raise ValueError(f"unknown config section {unknown[0]!r}; --set takes "
+                         f"{', '.join(s + '.FIELD' for s in SECTIONS)} or a run FIELD")
+    window = override(run.window, sets.get("window", {}), "window")
+    derived = sorted(set(sets.get("model", {})) & set(DERIVED))
+    if derived:
+        raise ValueError(f"model.{derived[0]} follows the window; set window.model, "
+                         "window.glimpse_px / frame_px, window.history or window.horizon instead")
+    shape = window.input_shape()
+    model = dataclasses.replace(run.model, kind=window.model, in_channels=shape[1],
+                                image_px=shape[2], horizon=window.horizon)
+    model = override(model, sets.get("model", {}), "model")
+    train = override(run.train, sets.get("train", {}), "train")
+    top = sets.get("", {})
+    nested = sorted(set(top) & {*SECTIONS, "cueball_version"})
+    if nested:
+        raise ValueError(f"{nested[0]} is a section or fixed; set {nested[0]}.FIELD=VALUE")
+    return override(dataclasses.replace(run, window=window, model=model, train=train), top,
+                    "run")
 
 
 # -- loss ---------------------------------------------------------------------------------------
