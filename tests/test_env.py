@@ -92,3 +92,49 @@ def test_reach_targets_lie_clear_of_the_other_balls():
         w, t = env._trial.world, env._trial.target
         gaps = np.linalg.norm(w.positions[1:] - t, axis=1) - w.radii[1:] - w.radii[0]
         assert np.all(gaps > 0)
+
+
+def test_the_vector_env_is_n_single_envs_stepped_together():
+    """make_vec(..., vector_entry_point): sub-environment i of a reset with seed s is the single
+    environment reset with seed s + i -- the same frames, targets, rewards, trajectories' ends --
+    and its same-step autoreset starts the episode the single one's next reset() starts."""
+    n = 5
+    vec = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
+                             balls=2, horizon=30)
+    assert isinstance(vec, cueball.env.BilliardsVectorEnv)
+    assert vec.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
+    obs, info = vec.reset(seed=11)
+    assert vec.observation_space.contains(obs)
+    rng = np.random.default_rng(0)
+    actions = [rng.uniform(-1, 1, (n, 2)).astype(np.float32) for _ in range(2)]
+    steps = [vec.step(a) for a in actions]
+    for i in range(n):
+        single = BilliardsEnv(balls=2, horizon=30)
+        o, _ = single.reset(seed=11 + i)
+        assert np.array_equal(o["frame"], obs["frame"][i])
+        assert np.array_equal(o["target"], obs["target"][i])
+        for k, (nxt, reward, term, trunc, inf) in enumerate(steps):
+            fo, r, t, _, si = single.step(actions[k][i])
+            assert t and term[i] and not trunc[i] and r == reward[i]
+            assert np.array_equal(fo["frame"], inf["final_obs"]["frame"][i])
+            assert np.allclose(si["force"], inf["final_info"]["force"][i])
+            o, _ = single.reset()  # the next episode: the vector env started it already
+            assert np.array_equal(o["frame"], nxt["frame"][i])
+            assert np.array_equal(o["target"], nxt["target"][i])
+    with pytest.raises(ValueError, match="actions"):
+        vec.step(np.zeros((n, 3), np.float32))
+    with pytest.raises(ValueError, match="seeds"):
+        vec.reset(seed=[1, 2])
+
+
+def test_the_vector_env_agrees_with_gymnasiums_sync_vector_env():
+    sync = gymnasium.make_vec(ENV_ID, num_envs=3, vectorization_mode="sync",
+                              vector_kwargs={"autoreset_mode":
+                                             gymnasium.vector.AutoresetMode.SAME_STEP})
+    native = gymnasium.make_vec(ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    a_obs, _ = sync.reset(seed=4)
+    b_obs, _ = native.reset(seed=4)
+    assert np.array_equal(a_obs["frame"], b_obs["frame"])
+    act = np.array([[0.1, 0.5], [-0.7, 0.0], [0.9, -0.9]], np.float32)
+    a, b = sync.step(act), native.step(act)
+    assert np.array_equal(a[1], b[1]) and np.array_equal(a[0]["target"], b[0]["target"])

@@ -38,9 +38,49 @@ except ModuleNotFoundError as exc:  # an optional extra
 
 from cueball.physics import PhysicsConfig
 from cueball.plan import PlanConfig
-from cueball.tasks import Trial, execute, force_of, sample_trial
+from cueball.tasks import Trial, execute, execute_all, force_of, sample_trial
 
 ENV_ID = "cueball/Billiards-v0"
+
+
+def _windows(worlds) -> tuple[np.ndarray, np.ndarray]:
+    """Per world: the top-left corner ``(B, 2)`` and side ``(B,)`` (world px) of the square its
+    table is fitted into."""
+    origins, sides = [], []
+    for w in worlds:
+        v = w.table.vertices
+        lo, hi = v.min(0), v.max(0)
+        side = float((hi - lo).max()) * 1.04 + 8.0
+        origins.append((lo + hi) / 2 - side / 2)
+        sides.append(side)
+    return np.array(origins), np.array(sides)
+
+
+def observe(worlds, positions: np.ndarray, targets: np.ndarray, px: int) -> dict:
+    """Observations of B worlds with balls at ``positions`` ``(B, N, 2)``: ``frame`` ``(B, px,
+    px, 3)`` uint8 -- each table fitted into the image, drawn in one renderer call (worlds
+    scaled into image pixels, so tables of any size share one batch) -- and ``target`` ``(B,
+    2)`` in [0, 1]^2. The single and the vector environment both observe through this."""
+    import dataclasses
+
+    from cueball.batch import WorldBatch
+    from cueball.render import Scene, render_frames, to_uint8
+
+    batch = WorldBatch.of(worlds)
+    origin, side = _windows(worlds)
+    k = (px / side)[:, None, None]  # world px -> image px, per world
+    pos = np.zeros_like(batch.positions)
+    pos[:, : positions.shape[1]] = positions
+    scaled = dataclasses.replace(
+        batch, vertices=np.where(batch.vertex_mask[..., None],
+                                 (batch.vertices - origin[:, None]) * k, 0.0),
+        positions=np.where(batch.ball_mask[..., None], (pos - origin[:, None]) * k, 0.0),
+        radii=np.where(batch.ball_mask, batch.radii * k[..., 0], 1.0))
+    scene = Scene.from_batch(scaled)
+    img = render_frames(scene, 1.0, origin=np.zeros(2), size=(px, px))
+    frames = to_uint8(img[:, :, :px, :px])
+    target = np.clip((targets - origin) / side[:, None], 0.0, 1.0).astype(np.float32)
+    return {"frame": frames, "target": target}
 
 
 class BilliardsEnv(gymnasium.Env):
@@ -76,10 +116,8 @@ class BilliardsEnv(gymnasium.Env):
     # -- helpers ----------------------------------------------------------------------------
     def _window(self) -> tuple[np.ndarray, float]:
         """Top-left corner and side (world px) of the square the table is fitted into."""
-        v = self._trial.world.table.vertices
-        lo, hi = v.min(0), v.max(0)
-        side = float((hi - lo).max()) * 1.04 + 8.0
-        return (lo + hi) / 2 - side / 2, side
+        origin, side = _windows([self._trial.world])
+        return origin[0], float(side[0])
 
     def _draw(self, px: int, trail: np.ndarray | None = None) -> np.ndarray:
         import torch
@@ -97,9 +135,9 @@ class BilliardsEnv(gymnasium.Env):
         return to_uint8(img[:, :, :px, :px])[0]
 
     def _obs(self) -> dict:
-        origin, side = self._window()
-        target = np.clip((self._trial.target - origin) / side, 0.0, 1.0)
-        return {"frame": self._draw(self.image_px), "target": target.astype(np.float32)}
+        obs = observe([self._trial.world], self._positions[None], self._trial.target[None],
+                      self.image_px)
+        return {k: v[0] for k, v in obs.items()}
 
     def force(self, action) -> np.ndarray:
         """The force (N) an action means: ``(angle / pi, magnitude in [-1, 1])``."""
@@ -136,4 +174,87 @@ class BilliardsEnv(gymnasium.Env):
         return self._draw(self.render_px, self._trail)
 
 
-gymnasium.register(id=ENV_ID, entry_point="cueball.env:BilliardsEnv")
+class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
+    """``num_envs`` reach episodes stepped together: one batched simulation and one batched
+    render per step (the same worlds, pushes, rewards and observations as ``num_envs``
+    :class:`BilliardsEnv` instances; sub-environment i reset with seed ``s + i`` -- or the i-th
+    of a list of seeds -- behaves exactly as ``BilliardsEnv`` reset with that seed).
+
+    Episodes are one push long, so every step ends every episode, and the vector environment
+    resets them in the same step (``AutoresetMode.SAME_STEP``): ``step`` returns the first
+    observation of the next episodes, with the last one of the episodes that ended in
+    ``info["final_obs"]`` and their infos in ``info["final_info"]``. (With NEXT_STEP, every
+    second step of a one-step environment would be a reset with reward 0.)"""
+
+    metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP,
+                "render_modes": []}
+
+    def __init__(self, num_envs: int = 1, family: str = "rect", balls: int = 1,
+                 horizon: int = 65, image_px: int = 64,
+                 physics: PhysicsConfig | None = None) -> None:
+        from gymnasium.vector.utils import batch_space
+
+        if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.num_envs = int(num_envs)
+        self._proto = BilliardsEnv(family=family, balls=balls, horizon=horizon,
+                                   image_px=image_px, physics=physics)
+        self.cfg, self.physics = self._proto.cfg, self._proto.physics
+        self.balls, self.image_px = self._proto.balls, self._proto.image_px
+        self.single_action_space = self._proto.action_space
+        self.single_observation_space = self._proto.observation_space
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._rngs: list[np.random.Generator] | None = None
+        self._trials: list[Trial] = []
+
+    def _new_episodes(self) -> tuple[dict, dict]:
+        self._trials = [sample_trial(self.cfg, rng, self.balls) for rng in self._rngs]
+        worlds = [t.world for t in self._trials]
+        obs = observe(worlds, np.stack([w.positions for w in worlds]),
+                      np.stack([t.target for t in self._trials]), self.image_px)
+        return obs, {"target_px": np.stack([t.target for t in self._trials])}
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+        from gymnasium.utils import seeding
+
+        if seed is None:
+            seeds = [None] * self.num_envs
+        elif isinstance(seed, int):
+            seeds = [seed + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"need {self.num_envs} seeds, got {len(seeds)}")
+        if seed is not None or self._rngs is None:
+            self._rngs = [seeding.np_random(s)[0] for s in seeds]
+        return self._new_episodes()
+
+    def step(self, actions):
+        if not self._trials:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (self.num_envs, 2) or not np.all(np.isfinite(a)):
+            raise ValueError(f"actions are ({self.num_envs}, 2) finite numbers in [-1, 1], "
+                             f"got shape {a.shape}")
+        a = np.clip(a, -1.0, 1.0)
+        forces = force_of(np.stack([a[:, 0], (a[:, 1] + 1) / 2], -1), self.cfg)
+        outcomes = execute_all(self.cfg, self._trials, list(forces), self.physics)
+        trails = [o.pop("true_trajectory") for o in outcomes]
+        worlds = [t.world for t in self._trials]
+        final_obs = observe(worlds, np.stack([tr[-1] for tr in trails]),
+                            np.stack([t.target for t in self._trials]), self.image_px)
+        rewards = np.array([-float(o["min_distance"]) / 100.0 for o in outcomes])
+        final_info = {k: np.array([o[k] for o in outcomes]) for k in outcomes[0]
+                      if k != "collided"}
+        final_info["force"] = forces
+        obs, info = self._new_episodes()
+        info = {**info, "final_obs": final_obs, "final_info": final_info,
+                "_final_obs": np.ones(self.num_envs, bool),
+                "_final_info": np.ones(self.num_envs, bool)}
+        done = np.ones(self.num_envs, bool)
+        return obs, rewards, done, np.zeros(self.num_envs, bool), info
+
+
+gymnasium.register(id=ENV_ID, entry_point="cueball.env:BilliardsEnv",
+                   vector_entry_point="cueball.env:BilliardsVectorEnv")

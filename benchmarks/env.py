@@ -1,0 +1,50 @@
+"""Episodes per second of the native vector environment against Gymnasium's SyncVectorEnv.
+
+Workload: ``cueball/Billiards-v0`` (reach, 1 ball, 64-px frames, 65-frame horizon), N
+sub-environments, one reset and ``--steps`` steps of random actions (every step ends N one-push
+episodes and starts N new ones). Reference, measured in the same run on the same seeds:
+``gymnasium.make_vec(..., vectorization_mode="sync")`` with same-step autoreset. Target (issue 17):
+the native one >= 20x at N = 256.
+
+    python benchmarks/env.py              # N = 256, 5 steps
+    python benchmarks/env.py --n 64 --steps 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium
+import numpy as np
+
+import cueball.env  # noqa: F401  (registers the id)
+
+
+def rate(vec, n: int, steps: int) -> float:
+    vec.reset(seed=0)
+    rng = np.random.default_rng(0)
+    actions = [rng.uniform(-1, 1, (n, 2)).astype(np.float32) for _ in range(steps)]
+    t = time.perf_counter()
+    for a in actions:
+        vec.step(a)
+    return n * steps / (time.perf_counter() - t)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--n", type=int, default=256)
+    ap.add_argument("--steps", type=int, default=5)
+    args = ap.parse_args()
+    same = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP}
+    sync = gymnasium.make_vec(cueball.env.ENV_ID, num_envs=args.n, vectorization_mode="sync",
+                              vector_kwargs=same)
+    native = gymnasium.make_vec(cueball.env.ENV_ID, num_envs=args.n,
+                                vectorization_mode="vector_entry_point")
+    r_sync, r_native = rate(sync, args.n, args.steps), rate(native, args.n, args.steps)
+    print(f"N = {args.n}, {args.steps} steps: native vector env {r_native:.0f} episodes/s, "
+          f"SyncVectorEnv {r_sync:.0f} episodes/s: {r_native / r_sync:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
