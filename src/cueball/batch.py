@@ -24,8 +24,25 @@ def world_list(worlds: Sequence[World], who: str = "") -> list[World]:
     return worlds
 
 
+class Rows:
+    """What every per-world array batch shares (a dataclass whose fields all lead with the B
+    worlds and that has ``positions`` ``(B, N, 2)``): its sizes and a selection of worlds."""
+
+    @property
+    def n_worlds(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def n_balls(self) -> int:
+        return self.positions.shape[1]
+
+    def take(self, rows):
+        """Worlds ``rows`` (indices or a boolean mask over the B worlds) only."""
+        return type(self)(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
+
+
 @dataclass(frozen=True)
-class WorldBatch:
+class WorldBatch(Rows):
     """B worlds as numpy arrays padded to the largest ball count N and vertex count V. Valid
     balls and vertices come first in each row; padding: positions, velocities and forces 0,
     radii and masses 1, colours white, masks False."""
@@ -64,14 +81,6 @@ class WorldBatch:
         return out
 
     @property
-    def n_worlds(self) -> int:
-        return self.positions.shape[0]
-
-    @property
-    def n_balls(self) -> int:
-        return self.positions.shape[1]
-
-    @property
     def initial_velocities(self) -> np.ndarray:
         """``(B, N, 2)``: the velocities plus the pushes ``F / m`` (0 in padding)."""
         return self.velocities + self.forces / self.masses[..., None]
@@ -82,10 +91,6 @@ class WorldBatch:
         big = np.where(self.vertex_mask[..., None], self.vertices, np.inf)
         small = np.where(self.vertex_mask[..., None], self.vertices, -np.inf)
         return (big.min(axis=1) + small.max(axis=1)) / 2
-
-    def take(self, rows) -> WorldBatch:
-        """Worlds ``rows`` (indices or a boolean mask over the B) only."""
-        return WorldBatch(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
 
     def to_scene(self, positions=None, *, device=None, dtype=None):
         """The renderer's :class:`cueball.render.Scene` of these worlds (``positions``, if

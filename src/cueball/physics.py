@@ -24,6 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from cueball.batch import Rows, WorldBatch
 from cueball.world import World
 
 TOUCH_TOL = 1e-6
@@ -82,7 +83,7 @@ class PhysicsConfig:
 
 
 @dataclass(frozen=True)
-class PackedWorlds:
+class PackedWorlds(Rows):
     """B worlds padded to common ball and vertex counts, as arrays the simulator reads.
 
     Build it with :func:`pack`; it can be reused with different initial velocities (the planner
@@ -102,19 +103,6 @@ class PackedWorlds:
     corners: np.ndarray  # (B, C, 2) vertices a ball can touch (not strictly convex)
     corner_mask: np.ndarray  # (B, C) bool
 
-    @property
-    def n_worlds(self) -> int:
-        return self.positions.shape[0]
-
-    @property
-    def n_balls(self) -> int:
-        return self.positions.shape[1]
-
-    def take(self, rows: np.ndarray) -> PackedWorlds:
-        """Worlds ``rows`` (indices or a boolean mask over the B worlds) only."""
-        return PackedWorlds(**{f.name: getattr(self, f.name)[rows]
-                               for f in dataclasses.fields(self)})
-
     def with_velocities(self, velocities: np.ndarray) -> PackedWorlds:
         """The same worlds started with other ``v_0`` (``(B, N, 2)``, px/frame)."""
         v = np.asarray(velocities, dtype=np.float64)
@@ -128,8 +116,6 @@ class PackedWorlds:
 def pack(worlds: Sequence[World]) -> PackedWorlds:
     """Pad ``worlds`` (any ball and vertex counts) into one :class:`PackedWorlds`: the balls of
     their :class:`cueball.batch.WorldBatch`, and the tables as edges and touchable corners."""
-    from cueball.batch import WorldBatch
-
     worlds = list(worlds)
     batch = WorldBatch.of(worlds)
     b, nv = batch.n_worlds, batch.vertices.shape[1]
