@@ -3,8 +3,8 @@
     python scripts/publish_results.py repro docs/results
 
 Copies report.md, stages.json, the suite's table, results and Figure 4, the planning JSONs and
-figures, and the imagination errors, videos and figures (not the datasets or checkpoints), so
-the report's relative links keep working.
+figures, and the imagination errors, preview GIFs and figures (not the datasets, checkpoints or
+full-size MP4s), so the report's relative links keep working.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 PATTERNS = ("report.md", "stages.json", "suite/table.md", "suite/results.json", "suite/*.png",
-            "plan/*.json", "plan/*.png", "imagine/errors.json", "imagine/*/imagination.mp4",
+            "plan/*.json", "plan/*.png", "imagine/errors.json", "imagine/*/imagination.gif",
             "imagine/*/trajectories.png")
 
 

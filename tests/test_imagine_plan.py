@@ -354,6 +354,28 @@ def test_imagine_command_with_a_model(tmp_path):
     assert (tmp_path / "trajectories.png").stat().st_size > 0
 
 
+def test_imagination_video_is_labelled_and_keeps_the_rendered_frames():
+    from cueball.imagine import side_by_side
+    from cueball.physics import simulate
+    from cueball.video import CAPTION_PX, iter_rollout_frames
+
+    world = sample_world("rect", 1, np.random.default_rng(0))
+    true = simulate(world, 5).positions[0]
+    imagined = true + 10.0
+    frames = np.concatenate(list(side_by_side(world, imagined, true, label="imagined (OC)")))
+    left = np.concatenate(list(iter_rollout_frames(world, imagined, trail=30)))
+    right = np.concatenate(list(iter_rollout_frames(world, true, trail=30)))
+    h, w = left.shape[1:3]
+    assert frames.shape == (6, CAPTION_PX + h, 2 * w + 12, 3)
+    np.testing.assert_array_equal(frames[:, CAPTION_PX:, :w], left)  # the halves are untouched
+    np.testing.assert_array_equal(frames[:, CAPTION_PX:, w + 12:], right)
+    band = frames[:, :CAPTION_PX].min(axis=-1)  # (T, CAPTION_PX, W): dark where text is
+    assert (band[:, :, :w // 2] < 0.5).any() and (band[:, :, w + 12: w + 12 + w // 2] < 0.5).any()
+    np.testing.assert_array_equal(band[0, :, :w], band[5, :, :w])  # the labels stay put
+    assert not np.array_equal(band[0, :, -60:], band[1, :, -60:])  # the frame number moves on
+    assert (band[:, :, -60:] < 0.5).any(axis=(1, 2)).all()
+
+
 def test_trials_on_another_family_and_the_paper_trials_unchanged():
     from cueball.plan import PlanConfig, make_trial
 

@@ -127,41 +127,68 @@ def imagination_error(predictor: Predictor, data, frames: int = max(REPORT_FRAME
 
 
 def side_by_side(world: World, imagined: np.ndarray, true: np.ndarray, trail: int = 30,
-                 progress=None):
-    """Video frames, a chunk ``(t, H, 2W + gap, 3)`` at a time (a generator, so a long video
-    never sits in memory): the imagination (left) beside the truth (right), drawn by the one
-    renderer with fading trails."""
-    from cueball.video import iter_rollout_frames
+                 progress=None, label: str = "imagined", pixel_size: float = 1.0):
+    """Video frames, a chunk ``(t, CAPTION_PX + H, 2W + gap, 3)`` at a time (a generator, so a
+    long video never sits in memory): the imagination (left) beside the truth (right), drawn by
+    the one renderer with fading trails, under a caption band that names each half (``label``
+    over the imagination, "truth (simulator)" over the truth) and gives the frame number."""
+    from cueball.video import caption_band, iter_rollout_frames
 
-    left = iter_rollout_frames(world, imagined, trail=trail, progress=progress)
-    right = iter_rollout_frames(world, true, trail=trail)
+    left = iter_rollout_frames(world, imagined, trail=trail, pixel_size=pixel_size,
+                               progress=progress)
+    right = iter_rollout_frames(world, true, trail=trail, pixel_size=pixel_size)
+    frame = 0
     for a, b in zip(left, right, strict=True):
         gap = np.ones((*a.shape[:2], 12, a.shape[3]), dtype=a.dtype)
-        yield np.concatenate([a, gap, b], axis=2)
+        body = np.concatenate([a, gap, b], axis=2)  # (t, H, 2W + gap, 3)
+        width, right_x = body.shape[2], a.shape[2] + gap.shape[2]
+        bands = [caption_band(width, [(4, label), (right_x + 4, "truth (simulator)"),
+                                      (-4, f"frame {frame + i}")]) for i in range(len(body))]
+        frame += len(body)
+        yield np.concatenate([np.stack(bands).astype(body.dtype), body], axis=1)
+
+
+PREVIEW_PIXEL_SIZE = 2.0
+"""World px per image pixel of the small preview GIF (half the video's resolution)."""
+
+
+def write_side_by_side(path, world: World, imagined: np.ndarray, true: np.ndarray,
+                       label: str = "imagined", pixel_size: float = 1.0, fps: float = 15,
+                       progress=None):
+    """Write :func:`side_by_side`'s labelled frames to ``path`` (.mp4 or .gif), atomically."""
+    from cueball.video import write_video
+
+    return write_video(path, side_by_side(world, imagined, true, progress=progress, label=label,
+                                          pixel_size=pixel_size), fps=fps)
 
 
 def write_imagination(predictor: Predictor, world: World, frames: int, out, gif: bool = False,
-                      title: str = "", progress: bool = False, config: dict | None = None
-                      ) -> dict:
+                      title: str = "", progress: bool = False, config: dict | None = None,
+                      preview: bool = False) -> dict:
     """Imagine ``world`` (pushed by its own forces) for ``frames`` frames beside the simulated
-    truth and write folder ``out``: ``imagination.mp4`` (or ``.gif``; imagination | truth),
-    ``trajectories.png`` and ``imagine.json`` (world, both trajectories, errors at frames 5,
-    20, 60). Returns the JSON record plus the written ``paths``."""
+    truth and write folder ``out``: ``imagination.mp4`` (or ``.gif``; imagination | truth under
+    a caption band with the frame number), ``trajectories.png`` and ``imagine.json`` (world,
+    both trajectories, errors at frames 5, 20, 60). ``preview`` also writes
+    ``imagination.gif`` at half resolution, small enough to publish beside a report. Returns
+    the JSON record plus the written ``paths``."""
     from pathlib import Path
 
     from cueball import __version__
     from cueball.fileio import write_json
     from cueball.physics import simulate
-    from cueball.video import write_video
 
     out = Path(out)
     true = simulate(world, frames).positions[0]  # (T+1, N, 2)
     with progress_bar(frames, f"imagine {predictor.name}", "frame", enabled=progress) as bar:
         imagined = imagine(predictor, [world], frames, progress=bar)[0]
     out.mkdir(parents=True, exist_ok=True)
+    label = f"imagined ({predictor.name.upper()})"
     video = out / ("imagination.gif" if gif else "imagination.mp4")
     bar = progress_bar(frames + 1, "render", "frame", enabled=progress)
-    write_video(video, side_by_side(world, imagined, true, progress=bar), fps=15)
+    paths = [write_side_by_side(video, world, imagined, true, label=label, progress=bar)]
+    if preview and not gif:
+        paths.append(write_side_by_side(out / "imagination.gif", world, imagined, true,
+                                        label=label, pixel_size=PREVIEW_PIXEL_SIZE))
     figure = out / "trajectories.png"
     trajectory_figure(world, imagined, true, figure, title=title)
     errors = position_error(imagined[None], true[None])
@@ -170,4 +197,4 @@ def write_imagination(predictor: Predictor, world: World, frames: int, out, gif:
               "position_error_px": {str(k): v for k, v in errors.items()},
               "imagined": imagined.tolist(), "true": true.tolist()}
     write_json(out / "imagine.json", record)
-    return {**record, "paths": [video, figure, out / "imagine.json"]}
+    return {**record, "paths": [*paths, figure, out / "imagine.json"]}

@@ -91,6 +91,27 @@ def iter_rollout_frames(world, positions, *, trail: int = 40, pixel_size: float 
         progress.close()
 
 
+CAPTION_PX = 20
+"""Height of the caption band drawn above labelled videos (:func:`caption_band`)."""
+
+
+def caption_band(width: int, captions, height: int = CAPTION_PX) -> np.ndarray:
+    """A white band ``(height, width, 3)`` of floats in [0, 1] with black text: ``captions`` are
+    ``(x, text)`` pairs, ``x`` the text's left edge in pixels (negative: its right edge, counted
+    from the band's right end). Drawn with Pillow's built-in font, so nothing is fetched."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    image = Image.new("L", (int(width), int(height)), 255)
+    draw = ImageDraw.Draw(image)
+    font = ImageFont.load_default()
+    for x, text in captions:
+        box = draw.textbbox((0, 0), text, font=font)
+        left = x if x >= 0 else width + x - (box[2] - box[0])
+        draw.text((left, (height - (box[3] - box[1])) // 2 - box[1]), text, fill=0, font=font)
+    band = np.asarray(image, dtype=np.float32) / 255.0
+    return np.repeat(band[:, :, None], 3, axis=2)
+
+
 def write_video(path: str | Path, frames: Iterable[np.ndarray] | np.ndarray,
                 fps: float = 30.0) -> Path:
     """Write float frames in [0, 1] to an .mp4 (H.264) or .gif, atomically. ``frames``: an array
