@@ -19,6 +19,10 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path):
     md = (tmp_path / "summary.md").read_text()
     for link in re.findall(r"\]\(([^)]+)\)", md):
         assert (tmp_path / link).is_file(), link
+    page = (tmp_path / "index.html").read_text()  # the summary as a page, videos inline
+    assert "<table>" not in md or "<table>" in page
+    assert '<video controls preload="metadata" src="imagination/imagination.mp4">' in page
+    assert 'src="imagination/trajectories.png"' in page and "<script" not in page
     assert json.loads((tmp_path / "summary.json").read_text())["seed"] == 20_000
     assert set(s["imagination_error_px"]) == {"5"}  # frames 5, 20, 60 that exist
     assert s["models"] == {"reach": "shipped:oc-rect-1b", "imagination": "shipped:oc-rect-3b",

@@ -57,12 +57,18 @@ def test_every_stage_runs_and_the_report_has_the_papers_numbers(done):
             "oc-1b@polygon-concave-1b"} <= set(suite["results"])
     assert not suite["missing"] and all("checkpoints" not in p for p in suite["models"].values())
     report = (out / "report.md").read_text()
+    page = (out / "index.html").read_text()
+    assert "<table>" in page and 'src="imagine/oc-1b-rect-large/imagination.gif"' in page
     assert "Table 1" in report and "(5.1°/0.03)" in report  # the paper's OC t+1, beside ours
     assert "(95 / 100 / 100)" in report and "| hit | rect | oc |" in report
     assert "| bank | rect | oc |" in report and "| reach | polygon | oc |" in report
     assert "| reach | rect-large | oc |" in report
-    assert "imagine/oc-1b-rect-large/imagination.mp4" in report
-    assert "imagine/oc-mixed-1b-polygon/imagination.mp4" in report
+    assert "imagine/oc-1b-rect-large/imagination.gif" in report
+    assert "imagine/oc-mixed-1b-polygon/imagination.gif" in report
+    assert "imagination.mp4)" not in report  # MP4s are not published: the report links GIFs
+    for link in ("imagine/oc-1b-rect-large/imagination.gif",
+                 "imagine/oc-mixed-1b-polygon/trajectories.png"):
+        assert (out / link).stat().st_size > 0
     assert "oc-mixed-convex-1b@polygon-concave-1b" in report
     for method in rp.METHODS:
         doc = json.loads((out / "plan" / f"reach-{method}.json").read_text())

@@ -575,6 +575,44 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
+def _add_serve(sub) -> None:
+    from cueball.serve import DEFAULT_MODELS
+
+    p = sub.add_parser(
+        "serve",
+        help="a local web page: push a ball, watch imagination beside the truth, ask the planner",
+        description="Start a local web server and print its URL. The page draws a world, lets you "
+        "drag a push from a ball and plays the true rollout beside the chosen predictors' "
+        "imagination (with the OC glimpses and the error per frame), plans reach / bank / hit "
+        "shots, and with --results shows a reproduce or demo folder. JSON API: docs/serve.md.",
+    )
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to bind (default loopback: only this machine can connect)")
+    p.add_argument("--port", type=_int_at_least(1), default=8000)
+    p.add_argument("--models", default=",".join(DEFAULT_MODELS),
+                   help="comma-separated checkpoints (shipped:NAME or paths); cv and oracle "
+                   "are always there")
+    p.add_argument("--results", type=Path, help="a reproduce or demo folder to show")
+    p.add_argument("--workers", type=_int_at_least(1), default=2,
+                   help="threads for the heavy requests (imagine, plan, ...)")
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=_cmd_serve)
+
+
+def _cmd_serve(args) -> int:
+    from cueball.serve import ServeConfig, serve
+
+    models = tuple(m.strip() for m in args.models.split(",") if m.strip())
+    try:
+        cfg = ServeConfig(host=args.host, port=args.port, models=models,
+                          results=None if args.results is None else str(args.results),
+                          device=args.device, workers=args.workers)
+        serve(cfg)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from exc
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cueball",
@@ -590,6 +628,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_plan(sub)
     _add_reproduce(sub)
     _add_demo(sub)
+    _add_serve(sub)
     return parser
 
 

@@ -8,6 +8,7 @@ the simulator and writes a folder::
     OUT/reach.png, OUT/hit.png        planning figures (last CMA-ES generation, chosen, true)
     OUT/reach-0.mp4 ... OUT/hit.mp4   the executed shots, simulated
     OUT/summary.md, OUT/summary.json  what happened, with links
+    OUT/index.html                    summary.md as a web page, videos inline
 
 Worlds come from ``seed``: the demo's seeds start at 20 000 (away from training, test and
 planning seeds), so what it shows is unseen.
@@ -24,6 +25,7 @@ import numpy as np
 from cueball import __version__
 from cueball.checkpoint import SHIPPED_AS
 from cueball.fileio import atomic_write, write_json
+from cueball.htmlpage import write_index
 from cueball.plan import PlanConfig
 
 SEED_BASE = 20_000
@@ -154,7 +156,9 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
     write_json(out / "summary.json", summary)
     text = summary_text(summary)
     atomic_write(out / "summary.md", lambda tmp: tmp.write_text(text))
-    log(f"done in {seconds:.0f} s; wrote {out / 'summary.md'}")
+    write_index(out / "summary.md", f"cueball demo: {cfg.worlds}, seed {cfg.seed}")
+    log(f"done in {seconds:.0f} s; wrote {out / 'summary.md'} (and index.html, to open in a "
+        "browser)")
     return summary
 
 

@@ -203,13 +203,34 @@ class ModelPredictor(Predictor):
         return {"padded": pad, "pairs": (b_idx, n_idx), "static": static, "images": None,
                 "lstm": None}
 
+    def _render(self, state, pos: np.ndarray) -> torch.Tensor:
+        """The newest input of every (world, ball) pair at ball positions ``pos`` ``(B, N, 2)``:
+        ``(M, C (+1 FC mask), P, P)``."""
+        b_idx, _ = state["pairs"]
+        states = {**state["static"], "positions": torch.from_numpy(pos[b_idx][:, None])}
+        return render_inputs(states, self.one, device=self.device)[:, 0]
+
+    @torch.no_grad()
+    def views(self, world: World, history) -> np.ndarray:
+        """What the network sees of ``world`` after the frames ``history`` ``(F, N, 2)``: per
+        ball the K most recent images, oldest first, ``(N, K, C, P, P)`` floats in [0, 1] --
+        as :meth:`step` stacks them (before frame K - 1, frame 0 repeats). FC: the frame (the
+        same for every ball); OC: each ball's glimpse."""
+        hist = np.asarray(history, dtype=np.float64)
+        if hist.ndim != 3 or len(hist) == 0 or hist.shape[1:] != (world.n_balls, 2):
+            raise ValueError(f"history must be (frames, {world.n_balls}, 2), got {hist.shape}")
+        state = self.reset([world])
+        k, c = self.window.history, self.window.channels
+        frames = [self._render(state, h[None])[:, :c] for h in hist[-k:]]  # K x (N, C, P, P)
+        frames = [frames[0]] * (k - len(frames)) + frames
+        return torch.stack(frames, 1).float().cpu().numpy()
+
     @torch.no_grad()
     def step(self, state, positions, forces=None):
         pad = state["padded"]
         pos, f = _check_obs(positions, forces, pad.ball_mask)
         b_idx, n_idx = state["pairs"]
-        states = {**state["static"], "positions": torch.from_numpy(pos[b_idx][:, None])}
-        new = render_inputs(states, self.one, device=self.device)[:, 0]  # (M, C (+1), P, P)
+        new = self._render(state, pos)  # (M, C (+1), P, P)
         c = self.window.channels
         frame = new[:, :c]
         k = self.window.history

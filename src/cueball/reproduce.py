@@ -13,7 +13,8 @@ Stages, in order (each writes under the output folder ``DIR``):
 - ``imagine``: imagination errors at frames 5/20/60 and videos into ``DIR/imagine``.
 - ``plan-{reach,hit,bank}-{oracle,random,cv,fc,oc}``: Table 2 into ``DIR/plan``; and
   ``plan-reach-{polygon,rect-large}-{oracle,random,cv,oc}``: reach on the other families.
-- ``report``: ``DIR/report.md`` with our tables beside the paper's.
+- ``report``: ``DIR/report.md`` with our tables beside the paper's, and ``DIR/index.html`` (the
+  same as a web page, videos inline).
 
 A stage is skipped when ``DIR/stages.json`` says it finished with the same key -- a checksum of
 its configuration and of the files its inputs wrote -- and its own files still match their
@@ -37,6 +38,7 @@ from pathlib import Path
 from cueball import __version__
 from cueball.checkpoint import MODEL_FILE, STATE_FILE
 from cueball.fileio import atomic_write, write_json
+from cueball.htmlpage import write_index
 from cueball.plan import PlanConfig
 from cueball.progress import progress_bar
 
@@ -311,7 +313,7 @@ def _imagine_stage(ctx: Context) -> list[Path]:
         rec = write_imagination(pred, world, ctx.preset.video_frames, out / f"{model}-{family}",
                                 title=f"{model}: imagined (x) vs true (o), {family}, seed 3",
                                 config={"model": model, "worlds": family, "balls": balls,
-                                        "seed": 3}, progress=ctx.progress)
+                                        "seed": 3}, progress=ctx.progress, preview=True)
         paths.extend(rec["paths"])
     return paths
 
@@ -349,7 +351,8 @@ def _plan_stage(ctx: Context, spec: PlanSpec) -> list[Path]:
 def _report_stage(ctx: Context) -> list[Path]:
     path = ctx.out / "report.md"
     text = report_text(ctx)
-    return [atomic_write(path, lambda tmp: tmp.write_text(text))]
+    written = atomic_write(path, lambda tmp: tmp.write_text(text))
+    return [written, write_index(written, f"cueball reproduce: {ctx.preset_name} preset")]
 
 
 def stages(preset: ReproducePreset) -> list[Stage]:
@@ -616,8 +619,11 @@ def report_text(ctx: Context) -> str:
         for key, e in errs["errors"].items():
             lines.append(f"| {key} | {e['sequences']} | " + " | ".join(
                 f"{e['frames'][str(k)]:.1f}" for k in frames) + " |")
-        lines += [""] + [f"- {m} on {f} ({b} ball{'s' if b > 1 else ''}): "
-                         f"[video](imagine/{m}-{f}/imagination.mp4), "
-                         f"![trajectories](imagine/{m}-{f}/trajectories.png)"
-                         for m, f, b in IMAGINE_VIDEOS]
+        lines += ["", "Imagination (left) beside the simulated truth (right), world seed 3; the "
+                  "full-resolution `imagination.mp4` lies beside each GIF in the reproduction "
+                  "folder.", ""]
+        lines += [f"- {m} on {f} ({b} ball{'s' if b > 1 else ''}): "
+                  f"![imagination](imagine/{m}-{f}/imagination.gif) "
+                  f"![trajectories](imagine/{m}-{f}/trajectories.png)"
+                  for m, f, b in IMAGINE_VIDEOS]
     return "\n".join(lines) + "\n"

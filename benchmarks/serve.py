@@ -1,0 +1,139 @@
+"""Latency of `cueball serve` on loopback: the first picture, one push, and a bounded load.
+
+The server runs as its own process (`cueball serve --models shipped:oc-rect-1b`), the client
+here (httpx, one thread per concurrent request). Measured in one run:
+
+- reference: the same work in-process, without HTTP -- simulating and imagining (OC, 1 ball,
+  60 frames) a push with the library's functions;
+- push: one `/api/imagine` (OC + truth, 1 ball, 60 frames), median of ``--repeats``, as a ratio
+  of the reference (target, issue 18: shown <= 0.5 s after release);
+- first picture: what the page loads before it draws (`/`, app.js, style.css, `/api/info`,
+  `/api/world`), sequentially, median of ``--repeats`` (target <= 1 s; the page itself reports
+  its own figure to `/api/timing`, which the server logs);
+- load: ``--concurrent`` (50) `/api/imagine` requests at once; all must succeed; median and
+  p95 latency.
+
+    python benchmarks/serve.py
+    python benchmarks/serve.py --concurrent 20 --repeats 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import numpy as np
+
+MODEL = "shipped:oc-rect-1b"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def start_server(port: int) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-m", "cueball", "serve", "--port", str(port),
+                             "--models", MODEL], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    url = f"http://127.0.0.1:{port}"
+    for _ in range(600):
+        try:
+            if httpx.get(url + "/api/info", timeout=1).status_code == 200:
+                return proc
+        except httpx.HTTPError:
+            pass
+        if proc.poll() is not None:
+            raise SystemExit(f"the server exited: {proc.stdout.read()}")
+        time.sleep(0.1)
+    proc.kill()
+    raise SystemExit("the server did not answer within 60 s")
+
+
+def reference(world: dict, force, frames: int, repeats: int) -> float:
+    """Median seconds of the same push simulated and imagined in-process."""
+    from cueball.imagine import imagine
+    from cueball.physics import simulate
+    from cueball.predictors import get
+    from cueball.serve import pushed
+    from cueball.world import World
+
+    pred = get(MODEL, horizon=1)
+    w = pushed(World.from_dict(world), 0, np.asarray(force))
+    times = []
+    for _ in range(repeats + 1):
+        t = time.perf_counter()
+        simulate(w, frames)
+        imagine(pred, [w], frames)
+        times.append(time.perf_counter() - t)
+    return statistics.median(times[1:])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--concurrent", type=int, default=50)
+    ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--frames", type=int, default=60)
+    args = ap.parse_args()
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    proc = start_server(port)
+    try:
+        with httpx.Client(base_url=url, timeout=600) as c:
+            world = c.post("/api/world", json={"family": "rect", "balls": 1, "seed": 0}).json()
+            body = {"world": world["world"], "ball": 0, "force": [52000.0, -21000.0],
+                    "frames": args.frames, "models": [world["suggested"][0]]}
+            c.post("/api/imagine", json=body).raise_for_status()  # warm-up
+            push = []
+            for _ in range(args.repeats):
+                t = time.perf_counter()
+                c.post("/api/imagine", json=body).raise_for_status()
+                push.append(time.perf_counter() - t)
+            first = []
+            for i in range(args.repeats):
+                t = time.perf_counter()
+                for path in ("/", "/static/app.js", "/static/style.css", "/api/info"):
+                    c.get(path).raise_for_status()
+                c.post("/api/world", json={"family": "rect", "balls": 1, "seed": i}
+                       ).raise_for_status()
+                first.append(time.perf_counter() - t)
+
+        def one(_):
+            t = time.perf_counter()
+            r = httpx.post(url + "/api/imagine", json=body, timeout=600)
+            return r.status_code, time.perf_counter() - t
+
+        t0 = time.perf_counter()
+        with ThreadPoolExecutor(args.concurrent) as ex:
+            results = list(ex.map(one, range(args.concurrent)))
+        wall = time.perf_counter() - t0
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    ref = reference(world["world"], body["force"], args.frames, args.repeats)
+    lat = sorted(s for _, s in results)
+    ok = sum(code == 200 for code, _ in results)
+    p95 = lat[min(len(lat) - 1, int(np.ceil(0.95 * len(lat))) - 1)]
+    med_push = statistics.median(push)
+    print(f"reference (in-process simulate + OC imagine, 1 ball, {args.frames} frames): "
+          f"{ref * 1000:.0f} ms")
+    print(f"push over HTTP: median {med_push * 1000:.0f} ms = {med_push / ref:.2f}x the "
+          f"reference (target <= 500 ms)")
+    print(f"first picture (page, script, style, info, world): median "
+          f"{statistics.median(first) * 1000:.0f} ms (target <= 1000 ms)")
+    print(f"load: {args.concurrent} concurrent imagine requests, {ok} answered 200 in "
+          f"{wall:.1f} s; latency median {statistics.median(lat):.2f} s, p95 {p95:.2f} s "
+          f"({statistics.median(lat) / ref:.1f}x / {p95 / ref:.1f}x the reference)")
+    if ok != len(results):
+        raise SystemExit(f"{len(results) - ok} requests failed")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,568 @@
+"""``cueball serve``: a local web page to play with the models (FastAPI, served by uvicorn).
+
+A person picks a world, drags a push from a ball, and sees the simulator's truth beside what each
+chosen predictor imagines (with the glimpses the OC model sees and the position error per frame);
+clicks a target or a ball and asks the planner; browses a ``reproduce`` / ``demo`` folder. The
+page is static (``cueball/web``); everything it shows comes from the JSON API below
+(docs/serve.md), which is usable on its own:
+
+    GET  /api/info          predictors, families, limits
+    POST /api/world         sample a world (family, balls, seed) with its table picture
+    POST /api/simulate      the true rollout of a world under its own forces
+    POST /api/imagine       a push: the true rollout and each predictor's imagination
+    POST /api/glimpses      the images a learned model sees at one frame
+    POST /api/plan          CMA-ES over imagined pushes for reach / bank / hit, executed, scored
+    POST /api/timing        the page reports what it measured (logged)
+    GET  /results/...       the --results folder: its markdown as HTML, its files
+
+Bad requests get a 4xx with ``{"error": "one line"}``. Work per request is bounded by
+:class:`Limits`; the heavy endpoints run on a small pool of their own, so a queue of long
+requests never blocks the page, the world sampler or the results view.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import io
+import logging
+import math
+import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from cueball.world import FAMILIES, FORCE_RANGE, World
+
+log = logging.getLogger("cueball.serve")
+
+DEFAULT_MODELS = ("shipped:oc-rect-1b", "shipped:oc-rect-3b", "shipped:oc-mixed-1b")
+EXACT = ("cv", "oracle")
+"""Predictors every server has besides its checkpoints."""
+WEB = Path(__file__).with_name("web")
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What one request may ask for (bounds the work per request)."""
+
+    max_balls: int = 6
+    max_frames: int = 200
+    max_vertices: int = 64
+    max_extent: float = 2000.0
+    """Largest table side (world px)."""
+    max_queue: int = 128
+    """Heavy requests waiting beyond this get 503."""
+    picture_px: int = 800
+    """The table picture's longer side at most (pixels)."""
+
+
+@dataclass(frozen=True)
+class ServeConfig:
+    """One server; ``models`` are checkpoint specs (``shipped:NAME`` or paths)."""
+
+    host: str = "127.0.0.1"
+    port: int = 8000
+    models: tuple[str, ...] = DEFAULT_MODELS
+    results: str | None = None
+    device: str = "cpu"
+    workers: int = 2
+    """Threads for the heavy endpoints (simulate, imagine, glimpses, plan)."""
+    limits: Limits = field(default_factory=Limits)
+
+    def __post_init__(self) -> None:
+        if not 0 < int(self.port) < 65536:
+            raise ValueError(f"port must be in 1..65535, got {self.port}")
+        if int(self.workers) < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if self.results is not None and not Path(self.results).is_dir():
+            raise ValueError(f"--results {self.results} is not a folder")
+
+
+class BadRequest(ValueError):
+    """A request the server refuses (400 unless ``status`` says otherwise)."""
+
+    def __init__(self, message: str, status: int = 400) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+def model_name(spec: str) -> str:
+    """The short name a checkpoint spec is shown and asked for by."""
+    if spec.startswith("shipped:"):
+        return spec.split(":", 1)[1]
+    path = Path(spec)
+    return path.parent.name if path.suffix == ".safetensors" and path.stem == "model" else path.stem
+
+
+class Predictors:
+    """The predictors a server offers, by name: its checkpoints plus CV and the Oracle."""
+
+    def __init__(self, specs, device: str = "cpu") -> None:
+        from cueball.predictors import get
+
+        self.specs: dict[str, str] = {}
+        self.by_name: dict[str, Any] = {}
+        for spec in specs:
+            name = model_name(spec)
+            if name in self.by_name:
+                raise ValueError(f"two models are called {name!r}: {self.specs[name]}, {spec}")
+            self.by_name[name] = get(spec, horizon=20, device=device)
+            self.specs[name] = spec
+        for name in EXACT:
+            self.by_name[name] = get(name, horizon=20)
+            self.specs[name] = name
+
+    def __getitem__(self, name: str):
+        if name not in self.by_name:
+            raise BadRequest(f"unknown model {name!r}; this server has "
+                             f"{', '.join(self.by_name)}", 404)
+        return self.by_name[name]
+
+    def learned(self, name: str):
+        pred = self[name]
+        if not getattr(pred, "learned", False):
+            raise BadRequest(f"{name!r} is not a learned model: it has no glimpses")
+        return pred
+
+    def info(self) -> list[dict]:
+        return [{"name": n, "kind": getattr(p, "name", n), "learned": bool(p.learned),
+                 "spec": self.specs[n]} for n, p in self.by_name.items()]
+
+    def suggest(self, family: str, balls: int) -> list[str]:
+        """What the page ticks for a new world: the learned model meant for it (as the demo
+        picks: the 3-ball model for several balls, the mixed one off rectangles), and CV."""
+        learned = [n for n, p in self.by_name.items() if p.learned and p.name == "oc"]
+        want = "3b" if balls > 1 else ("rect-1b" if family.startswith("rect") else "mixed")
+        pick = next((n for n in learned if want in n), learned[0] if learned else None)
+        return ([pick] if pick else []) + ["cv"]
+
+
+# -- validation and conversion ------------------------------------------------------------------
+def rounded(a, digits: int = 3):
+    """A numpy array as nested lists for JSON, rounded, NaN / inf as null."""
+    arr = np.round(np.asarray(a, dtype=np.float64), digits)
+    out = arr.astype(object)
+    out[~np.isfinite(arr)] = None
+    return out.tolist()
+
+
+def parse_world(d: Any, limits: Limits) -> World:
+    """A world from request JSON, within the limits; :class:`BadRequest` with the reason."""
+    try:
+        world = World.from_dict(d)
+    except (TypeError, ValueError, KeyError) as exc:
+        raise BadRequest(f"bad world: {exc}") from None
+    if world.n_balls > limits.max_balls:
+        raise BadRequest(f"too many balls: {world.n_balls} > {limits.max_balls}")
+    if world.table.n_vertices > limits.max_vertices:
+        raise BadRequest(f"too many table vertices: {world.table.n_vertices} > "
+                         f"{limits.max_vertices}")
+    lo, hi = world.table.bounds
+    if float(np.max(hi - lo)) > limits.max_extent:
+        raise BadRequest(f"table too large: {float(np.max(hi - lo)):.0f} px > "
+                         f"{limits.max_extent:.0f} px")
+    return world
+
+
+def check_frames(frames: int, limits: Limits) -> int:
+    if not 1 <= frames <= limits.max_frames:
+        raise BadRequest(f"frames must be in 1..{limits.max_frames}, got {frames}")
+    return int(frames)
+
+
+def check_ball(world: World, ball: int, what: str = "ball") -> int:
+    if not 0 <= ball < world.n_balls:
+        raise BadRequest(f"{what} must be in 0..{world.n_balls - 1}, got {ball}")
+    return int(ball)
+
+
+def check_force(force) -> np.ndarray:
+    f = np.asarray(force, dtype=np.float64)
+    mag = float(np.linalg.norm(f))
+    if f.shape != (2,) or not np.isfinite(f).all() or mag > FORCE_RANGE[1] * (1 + 1e-9):
+        raise BadRequest(f"force must be two finite numbers of magnitude <= {FORCE_RANGE[1]:g} N")
+    return f
+
+
+def pushed(world: World, ball: int, force: np.ndarray) -> World:
+    """``world`` at rest except the push: ``force`` on ``ball``, no other force."""
+    forces = np.zeros((world.n_balls, 2))
+    forces[ball] = force
+    return world.replace(forces=forces)
+
+
+def table_picture(world: World, limits: Limits) -> dict:
+    """The table (walls, no balls) drawn by the renderer, as a PNG data URL with the mapping
+    from world px: pixel (i, j) has centre ``origin + (j + 0.5, i + 0.5) * pixel_size``."""
+    import dataclasses
+
+    import torch
+    from PIL import Image
+
+    from cueball.render import Scene, frame_window, render_frames, to_uint8
+
+    scene = Scene.from_worlds([world])
+    scene = dataclasses.replace(scene, ball_mask=torch.zeros_like(scene.ball_mask))
+    lo, hi = world.table.bounds
+    pixel = max(1.0, float(np.max(hi - lo)) / limits.picture_px)
+    origin, size = frame_window(scene, pixel)
+    img = to_uint8(render_frames(scene, pixel, origin=origin, size=size))[0]  # (H, W, 3)
+    buf = io.BytesIO()
+    Image.fromarray(img).save(buf, format="PNG")
+    return {"png": "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode(),
+            "origin": [float(origin[0]), float(origin[1])], "pixel_size": pixel,
+            "width": int(img.shape[1]), "height": int(img.shape[0])}
+
+
+def png_url(image: np.ndarray) -> str:
+    """A float image ``(H, W)`` or ``(H, W, 3)`` in [0, 1] as a PNG data URL."""
+    from PIL import Image
+
+    arr = (np.clip(np.asarray(image), 0, 1) * 255 + 0.5).astype(np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(arr).save(buf, format="PNG")
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+
+
+def world_record(world: World, limits: Limits) -> dict:
+    return {"world": world.to_dict(), "picture": table_picture(world, limits)}
+
+
+# -- the work behind each endpoint (plain functions: the tests call them too) --------------------
+def sample(family: str, balls: int, seed: int | None, limits: Limits) -> dict:
+    from cueball.world import sample_world
+
+    if family not in FAMILIES:
+        raise BadRequest(f"unknown family {family!r}; choose from {', '.join(FAMILIES)}")
+    if not 1 <= balls <= limits.max_balls:
+        raise BadRequest(f"balls must be in 1..{limits.max_balls}, got {balls}")
+    if seed is None:
+        seed = int(np.random.default_rng().integers(0, 2**31 - 1))
+    if not 0 <= seed < 2**63:
+        raise BadRequest(f"seed must be a non-negative integer, got {seed}")
+    world = sample_world(family, balls, np.random.default_rng(seed))
+    world = world.replace(forces=np.zeros((balls, 2)))  # the page pushes
+    return {"family": family, "balls": balls, "seed": seed, **world_record(world, limits)}
+
+
+def simulate_world(world: World, frames: int) -> dict:
+    from cueball.physics import simulate
+
+    roll = simulate(world, frames)
+    return {"frames": frames, "positions": rounded(roll.positions[0]),
+            "events": roll.events.tolist()}
+
+
+def imagine_push(preds: Predictors, world: World, ball: int, force: np.ndarray, frames: int,
+                 models: list[str]) -> dict:
+    """The push's true rollout and each model's imagination, with the position error (px,
+    mean over balls) per frame."""
+    from cueball.imagine import imagine
+    from cueball.physics import simulate
+
+    if not models:
+        raise BadRequest("models must name at least one predictor")
+    if len(set(models)) != len(models):
+        raise BadRequest("models must not repeat a predictor")
+    chosen = {m: preds[m] for m in models}
+    w = pushed(world, ball, force)
+    t0 = time.perf_counter()
+    true = simulate(w, frames).positions[0]  # (T+1, N, 2)
+    seconds = {"truth": time.perf_counter() - t0}
+    imagined, errors = {}, {}
+    for name, pred in chosen.items():
+        t0 = time.perf_counter()
+        im = imagine(pred, [w], frames)[0]
+        seconds[name] = time.perf_counter() - t0
+        imagined[name] = rounded(im)
+        errors[name] = rounded(np.linalg.norm(im - true, axis=-1).mean(axis=1), 2)
+    return {"frames": frames, "world": w.to_dict(), "truth": rounded(true),
+            "imagined": imagined, "error_px": errors,
+            "seconds": {k: round(v, 4) for k, v in seconds.items()}}
+
+
+def glimpses(preds: Predictors, world: World, model: str, positions) -> dict:
+    """What ``model`` sees at the last frame of ``positions`` ``(F, N, 2)``: per ball its image
+    stack (the K most recent frames, oldest first) as PNG data URLs."""
+    pred = preds.learned(model)
+    hist = np.asarray(positions, dtype=np.float64)
+    if hist.ndim != 3 or hist.shape[1:] != (world.n_balls, 2) or len(hist) == 0:
+        raise BadRequest(f"positions must be (frames, {world.n_balls}, 2)")
+    if not np.isfinite(hist).all():
+        raise BadRequest("positions must be finite numbers")
+    views = pred.views(world, hist)  # (N, K, C, P, P)
+    c = pred.window.channels
+    images = [[png_url(v[:c].transpose(1, 2, 0) if c == 3 else v[0]) for v in ball]
+              for ball in views]
+    return {"model": model, "kind": pred.name, "glimpse_px": int(views.shape[-1]),
+            "glimpse_world": float(pred.window.glimpse_world if pred.name == "oc"
+                                   else pred.window.frame_world),
+            "balls": images}
+
+
+def plan_push(preds: Predictors, world: World, task: str, ball: int, target, target_ball,
+              model: str, seed: int) -> dict:
+    """One planned shot: CMA-ES over imagined pushes of ``ball`` (the same planner as
+    ``cueball plan``, one trial), executed in the simulator and scored."""
+    from cueball.plan import PlanConfig, plan_shot
+    from cueball.tasks import THRESHOLDS, Trial, execute
+
+    try:
+        cfg = PlanConfig(task=task)
+    except ValueError as exc:
+        raise BadRequest(str(exc)) from None
+    pred = preds[model]
+    rest = world.replace(velocities=np.zeros((world.n_balls, 2)),
+                         forces=np.zeros((world.n_balls, 2)))
+    if task == "hit":
+        if target_ball is None:
+            raise BadRequest("hit needs target_ball")
+        target_ball = check_ball(world, target_ball, "target_ball")
+        if target_ball == ball:
+            raise BadRequest("target_ball must differ from ball")
+        trial = Trial(rest, ball, None, target_ball, rest.positions[None], rest)
+    else:
+        if target is None:
+            raise BadRequest(f"{task} needs a target point")
+        point = np.asarray(target, dtype=np.float64)
+        if point.shape != (2,) or not np.isfinite(point).all():
+            raise BadRequest("target must be two finite numbers")
+        if not bool(world.table.contains(point[None])[0]):
+            raise BadRequest("target must lie on the table")
+        trial = Trial(rest, ball, point, None, rest.positions[None], rest)
+    t0 = time.perf_counter()
+    force, rec = plan_shot(pred, cfg, trial, seed, 0, keep_last=True)
+    planned = time.perf_counter() - t0
+    outcome = execute(cfg, trial, force)
+    last = rec["last_generation"]
+    return {"task": task, "model": model, "force": rounded(force, 1),
+            "magnitude": round(float(np.linalg.norm(force)), 1),
+            "last_generation": rounded(last["trajectories"][:, :, ball], 2),
+            "chosen_imagined": rounded(rec["chosen_imagined"]),
+            "truth": rounded(outcome["true_trajectory"]),
+            "score": {"min_distance": (None if outcome["min_distance"] is None
+                                       else round(outcome["min_distance"], 2)),
+                      **{f"hit_{p}": outcome[f"hit_{p}"] for p in THRESHOLDS},
+                      "collided": outcome["collided"],
+                      "wall_contact_frame": outcome.get("wall_contact_frame")},
+            "thresholds": list(THRESHOLDS), "horizon": cfg.horizon,
+            "seconds": round(planned, 3)}
+
+
+# -- request bodies (JSON; unknown fields are refused) -------------------------------------------
+class Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class WorldIn(Body):
+    family: str = "rect"
+    balls: int = 1
+    seed: int | None = None
+
+
+class SimulateIn(Body):
+    world: dict
+    frames: int = 60
+
+
+class ImagineIn(Body):
+    world: dict
+    ball: int = 0
+    force: list[float]
+    frames: int = 60
+    models: list[str] = ["cv"]
+
+
+class GlimpsesIn(Body):
+    world: dict
+    model: str
+    positions: list[list[list[float]]]
+
+
+class PlanIn(Body):
+    world: dict
+    task: Literal["reach", "bank", "hit"] = "reach"
+    ball: int = 0
+    target: list[float] | None = None
+    target_ball: int | None = None
+    model: str = "cv"
+    seed: int = 0
+
+
+class TimingIn(Body):
+    first_picture_ms: float | None = None
+    push_shown_ms: float | None = None
+
+
+# -- the app -------------------------------------------------------------------------------------
+def create_app(cfg: ServeConfig, preds: Predictors | None = None):
+    """The ASGI app (FastAPI) of ``cfg``; ``preds`` reuses loaded predictors (tests)."""
+    from fastapi import FastAPI, Request
+    from fastapi.exceptions import RequestValidationError
+    from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
+    from fastapi.staticfiles import StaticFiles
+    from starlette.exceptions import HTTPException
+
+    preds = preds or Predictors(cfg.models, cfg.device)
+    limits = cfg.limits
+    pool = ThreadPoolExecutor(max_workers=cfg.workers, thread_name_prefix="cueball-serve")
+    pending = {"n": 0}
+    timings: deque = deque(maxlen=1000)
+    app = FastAPI(title="cueball", docs_url="/api/docs", redoc_url=None,
+                  openapi_url="/api/openapi.json")
+    app.state.predictors, app.state.timings, app.state.config = preds, timings, cfg
+
+    def error(status: int, message: str) -> JSONResponse:
+        return JSONResponse({"error": message.splitlines()[0] if message else "error"},
+                            status_code=status)
+
+    @app.exception_handler(BadRequest)
+    async def _bad(_request: Request, exc: BadRequest):
+        return error(exc.status, str(exc))
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_request: Request, exc: RequestValidationError):
+        first = exc.errors()[0] if exc.errors() else {}
+        if first.get("type") == "json_invalid":
+            return error(400, "malformed JSON body")
+        where = ".".join(str(p) for p in first.get("loc", ()) if p != "body")
+        return error(400, f"{where or 'body'}: {first.get('msg', 'invalid request')}")
+
+    @app.exception_handler(HTTPException)
+    async def _http(_request: Request, exc: HTTPException):
+        return error(exc.status_code, str(exc.detail))
+
+    async def heavy(what: str, fn, *args):
+        """Run ``fn(*args)`` on the heavy pool (bounded queue), logging its time."""
+        if pending["n"] >= limits.max_queue:
+            raise BadRequest(f"server busy: {pending['n']} requests queued", 503)
+        pending["n"] += 1
+        t0 = time.perf_counter()
+        try:
+            result = await asyncio.get_running_loop().run_in_executor(pool, fn, *args)
+        finally:
+            pending["n"] -= 1
+        log.info("%s: %.3f s", what, time.perf_counter() - t0)
+        return result
+
+    @app.get("/", response_class=HTMLResponse)
+    async def index():
+        return HTMLResponse((WEB / "index.html").read_text())
+
+    app.mount("/static", StaticFiles(directory=WEB), name="static")
+
+    @app.get("/api/info")
+    async def info():
+        return {"models": preds.info(), "families": list(FAMILIES), "limits": asdict(limits),
+                "force_range": list(FORCE_RANGE), "tasks": ["reach", "bank", "hit"],
+                "results": cfg.results is not None}
+
+    @app.post("/api/world")
+    def world(req: WorldIn):  # light: runs on the framework's thread pool, not the heavy one
+        rec = sample(req.family, req.balls, req.seed, limits)
+        return {**rec, "suggested": preds.suggest(req.family, req.balls)}
+
+    @app.post("/api/simulate")
+    async def simulate(req: SimulateIn):
+        w = parse_world(req.world, limits)
+        frames = check_frames(req.frames, limits)
+        return await heavy(f"simulate {w.n_balls} balls {frames} frames", simulate_world, w,
+                           frames)
+
+    @app.post("/api/imagine")
+    async def imagine(req: ImagineIn):
+        w = parse_world(req.world, limits)
+        frames = check_frames(req.frames, limits)
+        ball = check_ball(w, req.ball)
+        force = check_force(req.force)
+        for m in req.models:
+            preds[m]  # noqa: B018 (unknown names fail here, before queueing)
+        return await heavy(f"imagine {w.n_balls} balls {frames} frames {','.join(req.models)}",
+                           imagine_push, preds, w, ball, force, frames, list(req.models))
+
+    @app.post("/api/glimpses")
+    async def glimpses_(req: GlimpsesIn):
+        w = parse_world(req.world, limits)
+        preds.learned(req.model)
+        if len(req.positions) > limits.max_frames + 1:
+            raise BadRequest(f"positions: at most {limits.max_frames + 1} frames")
+        return await heavy("glimpses", glimpses, preds, w, req.model, req.positions)
+
+    @app.post("/api/plan")
+    async def plan(req: PlanIn):
+        w = parse_world(req.world, limits)
+        ball = check_ball(w, req.ball)
+        preds[req.model]  # noqa: B018
+        if not 0 <= req.seed < 2**31:
+            raise BadRequest(f"seed must be in 0..{2**31 - 1}, got {req.seed}")
+        return await heavy(f"plan {req.task} {req.model}", plan_push, preds, w, req.task, ball,
+                           req.target, req.target_ball, req.model, req.seed)
+
+    @app.post("/api/timing")
+    async def timing(req: TimingIn):
+        rec = {k: v for k, v in req.model_dump().items() if v is not None}
+        for k, v in rec.items():
+            if not (math.isfinite(v) and v >= 0):
+                raise BadRequest(f"{k} must be a finite number >= 0")
+        timings.append(rec)
+        if rec:
+            log.info("page: %s", ", ".join(f"{k} {v:.0f} ms" for k, v in rec.items()))
+        return {"ok": True}
+
+    @app.get("/api/timings")
+    async def timings_():
+        return {"timings": list(timings)}
+
+    @app.get("/results", response_class=HTMLResponse)
+    @app.get("/results/", response_class=HTMLResponse)
+    async def results_index():
+        root = results_root()
+        pages = sorted(p.relative_to(root).as_posix() for p in root.rglob("*.md")
+                       if len(p.relative_to(root).parts) <= 3)
+        items = "".join(f'<li><a href="/results/{p}">{p}</a></li>' for p in pages)
+        from cueball.htmlpage import markdown_html
+
+        page = markdown_html(f"# Results in `{root.name}`\n", f"cueball results: {root.name}")
+        return HTMLResponse(page.replace("</body>", f"<ul>{items or '<li>none</li>'}</ul>"
+                                                   "</body>"))
+
+    @app.get("/results/{path:path}")
+    async def results_file(path: str):
+        from cueball.htmlpage import markdown_html
+
+        root = results_root()
+        target = (root / path).resolve()
+        if not target.is_relative_to(root) or not target.is_file():
+            raise BadRequest(f"not found: {path}", 404)
+        if target.suffix == ".md":
+            return HTMLResponse(markdown_html(target.read_text(), f"cueball: {path}"))
+        return FileResponse(target)
+
+    def results_root() -> Path:
+        if cfg.results is None:
+            raise BadRequest("this server shows no results: start it with --results DIR", 404)
+        return Path(cfg.results).resolve()
+
+    return app
+
+
+def serve(cfg: ServeConfig, echo=print) -> None:
+    """Load the models, print the URL and serve until interrupted."""
+    import uvicorn
+
+    preds = Predictors(cfg.models, cfg.device)
+    app = create_app(cfg, preds)
+    host = f"[{cfg.host}]" if ":" in cfg.host else cfg.host
+    echo(f"cueball serve: http://{host}:{cfg.port}/  (models: {', '.join(preds.by_name)}"
+         + (f"; results: {cfg.results}" if cfg.results else "") + ")")
+    if cfg.host not in LOOPBACK:
+        echo(f"warning: listening on {cfg.host}, reachable from other machines")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    uvicorn.run(app, host=cfg.host, port=cfg.port, log_level="warning")

@@ -1,0 +1,268 @@
+"""cueball serve: every endpoint through FastAPI's test client, every bad-request case, and the
+results produced against the library's own functions (the server adds transport, not physics)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fastapi")
+pytest.importorskip("httpx")
+
+from fastapi.testclient import TestClient  # noqa: E402
+
+from cueball.imagine import imagine  # noqa: E402
+from cueball.physics import simulate  # noqa: E402
+from cueball.predictors import get  # noqa: E402
+from cueball.serve import Limits, Predictors, ServeConfig, create_app, model_name  # noqa: E402
+from cueball.world import World  # noqa: E402
+
+MODEL = "shipped:oc-rect-1b"
+
+
+@pytest.fixture(scope="module")
+def preds():
+    return Predictors([MODEL])
+
+
+@pytest.fixture(scope="module")
+def client(preds, tmp_path_factory):
+    results = tmp_path_factory.mktemp("results")
+    (results / "report.md").write_text("# Report\n\n| a | b |\n|---|---|\n| 1 | 2 |\n\n"
+                                       "[video](imagine/x.mp4) ![fig](fig.png)\n")
+    (results / "fig.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    (results / "sub").mkdir()
+    (results / "sub" / "summary.md").write_text("# Demo\n")
+    (results.parent / "secret.txt").write_text("do not serve")
+    cfg = ServeConfig(models=(MODEL,), results=str(results), limits=Limits(max_balls=4,
+                                                                           max_frames=80))
+    with TestClient(create_app(cfg, preds)) as c:
+        yield c
+
+
+def world_of(client, **kw):
+    r = client.post("/api/world", json={"family": "rect", "balls": 2, "seed": 5, **kw})
+    assert r.status_code == 200, r.text
+    return r.json()
+
+
+def test_page_and_static_files_are_served(client):
+    page = client.get("/")
+    assert page.status_code == 200 and "<canvas id=\"table\"" in page.text
+    assert "/static/app.js" in page.text and "http" not in page.text.split("<body>")[1]
+    js = client.get("/static/app.js")
+    assert js.status_code == 200 and "/api/imagine" in js.text
+    assert "http://" not in js.text and "https://" not in js.text  # nothing from the internet
+    assert client.get("/static/style.css").status_code == 200
+
+
+def test_info_lists_models_families_and_limits(client):
+    info = client.get("/api/info").json()
+    names = [m["name"] for m in info["models"]]
+    assert names == ["oc-rect-1b", "cv", "oracle"]
+    assert info["models"][0]["learned"] and not info["models"][1]["learned"]
+    assert "polygon" in info["families"] and info["limits"]["max_balls"] == 4
+    assert info["results"] is True and info["force_range"] == [30000.0, 80000.0]
+
+
+def test_world_is_seeded_and_drawn(client):
+    a, b = world_of(client), world_of(client)
+    assert a["world"] == b["world"] and a["seed"] == 5
+    w = World.from_dict(a["world"])
+    assert w.n_balls == 2 and np.all(w.forces == 0)  # at rest: the page pushes
+    pic = a["picture"]
+    assert pic["png"].startswith("data:image/png;base64,") and pic["width"] > 100
+    lo, hi = w.table.bounds
+    # the picture covers the table and its wall band, at the stated mapping
+    assert pic["origin"][0] < lo[0] and pic["origin"][0] + pic["width"] * pic["pixel_size"] > hi[0]
+    assert a["suggested"] == ["oc-rect-1b", "cv"]
+    other = world_of(client, seed=6)
+    assert other["world"] != a["world"]
+    fresh = client.post("/api/world", json={"family": "polygon", "balls": 1}).json()
+    assert fresh["seed"] >= 0 and fresh["family"] == "polygon"
+
+
+def test_simulate_equals_the_simulator(client):
+    w = World.from_dict(world_of(client)["world"])
+    w = w.replace(forces=np.array([[40000.0, 10000.0], [0.0, -30000.0]]))
+    r = client.post("/api/simulate", json={"world": w.to_dict(), "frames": 30}).json()
+    np.testing.assert_allclose(r["positions"], simulate(w, 30).positions[0], atol=1e-3)
+
+
+def test_imagine_returns_truth_and_each_predictor(client, preds):
+    rec = world_of(client)
+    force = [50000.0, -20000.0]
+    r = client.post("/api/imagine", json={"world": rec["world"], "ball": 1, "force": force,
+                                          "frames": 40, "models": ["oracle", "cv", "oc-rect-1b"]})
+    assert r.status_code == 200, r.text
+    out = r.json()
+    w = World.from_dict(rec["world"])
+    forces = np.zeros((2, 2))
+    forces[1] = force
+    w = w.replace(forces=forces)
+    true = simulate(w, 40).positions[0]
+    np.testing.assert_allclose(out["truth"], true, atol=1e-3)
+    np.testing.assert_allclose(out["imagined"]["oracle"], true, atol=1e-3)  # the Oracle is exact
+    assert max(out["error_px"]["oracle"]) < 0.01
+    oc = imagine(preds["oc-rect-1b"], [w], 40)[0]
+    np.testing.assert_allclose(out["imagined"]["oc-rect-1b"], oc, atol=2e-3)
+    err = np.linalg.norm(oc - true, axis=-1).mean(axis=1)
+    np.testing.assert_allclose(out["error_px"]["oc-rect-1b"], err, atol=0.01)
+    assert len(out["truth"]) == 41 and set(out["seconds"]) == {"truth", "oracle", "cv",
+                                                               "oc-rect-1b"}
+    np.testing.assert_allclose(out["truth"][0], w.positions, atol=5e-4)  # frame 0: the world
+
+
+def test_glimpses_are_what_the_model_sees(client, preds):
+    rec = world_of(client)
+    w = World.from_dict(rec["world"])
+    traj = simulate(w.replace(forces=np.array([[60000.0, 0.0], [0.0, 0.0]])), 6).positions[0]
+    r = client.post("/api/glimpses", json={"world": rec["world"], "model": "oc-rect-1b",
+                                           "positions": traj.tolist()}).json()
+    assert r["kind"] == "oc" and len(r["balls"]) == 2 and len(r["balls"][0]) == 4
+    assert all(src.startswith("data:image/png;base64,") for b in r["balls"] for src in b)
+    # views() renders what step() stacks: step the model along the frames and compare
+    pred = preds["oc-rect-1b"]
+    state = pred.reset([w])
+    for t in range(len(traj)):
+        _, state = pred.step(state, traj[t][None], np.zeros((1, 2, 2)) if t == 0 else None)
+    views = pred.views(w, traj)
+    np.testing.assert_allclose(views, state["images"].float().numpy(), atol=1e-6)
+    early = pred.views(w, traj[:2])  # before 4 frames, frame 0 repeats (as in training)
+    np.testing.assert_allclose(early[:, 0], early[:, 2], atol=1e-6)
+
+
+def test_plan_reach_with_the_oracle_hits_and_is_scored(client):
+    rec = world_of(client, balls=1, seed=11)
+    w = World.from_dict(rec["world"])
+    lo, hi = w.table.bounds
+    target = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2]
+    if np.linalg.norm(np.array(target) - w.positions[0]) < 80:
+        target = [lo[0] + 0.25 * (hi[0] - lo[0]), lo[1] + 0.25 * (hi[1] - lo[1])]
+    r = client.post("/api/plan", json={"world": rec["world"], "task": "reach", "target": target,
+                                       "model": "oracle"})
+    assert r.status_code == 200, r.text
+    p = r.json()
+    assert p["score"]["hit_25"] and p["score"]["min_distance"] <= 25
+    assert len(p["last_generation"]) == 16 and len(p["truth"]) == p["horizon"] + 1
+    assert 30000 - 1 <= p["magnitude"] <= 80000 + 1
+    # the executed push is the simulator's: re-simulate it here
+    again = simulate(w.replace(forces=np.array([p["force"]])), p["horizon"]).positions[0]
+    np.testing.assert_allclose(p["truth"], again, atol=0.05)  # force rounded to 0.1 N
+
+
+def test_plan_hit_and_bank(client):
+    rec = world_of(client, balls=2, seed=3)
+    hit = client.post("/api/plan", json={"world": rec["world"], "task": "hit", "target_ball": 1,
+                                         "model": "cv"}).json()
+    assert hit["task"] == "hit" and hit["score"]["collided"] in (True, False)
+    assert hit["score"]["collided"] == (hit["score"]["min_distance"] == 0)
+    w = World.from_dict(rec["world"])
+    lo, hi = w.table.bounds
+    bank = client.post("/api/plan", json={"world": rec["world"], "task": "bank", "model": "cv",
+                                          "target": [(lo[0] + hi[0]) / 2, lo[1] + 60]}).json()
+    assert bank["task"] == "bank" and "wall_contact_frame" in bank["score"]
+
+
+def test_timing_is_recorded(client):
+    assert client.post("/api/timing", json={"first_picture_ms": 120.5}).json() == {"ok": True}
+    assert {"first_picture_ms": 120.5} in client.get("/api/timings").json()["timings"]
+
+
+def test_results_view_renders_markdown_and_serves_files(client):
+    index = client.get("/results/")
+    assert index.status_code == 200 and "report.md" in index.text and "sub/summary.md" in index.text
+    page = client.get("/results/report.md")
+    assert page.status_code == 200 and "<table>" in page.text
+    assert '<video controls preload="metadata" src="imagine/x.mp4">' in page.text
+    assert client.get("/results/fig.png").content.startswith(b"\x89PNG")
+
+
+BAD = [
+    ("/api/world", {"family": "hexagon"}, "unknown family"),
+    ("/api/world", {"balls": 5}, "balls must be in 1..4"),
+    ("/api/world", {"balls": "two"}, "balls"),
+    ("/api/world", {"seed": -1}, "seed"),
+    ("/api/world", {"colour": "red"}, "colour"),
+    ("/api/simulate", {"world": {"positions": [[1, 2]]}}, "bad world"),
+    ("/api/imagine", {"world": "W", "force": [1, 2], "models": ["nope"]}, "unknown model"),
+    ("/api/imagine", {"world": "W", "force": [1, 2], "frames": 81}, "frames must be in 1..80"),
+    ("/api/imagine", {"world": "W", "force": [1, 2], "frames": 0}, "frames must be in 1..80"),
+    ("/api/imagine", {"world": "W", "force": [1e6, 0]}, "force must be"),
+    ("/api/imagine", {"world": "W", "force": [1, 2, 3]}, "force must be"),
+    ("/api/imagine", {"world": "W", "force": [1, 2], "ball": 2}, "ball must be in 0..1"),
+    ("/api/imagine", {"world": "W", "force": [1, 2], "models": []}, "at least one"),
+    ("/api/imagine", {"world": "W"}, "force"),
+    ("/api/glimpses", {"world": "W", "model": "cv", "positions": [[[1, 2], [3, 4]]]},
+     "not a learned model"),
+    ("/api/glimpses", {"world": "W", "model": "oc-rect-1b", "positions": [[[1, 2]]]},
+     "positions must be"),
+    ("/api/plan", {"world": "W", "task": "reach", "model": "cv"}, "needs a target"),
+    ("/api/plan", {"world": "W", "task": "reach", "target": [-9999, 0], "model": "cv"},
+     "on the table"),
+    ("/api/plan", {"world": "W", "task": "hit", "target_ball": 0, "model": "cv"}, "differ"),
+    ("/api/plan", {"world": "W", "task": "fly", "model": "cv"}, "task"),
+    ("/api/plan", {"world": "W", "target": [1, 1], "model": "nope"}, "unknown model"),
+    ("/api/timing", {"first_picture_ms": -1}, "first_picture_ms"),
+]
+
+
+@pytest.mark.parametrize(("path", "body", "message"), BAD, ids=[f"{p}-{m}" for p, _, m in BAD])
+def test_bad_requests_get_a_4xx_with_one_line(client, path, body, message):
+    if body.get("world") == "W":
+        body = {**body, "world": world_of(client)["world"]}
+    r = client.post(path, json=body)
+    assert 400 <= r.status_code < 500, (r.status_code, r.text)
+    err = r.json()["error"]
+    assert message in err and "\n" not in err and "Traceback" not in err
+
+
+def test_too_many_balls_in_a_posted_world(client):
+    w = World.from_dict(world_of(client)["world"])
+    big = World(w.table, [[100.0 + 60 * i, 100.0] for i in range(5)])
+    r = client.post("/api/simulate", json={"world": big.to_dict(), "frames": 5})
+    assert r.status_code == 400 and "too many balls" in r.json()["error"]
+
+
+def test_malformed_json_and_unknown_paths(client):
+    r = client.post("/api/imagine", content=b"{not json", headers={"content-type":
+                                                                   "application/json"})
+    assert r.status_code == 400 and r.json()["error"] == "malformed JSON body"
+    assert client.get("/api/nothing").status_code == 404
+    assert client.get("/results/missing.md").status_code == 404
+
+
+@pytest.mark.parametrize("path", ["/results/..%2fsecret.txt", "/results/%2e%2e/secret.txt",
+                                  "/results/sub/..%2f..%2fsecret.txt", "/results//etc/passwd"])
+def test_path_traversal_in_the_results_view_is_refused(client, path):
+    r = client.get(path)
+    assert r.status_code == 404 and "do not serve" not in r.text
+
+
+def test_a_server_without_results_says_so(preds):
+    with TestClient(create_app(ServeConfig(models=(MODEL,)), preds)) as c:
+        r = c.get("/results/report.md")
+        assert r.status_code == 404 and "--results" in r.json()["error"]
+        assert c.get("/api/info").json()["results"] is False
+
+
+def test_config_and_model_errors_are_clear(tmp_path):
+    with pytest.raises(ValueError, match="not a folder"):
+        ServeConfig(results=str(tmp_path / "none"))
+    with pytest.raises(ValueError, match="port"):
+        ServeConfig(port=70000)
+    with pytest.raises(ValueError, match="two models"):
+        Predictors([MODEL, MODEL])
+    assert model_name("runs/oc-1b/model.safetensors") == "oc-1b"
+    assert model_name("shipped:oc-mixed-1b") == "oc-mixed-1b"
+    assert get("cv").name == "cv"
+
+
+def test_serve_command_rejects_bad_options(capsys, tmp_path):
+    from cueball.cli import main
+
+    assert main(["serve", "--results", str(tmp_path / "none")]) == 2
+    assert "not a folder" in capsys.readouterr().err
+    assert main(["serve", "--models", str(tmp_path / "none.safetensors")]) == 2
+    err = capsys.readouterr().err
+    assert "error" in err and "Traceback" not in err
