@@ -11,7 +11,10 @@ here (httpx, one thread per concurrent request). Measured in one run:
   `/api/world`), sequentially, median of ``--repeats`` (target <= 1 s; the page itself reports
   its own figure to `/api/timing`, which the server logs);
 - load: ``--concurrent`` (50) `/api/imagine` requests at once; all must succeed; median and
-  p95 latency.
+  p95 latency;
+- page: with Debian's chromium and chromedriver, the page itself opened ``--pushes`` times in
+  headless Chromium, one push dragged each time: the first-picture and push-shown times the
+  page reports (and the server logs).
 
     python benchmarks/serve.py
     python benchmarks/serve.py --concurrent 20 --repeats 5
@@ -76,11 +79,54 @@ def reference(world: dict, force, frames: int, repeats: int) -> float:
     return statistics.median(times[1:])
 
 
+def browser_timings(url: str, pushes: int) -> dict | None:
+    """The page's own figures (first picture after opening, push shown after release), from
+    headless Chromium (None without chromium / chromedriver): opens the page ``pushes`` times
+    and drags one push each time, then reads what the page reported to ``/api/timing``."""
+    import shutil
+
+    browser, driver_path = shutil.which("chromium"), shutil.which("chromedriver")
+    if not (browser and driver_path):
+        return None
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+    from selenium.webdriver.common.action_chains import ActionChains
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = browser
+    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1400,1000"):
+        opts.add_argument(arg)
+    driver = webdriver.Chrome(service=Service(executable_path=driver_path), options=opts)
+    before = len(httpx.get(url + "/api/timings").json()["timings"])
+    try:
+        for _ in range(pushes):
+            driver.get(url + "/")
+            wait = WebDriverWait(driver, 60, poll_frequency=0.05)
+            wait.until(lambda d: d.execute_script("return window.cueballApp.image !== null"))
+            canvas = driver.find_element(By.ID, "table")
+            x, y = driver.execute_script("return window.cueballApp.ballCanvasXY(0)")
+            cx, cy = driver.execute_script("const r = arguments[0].getBoundingClientRect();"
+                                           "return [r.left + r.width / 2, r.top + r.height / 2]",
+                                           canvas)
+            (ActionChains(driver).move_to_element_with_offset(canvas, int(x - cx), int(y - cy))
+             .click_and_hold().move_by_offset(40, 15).move_by_offset(40, 15).release()
+             .perform())
+            wait.until(lambda d: d.execute_script("return window.cueballApp.rollout !== null"))
+            time.sleep(0.3)  # the page posts its timing after drawing
+    finally:
+        driver.quit()
+    got = httpx.get(url + "/api/timings").json()["timings"][before:]
+    return {k: [t[k] for t in got if k in t] for k in ("first_picture_ms", "push_shown_ms")}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--concurrent", type=int, default=50)
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--pushes", type=int, default=5, help="browser page loads and pushes")
     args = ap.parse_args()
     port = free_port()
     url = f"http://127.0.0.1:{port}"
@@ -114,6 +160,7 @@ def main() -> None:
         with ThreadPoolExecutor(args.concurrent) as ex:
             results = list(ex.map(one, range(args.concurrent)))
         wall = time.perf_counter() - t0
+        page = browser_timings(url, args.pushes)
     finally:
         proc.terminate()
         proc.wait(10)
@@ -131,6 +178,14 @@ def main() -> None:
     print(f"load: {args.concurrent} concurrent imagine requests, {ok} answered 200 in "
           f"{wall:.1f} s; latency median {statistics.median(lat):.2f} s, p95 {p95:.2f} s "
           f"({statistics.median(lat) / ref:.1f}x / {p95 / ref:.1f}x the reference)")
+    if page is None:
+        print("page (headless Chromium): not measured, no chromium / chromedriver")
+    else:
+        fp, ps = page["first_picture_ms"], page["push_shown_ms"]
+        print(f"page (headless Chromium, {len(ps)} loads and pushes, as the page reports them): "
+              f"first picture median {statistics.median(fp):.0f} ms (max {max(fp):.0f}; "
+              f"target <= 1000), push shown median {statistics.median(ps):.0f} ms "
+              f"(max {max(ps):.0f}; target <= 500)")
     if ok != len(results):
         raise SystemExit(f"{len(results) - ok} requests failed")
 

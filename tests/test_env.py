@@ -94,37 +94,102 @@ def test_reach_targets_lie_clear_of_the_other_balls():
         assert np.all(gaps > 0)
 
 
-def test_the_vector_env_is_n_single_envs_stepped_together():
+def _same(a: dict, b: dict, i: int | None = None) -> bool:
+    """Observation dicts equal key by key (``b`` batched when ``i`` is given)."""
+    return set(a) == set(b) and all(
+        np.array_equal(a[k], b[k] if i is None else b[k][i]) for k in a)
+
+
+@pytest.mark.parametrize(("task", "obs"), [("reach", "pixels"), ("hit", "pixels"),
+                                           ("bank", "state"), ("hit", "state")])
+def test_the_vector_env_is_n_single_envs_stepped_together(task, obs):
     """make_vec(..., vector_entry_point): sub-environment i of a reset with seed s is the single
-    environment reset with seed s + i -- the same frames, targets, rewards, trajectories' ends --
+    environment reset with seed s + i -- the same observations, rewards, trajectories' ends --
     and its same-step autoreset starts the episode the single one's next reset() starts."""
     n = 5
-    vec = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point",
-                             balls=2, horizon=30)
+    kw = {"balls": 2, "horizon": 30, "task": task, "obs": obs}
+    vec = gymnasium.make_vec(ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
     assert isinstance(vec, cueball.env.BilliardsVectorEnv)
     assert vec.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
-    obs, info = vec.reset(seed=11)
-    assert vec.observation_space.contains(obs)
+    obs0, info = vec.reset(seed=11)
+    assert vec.observation_space.contains(obs0)
     rng = np.random.default_rng(0)
     actions = [rng.uniform(-1, 1, (n, 2)).astype(np.float32) for _ in range(2)]
     steps = [vec.step(a) for a in actions]
+    for nxt, _, _, _, inf in steps:
+        assert vec.observation_space.contains(nxt)
+        assert vec.observation_space.contains(inf["final_obs"])
     for i in range(n):
-        single = BilliardsEnv(balls=2, horizon=30)
-        o, _ = single.reset(seed=11 + i)
-        assert np.array_equal(o["frame"], obs["frame"][i])
-        assert np.array_equal(o["target"], obs["target"][i])
+        single = BilliardsEnv(**kw)
+        o, si = single.reset(seed=11 + i)
+        assert _same(o, obs0, i) and np.array_equal(si["target_px"], info["target_px"][i])
         for k, (nxt, reward, term, trunc, inf) in enumerate(steps):
             fo, r, t, _, si = single.step(actions[k][i])
             assert t and term[i] and not trunc[i] and r == reward[i]
-            assert np.array_equal(fo["frame"], inf["final_obs"]["frame"][i])
+            assert _same(fo, inf["final_obs"], i)
             assert np.allclose(si["force"], inf["final_info"]["force"][i])
+            if task == "hit":
+                assert si["collided"] == inf["final_info"]["collided"][i]
             o, _ = single.reset()  # the next episode: the vector env started it already
-            assert np.array_equal(o["frame"], nxt["frame"][i])
-            assert np.array_equal(o["target"], nxt["target"][i])
+            assert _same(o, nxt, i)
     with pytest.raises(ValueError, match="actions"):
         vec.step(np.zeros((n, 3), np.float32))
     with pytest.raises(ValueError, match="seeds"):
         vec.reset(seed=[1, 2])
+
+
+@pytest.mark.parametrize(("task", "obs"), [("hit", "pixels"), ("bank", "pixels"),
+                                           ("reach", "state"), ("hit", "state")])
+def test_every_task_and_observation_passes_the_checker(task, obs):
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(BilliardsEnv(task=task, obs=obs, family="polygon", image_px=32))
+
+
+def test_hit_observes_the_moving_ball_and_scores_the_collision():
+    env = BilliardsEnv(task="hit", balls=2, image_px=48)
+    o, info = env.reset(seed=3)
+    trial = env._trial
+    assert o["frames_before"].shape == (trial.past.shape[0] - 1, 48, 48, 3)
+    assert not np.array_equal(o["frames_before"][0], o["frame"])  # ball 1 moved
+    np.testing.assert_array_equal(info["target_px"], trial.world.positions[1])
+    state = BilliardsEnv(task="hit", balls=2, obs="state")
+    s, _ = state.reset(seed=3)
+    np.testing.assert_allclose(s["velocities"], trial.world.velocities, rtol=1e-6)
+    assert np.linalg.norm(s["velocities"][1]) > 0 and np.all(s["velocities"][0] == 0)
+    # aim straight at where ball 1 is now: reward 0 exactly when the simulator says they touched
+    d = trial.world.positions[1] - trial.world.positions[0]
+    _, r, _, _, si = env.step(np.array([np.arctan2(d[1], d[0]) / np.pi, 1.0], np.float32))
+    assert (r == 0.0) == si["collided"]
+    if not si["collided"]:
+        assert r == -si["min_distance"] / 100
+
+
+def test_state_observation_is_the_world():
+    env = BilliardsEnv(obs="state", family="polygon", balls=3)
+    s, info = env.reset(seed=5)
+    w = env._trial.world
+    np.testing.assert_allclose(s["positions"], w.positions, rtol=1e-6)
+    k = int(s["table_mask"].sum())
+    np.testing.assert_allclose(s["table"][:k], w.table.vertices, rtol=1e-6)
+    assert np.all(s["table"][k:] == 0) and np.allclose(s["target"], info["target_px"])
+    o, _, _, _, si = env.step(np.array([0.2, 0.4], np.float32))
+    np.testing.assert_allclose(o["positions"], si["trajectory"][-1], rtol=1e-6)
+
+
+def test_a_bank_shot_that_never_meets_a_wall_scores_the_diagonal():
+    env = BilliardsEnv(task="bank", horizon=3)  # 3 frames: no push reaches a wall in time
+    env.reset(seed=2)
+    _, r, _, _, info = env.step(np.array([0.0, -1.0], np.float32))
+    lo, hi = env._trial.world.table.bounds
+    assert info["wall_contact_frame"] is None and info["min_distance"] is None
+    assert r == pytest.approx(-np.linalg.norm(hi - lo) / 100)
+    with pytest.raises(ValueError, match="unknown task"):
+        BilliardsEnv(task="fly")
+    with pytest.raises(ValueError, match="unknown obs"):
+        BilliardsEnv(obs="sound")
+    with pytest.raises(ValueError, match="balls >= 2"):
+        BilliardsEnv(task="hit", balls=1)
 
 
 def test_the_vector_env_agrees_with_gymnasiums_sync_vector_env():

@@ -244,3 +244,35 @@ def test_bad_world_dicts():
                          "colour": 1})
     with pytest.raises(ValueError, match="JSON"):
         World.from_json("{not json")
+
+
+@pytest.mark.parametrize(("w", "h"), [(400, 300), (300, 550), (1200.5, 800.25), (50, 50)])
+def test_rectangle_fast_path_equals_the_checked_table(w, h):
+    fast = Table.rectangle(w, h)
+    slow = Table(np.array([[0, 0], [w, 0], [w, h], [0, h]], float))
+    assert np.array_equal(fast.vertices, slow.vertices) and fast.clearance == slow.clearance
+    assert fast == slow and not fast.vertices.flags.writeable
+    assert Table.rectangle(w, h, clearance=10).clearance == 10.0
+
+
+def test_rectangle_too_small_or_bad_still_fails_clearly():
+    with pytest.raises(ValueError, match="too short"):
+        Table.rectangle(40, 300)
+    with pytest.raises(ValueError, match="zero area|repeated"):
+        Table.rectangle(0, 300, clearance=0)
+    with pytest.raises(ValueError, match="finite"):
+        Table.rectangle(float("nan"), 300)
+
+
+def test_replace_checks_placement_only_when_it_can_change():
+    w = World(Table.rectangle(400, 300), [[100, 100], [200, 100]])
+    moved = w.replace(velocities=[[1.0, 0.0], [0.0, 0.0]], forces=[[0.0, 5.0], [0.0, 0.0]])
+    assert moved.velocities[0, 0] == 1.0 and np.array_equal(moved.positions, w.positions)
+    with pytest.raises(ValueError, match="overlap"):
+        w.replace(positions=[[100, 100], [120, 100]])
+    with pytest.raises(ValueError, match="outside"):
+        w.replace(table=Table.rectangle(90, 90))
+    with pytest.raises(ValueError, match="velocities"):
+        w.replace(velocities=[[1.0, 0.0]])  # the other fields are still checked
+    with pytest.raises(ValueError, match="overlap"):  # the skip does not leak past replace
+        World(Table.rectangle(400, 300), [[100, 100], [120, 100]])

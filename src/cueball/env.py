@@ -7,22 +7,31 @@ Importing this module registers the id, so::
     env = gymnasium.make("cueball/Billiards-v0", family="rect", balls=2)
     # or, without the import: gymnasium.make("cueball.env:cueball/Billiards-v0")
 
-One episode is one push, the paper's reach task (section 6): ``reset`` samples a world of
-``family`` with ``balls`` balls at rest and a target point > 50 px from the pushed ball; the
-action is the force on ball 0 (the balls of a sampled world are exchangeable), a
-``Box(-1, 1, (2,))`` read as ``(angle / pi, magnitude)`` with the magnitude mapped linearly from
-[-1, 1] onto the force range [30 000, 80 000] N (the planner's own parametrisation); ``step``
-simulates ``horizon`` frames
-exactly and ends the episode. The reward is minus the closest distance (px) of the ball's true
-trajectory to the target, divided by 100; ``info`` has that distance, the 10/25/50 px hit flags
-and the trajectory.
+One episode is one push, a planning task of docs/planning.md (``task``): ``reach`` (the paper's,
+section 6) -- ``reset`` samples a world of ``family`` with ``balls`` balls at rest and a target
+point > 50 px from the pushed ball; ``bank`` -- the same, but only the trajectory after the
+ball's first wall contact counts; ``hit`` -- ball 1 is moving (observed for ``context`` frames
+up to the push) and is to be hit. The action is the force on ball 0 (the balls of a sampled
+world are exchangeable), a ``Box(-1, 1, (2,))`` read as ``(angle / pi, magnitude)`` with the
+magnitude mapped linearly from [-1, 1] onto the force range [30 000, 80 000] N (the planner's own
+parametrisation); ``step`` simulates ``horizon`` frames (default: the task's, 65 / 65 / 40)
+exactly and ends the episode. The reward is minus the task's score distance (px) divided by 100:
+the closest approach of the ball's true trajectory to the target (bank: after its first wall
+contact; a bank shot that meets no wall scores the table's diagonal; hit: 0 once the balls
+touch); ``info`` has that distance, the 10/25/50 px hit flags, ``collided`` (hit),
+``wall_contact_frame`` (bank) and the trajectory.
 
-Observations are dicts: ``frame`` -- the table rendered by the one renderer as an
-``(image_px, image_px, 3)`` uint8 image, the table's bounding square fitted to the image -- and
-``target`` -- the target's position in that image, in [0, 1]^2 (x right, y down). Every random
-draw comes from the generator ``reset(seed=...)`` seeds, so twin episodes from one seed are
-identical. ``render()`` (``render_mode="rgb_array"``) draws the current state larger, with the
-last push's trail.
+Observations (``obs``) are dicts. ``"pixels"`` (default): ``frame`` -- the table rendered by the
+one renderer as an ``(image_px, image_px, 3)`` uint8 image, the table's bounding square fitted
+to the image -- and ``target`` -- the target's position in that image, in [0, 1]^2 (x right, y
+down; hit: the target ball's centre); hit adds ``frames_before`` ``(context - 1, image_px,
+image_px, 3)``, the frames observed before the push, oldest first, so the target's motion can be
+seen. ``"state"``, for state-based baselines: ``positions`` and ``velocities`` ``(balls, 2)``
+(world px, px per frame), ``radii`` ``(balls,)``, ``table`` ``(MAX_VERTICES, 2)`` vertices
+(counter-clockwise, y down, padded with zeros) with ``table_mask``, and ``target`` (world px).
+Every random draw comes from the generator ``reset(seed=...)`` seeds, so twin episodes from one
+seed are identical. ``render()`` (``render_mode="rgb_array"``) draws the current state larger,
+with the last push's trail.
 """
 
 from __future__ import annotations
@@ -38,9 +47,13 @@ except ModuleNotFoundError as exc:  # an optional extra
 
 from cueball.physics import PhysicsConfig
 from cueball.plan import PlanConfig
-from cueball.tasks import Trial, execute, execute_all, force_of, sample_trial
+from cueball.tasks import TASKS, Trial, execute, execute_all, force_of, sample_trial
+from cueball.world import DEFAULT_RADIUS, FORCE_RANGE, SIDE_RANGES, mass_for_radius
 
 ENV_ID = "cueball/Billiards-v0"
+OBS_KINDS = ("pixels", "state")
+MAX_VERTICES = 16
+"""Table vertices a ``"state"`` observation holds (every sampled family has fewer)."""
 
 
 def _windows(worlds) -> tuple[np.ndarray, np.ndarray]:
@@ -83,34 +96,104 @@ def observe(worlds, positions: np.ndarray, targets: np.ndarray, px: int) -> dict
     return {"frame": frames, "target": target}
 
 
+def _target_points(trials, positions: np.ndarray) -> np.ndarray:
+    """Per trial ``(B, 2)``: the target point, or (hit) the target ball at ``positions``."""
+    return np.stack([t.target if t.target is not None else positions[i, t.target_ball]
+                     for i, t in enumerate(trials)])
+
+
+def observe_trials(trials, positions: np.ndarray, velocities: np.ndarray, obs: str,
+                   px: int, before: bool = True) -> dict:
+    """Batched observations of trials with balls at ``positions`` / ``velocities`` ``(B, N,
+    2)`` (see the module docstring); ``before`` adds a hit trial's frames before the push."""
+    targets = _target_points(trials, positions)
+    if obs == "state":
+        n = positions.shape[1]
+        table = np.zeros((len(trials), MAX_VERTICES, 2), np.float32)
+        mask = np.zeros((len(trials), MAX_VERTICES), np.int8)
+        for i, t in enumerate(trials):
+            v = t.world.table.vertices
+            if len(v) > MAX_VERTICES:
+                raise ValueError(f"a table of {len(v)} vertices; the state holds {MAX_VERTICES}")
+            table[i, : len(v)], mask[i, : len(v)] = v, 1
+        return {"positions": positions.astype(np.float32),
+                "velocities": velocities.astype(np.float32),
+                "radii": np.stack([t.world.radii[:n] for t in trials]).astype(np.float32),
+                "table": table, "table_mask": mask, "target": targets.astype(np.float32)}
+    worlds = [t.world for t in trials]
+    out = observe(worlds, positions, targets, px)
+    if before and trials[0].target_ball is not None:  # hit: the frames before the push
+        k = len(trials[0].past) - 1
+        past = np.concatenate([t.past[:k] for t in trials])  # (B * k, N, 2)
+        frames = observe([w for w in worlds for _ in range(k)], past,
+                         np.repeat(targets, k, axis=0), px)["frame"]
+        out["frames_before"] = frames.reshape(len(trials), k, *frames.shape[1:])
+    return out
+
+
+def _spaces(task: str, obs: str, balls: int, px: int, context: int) -> spaces.Dict:
+    if obs == "state":
+        # Sampled tables lie in [0, largest side]^2; a push gives at most F_max / m px per
+        # frame and a collision of equal balls at most sqrt(2) times that.
+        far = 2.0 * max(hi for _, hi in SIDE_RANGES.values())
+        fast = 2.0 * FORCE_RANGE[1] / float(mass_for_radius(DEFAULT_RADIUS))
+        return spaces.Dict({
+            "positions": spaces.Box(0.0, far, (balls, 2), dtype=np.float32),
+            "velocities": spaces.Box(-fast, fast, (balls, 2), dtype=np.float32),
+            "radii": spaces.Box(0.0, far, (balls,), dtype=np.float32),
+            "table": spaces.Box(0.0, far, (MAX_VERTICES, 2), dtype=np.float32),
+            "table_mask": spaces.MultiBinary(MAX_VERTICES),
+            "target": spaces.Box(0.0, far, (2,), dtype=np.float32)})
+    d = {"frame": spaces.Box(0, 255, (px, px, 3), dtype=np.uint8),
+         "target": spaces.Box(0.0, 1.0, (2,), dtype=np.float32)}
+    if task == "hit" and context > 1:
+        d["frames_before"] = spaces.Box(0, 255, (context - 1, px, px, 3), dtype=np.uint8)
+    return spaces.Dict(d)
+
+
+def _reward(trial: Trial, outcome: dict) -> float:
+    """Minus the score distance / 100; a bank shot that meets no wall scores the diagonal."""
+    d = outcome["min_distance"]
+    if d is None:
+        lo, hi = trial.world.table.bounds
+        d = float(np.linalg.norm(hi - lo))
+    return -float(d) / 100.0
+
+
 class BilliardsEnv(gymnasium.Env):
-    """The reach task as a one-step episode (see the module docstring)."""
+    """One planning task as a one-step episode (see the module docstring)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
 
-    def __init__(self, family: str = "rect", balls: int = 1, horizon: int = 65,
-                 image_px: int = 64, render_px: int = 256, render_mode: str | None = None,
-                 physics: PhysicsConfig | None = None) -> None:
-        if int(balls) < 1:
-            raise ValueError(f"need balls >= 1, got {balls}")
-        if int(horizon) < 1:
+    def __init__(self, family: str = "rect", balls: int | None = None,
+                 horizon: int | None = None, image_px: int = 64, render_px: int = 256,
+                 render_mode: str | None = None, physics: PhysicsConfig | None = None,
+                 task: str = "reach", obs: str = "pixels") -> None:
+        if task not in TASKS:
+            raise ValueError(f"unknown task {task!r}; choose from {', '.join(TASKS)}")
+        if obs not in OBS_KINDS:
+            raise ValueError(f"unknown obs {obs!r}; choose from {', '.join(OBS_KINDS)}")
+        least = 2 if task == "hit" else 1
+        balls = least if balls is None else balls
+        if int(balls) < least:
+            raise ValueError(f"need balls >= {least} for {task}, got {balls}")
+        if horizon is not None and int(horizon) < 1:
             raise ValueError(f"horizon must be >= 1 frame, got {horizon}")
         if int(image_px) < 8 or int(render_px) < 8:
             raise ValueError("image_px and render_px must be >= 8")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.family, self.balls = family, int(balls)
-        self.cfg = PlanConfig(task="reach", family=family, horizon=int(horizon))
+        self.family, self.balls, self.task, self.obs = family, int(balls), task, obs
+        self.cfg = PlanConfig(task=task, family=family,
+                              horizon=0 if horizon is None else int(horizon))
         self.physics = physics or PhysicsConfig()
         self.image_px, self.render_px = int(image_px), int(render_px)
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
-        self.observation_space = spaces.Dict({
-            "frame": spaces.Box(0, 255, (self.image_px, self.image_px, 3), dtype=np.uint8),
-            "target": spaces.Box(0.0, 1.0, (2,), dtype=np.float32),
-        })
+        self.observation_space = _spaces(task, obs, self.balls, self.image_px, self.cfg.context)
         self._trial: Trial | None = None
         self._positions: np.ndarray | None = None  # current ball centres (N, 2)
+        self._velocities: np.ndarray | None = None  # and velocities (N, 2)
         self._trail: np.ndarray | None = None  # the last push's trajectory (T+1, N, 2)
 
     # -- helpers ----------------------------------------------------------------------------
@@ -135,8 +218,10 @@ class BilliardsEnv(gymnasium.Env):
         return to_uint8(img[:, :, :px, :px])[0]
 
     def _obs(self) -> dict:
-        obs = observe([self._trial.world], self._positions[None], self._trial.target[None],
-                      self.image_px)
+        obs = observe_trials([self._trial], self._positions[None], self._velocities[None],
+                             self.obs, self.image_px, before=self._trail is None)
+        if self._trail is not None and "frames_before" in self.observation_space.spaces:
+            obs["frames_before"] = np.repeat(obs["frame"][:, None], self.cfg.context - 1, 1)
         return {k: v[0] for k, v in obs.items()}
 
     def force(self, action) -> np.ndarray:
@@ -152,8 +237,10 @@ class BilliardsEnv(gymnasium.Env):
         super().reset(seed=seed)
         self._trial = sample_trial(self.cfg, self.np_random, self.balls)
         self._positions = self._trial.world.positions.copy()
+        self._velocities = self._trial.world.velocities.copy()
         self._trail = None
-        return self._obs(), {"target_px": self._trial.target.copy()}
+        target = _target_points([self._trial], self._positions[None])[0]
+        return self._obs(), {"target_px": target}
 
     def step(self, action):
         if self._trial is None:
@@ -163,8 +250,9 @@ class BilliardsEnv(gymnasium.Env):
         force = self.force(action)
         outcome = execute(self.cfg, self._trial, force, self.physics)
         self._trail = outcome.pop("true_trajectory")
+        self._velocities = outcome.pop("true_velocities")
         self._positions = self._trail[-1].copy()
-        reward = -float(outcome["min_distance"]) / 100.0
+        reward = _reward(self._trial, outcome)
         info = {**outcome, "force": force, "trajectory": self._trail}
         return self._obs(), reward, True, False, info
 
@@ -189,17 +277,18 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
     metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP,
                 "render_modes": []}
 
-    def __init__(self, num_envs: int = 1, family: str = "rect", balls: int = 1,
-                 horizon: int = 65, image_px: int = 64,
-                 physics: PhysicsConfig | None = None) -> None:
+    def __init__(self, num_envs: int = 1, family: str = "rect", balls: int | None = None,
+                 horizon: int | None = None, image_px: int = 64,
+                 physics: PhysicsConfig | None = None, task: str = "reach",
+                 obs: str = "pixels") -> None:
         from gymnasium.vector.utils import batch_space
 
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.num_envs = int(num_envs)
         self._proto = BilliardsEnv(family=family, balls=balls, horizon=horizon,
-                                   image_px=image_px, physics=physics)
-        self.cfg, self.physics = self._proto.cfg, self._proto.physics
+                                   image_px=image_px, physics=physics, task=task, obs=obs)
+        self.cfg, self.physics, self.obs = self._proto.cfg, self._proto.physics, obs
         self.balls, self.image_px = self._proto.balls, self._proto.image_px
         self.single_action_space = self._proto.action_space
         self.single_observation_space = self._proto.observation_space
@@ -210,10 +299,10 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
 
     def _new_episodes(self) -> tuple[dict, dict]:
         self._trials = [sample_trial(self.cfg, rng, self.balls) for rng in self._rngs]
-        worlds = [t.world for t in self._trials]
-        obs = observe(worlds, np.stack([w.positions for w in worlds]),
-                      np.stack([t.target for t in self._trials]), self.image_px)
-        return obs, {"target_px": np.stack([t.target for t in self._trials])}
+        pos = np.stack([t.world.positions for t in self._trials])
+        vel = np.stack([t.world.velocities for t in self._trials])
+        obs = observe_trials(self._trials, pos, vel, self.obs, self.image_px)
+        return obs, {"target_px": _target_points(self._trials, pos)}
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         from gymnasium.utils import seeding
@@ -241,12 +330,15 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
         forces = force_of(np.stack([a[:, 0], (a[:, 1] + 1) / 2], -1), self.cfg)
         outcomes = execute_all(self.cfg, self._trials, list(forces), self.physics)
         trails = [o.pop("true_trajectory") for o in outcomes]
-        worlds = [t.world for t in self._trials]
-        final_obs = observe(worlds, np.stack([tr[-1] for tr in trails]),
-                            np.stack([t.target for t in self._trials]), self.image_px)
-        rewards = np.array([-float(o["min_distance"]) / 100.0 for o in outcomes])
-        final_info = {k: np.array([o[k] for o in outcomes]) for k in outcomes[0]
-                      if k != "collided"}
+        final_vel = np.stack([o.pop("true_velocities") for o in outcomes])
+        final_obs = observe_trials(self._trials, np.stack([tr[-1] for tr in trails]), final_vel,
+                                   self.obs, self.image_px, before=False)
+        if "frames_before" in self.single_observation_space.spaces:  # as the single env's
+            final_obs["frames_before"] = np.repeat(final_obs["frame"][:, None],
+                                                   self.cfg.context - 1, 1)
+        rewards = np.array([_reward(t, o) for t, o in zip(self._trials, outcomes, strict=True)])
+        final_info = {k: np.array([np.nan if o[k] is None else o[k] for o in outcomes])
+                      for k in outcomes[0] if any(o[k] is not None for o in outcomes)}
         final_info["force"] = forces
         obs, info = self._new_episodes()
         info = {**info, "final_obs": final_obs, "final_info": final_info,

@@ -284,7 +284,7 @@ def _score(cfg: PlanConfig, trial: Trial, roll) -> dict:
         extra["wall_contact_frame"] = first
         if first is None:
             return {"min_distance": None, **{f"hit_{p}": False for p in THRESHOLDS}, **extra,
-                    "true_trajectory": traj[0]}
+                    "true_trajectory": traj[0], "true_velocities": roll.velocities[0, -1]}
         rel = traj[:, first:, trial.ball] - trial.target
         d = float(closest_approach(rel)[0])
     else:
@@ -297,7 +297,7 @@ def _score(cfg: PlanConfig, trial: Trial, roll) -> dict:
             d = 0.0  # the rims touched (the frame samples may straddle the contact)
         extra["collided"] = collided
     return {"min_distance": d, **{f"hit_{p}": bool(d <= p) for p in THRESHOLDS}, **extra,
-            "true_trajectory": traj[0]}
+            "true_trajectory": traj[0], "true_velocities": roll.velocities[0, -1]}
 
 
 def trial_record(trial: Trial, force: np.ndarray, outcome: dict) -> dict:
@@ -308,6 +308,6 @@ def trial_record(trial: Trial, force: np.ndarray, outcome: dict) -> dict:
             "velocities": w.velocities.tolist(), "ball": trial.ball,
             "target": None if trial.target is None else trial.target.tolist(),
             "target_ball": trial.target_ball, "force": np.asarray(force).tolist(),
-            **{k: v for k, v in outcome.items() if k != "true_trajectory"}}
+            **{k: v for k, v in outcome.items() if not k.startswith("true_")}}
 
 

@@ -7,6 +7,7 @@ random state. Worlds round-trip exactly through plain dicts (and so JSON: Python
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
 import json
 from dataclasses import dataclass, field
@@ -42,6 +43,9 @@ HELD_OUT = {"polygon-concave": ("L", "T", "U", "notch", "vnotch")}
 """... and is tested on the shapes it never saw: polygon families restricted to these shapes."""
 FAMILIES = (*SIDE_RANGES, *MIXTURES, *HELD_OUT)
 _TOL = 1e-9
+_PLACED: contextvars.ContextVar[bool] = contextvars.ContextVar("placement_checked", default=False)
+"""Set by :meth:`World.replace` while it copies a world whose table, positions and radii stay:
+their placement was checked when that world was made."""
 
 
 def mass_for_radius(radius) -> np.ndarray:
@@ -127,8 +131,21 @@ class Table:
     # -- geometry ---------------------------------------------------------------------------
     @classmethod
     def rectangle(cls, width: float, height: float, **kwargs) -> Table:
-        """The axis-aligned rectangle ``[0, width] x [0, height]``."""
-        return cls(np.array([[0, 0], [width, 0], [width, height], [0, height]], float), **kwargs)
+        """The axis-aligned rectangle ``[0, width] x [0, height]``. A rectangle whose sides are
+        finite and at least the clearance is a valid table by construction, so the general
+        polygon checks are skipped for it (the result equals the checked one; a test says so)."""
+        v = np.array([[0, 0], [width, 0], [width, height], [0, height]], float)
+        clearance = kwargs.get("clearance", 2 * DEFAULT_RADIUS)
+        if set(kwargs) <= {"clearance"} and np.isfinite(v).all() and np.isfinite(clearance) \
+                and 0 <= clearance <= min(width, height) - _TOL and min(width, height) > 0:
+            table = object.__new__(cls)
+            if signed_area(v) < 0:
+                v = v[::-1].copy()
+            v.setflags(write=False)
+            object.__setattr__(table, "vertices", v)
+            object.__setattr__(table, "clearance", float(clearance))
+            return table
+        return cls(v, **kwargs)
 
     @property
     def n_vertices(self) -> int:
@@ -285,7 +302,8 @@ class World:
             arr = np.array(arr, dtype=np.float64)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
-        self._check_placement()
+        if not _PLACED.get():
+            self._check_placement()
 
     def _check_placement(self) -> None:
         table = self.table
@@ -319,7 +337,14 @@ class World:
         return self.velocities + self.forces / self.masses[:, None]
 
     def replace(self, **changes) -> World:
-        """A copy with some fields changed (validated again)."""
+        """A copy with some fields changed (validated again; the placement of the balls on
+        the table only when the table, positions or radii change)."""
+        if not {"table", "positions", "radii"} & set(changes):
+            token = _PLACED.set(True)
+            try:
+                return dataclasses.replace(self, **changes)
+            finally:
+                _PLACED.reset(token)
         return dataclasses.replace(self, **changes)
 
     # -- serialisation ----------------------------------------------------------------------
