@@ -113,10 +113,10 @@ class Predictors:
             name = model_name(spec)
             if name in self.by_name:
                 raise ValueError(f"two models are called {name!r}: {self.specs[name]}, {spec}")
-            self.by_name[name] = get(spec, horizon=20, device=device)
+            self.by_name[name] = get(spec, horizon=1, device=device)
             self.specs[name] = spec
-        for name in EXACT:
-            self.by_name[name] = get(name, horizon=20)
+        for name in EXACT:  # imagination and planning read t+1 only
+            self.by_name[name] = get(name, horizon=1)
             self.specs[name] = name
 
     def __getitem__(self, name: str):
