@@ -266,3 +266,62 @@ def test_serve_command_rejects_bad_options(capsys, tmp_path):
     assert main(["serve", "--models", str(tmp_path / "none.safetensors")]) == 2
     err = capsys.readouterr().err
     assert "error" in err and "Traceback" not in err
+
+
+def test_limits_are_checked_before_the_world_is_validated(client):
+    w = world_of(client)["world"]
+    many = {**w, "table": {"vertices": [[float(i), float(i * i % 97)] for i in range(3000)]}}
+    r = client.post("/api/simulate", json={"world": many, "frames": 5})
+    assert r.status_code == 400 and "too many table vertices: 3000" in r.json()["error"]
+    crowd = {**w, "positions": [[100.0, 100.0]] * 500}
+    r = client.post("/api/simulate", json={"world": crowd, "frames": 5})
+    assert r.status_code == 400 and "too many balls: 500" in r.json()["error"]
+
+
+def test_too_fast_or_too_light_balls_are_refused(client):
+    w = world_of(client)["world"]
+    fast = {**w, "velocities": [[9e8, 1.0], [0.0, 0.0]]}
+    r = client.post("/api/simulate", json={"world": fast, "frames": 5})
+    assert r.status_code == 400 and "px/frame" in r.json()["error"]
+    light = {**w, "masses": [1e-9, 1.0]}
+    r = client.post("/api/imagine", json={"world": light, "force": [80000.0, 0.0]})
+    assert r.status_code == 400 and "px/frame" in r.json()["error"]
+    r = client.post("/api/plan", json={"world": light, "target": [100, 100], "model": "cv"})
+    assert r.status_code == 400 and "too light" in r.json()["error"]
+
+
+@pytest.mark.parametrize("positions", [[[[1, 2]], [[1, 2, 3]]], [[[1, 2]], []],
+                                       [[[1e200, 1e200], [1, 1]]]])
+def test_bad_glimpse_positions_are_a_4xx(client, positions):
+    r = client.post("/api/glimpses", json={"world": world_of(client)["world"],
+                                           "model": "oc-rect-1b", "positions": positions})
+    assert r.status_code == 400 and "positions must be" in r.json()["error"]
+
+
+def test_plans_are_the_same_under_concurrent_requests(client):
+    from concurrent.futures import ThreadPoolExecutor
+
+    w = World.from_dict(world_of(client, balls=1, seed=21)["world"])
+    lo, hi = w.table.bounds
+    bodies = [{"world": w.to_dict(), "target": [lo[0] + f * (hi[0] - lo[0]), (lo[1] + hi[1]) / 2],
+               "model": "cv", "seed": s} for s, f in ((0, 0.3), (1, 0.7))]
+    alone = [client.post("/api/plan", json=b).json()["force"] for b in bodies]
+    with ThreadPoolExecutor(4) as ex:
+        together = list(ex.map(lambda b: client.post("/api/plan", json=b).json()["force"],
+                               bodies * 2))
+    assert together == alone * 2
+
+
+def test_a_loopback_server_refuses_other_host_names(client):
+    assert client.get("/api/info", headers={"host": "evil.example"}).status_code == 400
+    assert client.get("/api/info", headers={"host": "localhost:8000"}).status_code == 200
+
+
+def test_results_index_escapes_file_names(preds, tmp_path):
+    (tmp_path / "<b>x.md").write_text("# x\n")
+    (tmp_path / "a#b.md").write_text("# y\n")
+    with TestClient(create_app(ServeConfig(models=(MODEL,), results=str(tmp_path)), preds)) as c:
+        page = c.get("/results/").text
+        assert "<b>x.md" not in page and "&lt;b&gt;x.md" in page
+        assert 'href="/results/a%23b.md"' in page
+        assert c.get("/results/a%23b.md").status_code == 200

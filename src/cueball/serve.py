@@ -27,6 +27,7 @@ import base64
 import io
 import logging
 import math
+import threading
 import time
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -46,6 +47,9 @@ EXACT = ("cv", "oracle")
 """Predictors every server has besides its checkpoints."""
 WEB = Path(__file__).with_name("web")
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
+_PLAN_LOCK = threading.Lock()
+"""One plan at a time: the planner swaps numpy's global generator state around pycma's calls,
+which concurrent plans on the heavy pool's threads would interleave (and so change results)."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,9 @@ class Limits:
     max_vertices: int = 64
     max_extent: float = 2000.0
     """Largest table side (world px)."""
+    max_speed: float = 50.0
+    """Largest initial ball speed, velocity plus push F / m (px per frame; a full push on a
+    default ball gives 10)."""
     max_queue: int = 128
     """Heavy requests waiting beyond this get 503."""
     picture_px: int = 800
@@ -153,8 +160,23 @@ def rounded(a, digits: int = 3):
     return out.tolist()
 
 
+def _count(d: Any, *keys) -> int:
+    """The length of ``d[keys...]`` when it is a list (0 otherwise): sizes checked before the
+    world is validated, whose cost grows with them."""
+    for k in keys:
+        if not isinstance(d, dict) or k not in d:
+            return 0
+        d = d[k]
+    return len(d) if isinstance(d, list) else 0
+
+
 def parse_world(d: Any, limits: Limits) -> World:
     """A world from request JSON, within the limits; :class:`BadRequest` with the reason."""
+    if _count(d, "positions") > limits.max_balls:
+        raise BadRequest(f"too many balls: {_count(d, 'positions')} > {limits.max_balls}")
+    if _count(d, "table", "vertices") > limits.max_vertices:
+        raise BadRequest(f"too many table vertices: {_count(d, 'table', 'vertices')} > "
+                         f"{limits.max_vertices}")
     try:
         world = World.from_dict(d)
     except (TypeError, ValueError, KeyError) as exc:
@@ -168,7 +190,17 @@ def parse_world(d: Any, limits: Limits) -> World:
     if float(np.max(hi - lo)) > limits.max_extent:
         raise BadRequest(f"table too large: {float(np.max(hi - lo)):.0f} px > "
                          f"{limits.max_extent:.0f} px")
+    check_speeds(world, limits)
     return world
+
+
+def check_speeds(world: World, limits: Limits) -> None:
+    """Refuse balls faster than ``limits.max_speed`` at the start (a very fast or very light
+    ball makes the exact simulator work through huge numbers of contacts)."""
+    speed = float(np.linalg.norm(world.initial_velocities(), axis=1).max())
+    if not speed <= limits.max_speed:
+        raise BadRequest(f"a ball starts at {speed:.3g} px/frame; at most "
+                         f"{limits.max_speed:g} (velocity plus push / mass)")
 
 
 def check_frames(frames: int, limits: Limits) -> int:
@@ -261,7 +293,7 @@ def simulate_world(world: World, frames: int) -> dict:
 
 
 def imagine_push(preds: Predictors, world: World, ball: int, force: np.ndarray, frames: int,
-                 models: list[str]) -> dict:
+                 models: list[str], limits: Limits | None = None) -> dict:
     """The push's true rollout and each model's imagination, with the position error (px,
     mean over balls) per frame."""
     from cueball.imagine import imagine
@@ -273,6 +305,7 @@ def imagine_push(preds: Predictors, world: World, ball: int, force: np.ndarray, 
         raise BadRequest("models must not repeat a predictor")
     chosen = {m: preds[m] for m in models}
     w = pushed(world, ball, force)
+    check_speeds(w, limits or Limits())
     t0 = time.perf_counter()
     true = simulate(w, frames).positions[0]  # (T+1, N, 2)
     seconds = {"truth": time.perf_counter() - t0}
@@ -292,11 +325,17 @@ def glimpses(preds: Predictors, world: World, model: str, positions) -> dict:
     """What ``model`` sees at the last frame of ``positions`` ``(F, N, 2)``: per ball its image
     stack (the K most recent frames, oldest first) as PNG data URLs."""
     pred = preds.learned(model)
-    hist = np.asarray(positions, dtype=np.float64)
+    try:
+        hist = np.asarray(positions, dtype=np.float64)
+    except (TypeError, ValueError):
+        hist = np.zeros(0)
     if hist.ndim != 3 or hist.shape[1:] != (world.n_balls, 2) or len(hist) == 0:
         raise BadRequest(f"positions must be (frames, {world.n_balls}, 2)")
-    if not np.isfinite(hist).all():
-        raise BadRequest("positions must be finite numbers")
+    lo, hi = world.table.bounds
+    margin = float(np.max(hi - lo))
+    if not (np.isfinite(hist).all() and (hist >= lo - margin).all()
+            and (hist <= hi + margin).all()):
+        raise BadRequest("positions must be finite and near the table")
     views = pred.views(world, hist)  # (N, K, C, P, P)
     c = pred.window.channels
     images = [[png_url(v[:c].transpose(1, 2, 0) if c == 3 else v[0]) for v in ball]
@@ -338,7 +377,8 @@ def plan_push(preds: Predictors, world: World, task: str, ball: int, target, tar
             raise BadRequest("target must lie on the table")
         trial = Trial(rest, ball, point, None, rest.positions[None], rest)
     t0 = time.perf_counter()
-    force, rec = plan_shot(pred, cfg, trial, seed, 0, keep_last=True)
+    with _PLAN_LOCK:  # pycma draws from numpy's global generator, swapped in per search
+        force, rec = plan_shot(pred, cfg, trial, seed, 0, keep_last=True)
     planned = time.perf_counter() - t0
     outcome = execute(cfg, trial, force)
     last = rec["last_generation"]
@@ -415,8 +455,13 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     pool = ThreadPoolExecutor(max_workers=cfg.workers, thread_name_prefix="cueball-serve")
     pending = {"n": 0}
     timings: deque = deque(maxlen=1000)
-    app = FastAPI(title="cueball", docs_url="/api/docs", redoc_url=None,
+    app = FastAPI(title="cueball", docs_url=None, redoc_url=None,  # no CDN-served docs UI
                   openapi_url="/api/openapi.json")
+    if cfg.host in LOOPBACK:  # a loopback server answers only loopback names (DNS rebinding)
+        from starlette.middleware.trustedhost import TrustedHostMiddleware
+
+        app.add_middleware(TrustedHostMiddleware, allowed_hosts=[
+            "127.0.0.1", "localhost", "[::1]", "::1", "testserver"])
     app.state.predictors, app.state.timings, app.state.config = preds, timings, cfg
 
     def error(status: int, message: str) -> JSONResponse:
@@ -439,14 +484,23 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     async def _http(_request: Request, exc: HTTPException):
         return error(exc.status_code, str(exc.detail))
 
+    @app.exception_handler(Exception)
+    async def _other(_request: Request, exc: Exception):  # still JSON, still one line
+        log.exception("request failed")
+        return error(500, f"internal error: {type(exc).__name__}: {exc}")
+
     async def heavy(what: str, fn, *args):
         """Run ``fn(*args)`` on the heavy pool (bounded queue), logging its time."""
         if pending["n"] >= limits.max_queue:
             raise BadRequest(f"server busy: {pending['n']} requests queued", 503)
+        from cueball.physics import SimulationError
+
         pending["n"] += 1
         t0 = time.perf_counter()
         try:
             result = await asyncio.get_running_loop().run_in_executor(pool, fn, *args)
+        except SimulationError as exc:
+            raise BadRequest(f"the simulation failed: {exc}", 422) from None
         finally:
             pending["n"] -= 1
         log.info("%s: %.3f s", what, time.perf_counter() - t0)
@@ -485,7 +539,8 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
         for m in req.models:
             preds[m]  # noqa: B018 (unknown names fail here, before queueing)
         return await heavy(f"imagine {w.n_balls} balls {frames} frames {','.join(req.models)}",
-                           imagine_push, preds, w, ball, force, frames, list(req.models))
+                           imagine_push, preds, w, ball, force, frames, list(req.models),
+                           limits)
 
     @app.post("/api/glimpses")
     async def glimpses_(req: GlimpsesIn):
@@ -500,6 +555,9 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
         w = parse_world(req.world, limits)
         ball = check_ball(w, req.ball)
         preds[req.model]  # noqa: B018
+        if FORCE_RANGE[1] / w.masses[ball] > limits.max_speed:
+            raise BadRequest(f"ball {ball} is too light: a full push would move it faster than "
+                             f"{limits.max_speed:g} px/frame")
         if not 0 <= req.seed < 2**31:
             raise BadRequest(f"seed must be in 0..{2**31 - 1}, got {req.seed}")
         return await heavy(f"plan {req.task} {req.model}", plan_push, preds, w, req.task, ball,
@@ -523,11 +581,16 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     @app.get("/results", response_class=HTMLResponse)
     @app.get("/results/", response_class=HTMLResponse)
     async def results_index():
-        root = results_root()
-        pages = sorted(p.relative_to(root).as_posix() for p in root.rglob("*.md")
-                       if len(p.relative_to(root).parts) <= 3)
-        items = "".join(f'<li><a href="/results/{p}">{p}</a></li>' for p in pages)
+        import html
+        from urllib.parse import quote
+
         from cueball.htmlpage import markdown_html
+
+        root = results_root()
+        pages = sorted(p.relative_to(root).as_posix()
+                       for pattern in ("*.md", "*/*.md", "*/*/*.md") for p in root.glob(pattern))
+        items = "".join(f'<li><a href="/results/{quote(p)}">{html.escape(p)}</a></li>'
+                        for p in pages)
 
         page = markdown_html(f"# Results in `{root.name}`\n", f"cueball results: {root.name}")
         return HTMLResponse(page.replace("</body>", f"<ul>{items or '<li>none</li>'}</ul>"

@@ -9,7 +9,7 @@ const FORCE_PER_PX = 400; // newtons per world px of drag
 const S = {
   info: null, world: null, picture: null, rollout: null, frame: 0, playing: false,
   plan: null, target: null, targetBall: null, drag: null, released: null, firstPicture: null,
-  image: null, busy: 0, suggested: [],
+  image: null, busy: 0, suggested: [], epoch: 0, // epoch: bumped per world; late answers are dropped
 };
 window.cueballApp = S;
 
@@ -196,10 +196,10 @@ async function loadGlimpses() {
   if (!learned) { $("glimpses").innerHTML = "<p class='hint'>tick a learned model to see its glimpses</p>"; return; }
   const traj = R.imagined[learned].slice(0, S.frame + 1);
   if (traj.some((f) => f.some((p) => p[0] === null))) return;
-  const frame = S.frame;
+  const frame = S.frame, epoch = S.epoch;
   try {
-    const g = await api("/api/glimpses", { world: R.world, model: learned, positions: traj.slice(-4) });
-    if (frame !== S.frame) return;
+    const g = await api("/api/glimpses", { world: R.world, model: learned, positions: traj });
+    if (frame !== S.frame || epoch !== S.epoch || R !== S.rollout) return;
     $("glimpse-model").textContent = `${learned} (${g.kind.toUpperCase()})`;
     $("glimpses").innerHTML = g.balls.map((imgs, b) => `<div class="ball">ball ${b} ` +
       imgs.map((src, k) => `<img alt="ball ${b} frame ${frame - imgs.length + 1 + k}" src="${src}">`).join("") + "</div>").join("");
@@ -219,7 +219,7 @@ function play() {
   S.playing = true; $("play").textContent = "pause";
   if (S.frame >= S.rollout.truth.length - 1) setFrame(0);
   const tick = () => {
-    if (!S.playing) return;
+    if (!S.playing || !S.rollout) return;
     if (S.frame >= S.rollout.truth.length - 1) { S.playing = false; $("play").textContent = "play"; return; }
     setFrame(S.frame + 1);
     setTimeout(() => requestAnimationFrame(tick), 1000 / 30);
@@ -247,8 +247,11 @@ function showRollout(rollout) {
 async function loadWorld(seed) {
   const body = { family: $("family").value, balls: Number($("balls").value), seed };
   status("drawing a world...");
+  S.playing = false; $("play").textContent = "play";
+  const epoch = ++S.epoch;
   try {
     const rec = await api("/api/world", body);
+    if (epoch !== S.epoch) return;
     S.world = rec.world; S.picture = rec.picture; S.rollout = null; S.plan = null;
     S.target = null; S.targetBall = null; S.suggested = rec.suggested;
     $("seed").value = rec.seed;
@@ -278,6 +281,9 @@ function dragForce() {
 
 canvas.addEventListener("mousedown", (ev) => {
   if (!S.world) return;
+  if (S.rollout) { // back to the world at rest: the balls are where they are hit-tested
+    S.playing = false; $("play").textContent = "play"; S.rollout = null; setFrame(0);
+  }
   const [x, y] = eventXY(ev);
   const b = ballAt(x, y);
   S.drag = b >= 0 ? { ball: b, from: [x, y], to: null } : null;
@@ -302,8 +308,10 @@ window.addEventListener("mouseup", async () => {
   if (!models.length) { status("tick at least one predictor"); draw(); return; }
   S.released = performance.now(); S.plan = null;
   status("imagining...");
+  const epoch = S.epoch;
   try {
     const r = await api("/api/imagine", { world: S.world, ball: d.ball, force, frames: Number($("frames").value), models });
+    if (epoch !== S.epoch) return; // a new world was drawn meanwhile
     showRollout(r);
     const shown = performance.now() - S.released;
     status(`push ${Math.round(Math.hypot(...force))} N on ball ${d.ball}: ${r.frames} frames, shown ${shown.toFixed(0)} ms after release`);
@@ -323,8 +331,10 @@ $("plan").addEventListener("click", async () => {
     body.target = S.target;
   }
   $("plan-result").textContent = "planning...";
+  const epoch = S.epoch;
   try {
     const p = await api("/api/plan", body);
+    if (epoch !== S.epoch) return; // a new world was drawn meanwhile
     S.plan = p;
     const sc = p.score;
     const hits = p.thresholds.map((th) => `${sc["hit_" + th] ? "hit" : "miss"} at ${th} px`).join(", ");
