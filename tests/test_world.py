@@ -276,3 +276,18 @@ def test_replace_checks_placement_only_when_it_can_change():
         w.replace(velocities=[[1.0, 0.0]])  # the other fields are still checked
     with pytest.raises(ValueError, match="overlap"):  # the skip does not leak past replace
         World(Table.rectangle(400, 300), [[100, 100], [120, 100]])
+
+
+def test_replace_of_forces_and_velocities_equals_a_checked_world():
+    rng = np.random.default_rng(4)
+    w = sample_world("polygon", 3, rng)
+    f, v = rng.uniform(-5e4, 5e4, (3, 2)), rng.uniform(-3, 3, (3, 2))
+    fast = w.replace(forces=f, velocities=v)
+    slow = World(w.table, w.positions, radii=w.radii, masses=w.masses, velocities=v, forces=f,
+                 ball_colors=w.ball_colors, wall_color=w.wall_color)
+    assert fast == slow and fast.to_dict() == slow.to_dict()
+    assert not fast.forces.flags.writeable and fast.forces is not f
+    with pytest.raises(ValueError, match="ball forces has 2 entries for 3 balls"):
+        w.replace(forces=f[:2])
+    with pytest.raises(ValueError, match="non-finite"):
+        w.replace(velocities=np.full((3, 2), np.nan))

@@ -339,6 +339,19 @@ class World:
     def replace(self, **changes) -> World:
         """A copy with some fields changed (validated again; the placement of the balls on
         the table only when the table, positions or radii change)."""
+        if changes and set(changes) <= {"velocities", "forces"}:  # the common case: a push
+            new = object.__new__(World)
+            for f in dataclasses.fields(self):
+                object.__setattr__(new, f.name, getattr(self, f.name))
+            for name, value in changes.items():  # None: the default, zero
+                arr = _as_float_array(np.zeros((self.n_balls, 2)) if value is None else value,
+                                      (2,), f"ball {name}")
+                if len(arr) != self.n_balls:
+                    raise ValueError(f"ball {name} has {len(arr)} entries for {self.n_balls} "
+                                     "balls")
+                arr.setflags(write=False)
+                object.__setattr__(new, name, arr)
+            return new
         if not {"table", "positions", "radii"} & set(changes):
             token = _PLACED.set(True)
             try:
@@ -515,11 +528,16 @@ def sample_positions(table: Table, radii: np.ndarray, rng: np.random.Generator,
     """Uniform non-overlapping ball centres inside ``table`` (rejection sampling)."""
     radii = np.asarray(radii, dtype=np.float64)
     lo, hi = table.bounds
+    v = table.vertices
+    # An axis-aligned rectangle holds every candidate drawn from [lo + r, hi - r]^2 clear of
+    # its walls, so the polygon tests (the cost of sampling) are skipped for it.
+    box = len(v) == 4 and bool(np.all((v == lo) | (v == hi)))
     placed: list[np.ndarray] = []
     for i, r in enumerate(radii):
         for _ in range(max_tries // 64 + 1):
             cand = rng.uniform(lo + r, hi - r, size=(64, 2))
-            ok = table.contains(cand) & (table.distance_to_walls(cand) >= r)
+            ok = (np.ones(len(cand), bool) if box else
+                  table.contains(cand) & (table.distance_to_walls(cand) >= r))
             for q, rq in zip(placed, radii[: len(placed)], strict=True):
                 ok &= np.linalg.norm(cand - q, axis=1) >= r + rq
             if ok.any():
