@@ -193,7 +193,10 @@ function requestGlimpses() {
 async function loadGlimpses() {
   const R = S.rollout;
   const learned = R && Object.keys(R.imagined).find((n) => S.info.models.find((m) => m.name === n && m.learned));
-  if (!learned) { $("glimpses").innerHTML = "<p class='hint'>tick a learned model to see its glimpses</p>"; return; }
+  if (!learned) {
+    $("glimpses").innerHTML = `<p class='hint'>${R ? "tick a learned model to see its glimpses" : "push a ball (or plan) to see the glimpses"}</p>`;
+    return;
+  }
   const traj = R.imagined[learned].slice(0, S.frame + 1);
   if (traj.some((f) => f.some((p) => p[0] === null))) return;
   const frame = S.frame, epoch = S.epoch;
