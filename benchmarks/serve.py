@@ -65,11 +65,11 @@ def reference(world: dict, force, frames: int, repeats: int) -> float:
     from cueball.imagine import imagine
     from cueball.physics import simulate
     from cueball.predictors import get
-    from cueball.serve import pushed
+    from cueball.tasks import push
     from cueball.world import World
 
     pred = get(MODEL, horizon=1)
-    w = pushed(World.from_dict(world), 0, np.asarray(force))
+    w = push(World.from_dict(world), 0, np.asarray(force))
     times = []
     for _ in range(repeats + 1):
         t = time.perf_counter()

@@ -105,7 +105,8 @@ def _target_points(trials, positions: np.ndarray) -> np.ndarray:
 def observe_trials(trials, positions: np.ndarray, velocities: np.ndarray, obs: str,
                    px: int, before: bool = True) -> dict:
     """Batched observations of trials with balls at ``positions`` / ``velocities`` ``(B, N,
-    2)`` (see the module docstring); ``before`` adds a hit trial's frames before the push."""
+    2)`` (see the module docstring). Hit's ``frames_before`` are the frames observed before the
+    push when ``before``, else (an episode's last observation) the current frame repeated."""
     targets = _target_points(trials, positions)
     if obs == "state":
         n = positions.shape[1]
@@ -122,12 +123,15 @@ def observe_trials(trials, positions: np.ndarray, velocities: np.ndarray, obs: s
                 "table": table, "table_mask": mask, "target": targets.astype(np.float32)}
     worlds = [t.world for t in trials]
     out = observe(worlds, positions, targets, px)
-    if before and trials[0].target_ball is not None:  # hit: the frames before the push
-        k = len(trials[0].past) - 1
-        past = np.concatenate([t.past[:k] for t in trials])  # (B * k, N, 2)
-        frames = observe([w for w in worlds for _ in range(k)], past,
-                         np.repeat(targets, k, axis=0), px)["frame"]
-        out["frames_before"] = frames.reshape(len(trials), k, *frames.shape[1:])
+    k = len(trials[0].past) - 1
+    if trials[0].target_ball is not None and k > 0:  # hit
+        if before:
+            past = np.concatenate([t.past[:k] for t in trials])  # (B * k, N, 2)
+            frames = observe([w for w in worlds for _ in range(k)], past,
+                             np.repeat(targets, k, axis=0), px)["frame"]
+            out["frames_before"] = frames.reshape(len(trials), k, *frames.shape[1:])
+        else:
+            out["frames_before"] = np.repeat(out["frame"][:, None], k, 1)
     return out
 
 
@@ -220,8 +224,6 @@ class BilliardsEnv(gymnasium.Env):
     def _obs(self) -> dict:
         obs = observe_trials([self._trial], self._positions[None], self._velocities[None],
                              self.obs, self.image_px, before=self._trail is None)
-        if self._trail is not None and "frames_before" in self.observation_space.spaces:
-            obs["frames_before"] = np.repeat(obs["frame"][:, None], self.cfg.context - 1, 1)
         return {k: v[0] for k, v in obs.items()}
 
     def force(self, action) -> np.ndarray:
@@ -333,9 +335,6 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
         final_vel = np.stack([o.pop("true_velocities") for o in outcomes])
         final_obs = observe_trials(self._trials, np.stack([tr[-1] for tr in trails]), final_vel,
                                    self.obs, self.image_px, before=False)
-        if "frames_before" in self.single_observation_space.spaces:  # as the single env's
-            final_obs["frames_before"] = np.repeat(final_obs["frame"][:, None],
-                                                   self.cfg.context - 1, 1)
         rewards = np.array([_reward(t, o) for t, o in zip(self._trials, outcomes, strict=True)])
         final_info = {k: np.array([np.nan if o[k] is None else o[k] for o in outcomes])
                       for k in outcomes[0] if any(o[k] is not None for o in outcomes)}

@@ -181,11 +181,6 @@ def parse_world(d: Any, limits: Limits) -> World:
         world = World.from_dict(d)
     except (TypeError, ValueError, KeyError) as exc:
         raise BadRequest(f"bad world: {exc}") from None
-    if world.n_balls > limits.max_balls:
-        raise BadRequest(f"too many balls: {world.n_balls} > {limits.max_balls}")
-    if world.table.n_vertices > limits.max_vertices:
-        raise BadRequest(f"too many table vertices: {world.table.n_vertices} > "
-                         f"{limits.max_vertices}")
     lo, hi = world.table.bounds
     if float(np.max(hi - lo)) > limits.max_extent:
         raise BadRequest(f"table too large: {float(np.max(hi - lo)):.0f} px > "
@@ -223,20 +218,12 @@ def check_force(force) -> np.ndarray:
     return f
 
 
-def pushed(world: World, ball: int, force: np.ndarray) -> World:
-    """``world`` at rest except the push: ``force`` on ``ball``, no other force."""
-    forces = np.zeros((world.n_balls, 2))
-    forces[ball] = force
-    return world.replace(forces=forces)
-
-
 def table_picture(world: World, limits: Limits) -> dict:
     """The table (walls, no balls) drawn by the renderer, as a PNG data URL with the mapping
     from world px: pixel (i, j) has centre ``origin + (j + 0.5, i + 0.5) * pixel_size``."""
     import dataclasses
 
     import torch
-    from PIL import Image
 
     from cueball.render import Scene, frame_window, render_frames, to_uint8
 
@@ -246,21 +233,22 @@ def table_picture(world: World, limits: Limits) -> dict:
     pixel = max(1.0, float(np.max(hi - lo)) / limits.picture_px)
     origin, size = frame_window(scene, pixel)
     img = to_uint8(render_frames(scene, pixel, origin=origin, size=size))[0]  # (H, W, 3)
+    return {"png": _data_url(img), "origin": [float(origin[0]), float(origin[1])],
+            "pixel_size": pixel, "width": int(img.shape[1]), "height": int(img.shape[0])}
+
+
+def _data_url(image: np.ndarray) -> str:
+    """A uint8 image ``(H, W)`` or ``(H, W, 3)`` as a PNG data URL."""
+    from PIL import Image
+
     buf = io.BytesIO()
-    Image.fromarray(img).save(buf, format="PNG")
-    return {"png": "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode(),
-            "origin": [float(origin[0]), float(origin[1])], "pixel_size": pixel,
-            "width": int(img.shape[1]), "height": int(img.shape[0])}
+    Image.fromarray(image).save(buf, format="PNG")
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
 
 
 def png_url(image: np.ndarray) -> str:
     """A float image ``(H, W)`` or ``(H, W, 3)`` in [0, 1] as a PNG data URL."""
-    from PIL import Image
-
-    arr = (np.clip(np.asarray(image), 0, 1) * 255 + 0.5).astype(np.uint8)
-    buf = io.BytesIO()
-    Image.fromarray(arr).save(buf, format="PNG")
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode()
+    return _data_url((np.clip(np.asarray(image), 0, 1) * 255 + 0.5).astype(np.uint8))
 
 
 def world_record(world: World, limits: Limits) -> dict:
@@ -298,13 +286,14 @@ def imagine_push(preds: Predictors, world: World, ball: int, force: np.ndarray, 
     mean over balls) per frame."""
     from cueball.imagine import imagine
     from cueball.physics import simulate
+    from cueball.tasks import push
 
     if not models:
         raise BadRequest("models must name at least one predictor")
     if len(set(models)) != len(models):
         raise BadRequest("models must not repeat a predictor")
     chosen = {m: preds[m] for m in models}
-    w = pushed(world, ball, force)
+    w = push(world, ball, force)
     check_speeds(w, limits or Limits())
     t0 = time.perf_counter()
     true = simulate(w, frames).positions[0]  # (T+1, N, 2)

@@ -252,11 +252,16 @@ def random_push(cfg: PlanConfig, seed: int, index: int) -> np.ndarray:
     return rng.uniform(*cfg.force_range) * np.array([np.cos(ang), np.sin(ang)])
 
 
+def push(world: World, ball: int, force: np.ndarray) -> World:
+    """``world`` with ``force`` (N) on ``ball`` and no other force."""
+    forces = np.zeros((world.n_balls, 2))
+    forces[ball] = force
+    return world.replace(forces=forces)
+
+
 def pushed(trial: Trial, force: np.ndarray) -> World:
     """The trial's world with ``force`` (N) on its pushed ball."""
-    forces = np.zeros((trial.world.n_balls, 2))
-    forces[trial.ball] = force
-    return trial.world.replace(forces=forces)
+    return push(trial.world, trial.ball, force)
 
 
 def execute(cfg: PlanConfig, trial: Trial, force: np.ndarray,

@@ -7,7 +7,6 @@ random state. Worlds round-trip exactly through plain dicts (and so JSON: Python
 
 from __future__ import annotations
 
-import contextvars
 import dataclasses
 import json
 from dataclasses import dataclass, field
@@ -43,9 +42,6 @@ HELD_OUT = {"polygon-concave": ("L", "T", "U", "notch", "vnotch")}
 """... and is tested on the shapes it never saw: polygon families restricted to these shapes."""
 FAMILIES = (*SIDE_RANGES, *MIXTURES, *HELD_OUT)
 _TOL = 1e-9
-_PLACED: contextvars.ContextVar[bool] = contextvars.ContextVar("placement_checked", default=False)
-"""Set by :meth:`World.replace` while it copies a world whose table, positions and radii stay:
-their placement was checked when that world was made."""
 
 
 def mass_for_radius(radius) -> np.ndarray:
@@ -302,8 +298,7 @@ class World:
             arr = np.array(arr, dtype=np.float64)
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
-        if not _PLACED.get():
-            self._check_placement()
+        self._check_placement()
 
     def _check_placement(self) -> None:
         table = self.table
@@ -337,8 +332,8 @@ class World:
         return self.velocities + self.forces / self.masses[:, None]
 
     def replace(self, **changes) -> World:
-        """A copy with some fields changed (validated again; the placement of the balls on
-        the table only when the table, positions or radii change)."""
+        """A copy with some fields changed, validated again (a change of the forces or
+        velocities only -- a push -- checks just the new arrays: nothing else can break)."""
         if changes and set(changes) <= {"velocities", "forces"}:  # the common case: a push
             new = object.__new__(World)
             for f in dataclasses.fields(self):
@@ -352,12 +347,6 @@ class World:
                 arr.setflags(write=False)
                 object.__setattr__(new, name, arr)
             return new
-        if not {"table", "positions", "radii"} & set(changes):
-            token = _PLACED.set(True)
-            try:
-                return dataclasses.replace(self, **changes)
-            finally:
-                _PLACED.reset(token)
         return dataclasses.replace(self, **changes)
 
     # -- serialisation ----------------------------------------------------------------------
