@@ -66,6 +66,33 @@ def test_model_config_round_trip_and_errors():
         ModelConfig(kind="xx")
     with pytest.raises(ValueError, match="leave nothing"):
         DisplacementNet(ModelConfig(image_px=8))
+    with pytest.raises(ValueError, match="norm must be one of"):
+        ModelConfig(norm="batch")
+    # A checkpoint's config from before the norm field reads as the paper's network.
+    old = {k: v for k, v in cfg.to_dict().items() if k != "norm"}
+    assert ModelConfig.from_dict(old).norm == "none"
+
+
+def test_fc_presets_normalise_their_convs_and_oc_keeps_the_papers_network():
+    for preset in ("cpu", "paper"):
+        fc, oc = resolve("fc", preset, "x").model, resolve("oc", preset, "x").model
+        assert fc.norm == "group" and oc.norm == "none"
+    net = DisplacementNet(resolve("fc", "cpu", "x").model)
+    norms = [m for m in net.backbone.features if isinstance(m, torch.nn.GroupNorm)]
+    assert [(m.num_groups, m.num_channels) for m in norms] == [
+        (8, 32), (8, 64), (8, 96), (8, 128)]
+    # Each conv is followed by its norm, then the ReLU.
+    kinds = [type(m).__name__ for m in net.backbone.features]
+    assert kinds == ["Conv2d", "GroupNorm", "ReLU"] * 4
+    # GroupNorm makes each sample's features independent of the image's brightness offset and
+    # scale before the first ReLU: an affine change of the input leaves conv1's output alone.
+    first = torch.nn.Sequential(*list(net.backbone.features)[:2]).eval()
+    x = torch.rand(3, *resolve("fc", "cpu", "x").window.input_shape()[1:])
+    torch.nn.init.zeros_(net.backbone.convs[0].bias)
+    with torch.no_grad():
+        assert torch.allclose(first(x), first(2.0 * x), atol=2e-3)
+    from cueball.models import _groups
+    assert [_groups(c) for c in (8, 12, 7, 1, 30)] == [8, 6, 7, 1, 6]
 
 
 def test_alexnet_weights_load_into_conv2_and_conv3(tmp_path):

@@ -38,6 +38,14 @@ def _alexnet_layers(conv1: int = 64) -> tuple[ConvLayer, ...]:
             ConvLayer(384, 3, 1, 1), ConvLayer(128, 3, 1, 1, pool=3))
 
 
+NORMS = ("none", "group")
+
+
+def _groups(channels: int) -> int:
+    """The largest group count <= 8 that divides ``channels`` (GroupNorm needs a divisor)."""
+    return next(g for g in range(min(8, channels), 0, -1) if channels % g == 0)
+
+
 @dataclass(frozen=True)
 class ModelConfig:
     """Everything that shapes a model; saved in every checkpoint."""
@@ -56,6 +64,9 @@ class ModelConfig:
     """Forces (N) are divided by this: the paper's maximum maps to 1."""
     velocity_scale: float = 10.0
     """Displacements (px/frame) are predicted in this unit: the paper's top speed maps to 1."""
+    norm: str = "none"
+    """Normalisation after each conv layer, before its ReLU: ``"none"`` (the paper's network)
+    or ``"group"`` (GroupNorm, 8 groups or fewer), which gets FC off its no-motion plateau."""
 
     def __post_init__(self) -> None:
         if self.kind not in ("oc", "fc"):
@@ -69,6 +80,8 @@ class ModelConfig:
             raise ValueError("the CNN needs at least one conv layer")
         if self.force_scale <= 0 or self.velocity_scale <= 0:
             raise ValueError("force_scale and velocity_scale must be > 0")
+        if self.norm not in NORMS:
+            raise ValueError(f"norm must be one of {', '.join(NORMS)}, got {self.norm!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -105,8 +118,10 @@ class Backbone(nn.Module):
         layers: list[nn.Module] = []
         c = cfg.in_channels
         for spec in cfg.conv:
-            layers += [nn.Conv2d(c, spec.out, spec.kernel, spec.stride, spec.padding),
-                       nn.ReLU(inplace=True)]
+            layers.append(nn.Conv2d(c, spec.out, spec.kernel, spec.stride, spec.padding))
+            if cfg.norm == "group":
+                layers.append(nn.GroupNorm(_groups(spec.out), spec.out))
+            layers.append(nn.ReLU(inplace=True))
             if spec.pool:
                 layers.append(nn.MaxPool2d(spec.pool, 2))
             c = spec.out

@@ -57,6 +57,8 @@ class Preset:
     lstm_layers: int = 2
     kind_train: dict = field(default_factory=dict)
     """Per model kind, ``TrainConfig`` fields that differ from ``train`` (e.g. FC's precision)."""
+    kind_model: dict = field(default_factory=dict)
+    """Per model kind, ``ModelConfig`` fields that differ from the defaults (FC's norm)."""
 
 
 PRESETS: dict[str, Preset] = {
@@ -86,6 +88,10 @@ PRESETS: dict[str, Preset] = {
         # FC in fp32: 135 windows/s against 85 with bf16 autocast (this CPU, 32-px frames; two
         # separate runs, and this VM's speed drifts, so a rough figure).
         kind_train={"oc": {"steps": 4000}, "fc": {"bf16": False}},
+        # FC: GroupNorm after each conv. Without it FC sat on the no-motion plateau (loss 0.50)
+        # for ~1750 of its 2500 steps; with it the loss is 0.35 by step 400
+        # (docs/generalisation.md, "The FC baseline").
+        kind_model={"fc": {"norm": "group"}},
     ),
     # The paper's AlexNet-style layout at 227 px, for a GPU (conv2/conv3 take AlexNet weights).
     "paper": Preset(
@@ -96,6 +102,7 @@ PRESETS: dict[str, Preset] = {
         encoder=1024, lstm=1024,
         train=TrainConfig(steps=60_000, lr=3e-4, warmup=1000, val_every=2000,
                           ckpt_every=2000, log_every=100, workers=4),
+        kind_model={"fc": {"norm": "group"}},
     ),
 }
 
@@ -117,7 +124,8 @@ def resolve(kind: str, preset: str, data: str | os.PathLike, sets: dict | None =
                                  **({"hide_share": 0.0} if kind == "fc" else {}))
     model = ModelConfig(kind=kind, in_channels=window.input_shape()[1],
                         image_px=window.input_shape()[2], conv=p.conv, encoder=p.encoder,
-                        lstm=p.lstm, lstm_layers=p.lstm_layers, horizon=window.horizon)
+                        lstm=p.lstm, lstm_layers=p.lstm_layers, horizon=window.horizon,
+                        **p.kind_model.get(kind, {}))
     run = RunConfig(model=model, window=window, train=dataclasses.replace(p.train, **train_over),
                     preset=preset, data=str(data), **run_over)
     return configure(run, sets) if sets else run
