@@ -6,8 +6,8 @@ episodes and starts N new ones). Reference, measured in the same run on the same
 ``gymnasium.make_vec(..., vectorization_mode="sync")`` with same-step autoreset. Target (issue 17):
 the native one >= 20x at N = 256.
 
-    python benchmarks/env.py              # N = 256, 5 steps
-    python benchmarks/env.py --n 64 --steps 10
+    python benchmarks/env.py              # N = 256, 10 steps, best of 3 runs each
+    python benchmarks/env.py --n 64 --steps 20
 """
 
 from __future__ import annotations
@@ -21,29 +21,37 @@ import numpy as np
 import cueball.env  # noqa: F401  (registers the id)
 
 
-def rate(vec, n: int, steps: int) -> float:
-    vec.reset(seed=0)
+def rate(vec, n: int, steps: int, repeat: int) -> float:
+    """Episodes per second: the best of ``repeat`` timed runs of ``steps`` steps, each from the
+    same reset and actions (timing noise only slows a run down)."""
     rng = np.random.default_rng(0)
     actions = [rng.uniform(-1, 1, (n, 2)).astype(np.float32) for _ in range(steps)]
-    t = time.perf_counter()
-    for a in actions:
-        vec.step(a)
-    return n * steps / (time.perf_counter() - t)
+    best = 0.0
+    for _ in range(repeat):
+        vec.reset(seed=0)
+        t = time.perf_counter()
+        for a in actions:
+            vec.step(a)
+        best = max(best, n * steps / (time.perf_counter() - t))
+    return best
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--n", type=int, default=256)
-    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--steps", type=int, default=10)
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs each; the best counts")
     args = ap.parse_args()
     same = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP}
     sync = gymnasium.make_vec(cueball.env.ENV_ID, num_envs=args.n, vectorization_mode="sync",
                               vector_kwargs=same)
     native = gymnasium.make_vec(cueball.env.ENV_ID, num_envs=args.n,
                                 vectorization_mode="vector_entry_point")
-    r_sync, r_native = rate(sync, args.n, args.steps), rate(native, args.n, args.steps)
-    print(f"N = {args.n}, {args.steps} steps: native vector env {r_native:.0f} episodes/s, "
-          f"SyncVectorEnv {r_sync:.0f} episodes/s: {r_native / r_sync:.1f}x")
+    r_sync = rate(sync, args.n, args.steps, args.repeat)
+    r_native = rate(native, args.n, args.steps, args.repeat)
+    print(f"N = {args.n}, {args.steps} steps, best of {args.repeat}: native vector env "
+          f"{r_native:.0f} episodes/s, SyncVectorEnv {r_sync:.0f} episodes/s: "
+          f"{r_native / r_sync:.1f}x")
 
 
 if __name__ == "__main__":

@@ -230,3 +230,54 @@ def test_the_executed_push_is_the_best_one_imagined(task):
     if task == "bank":
         assert sum(abs(t["min_distance"] - t["imagined_cost"]) < 1e-6
                    for t in res["trials"]) >= 4
+
+
+def _same_trial(a: Trial, b: Trial) -> bool:
+    same_world = a.world == b.world and a.start == b.start
+    fields = all(a.world.table.vertices.tobytes() == b.world.table.vertices.tobytes()
+                 and getattr(a.world, f).tobytes() == getattr(b.world, f).tobytes()
+                 for f in ("positions", "radii", "masses", "velocities", "forces",
+                           "ball_colors", "wall_color"))
+    target = (a.target is None and b.target is None) or (
+        a.target is not None and b.target is not None
+        and a.target.tobytes() == b.target.tobytes())
+    return (same_world and fields and target and a.ball == b.ball
+            and a.target_ball == b.target_ball and np.array_equal(a.past, b.past))
+
+
+@pytest.mark.parametrize(("task", "family", "balls"), [
+    ("reach", "rect", None), ("bank", "rect-large", 1),  # the fast path
+    ("reach", "polygon", None), ("reach", "rect", 2), ("hit", "rect", None)])  # sample_trial's
+def test_sample_trials_draws_what_sample_trial_draws(task, family, balls):
+    from cueball.tasks import sample_trial, sample_trials
+
+    cfg = PlanConfig(task=task, family=family)
+    seeds = list(range(200))  # a few redraw the target (within 50 px of the ball)
+    fast = sample_trials(cfg, [np.random.default_rng(s) for s in seeds], balls)
+    rngs = [np.random.default_rng(s) for s in seeds]
+    slow = [sample_trial(cfg, rng, balls) for rng in rngs]
+    assert all(_same_trial(a, b) for a, b in zip(fast, slow, strict=True))
+    # ... and leaves every generator where sample_trial leaves it (the next episode's draws).
+    again = [np.random.default_rng(s) for s in seeds]
+    sample_trials(cfg, again, balls)
+    assert [g.random() for g in again] == [g.random() for g in rngs]
+
+
+@pytest.mark.parametrize("task", ["reach", "bank", "hit"])
+def test_a_batch_of_shots_scores_each_as_it_scores_alone(task):
+    from cueball.tasks import execute_all
+
+    cfg = PlanConfig(task=task)
+    trials = [make_trial(cfg, 5, i) for i in range(24)]
+    rng = np.random.default_rng(0)
+    forces = force_of(np.stack([rng.uniform(-1, 1, 24), rng.uniform(0, 1, 24)], -1), cfg)
+    together = execute_all(cfg, trials, list(forces))
+    for trial, force, got in zip(trials, forces, together, strict=True):
+        alone = execute(cfg, trial, force)
+        assert got.keys() == alone.keys()
+        for k, v in alone.items():
+            assert np.array_equal(got[k], v) if isinstance(v, np.ndarray) else got[k] == v, k
+    if task == "bank":  # both kinds of shot occur: some meet a wall, some do not
+        assert {o["min_distance"] is None for o in together} == {True, False}
+    if task == "hit":
+        assert {o["collided"] for o in together} == {True, False}

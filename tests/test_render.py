@@ -262,6 +262,24 @@ def test_trails():
     assert float((fading - plain).abs().sum()) == pytest.approx(ink / 2, rel=0.05)
 
 
+@pytest.mark.parametrize("color", ["rgb", "grey"])
+def test_frames_over_a_table_layer_equal_frames_drawn_in_full(color):
+    worlds = mixed_worlds()
+    sc = Scene.from_worlds(worlds)
+    bare = Scene(sc.vertices, sc.vertex_mask, sc.positions, sc.radii,
+                 torch.zeros_like(sc.ball_mask), sc.ball_colors, sc.wall_color)
+    pts = sc.positions[:, :, None].repeat(1, 1, 3, 1) + torch.tensor([0.0, 30.0, 60.0])[:, None]
+    kw = dict(origin=(-20, -20), size=(700, 700), color=color, chunk_pixels=3000)
+    layer = render_frames(bare, 4.0, **kw)
+    for extra in ({}, {"trails": pts.to(sc.dtype), "trail_width": 5.0}):
+        full = render_frames(sc, 4.0, **kw, **extra)
+        over = render_frames(sc, 4.0, background=layer, **kw, **extra)
+        assert torch.equal(full, over)
+    assert not torch.equal(layer, full)  # the balls are drawn over it
+    with pytest.raises(ValueError, match="background must be a tensor of shape"):
+        render_frames(sc, 4.0, background=layer[:1], **kw)
+
+
 def test_to_uint8_and_errors():
     sc = Scene.from_worlds(mixed_worlds()[:2])
     frames = render_frames(sc, 4.0)

@@ -255,6 +255,30 @@ def test_rectangle_fast_path_equals_the_checked_table(w, h):
     assert Table.rectangle(w, h, clearance=10).clearance == 10.0
 
 
+@pytest.mark.parametrize("family", FAMILIES)
+def test_sampled_worlds_equal_their_checked_construction(family):
+    rng = np.random.default_rng(7)
+    for balls in (1, 3):
+        for _ in range(5):
+            w = sample_world(family, balls, rng)
+            checked = World(w.table, w.positions.copy(), radii=w.radii.copy(),
+                            forces=w.forces.copy(), ball_colors=w.ball_colors.copy(),
+                            wall_color=w.wall_color.copy())
+            assert w == checked
+            for f in ("positions", "radii", "masses", "velocities", "forces", "ball_colors",
+                      "wall_color"):
+                a, b = getattr(w, f), getattr(checked, f)
+                assert a.dtype == b.dtype == np.float64 and a.shape == b.shape, f
+                assert not a.flags.writeable, f
+    # Balls wider than the table's clearance go through the checks; too wide: a clear error.
+    big = sample_world("rect", 2, np.random.default_rng(0), radius=60.0)
+    assert big.radii.tolist() == [60.0, 60.0] and big == World(
+        big.table, big.positions, radii=big.radii, forces=big.forces,
+        ball_colors=big.ball_colors, wall_color=big.wall_color)
+    with pytest.raises(ValueError, match="could not place ball 0 of radius 400"):
+        sample_world("rect", 1, np.random.default_rng(0), radius=400.0)
+
+
 def test_rectangle_too_small_or_bad_still_fails_clearly():
     with pytest.raises(ValueError, match="too short"):
         Table.rectangle(40, 300)

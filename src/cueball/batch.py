@@ -66,6 +66,17 @@ class WorldBatch(Rows):
         b = len(worlds)
         n = max(w.n_balls for w in worlds)
         nv = max(w.table.n_vertices for w in worlds)
+        if all(w.n_balls == n and w.table.n_vertices == nv for w in worlds):
+            # No padding (the common case: one family and ball count): stack each field.
+            def stack(name):
+                return np.stack([getattr(w, name) for w in worlds])
+
+            return cls(vertices=np.stack([w.table.vertices for w in worlds]),
+                       vertex_mask=np.ones((b, nv), bool), positions=stack("positions"),
+                       velocities=stack("velocities"), forces=stack("forces"),
+                       radii=stack("radii"), masses=stack("masses"),
+                       ball_mask=np.ones((b, n), bool), ball_colors=stack("ball_colors"),
+                       wall_colors=stack("wall_color"))
         out = cls(vertices=np.zeros((b, nv, 2)), vertex_mask=np.zeros((b, nv), bool),
                   positions=np.zeros((b, n, 2)), velocities=np.zeros((b, n, 2)),
                   forces=np.zeros((b, n, 2)), radii=np.ones((b, n)), masses=np.ones((b, n)),

@@ -47,7 +47,15 @@ except ModuleNotFoundError as exc:  # an optional extra
 
 from cueball.physics import PhysicsConfig
 from cueball.plan import PlanConfig
-from cueball.tasks import TASKS, Trial, execute, execute_all, force_of, sample_trial
+from cueball.tasks import (
+    TASKS,
+    Trial,
+    execute,
+    execute_all,
+    force_of,
+    sample_trial,
+    sample_trials,
+)
 from cueball.world import DEFAULT_RADIUS, FORCE_RANGE, SIDE_RANGES, mass_for_radius
 
 ENV_ID = "cueball/Billiards-v0"
@@ -56,42 +64,61 @@ MAX_VERTICES = 16
 """Table vertices a ``"state"`` observation holds (every sampled family has fewer)."""
 
 
-def _windows(worlds) -> tuple[np.ndarray, np.ndarray]:
-    """Per world: the top-left corner ``(B, 2)`` and side ``(B,)`` (world px) of the square its
-    table is fitted into."""
-    origins, sides = [], []
-    for w in worlds:
-        v = w.table.vertices
-        lo, hi = v.min(0), v.max(0)
-        side = float((hi - lo).max()) * 1.04 + 8.0
-        origins.append((lo + hi) / 2 - side / 2)
-        sides.append(side)
-    return np.array(origins), np.array(sides)
+def _windows(batch) -> tuple[np.ndarray, np.ndarray]:
+    """Per world of a :class:`cueball.batch.WorldBatch`: the top-left corner ``(B, 2)`` and side
+    ``(B,)`` (world px) of the square its table is fitted into."""
+    m = batch.vertex_mask[..., None]
+    lo = np.where(m, batch.vertices, np.inf).min(1)  # (B, 2): the table's bounding box
+    hi = np.where(m, batch.vertices, -np.inf).max(1)
+    side = (hi - lo).max(1) * 1.04 + 8.0  # (B,)
+    return (lo + hi) / 2 - side[:, None] / 2, side
 
 
-def observe(worlds, positions: np.ndarray, targets: np.ndarray, px: int) -> dict:
-    """Observations of B worlds with balls at ``positions`` ``(B, N, 2)``: ``frame`` ``(B, px,
-    px, 3)`` uint8 -- each table fitted into the image, drawn in one renderer call (worlds
-    scaled into image pixels, so tables of any size share one batch) -- and ``target`` ``(B,
-    2)`` in [0, 1]^2. The single and the vector environment both observe through this."""
+def _scaled_scene(worlds, positions: np.ndarray | None, px: int):
+    """The renderer's scene of B worlds (or their WorldBatch) scaled into ``px``-pixel images
+    (tables of any size share one batch), balls at ``positions`` ``(B, N, 2)`` (None: no
+    balls, the table layer), and each world's window ``(origin (B, 2), side (B,))``."""
     import dataclasses
 
     from cueball.batch import WorldBatch
-    from cueball.render import Scene, render_frames, to_uint8
+    from cueball.render import Scene
 
-    batch = WorldBatch.of(worlds)
-    origin, side = _windows(worlds)
+    batch = worlds if isinstance(worlds, WorldBatch) else WorldBatch.of(worlds)
+    origin, side = _windows(batch)
     k = (px / side)[:, None, None]  # world px -> image px, per world
+    balls = batch.ball_mask if positions is not None else np.zeros_like(batch.ball_mask)
     pos = np.zeros_like(batch.positions)
-    pos[:, : positions.shape[1]] = positions
+    if positions is not None:
+        pos[:, : positions.shape[1]] = positions
     scaled = dataclasses.replace(
         batch, vertices=np.where(batch.vertex_mask[..., None],
                                  (batch.vertices - origin[:, None]) * k, 0.0),
-        positions=np.where(batch.ball_mask[..., None], (pos - origin[:, None]) * k, 0.0),
-        radii=np.where(batch.ball_mask, batch.radii * k[..., 0], 1.0))
-    scene = Scene.from_batch(scaled)
-    img = render_frames(scene, 1.0, origin=np.zeros(2), size=(px, px))
-    frames = to_uint8(img[:, :, :px, :px])
+        positions=np.where(balls[..., None], (pos - origin[:, None]) * k, 0.0),
+        radii=np.where(balls, batch.radii * k[..., 0], 1.0), ball_mask=balls)
+    return Scene.from_batch(scaled), origin, side
+
+
+def table_layers(worlds, px: int):
+    """The tables of B worlds (or their WorldBatch) as :func:`observe` draws them, without
+    balls: ``(B, 3, px, px)`` float, for ``observe(..., layer=)`` to draw balls over (a table is
+    drawn once per episode, not once per observation)."""
+    from cueball.render import render_frames
+
+    scene, _, _ = _scaled_scene(worlds, None, px)
+    return render_frames(scene, 1.0, origin=np.zeros(2), size=(px, px))
+
+
+def observe(worlds, positions: np.ndarray, targets: np.ndarray, px: int, layer=None) -> dict:
+    """Observations of B worlds (or their WorldBatch) with balls at ``positions`` ``(B, N,
+    2)``: ``frame`` ``(B, px, px, 3)`` uint8 -- each table fitted into the image, drawn in one
+    renderer call (over ``layer``, the worlds' :func:`table_layers`, when given: the same
+    image) -- and ``target`` ``(B, 2)`` in [0, 1]^2. The single and the vector environment
+    both observe through this."""
+    from cueball.render import render_frames, to_uint8
+
+    scene, origin, side = _scaled_scene(worlds, positions, px)
+    img = render_frames(scene, 1.0, origin=np.zeros(2), size=(px, px), background=layer)
+    frames = to_uint8(img)
     target = np.clip((targets - origin) / side[:, None], 0.0, 1.0).astype(np.float32)
     return {"frame": frames, "target": target}
 
@@ -103,10 +130,12 @@ def _target_points(trials, positions: np.ndarray) -> np.ndarray:
 
 
 def observe_trials(trials, positions: np.ndarray, velocities: np.ndarray, obs: str,
-                   px: int, before: bool = True) -> dict:
+                   px: int, before: bool = True, layer=None, batch=None) -> dict:
     """Batched observations of trials with balls at ``positions`` / ``velocities`` ``(B, N,
     2)`` (see the module docstring). Hit's ``frames_before`` are the frames observed before the
-    push when ``before``, else (an episode's last observation) the current frame repeated."""
+    push when ``before``, else (an episode's last observation) the current frame repeated.
+    ``layer``: the trials' :func:`table_layers` (pixels only), to draw the balls over;
+    ``batch``: their worlds' :class:`cueball.batch.WorldBatch`, if made already."""
     targets = _target_points(trials, positions)
     if obs == "state":
         n = positions.shape[1]
@@ -122,13 +151,14 @@ def observe_trials(trials, positions: np.ndarray, velocities: np.ndarray, obs: s
                 "radii": np.stack([t.world.radii[:n] for t in trials]).astype(np.float32),
                 "table": table, "table_mask": mask, "target": targets.astype(np.float32)}
     worlds = [t.world for t in trials]
-    out = observe(worlds, positions, targets, px)
+    out = observe(batch if batch is not None else worlds, positions, targets, px, layer)
     k = len(trials[0].past) - 1
     if trials[0].target_ball is not None and k > 0:  # hit
         if before:
             past = np.concatenate([t.past[:k] for t in trials])  # (B * k, N, 2)
             frames = observe([w for w in worlds for _ in range(k)], past,
-                             np.repeat(targets, k, axis=0), px)["frame"]
+                             np.repeat(targets, k, axis=0), px,
+                             None if layer is None else layer.repeat_interleave(k, 0))["frame"]
             out["frames_before"] = frames.reshape(len(trials), k, *frames.shape[1:])
         else:
             out["frames_before"] = np.repeat(out["frame"][:, None], k, 1)
@@ -203,7 +233,9 @@ class BilliardsEnv(gymnasium.Env):
     # -- helpers ----------------------------------------------------------------------------
     def _window(self) -> tuple[np.ndarray, float]:
         """Top-left corner and side (world px) of the square the table is fitted into."""
-        origin, side = _windows([self._trial.world])
+        from cueball.batch import WorldBatch
+
+        origin, side = _windows(WorldBatch.of([self._trial.world]))
         return origin[0], float(side[0])
 
     def _draw(self, px: int, trail: np.ndarray | None = None) -> np.ndarray:
@@ -298,12 +330,20 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs: list[np.random.Generator] | None = None
         self._trials: list[Trial] = []
+        self._layer = None  # the episodes' tables as drawn (pixels), under every observation
+        self._batch = None  # and their worlds' WorldBatch
 
     def _new_episodes(self) -> tuple[dict, dict]:
-        self._trials = [sample_trial(self.cfg, rng, self.balls) for rng in self._rngs]
+        self._trials = sample_trials(self.cfg, self._rngs, self.balls)
         pos = np.stack([t.world.positions for t in self._trials])
         vel = np.stack([t.world.velocities for t in self._trials])
-        obs = observe_trials(self._trials, pos, vel, self.obs, self.image_px)
+        from cueball.batch import WorldBatch
+
+        self._batch = WorldBatch.of([t.world for t in self._trials])  # physics and drawing
+        if self.obs == "pixels":  # each episode's table is drawn once, under both observations
+            self._layer = table_layers(self._batch, self.image_px)
+        obs = observe_trials(self._trials, pos, vel, self.obs, self.image_px, layer=self._layer,
+                             batch=self._batch)
         return obs, {"target_px": _target_points(self._trials, pos)}
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
@@ -330,11 +370,12 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
                              f"got shape {a.shape}")
         a = np.clip(a, -1.0, 1.0)
         forces = force_of(np.stack([a[:, 0], (a[:, 1] + 1) / 2], -1), self.cfg)
-        outcomes = execute_all(self.cfg, self._trials, list(forces), self.physics)
+        outcomes = execute_all(self.cfg, self._trials, list(forces), self.physics, self._batch)
         trails = [o.pop("true_trajectory") for o in outcomes]
         final_vel = np.stack([o.pop("true_velocities") for o in outcomes])
         final_obs = observe_trials(self._trials, np.stack([tr[-1] for tr in trails]), final_vel,
-                                   self.obs, self.image_px, before=False)
+                                   self.obs, self.image_px, before=False, layer=self._layer,
+                                   batch=self._batch)
         rewards = np.array([_reward(t, o) for t, o in zip(self._trials, outcomes, strict=True)])
         final_info = {k: np.array([np.nan if o[k] is None else o[k] for o in outcomes])
                       for k in outcomes[0] if any(o[k] is not None for o in outcomes)}

@@ -113,40 +113,48 @@ class PackedWorlds(Rows):
         return dataclasses.replace(self, velocities=np.where(self.ball_mask[..., None], v, 0.0))
 
 
-def pack(worlds: Sequence[World]) -> PackedWorlds:
-    """Pad ``worlds`` (any ball and vertex counts) into one :class:`PackedWorlds`: the balls of
-    their :class:`cueball.batch.WorldBatch`, and the tables as edges and touchable corners."""
-    worlds = list(worlds)
-    batch = WorldBatch.of(worlds)
+def pack(worlds: Sequence[World] | WorldBatch) -> PackedWorlds:
+    """Pad ``worlds`` (any ball and vertex counts; or their :class:`cueball.batch.WorldBatch`)
+    into one :class:`PackedWorlds`: the balls of their WorldBatch, and the tables as edges and
+    touchable corners (computed for all tables at once, with the arithmetic of
+    :class:`cueball.world.Table`'s ``edges``, ``inward_normals`` and ``touchable_corners``: the
+    same bits, a test says so)."""
+    batch = worlds if isinstance(worlds, WorldBatch) else WorldBatch.of(list(worlds))
     b, nv = batch.n_worlds, batch.vertices.shape[1]
-    corners = [w.table.touchable_corners for w in worlds]
-    nc = max(len(c) for c in corners)
+    mask = batch.vertex_mask  # (B, V)
+    count = mask.sum(1)[:, None]  # (B, 1) vertices per table
+    j = np.arange(nv)[None]
+    rows = np.arange(b)[:, None]
+    start = batch.vertices  # (B, V, 2), zero in padding
+    end = start[rows, np.where(mask, (j + 1) % count, j)]  # each table's own next vertex
+    prev = start[rows, np.where(mask, (j - 1) % count, j)]
+    d = end - start
+    length = np.linalg.norm(d, axis=-1)  # (B, V)
+    safe = np.where(mask, length, 1.0)[..., None]
+    normal = np.stack([-d[..., 1], d[..., 0]], axis=-1)
+    before, after = start - prev, d  # a vertex's incoming and outgoing edges
+    cross = before[..., 0] * after[..., 1] - before[..., 1] * after[..., 0]
+    scale = np.linalg.norm(before, axis=-1) * np.linalg.norm(after, axis=-1)
+    touch = mask & (cross <= 1e-9 * scale)  # (B, V)
+    nc = max(int(touch.sum(1).max()), 0)
+    order = np.argsort(~touch, axis=1, kind="stable")[:, :nc]  # touchable vertices first
+    corner_mask = np.take_along_axis(touch, order, 1)
+    corners = np.where(corner_mask[..., None], start[rows, order], 0.0)
     out = {
         "positions": batch.positions,
         "velocities": batch.initial_velocities,
         "radii": batch.radii,
         "masses": batch.masses,
         "ball_mask": batch.ball_mask,
-        "edge_start": np.zeros((b, nv, 2)),
-        "edge_dir": np.zeros((b, nv, 2)),
-        "edge_len": np.zeros((b, nv)),
-        "edge_normal": np.zeros((b, nv, 2)),
-        "edge_mask": np.zeros((b, nv), bool),
-        "corners": np.zeros((b, nc, 2)),
-        "corner_mask": np.zeros((b, nc), bool),
+        "edge_start": np.where(mask[..., None], start, 0.0),
+        "edge_dir": np.where(mask[..., None], d / safe, 0.0),
+        "edge_len": np.where(mask, length, 0.0),
+        "edge_normal": np.where(mask[..., None], normal / np.linalg.norm(
+            np.where(mask[..., None], normal, 1.0), axis=-1, keepdims=True), 0.0),
+        "edge_mask": mask.copy(),
+        "corners": corners,
+        "corner_mask": corner_mask,
     }
-    for i, w in enumerate(worlds):
-        v = w.table.n_vertices
-        start, end = w.table.edges
-        d = end - start
-        length = np.linalg.norm(d, axis=1)
-        out["edge_start"][i, :v] = start
-        out["edge_dir"][i, :v] = d / length[:, None]
-        out["edge_len"][i, :v] = length
-        out["edge_normal"][i, :v] = w.table.inward_normals
-        out["edge_mask"][i, :v] = True
-        out["corners"][i, : len(corners[i])] = corners[i]
-        out["corner_mask"][i, : len(corners[i])] = True
     return PackedWorlds(**out)
 
 

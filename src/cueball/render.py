@@ -208,7 +208,8 @@ def frame_window(scene: Scene, pixel_size: float = 1.0,
 
 def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=None,
                   color: str = "rgb", trails=None, trail_alpha=None, trail_colors=None,
-                  trail_width: float = 3.0, chunk_pixels: int | None = None) -> torch.Tensor:
+                  trail_width: float = 3.0, chunk_pixels: int | None = None,
+                  background: torch.Tensor | None = None) -> torch.Tensor:
     """Render whole frames ``(B, C, H, W)`` (C = 3 for ``"rgb"``, 1 for ``"grey"``).
 
     The window has top-left corner ``origin`` (``(2,)`` or per item ``(B, 2)``, world px) and
@@ -219,6 +220,11 @@ def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=No
     positions), drawn ``trail_width`` world px wide under the balls with opacity interpolated
     from ``trail_alpha`` ``(B, L, K)`` (default 1; 0 hides a point, e.g. padding) in
     ``trail_colors`` ``(B, L, 3)`` (default the ball colours, which needs L == N).
+
+    ``background`` ``(B, C, H, W)``: the table layer of these very frames (the same tables,
+    wall colours, window and colour mode), e.g. frames rendered earlier with no ball in the
+    scene's ``ball_mask``; the walls are then not drawn again: trails and balls go over a copy of
+    it, and the frames equal those drawn in full (a test says so). For many frames of one table.
     """
     _check_color(color)
     pixel_size = float(pixel_size)
@@ -238,7 +244,14 @@ def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=No
         tr = _prepare_trails(scene, ref, trails, trail_alpha, trail_colors, trail_width,
                              pixel_size, color)
     items = torch.arange(scene.batch_size, device=scene.device)
-    return _render(scene, items, ref, xs, ys, 0.5, pixel_size, color, tr, chunk_pixels)
+    if background is not None:
+        want = (scene.batch_size, 3 if color == "rgb" else 1, n_h, n_w)
+        if not isinstance(background, torch.Tensor) or tuple(background.shape) != want:
+            raise ValueError(f"background must be a tensor of shape {want}, got "
+                             f"{getattr(background, 'shape', type(background).__name__)}")
+        background = background.to(device=scene.device, dtype=scene.dtype)
+    return _render(scene, items, ref, xs, ys, 0.5, pixel_size, color, tr, chunk_pixels,
+                   background)
 
 
 def render_glimpses(scene: Scene, centers, glimpse_world: float = 600.0, glimpse_px: int = 64,
@@ -292,7 +305,7 @@ def render_ball_glimpses(scene: Scene, ball=None, glimpse_world: float = 600.0,
 
 def to_uint8(images: torch.Tensor) -> np.ndarray:
     """Images ``(B, C, H, W)`` in [0, 1] as ``(B, H, W, C)`` uint8 numpy (for video writers)."""
-    x = (images.detach().clamp(0, 1) * 255 + 0.5).to(torch.uint8)
+    x = images.detach().clamp(0, 1).mul_(255).add_(0.5).to(torch.uint8)  # one temporary
     return x.permute(0, 2, 3, 1).cpu().numpy()
 
 
@@ -353,9 +366,10 @@ def _sorted_edges(scene: Scene) -> tuple[torch.Tensor, torch.Tensor]:
 
 def _render(scene: Scene, items: torch.Tensor, ref: torch.Tensor, xs: torch.Tensor,
             ys: torch.Tensor, c0: float, step: float, color: str, trails: _Trails | None,
-            chunk_pixels: int | None) -> torch.Tensor:
+            chunk_pixels: int | None, background: torch.Tensor | None = None) -> torch.Tensor:
     """Images ``(M, C, H, W)``: item ``items[m]`` on the grid ``ref[m] + (xs[j], ys[i])``,
-    where ``xs = (j + c0) * step`` (needed by the row-crossing inside test)."""
+    where ``xs = (j + c0) * step`` (needed by the row-crossing inside test); over
+    ``background`` ``(M, C, H, W)`` instead of a newly drawn table layer when given."""
     m_total, n_h, n_w = len(items), len(ys), len(xs)
     ball_c, wall_c = _colors(scene, color)  # (B, N, C), (B, C)
     n_c = wall_c.shape[1]
@@ -368,9 +382,12 @@ def _render(scene: Scene, items: torch.Tensor, ref: torch.Tensor, xs: torch.Tens
         sl = slice(lo, lo + chunk)
         it, r = items[sl], ref[sl][:, None, :]  # (M,), (M, 1, 2)
         # Shapes relative to each image's reference point (exact zero for a fixated ball).
-        a, b = a_all[it] - r, b_all[it] - r  # (M, V, 2)
-        sd = _polygon_sd(a, b, xs, ys, c0, step)  # (M, H, W)
-        img = _wall_layer(sd, wall_c[it], step, out[sl])  # (M, C, H, W), a view of out
+        if background is None:
+            a, b = a_all[it] - r, b_all[it] - r  # (M, V, 2)
+            sd = _polygon_sd(a, b, xs, ys, c0, step)  # (M, H, W)
+            img = _wall_layer(sd, wall_c[it], step, out[sl])  # (M, C, H, W), a view of out
+        else:
+            img = out[sl].copy_(background[sl])
         if trails is not None:
             cov, cols = _trail_cover(trails, it, n_h, n_w), trails.colors[it]  # (M, L, H, W)
             for k in range(cov.shape[1]):

@@ -28,8 +28,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cueball.physics import PhysicsConfig, pack, simulate
-from cueball.world import World, sample_positions, sample_world
+from cueball.physics import PhysicsConfig, pack, simulate, simulate_packed
+from cueball.world import (
+    DEFAULT_RADIUS,
+    FORCE_RANGE,
+    SIDE_RANGES,
+    Table,
+    World,
+    sample_positions,
+    sample_world,
+    uniform_box,
+)
 
 if TYPE_CHECKING:  # the planner's config carries the task's fields; no import at run time
     from cueball.plan import PlanConfig
@@ -93,6 +102,44 @@ def sample_trial(cfg: PlanConfig, rng: np.random.Generator, balls: int | None = 
     world = w.replace(velocities=vel)
     start = w.replace(positions=past[0], velocities=start_v)
     return Trial(world, 0, None, 1, past, start)
+
+
+def sample_trials(cfg: PlanConfig, rngs: Sequence[np.random.Generator],
+                  balls: int | None = None) -> list[Trial]:
+    """``[sample_trial(cfg, rng, balls) for rng in rngs]``, the same draws and trials (tested),
+    faster where it can be: reach and bank trials of one ball on an axis-aligned rectangle family
+    (the vector environment's default) are drawn here without :func:`sample_world`'s general
+    machinery -- every candidate of such a table lies clear of its walls, so the first draw
+    places the ball and only the target may need redrawing. Everything else goes through
+    :func:`sample_trial`."""
+    n = 1 if balls is None else int(balls)
+    if cfg.task == "hit" or n != 1 or cfg.family not in ("rect", "rect-large"):
+        return [sample_trial(cfg, rng, balls) for rng in rngs]
+    side_lo, side_hi = SIDE_RANGES[cfg.family]
+    r = float(DEFAULT_RADIUS)
+    radii = np.full(1, r)
+    far = max(THRESHOLDS)
+    trials = []
+    low = np.array([r, r])  # read by every draw below, never written
+    for rng in rngs:
+        # sample_world: the table's sides, the ball (Table.rectangle's bounds are (0, 0) and
+        # (w, h): the box of centres is [r, w - r] x [r, h - r]), the push (drawn, then
+        # replaced by none: the trial's world is at rest), the shades.
+        w, h = float(rng.uniform(side_lo, side_hi)), float(rng.uniform(side_lo, side_hi))
+        span = np.array([w - r, h - r]) - low
+        pos = uniform_box(rng, low, span)[:1]
+        rng.uniform(0, 2 * np.pi, 1)
+        rng.uniform(*FORCE_RANGE, 1)
+        colors = rng.uniform(0.0, 0.75, size=(1, 3))
+        wall = rng.uniform(0.0, 0.6, size=3)
+        zeros = np.zeros((1, 2))
+        world = World._placed(Table.rectangle(w, h), pos, radii, zeros, colors, wall)
+        for _ in range(1000):  # the target: sample_positions' first candidate, > 50 px away
+            target = uniform_box(rng, low, span)[0].copy()
+            if np.linalg.norm(target - pos[0]) > far:
+                break
+        trials.append(Trial(world, 0, target, None, world.positions[None], world))
+    return trials
 
 
 def force_of(x: np.ndarray, cfg: PlanConfig) -> np.ndarray:
@@ -271,38 +318,62 @@ def execute(cfg: PlanConfig, trial: Trial, force: np.ndarray,
 
 
 def execute_all(cfg: PlanConfig, trials: Sequence[Trial], forces: Sequence[np.ndarray],
-                physics: PhysicsConfig | None = None) -> list[dict]:
-    """:func:`execute` of many trials, simulated in one batch (worlds never interact)."""
-    roll = simulate([pushed(t, f) for t, f in zip(trials, forces, strict=True)], cfg.horizon,
-                    physics)
-    return [_score(cfg, trial, roll.world(i)) for i, trial in enumerate(trials)]
-
-
-def _score(cfg: PlanConfig, trial: Trial, roll) -> dict:
-    """The outcome of one simulated shot (``roll`` a one-world rollout)."""
-    traj = roll.positions[:1]
-    ev = roll.events
-    extra: dict = {"collided": None}
+                physics: PhysicsConfig | None = None, batch=None) -> list[dict]:
+    """:func:`execute` of many trials, simulated in one batch (worlds never interact) and
+    scored together (the score of a trial does not depend on the others in its batch).
+    ``batch``: the trials' worlds' :class:`cueball.batch.WorldBatch`, if made already."""
+    trials = list(trials)
+    n = len(trials)
+    packed = pack(batch if batch is not None else [t.world for t in trials])
+    ball = np.array([t.ball for t in trials])
+    push_f = np.zeros(packed.velocities.shape)  # (B, N, 2): each trial's push on its ball
+    push_f[np.arange(n), ball] = np.asarray(forces, dtype=np.float64).reshape(n, 2)
+    vel = np.zeros(packed.velocities.shape)  # the velocities before the push, padded
+    for i, t in enumerate(trials):
+        vel[i, : t.world.n_balls] = t.world.velocities
+    # The pushed worlds' v_0 (the push replaces any force of the trial's world), computed as
+    # WorldBatch.initial_velocities computes it for them.
+    packed = packed.with_velocities(vel + push_f / packed.masses[..., None])
+    roll = simulate_packed(packed, cfg.horizon, physics)
+    ev = roll.events  # (E, 4): world, frame, ball_i, ball_j (-1: a wall)
+    traj = roll.positions  # (B, T+1, N, 2), padded balls zero
+    extra: dict[str, list] = {"collided": [None] * n}
     if cfg.task == "bank":
-        wall = ev[(ev[:, 2] == trial.ball) & (ev[:, 3] == -1), 1]
-        first = int(wall.min()) if len(wall) else None  # the contact lies in (first - 1, first]
-        extra["wall_contact_frame"] = first
-        if first is None:
-            return {"min_distance": None, **{f"hit_{p}": False for p in THRESHOLDS}, **extra,
-                    "true_trajectory": traj[0], "true_velocities": roll.velocities[0, -1]}
-        rel = traj[:, first:, trial.ball] - trial.target
-        d = float(closest_approach(rel)[0])
+        # The first contact of the pushed ball with a wall lies in (first - 1, first]; only
+        # the trajectory from frame `first` on counts (NaN frames are passed over).
+        wall = ev[(ev[:, 3] == -1) & (ev[:, 2] == ball[ev[:, 0]])]
+        first = np.full(n, np.iinfo(np.int64).max)
+        np.minimum.at(first, wall[:, 0], wall[:, 1])
+        touched = first <= cfg.horizon
+        rel = traj[np.arange(n), :, ball] - np.stack([t.target for t in trials])[:, None]
+        rel = np.where((np.arange(rel.shape[1])[None] >= first[:, None])[..., None], rel, np.nan)
+        d = closest_approach(rel)
+        extra["wall_contact_frame"] = [int(f) if ok else None for f, ok in zip(first, touched,
+                                                                                 strict=True)]
+        dist = [float(x) if ok else None for x, ok in zip(d, touched, strict=True)]
     else:
-        d = max(float(_cost(cfg, trial, traj)[0]), 0.0)
-    if cfg.task == "hit":
-        i, j = trial.ball, trial.target_ball
-        collided = bool(np.any(((ev[:, 2] == i) & (ev[:, 3] == j)) |
-                               ((ev[:, 2] == j) & (ev[:, 3] == i))))
-        if collided:
-            d = 0.0  # the rims touched (the frame samples may straddle the contact)
-        extra["collided"] = collided
-    return {"min_distance": d, **{f"hit_{p}": bool(d <= p) for p in THRESHOLDS}, **extra,
-            "true_trajectory": traj[0], "true_velocities": roll.velocities[0, -1]}
+        d = np.maximum(_costs(cfg, _goal(cfg, trials, [1] * n), traj), 0.0)
+        if cfg.task == "hit":
+            other = np.array([t.target_ball for t in trials])
+            w = ev[:, 0]
+            touch = (((ev[:, 2] == ball[w]) & (ev[:, 3] == other[w]))
+                     | ((ev[:, 2] == other[w]) & (ev[:, 3] == ball[w])))
+            collided = np.zeros(n, bool)
+            collided[w[touch]] = True
+            d = np.where(collided, 0.0, d)  # the rims touched (frames may straddle the contact)
+            extra["collided"] = collided.tolist()
+        dist = [float(x) for x in d]
+    k = roll.ball_mask.sum(1)
+    out = []
+    for i in range(n):
+        di = dist[i]
+        row = {"min_distance": di,
+               **{f"hit_{p}": di is not None and bool(di <= p) for p in THRESHOLDS},
+               **{key: v[i] for key, v in extra.items()},
+               "true_trajectory": traj[i, :, : k[i]], "true_velocities": roll.velocities[
+                   i, -1, : k[i]]}
+        out.append(row)
+    return out
 
 
 def trial_record(trial: Trial, force: np.ndarray, outcome: dict) -> dict:

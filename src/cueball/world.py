@@ -134,9 +134,7 @@ class Table:
         clearance = kwargs.get("clearance", 2 * DEFAULT_RADIUS)
         if set(kwargs) <= {"clearance"} and np.isfinite(v).all() and np.isfinite(clearance) \
                 and 0 <= clearance <= min(width, height) - _TOL and min(width, height) > 0:
-            table = object.__new__(cls)
-            if signed_area(v) < 0:
-                v = v[::-1].copy()
+            table = object.__new__(cls)  # counter-clockwise as listed: its area w * h > 0
             v.setflags(write=False)
             object.__setattr__(table, "vertices", v)
             object.__setattr__(table, "clearance", float(clearance))
@@ -322,6 +320,29 @@ class World:
                 gap -= self.radii[i] + self.radii[j]
                 if gap < -_TOL * scale:
                     raise ValueError(f"balls {i} and {j} overlap by {-gap:.6g} px")
+
+    @classmethod
+    def _placed(cls, table: Table, positions: np.ndarray, radii: np.ndarray,
+                forces: np.ndarray, ball_colors: np.ndarray, wall_color: np.ndarray) -> World:
+        """A world at rest from :func:`sample_world`'s draws, built without re-validation:
+        :func:`sample_positions` placed the balls clear of the walls and of each other and the
+        other arrays are finite float64 of the right shapes by construction. Falls back to the
+        checked constructor when the balls are wider than the table's clearance (then the
+        table's corridors need checking). Equal to ``World(...)`` of the same arrays (tested).
+        The arrays are taken, not copied (and made read-only): pass arrays no one else holds."""
+        if 2 * float(radii.max()) > table.clearance + _TOL:
+            return cls(table, positions, radii=radii, forces=forces, ball_colors=ball_colors,
+                       wall_color=wall_color)
+        new = object.__new__(cls)
+        values = {"table": table, "positions": positions, "radii": radii,
+                  "masses": mass_for_radius(radii), "velocities": np.zeros_like(positions),
+                  "forces": forces, "ball_colors": ball_colors, "wall_color": wall_color}
+        for name, value in values.items():
+            if name != "table":  # the sampler's own fresh float64 arrays: no copy needed
+                value = np.asarray(value, dtype=np.float64)
+                value.setflags(write=False)
+            object.__setattr__(new, name, value)
+        return new
 
     @property
     def n_balls(self) -> int:
@@ -512,6 +533,14 @@ def sample_table(family: str, rng: np.random.Generator, shape: str | None = None
     raise RuntimeError(f"could not sample a valid {shape!r} polygon in 100 tries")
 
 
+def uniform_box(rng: np.random.Generator, low: np.ndarray, span: np.ndarray,
+                n: int = 64) -> np.ndarray:
+    """``(n, 2)`` points uniform in the box ``[low, low + span)``: what ``rng.uniform(low, low
+    + span, (n, 2))`` draws, written out (``low + span * u``, u from ``rng.random``) so that
+    it costs a quarter and every sampler that draws candidates gets the same bits."""
+    return low + span * rng.random((n, 2))
+
+
 def sample_positions(table: Table, radii: np.ndarray, rng: np.random.Generator,
                      max_tries: int = 10_000) -> np.ndarray:
     """Uniform non-overlapping ball centres inside ``table`` (rejection sampling)."""
@@ -523,8 +552,12 @@ def sample_positions(table: Table, radii: np.ndarray, rng: np.random.Generator,
     box = len(v) == 4 and bool(np.all((v == lo) | (v == hi)))
     placed: list[np.ndarray] = []
     for i, r in enumerate(radii):
+        if np.any(hi - lo < 2 * r):
+            raise ValueError(f"could not place ball {i} of radius {r:g}: the table is "
+                             f"{(hi - lo).min():g} px across")
+        low, span = lo + r, (hi - r) - (lo + r)
         for _ in range(max_tries // 64 + 1):
-            cand = rng.uniform(lo + r, hi - r, size=(64, 2))
+            cand = uniform_box(rng, low, span)
             ok = (np.ones(len(cand), bool) if box else
                   table.contains(cand) & (table.distance_to_walls(cand) >= r))
             for q, rq in zip(placed, radii[: len(placed)], strict=True):
@@ -559,5 +592,4 @@ def sample_world(family: str, n_balls: int, rng: np.random.Generator,
     forces = sample_forces(n_balls, rng, force_range)
     ball_colors = rng.uniform(0.0, 0.75, size=(n_balls, 3))
     wall_color = rng.uniform(0.0, 0.6, size=3)
-    return World(table, positions, radii=radii, forces=forces, ball_colors=ball_colors,
-                 wall_color=wall_color)
+    return World._placed(table, positions, radii, forces, ball_colors, wall_color)
