@@ -1,6 +1,7 @@
 """Episodes per second of the native vector environment against Gymnasium's SyncVectorEnv.
 
-Workload: ``cueball/Billiards-v0`` (reach, 1 ball, 64-px frames, 65-frame horizon), N
+Workload: ``cueball/Billiards-v0`` (default: reach on rect, 1 ball, 64-px frames, 65-frame
+horizon; ``--task``, ``--family``, ``--obs`` choose others), N
 sub-environments, one reset and ``--steps`` steps of random actions (every step ends N one-push
 episodes and starts N new ones). Reference, measured in the same run on the same seeds:
 ``gymnasium.make_vec(..., vectorization_mode="sync")`` with same-step autoreset. Target (issue 17):
@@ -8,6 +9,7 @@ the native one >= 20x at N = 256.
 
     python benchmarks/env.py              # N = 256, 10 steps, best of 3 runs each
     python benchmarks/env.py --n 64 --steps 20
+    python benchmarks/env.py --task hit --family polygon --obs state
 """
 
 from __future__ import annotations
@@ -41,15 +43,20 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=256)
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--repeat", type=int, default=3, help="timed runs each; the best counts")
+    ap.add_argument("--task", default="reach", choices=("reach", "bank", "hit"))
+    ap.add_argument("--family", default="rect")
+    ap.add_argument("--obs", default="pixels", choices=("pixels", "state"))
     args = ap.parse_args()
+    kw = {"task": args.task, "family": args.family, "obs": args.obs}
     same = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP}
     sync = gymnasium.make_vec(cueball.env.ENV_ID, num_envs=args.n, vectorization_mode="sync",
-                              vector_kwargs=same)
+                              vector_kwargs=same, **kw)
     native = gymnasium.make_vec(cueball.env.ENV_ID, num_envs=args.n,
-                                vectorization_mode="vector_entry_point")
+                                vectorization_mode="vector_entry_point", **kw)
     r_sync = rate(sync, args.n, args.steps, args.repeat)
     r_native = rate(native, args.n, args.steps, args.repeat)
-    print(f"N = {args.n}, {args.steps} steps, best of {args.repeat}: native vector env "
+    print(f"{args.task} on {args.family} ({args.obs}), N = {args.n}, {args.steps} steps, best "
+          f"of {args.repeat}: native vector env "
           f"{r_native:.0f} episodes/s, SyncVectorEnv {r_sync:.0f} episodes/s: "
           f"{r_native / r_sync:.1f}x")
 

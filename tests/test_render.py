@@ -276,8 +276,17 @@ def test_frames_over_a_table_layer_equal_frames_drawn_in_full(color):
         over = render_frames(sc, 4.0, background=layer, **kw, **extra)
         assert torch.equal(full, over)
     assert not torch.equal(layer, full)  # the balls are drawn over it
+    spare = layer.clone()
+    into = render_frames(sc, 4.0, background=spare, overwrite_background=True, **kw, **extra)
+    assert into.data_ptr() == spare.data_ptr() and torch.equal(into, full)
     with pytest.raises(ValueError, match="background must be a tensor of shape"):
         render_frames(sc, 4.0, background=layer[:1], **kw)
+    with pytest.raises(ValueError, match="needs a background"):
+        render_frames(sc, 4.0, overwrite_background=True, **kw)
+    with pytest.raises(ValueError, match="contiguous background"):
+        render_frames(sc, 4.0, background=layer.double(), overwrite_background=True, **kw)
+    # to_uint8 may convert in the images' own memory: the same bytes.
+    assert np.array_equal(to_uint8(full.clone(), overwrite=True), to_uint8(full))
 
 
 def test_to_uint8_and_errors():

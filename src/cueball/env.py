@@ -108,17 +108,19 @@ def table_layers(worlds, px: int):
     return render_frames(scene, 1.0, origin=np.zeros(2), size=(px, px))
 
 
-def observe(worlds, positions: np.ndarray, targets: np.ndarray, px: int, layer=None) -> dict:
+def observe(worlds, positions: np.ndarray, targets: np.ndarray, px: int, layer=None,
+            overwrite_layer: bool = False) -> dict:
     """Observations of B worlds (or their WorldBatch) with balls at ``positions`` ``(B, N,
     2)``: ``frame`` ``(B, px, px, 3)`` uint8 -- each table fitted into the image, drawn in one
     renderer call (over ``layer``, the worlds' :func:`table_layers`, when given: the same
-    image) -- and ``target`` ``(B, 2)`` in [0, 1]^2. The single and the vector environment
-    both observe through this."""
+    image; drawn into ``layer`` itself with ``overwrite_layer``) -- and ``target`` ``(B, 2)``
+    in [0, 1]^2. The single and the vector environment both observe through this."""
     from cueball.render import render_frames, to_uint8
 
     scene, origin, side = _scaled_scene(worlds, positions, px)
-    img = render_frames(scene, 1.0, origin=np.zeros(2), size=(px, px), background=layer)
-    frames = to_uint8(img)
+    img = render_frames(scene, 1.0, origin=np.zeros(2), size=(px, px), background=layer,
+                        overwrite_background=overwrite_layer)
+    frames = to_uint8(img, overwrite=True)  # img is new, or the layer given up: ours to reuse
     target = np.clip((targets - origin) / side[:, None], 0.0, 1.0).astype(np.float32)
     return {"frame": frames, "target": target}
 
@@ -130,12 +132,14 @@ def _target_points(trials, positions: np.ndarray) -> np.ndarray:
 
 
 def observe_trials(trials, positions: np.ndarray, velocities: np.ndarray, obs: str,
-                   px: int, before: bool = True, layer=None, batch=None) -> dict:
+                   px: int, before: bool = True, layer=None, batch=None,
+                   overwrite_layer: bool = False) -> dict:
     """Batched observations of trials with balls at ``positions`` / ``velocities`` ``(B, N,
     2)`` (see the module docstring). Hit's ``frames_before`` are the frames observed before the
     push when ``before``, else (an episode's last observation) the current frame repeated.
     ``layer``: the trials' :func:`table_layers` (pixels only), to draw the balls over;
-    ``batch``: their worlds' :class:`cueball.batch.WorldBatch`, if made already."""
+    ``batch``: their worlds' :class:`cueball.batch.WorldBatch`, if made already;
+    ``overwrite_layer``: draw into ``layer`` (when it is not needed again)."""
     targets = _target_points(trials, positions)
     if obs == "state":
         n = positions.shape[1]
@@ -151,7 +155,8 @@ def observe_trials(trials, positions: np.ndarray, velocities: np.ndarray, obs: s
                 "radii": np.stack([t.world.radii[:n] for t in trials]).astype(np.float32),
                 "table": table, "table_mask": mask, "target": targets.astype(np.float32)}
     worlds = [t.world for t in trials]
-    out = observe(batch if batch is not None else worlds, positions, targets, px, layer)
+    out = observe(batch if batch is not None else worlds, positions, targets, px, layer,
+                  overwrite_layer and layer is not None)
     k = len(trials[0].past) - 1
     if trials[0].target_ball is not None and k > 0:  # hit
         if before:
@@ -297,8 +302,11 @@ class BilliardsEnv(gymnasium.Env):
 
 
 class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
-    """``num_envs`` reach episodes stepped together: one batched simulation and one batched
-    render per step (the same worlds, pushes, rewards and observations as ``num_envs``
+    """``num_envs`` episodes stepped together: one batched simulation and scoring of the pushes
+    and batched renders per step, each episode's table drawn once under both its observations,
+    and the next episodes drawn together (:func:`cueball.tasks.sample_trials`: one-ball reach and
+    bank on rectangle families skip the general world sampler) -- the same worlds, pushes,
+    rewards and observations as ``num_envs``
     :class:`BilliardsEnv` instances; sub-environment i reset with seed ``s + i`` -- or the i-th
     of a list of seeds -- behaves exactly as ``BilliardsEnv`` reset with that seed).
 
@@ -375,7 +383,7 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
         final_vel = np.stack([o.pop("true_velocities") for o in outcomes])
         final_obs = observe_trials(self._trials, np.stack([tr[-1] for tr in trails]), final_vel,
                                    self.obs, self.image_px, before=False, layer=self._layer,
-                                   batch=self._batch)
+                                   batch=self._batch, overwrite_layer=True)  # its last use
         rewards = np.array([_reward(t, o) for t, o in zip(self._trials, outcomes, strict=True)])
         final_info = {k: np.array([np.nan if o[k] is None else o[k] for o in outcomes])
                       for k in outcomes[0] if any(o[k] is not None for o in outcomes)}

@@ -209,7 +209,8 @@ def frame_window(scene: Scene, pixel_size: float = 1.0,
 def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=None,
                   color: str = "rgb", trails=None, trail_alpha=None, trail_colors=None,
                   trail_width: float = 3.0, chunk_pixels: int | None = None,
-                  background: torch.Tensor | None = None) -> torch.Tensor:
+                  background: torch.Tensor | None = None,
+                  overwrite_background: bool = False) -> torch.Tensor:
     """Render whole frames ``(B, C, H, W)`` (C = 3 for ``"rgb"``, 1 for ``"grey"``).
 
     The window has top-left corner ``origin`` (``(2,)`` or per item ``(B, 2)``, world px) and
@@ -225,6 +226,8 @@ def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=No
     wall colours, window and colour mode), e.g. frames rendered earlier with no ball in the
     scene's ``ball_mask``; the walls are then not drawn again: trails and balls go over a copy of
     it, and the frames equal those drawn in full (a test says so). For many frames of one table.
+    With ``overwrite_background`` the frames are drawn into ``background`` itself (returned),
+    which saves the copy when the layer is not needed again.
     """
     _check_color(color)
     pixel_size = float(pixel_size)
@@ -249,9 +252,16 @@ def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=No
         if not isinstance(background, torch.Tensor) or tuple(background.shape) != want:
             raise ValueError(f"background must be a tensor of shape {want}, got "
                              f"{getattr(background, 'shape', type(background).__name__)}")
+        same = (background.device == scene.device and background.dtype == scene.dtype
+                and background.is_contiguous())
+        if overwrite_background and not same:
+            raise ValueError("overwrite_background needs a contiguous background of the scene's "
+                             f"device and dtype ({scene.device}, {scene.dtype})")
         background = background.to(device=scene.device, dtype=scene.dtype)
+    elif overwrite_background:
+        raise ValueError("overwrite_background needs a background")
     return _render(scene, items, ref, xs, ys, 0.5, pixel_size, color, tr, chunk_pixels,
-                   background)
+                   background, overwrite_background)
 
 
 def render_glimpses(scene: Scene, centers, glimpse_world: float = 600.0, glimpse_px: int = 64,
@@ -303,9 +313,11 @@ def render_ball_glimpses(scene: Scene, ball=None, glimpse_world: float = 600.0,
     return out.reshape(n_b, n_n, *imgs.shape[1:])
 
 
-def to_uint8(images: torch.Tensor) -> np.ndarray:
-    """Images ``(B, C, H, W)`` in [0, 1] as ``(B, H, W, C)`` uint8 numpy (for video writers)."""
-    x = images.detach().clamp(0, 1).mul_(255).add_(0.5).to(torch.uint8)  # one temporary
+def to_uint8(images: torch.Tensor, overwrite: bool = False) -> np.ndarray:
+    """Images ``(B, C, H, W)`` in [0, 1] as ``(B, H, W, C)`` uint8 numpy (for video writers);
+    ``overwrite``: the conversion may use ``images`` as its scratch space (no temporary)."""
+    x = images.detach()
+    x = (x.clamp_(0, 1) if overwrite else x.clamp(0, 1)).mul_(255).add_(0.5).to(torch.uint8)
     return x.permute(0, 2, 3, 1).cpu().numpy()
 
 
@@ -366,10 +378,12 @@ def _sorted_edges(scene: Scene) -> tuple[torch.Tensor, torch.Tensor]:
 
 def _render(scene: Scene, items: torch.Tensor, ref: torch.Tensor, xs: torch.Tensor,
             ys: torch.Tensor, c0: float, step: float, color: str, trails: _Trails | None,
-            chunk_pixels: int | None, background: torch.Tensor | None = None) -> torch.Tensor:
+            chunk_pixels: int | None, background: torch.Tensor | None = None,
+            in_place: bool = False) -> torch.Tensor:
     """Images ``(M, C, H, W)``: item ``items[m]`` on the grid ``ref[m] + (xs[j], ys[i])``,
     where ``xs = (j + c0) * step`` (needed by the row-crossing inside test); over
-    ``background`` ``(M, C, H, W)`` instead of a newly drawn table layer when given."""
+    ``background`` ``(M, C, H, W)`` instead of a newly drawn table layer when given (into it,
+    ``in_place``)."""
     m_total, n_h, n_w = len(items), len(ys), len(xs)
     ball_c, wall_c = _colors(scene, color)  # (B, N, C), (B, C)
     n_c = wall_c.shape[1]
@@ -377,7 +391,8 @@ def _render(scene: Scene, items: torch.Tensor, ref: torch.Tensor, xs: torch.Tens
     if chunk_pixels is None:
         chunk_pixels = _CHUNK_PIXELS.get(scene.device.type, _CHUNK_PIXELS["cuda"])
     chunk = max(1, chunk_pixels // (n_h * n_w))
-    out = torch.empty((m_total, n_c, n_h, n_w), device=scene.device, dtype=scene.dtype)
+    out = background if in_place else torch.empty((m_total, n_c, n_h, n_w),
+                                                  device=scene.device, dtype=scene.dtype)
     for lo in range(0, m_total, chunk):
         sl = slice(lo, lo + chunk)
         it, r = items[sl], ref[sl][:, None, :]  # (M,), (M, 1, 2)
@@ -387,7 +402,7 @@ def _render(scene: Scene, items: torch.Tensor, ref: torch.Tensor, xs: torch.Tens
             sd = _polygon_sd(a, b, xs, ys, c0, step)  # (M, H, W)
             img = _wall_layer(sd, wall_c[it], step, out[sl])  # (M, C, H, W), a view of out
         else:
-            img = out[sl].copy_(background[sl])
+            img = out[sl] if in_place else out[sl].copy_(background[sl])
         if trails is not None:
             cov, cols = _trail_cover(trails, it, n_h, n_w), trails.colors[it]  # (M, L, H, W)
             for k in range(cov.shape[1]):
