@@ -277,7 +277,7 @@ def test_presets_hide_walls_from_object_centric_glimpses_only():
         assert oc.window.hide_share == 0.75 and fc.window.hide_share == 0.0
         assert oc.window.contact_share == fc.window.contact_share == 0.25
     assert resolve("oc", "cpu", "x").train.steps == 4000
-    assert resolve("fc", "cpu", "x").train.steps == 2500
+    assert resolve("fc", "cpu", "x").train.steps == 5000
     assert resolve("oc", "cpu", "x", steps=7).train.steps == 7
 
 

@@ -143,7 +143,7 @@ PRESETS = {
                              workers=1),
     # This 2-core CPU, <= 150 minutes: FC's later stages are shorter, as it trains slower.
     "cpu": ReproducePreset("cpu", sequences=10_000,
-                           steps={"oc-1b": 4000, "oc-2b": 1500, "oc-3b": 6000, "fc-1b": 2500,
+                           steps={"oc-1b": 4000, "oc-2b": 1500, "oc-3b": 6000, "fc-1b": 5000,
                                   "fc-2b": 800, "fc-3b": 800, "oc-mixed-1b": 6000,
                                   "oc-mixed-convex-1b": 6000}),
     # A GPU, the paper's network and image size.

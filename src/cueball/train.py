@@ -87,10 +87,11 @@ PRESETS: dict[str, Preset] = {
         train=TrainConfig(steps=2500, bf16=True, channels_last=True),
         # FC in fp32: 135 windows/s against 85 with bf16 autocast (this CPU, 32-px frames; two
         # separate runs, and this VM's speed drifts, so a rough figure).
-        kind_train={"oc": {"steps": 4000}, "fc": {"bf16": False}},
-        # FC: GroupNorm after each conv. Without it FC sat on the no-motion plateau (loss 0.50)
-        # for ~1750 of its 2500 steps; with it the loss is 0.35 by step 400
-        # (docs/generalisation.md, "The FC baseline").
+        # FC: 5000 steps, and GroupNorm after each conv. Without the norm FC sat on the
+        # no-motion plateau (loss 0.50) for ~1750 of its 2500 steps; with it the loss is 0.35
+        # by step 400, and 5000 steps reach the paper's FC (docs/generalisation.md, "The FC
+        # baseline").
+        kind_train={"oc": {"steps": 4000}, "fc": {"bf16": False, "steps": 5000}},
         kind_model={"fc": {"norm": "group"}},
     ),
     # The paper's AlexNet-style layout at 227 px, for a GPU (conv2/conv3 take AlexNet weights).
