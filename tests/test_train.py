@@ -246,6 +246,15 @@ def test_bad_train_arguments(tmp_path, data, capsys):
     assert main(["train", "--model", "oc", "--data", str(data / "1b"), "--preset", "debug",
                  "--out", str(tmp_path / "o"), "--init", str(tmp_path / "missing.pt")]) == 2
     assert "does not exist" in capsys.readouterr().err
+    # --init takes shipped:NAME like every other checkpoint argument: an unknown name is one
+    # line; a shipped one is found (and then refused: the debug network is another shape).
+    assert main(["train", "--model", "oc", "--data", str(data / "1b"), "--preset", "debug",
+                 "--out", str(tmp_path / "o2"), "--init", "shipped:nope"]) == 2
+    assert "nope" in capsys.readouterr().err
+    assert main(["train", "--model", "oc", "--data", str(data / "1b"), "--preset", "debug",
+                 "--out", str(tmp_path / "o3"), "--init", "shipped:oc-rect-1b"]) == 2
+    err = capsys.readouterr().err
+    assert "does not match" in err and "oc-rect-1b.safetensors" in err
 
 
 def test_torchrun_two_processes_match_one(tmp_path, data):

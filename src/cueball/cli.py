@@ -221,7 +221,8 @@ def _add_train(sub) -> None:
                    help="override any config field, e.g. --set train.lr=3e-4 --set "
                         "window.glimpse_px=48 --set model.lstm=512 (repeatable; values as JSON)")
     p.add_argument("--out", type=Path, required=True, help="run folder")
-    p.add_argument("--init", type=Path, help="start from this checkpoint's weights (curriculum)")
+    p.add_argument("--init", help="start from this checkpoint's weights (curriculum): a "
+                   ".safetensors file, a run folder or shipped:NAME")
     p.add_argument("--alexnet-weights", type=Path, metavar="FILE",
                    help="torchvision AlexNet state dict: initialise conv2 and conv3 from it")
     p.add_argument("--resume", action="store_true", help="continue the run in --out")
@@ -249,6 +250,7 @@ def _run_config(path: Path):
 def _cmd_train(args) -> int:
     from cueball.checkpoint import check_device
     from cueball.overrides import parse_sets
+    from cueball.predictors import checkpoint_path
     from cueball.train import configure, resolve, train
 
     try:
@@ -258,7 +260,7 @@ def _cmd_train(args) -> int:
         sets.setdefault("train", {}).update({k: v for k, v in flags.items() if v is not None})
         run_flags = {"data": None if args.data is None else str(args.data),
                      "device": args.device,
-                     "init": str(args.init) if args.init else None,
+                     "init": checkpoint_path(args.init) if args.init else None,
                      "alexnet_weights": str(args.alexnet_weights) if args.alexnet_weights
                      else None}
         sets.setdefault("", {}).update({k: v for k, v in run_flags.items() if v is not None})
