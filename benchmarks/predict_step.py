@@ -8,6 +8,7 @@ printed as the cost per candidate and its ratio to the reference.
 
     python benchmarks/predict_step.py                 # B = 16 and 1600, torch's threads
     python benchmarks/predict_step.py --sizes 16,400,1600 --threads 1
+    python benchmarks/predict_step.py --sizes 16 --compile   # torch.compile of the network too
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ def _time(fn, repeats: int) -> float:
     return (time.perf_counter() - t) / repeats
 
 
-def measure(oc: ModelPredictor, b: int, repeats: int) -> dict:
+def measure(oc: ModelPredictor, b: int, repeats: int, compiled: bool = False) -> dict:
     cfg = PlanConfig()
     worlds = [make_trial(cfg, 0, i % 100).start for i in range(b)]
     pos = np.stack([w.positions for w in worlds])  # (B, 1, 2)
@@ -58,7 +59,14 @@ def measure(oc: ModelPredictor, b: int, repeats: int) -> dict:
     with torch.no_grad():
         net = _time(lambda: oc.model(x, f, st["lstm"]), repeats)
         conv = _time(lambda: oc.model.backbone(x.flatten(0, 1)), repeats)
-    return {"step": total, "render": render, "network": net, "convs": conv}
+        out = {"step": total, "render": render, "network": net, "convs": conv}
+        if compiled:  # torch.compile (inductor) of the network, static shapes
+            t = time.perf_counter()
+            fast = torch.compile(oc.model, dynamic=False)
+            fast(x, f, st["lstm"])
+            out["compile_s"] = time.perf_counter() - t
+            out["network_compiled"] = _time(lambda: fast(x, f, st["lstm"]), repeats)
+    return out
 
 
 def main() -> None:
@@ -66,20 +74,26 @@ def main() -> None:
     ap.add_argument("--sizes", default="16,1600")
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--repeats", type=int, default=30)
+    ap.add_argument("--compile", action="store_true",
+                    help="also time the network under torch.compile (needs a C++ compiler)")
     args = ap.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
     oc = ModelPredictor.load(shipped_checkpoint())
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; shipped oc-rect-1b")
-    ref = measure(oc, 16, args.repeats)
+    ref = measure(oc, 16, args.repeats, args.compile)
     for b in [int(x) for x in args.sizes.split(",")]:
-        m = ref if b == 16 else measure(oc, b, args.repeats)
+        m = ref if b == 16 else measure(oc, b, args.repeats, args.compile)
         rest = m["step"] - m["render"] - m["network"]
         per = m["step"] / b
         print(f"B={b}: step {1e3 * m['step']:.2f} ms = {1e6 * per:.1f} us per candidate "
               f"({per / (ref['step'] / 16):.2f}x the B=16 reference); glimpses "
               f"{1e3 * m['render']:.2f} ms, network {1e3 * m['network']:.2f} ms (convolutions "
               f"{1e3 * m['convs']:.2f}), rest {1e3 * rest:.2f} ms")
+        if "network_compiled" in m:
+            print(f"  torch.compile: network {1e3 * m['network_compiled']:.2f} ms "
+                  f"({m['network_compiled'] / m['network']:.2f}x eager; compiled in "
+                  f"{m['compile_s']:.1f} s)")
 
 
 if __name__ == "__main__":
