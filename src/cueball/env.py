@@ -45,6 +45,7 @@ except ModuleNotFoundError as exc:  # an optional extra
     raise ModuleNotFoundError("cueball.env needs gymnasium: pip install 'cueball[gym]' (or "
                               "pip install gymnasium)") from exc
 
+from cueball.batch import WorldBatch
 from cueball.physics import PhysicsConfig
 from cueball.plan import PlanConfig
 from cueball.tasks import (
@@ -80,7 +81,6 @@ def _scaled_scene(worlds, positions: np.ndarray | None, px: int):
     balls, the table layer), and each world's window ``(origin (B, 2), side (B,))``."""
     import dataclasses
 
-    from cueball.batch import WorldBatch
     from cueball.render import Scene
 
     batch = worlds if isinstance(worlds, WorldBatch) else WorldBatch.of(worlds)
@@ -238,8 +238,6 @@ class BilliardsEnv(gymnasium.Env):
     # -- helpers ----------------------------------------------------------------------------
     def _window(self) -> tuple[np.ndarray, float]:
         """Top-left corner and side (world px) of the square the table is fitted into."""
-        from cueball.batch import WorldBatch
-
         origin, side = _windows(WorldBatch.of([self._trial.world]))
         return origin[0], float(side[0])
 
@@ -343,11 +341,8 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
 
     def _new_episodes(self) -> tuple[dict, dict]:
         self._trials = sample_trials(self.cfg, self._rngs, self.balls)
-        pos = np.stack([t.world.positions for t in self._trials])
-        vel = np.stack([t.world.velocities for t in self._trials])
-        from cueball.batch import WorldBatch
-
         self._batch = WorldBatch.of([t.world for t in self._trials])  # physics and drawing
+        pos, vel = self._batch.positions, self._batch.velocities  # one ball count: no padding
         if self.obs == "pixels":  # each episode's table is drawn once, under both observations
             self._layer = table_layers(self._batch, self.image_px)
         obs = observe_trials(self._trials, pos, vel, self.obs, self.image_px, layer=self._layer,

@@ -136,7 +136,7 @@ def pack(worlds: Sequence[World] | WorldBatch) -> PackedWorlds:
     cross = before[..., 0] * after[..., 1] - before[..., 1] * after[..., 0]
     scale = np.linalg.norm(before, axis=-1) * np.linalg.norm(after, axis=-1)
     touch = mask & (cross <= 1e-9 * scale)  # (B, V)
-    nc = max(int(touch.sum(1).max()), 0)
+    nc = int(touch.sum(1).max())
     order = np.argsort(~touch, axis=1, kind="stable")[:, :nc]  # touchable vertices first
     corner_mask = np.take_along_axis(touch, order, 1)
     corners = np.where(corner_mask[..., None], start[rows, order], 0.0)

@@ -387,7 +387,8 @@ def _render(scene: Scene, items: torch.Tensor, ref: torch.Tensor, xs: torch.Tens
     m_total, n_h, n_w = len(items), len(ys), len(xs)
     ball_c, wall_c = _colors(scene, color)  # (B, N, C), (B, C)
     n_c = wall_c.shape[1]
-    a_all, b_all = _sorted_edges(scene)  # (B, V, 2)
+    if background is None:  # the walls are drawn here (else they come with the background)
+        a_all, b_all = _sorted_edges(scene)  # (B, V, 2)
     if chunk_pixels is None:
         chunk_pixels = _CHUNK_PIXELS.get(scene.device.type, _CHUNK_PIXELS["cuda"])
     chunk = max(1, chunk_pixels // (n_h * n_w))

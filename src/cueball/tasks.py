@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from cueball.batch import WorldBatch
 from cueball.physics import PhysicsConfig, pack, simulate, simulate_packed
 from cueball.world import (
     DEFAULT_RADIUS,
@@ -324,16 +325,15 @@ def execute_all(cfg: PlanConfig, trials: Sequence[Trial], forces: Sequence[np.nd
     ``batch``: the trials' worlds' :class:`cueball.batch.WorldBatch`, if made already."""
     trials = list(trials)
     n = len(trials)
-    packed = pack(batch if batch is not None else [t.world for t in trials])
+    if batch is None:
+        batch = WorldBatch.of([t.world for t in trials])
+    packed = pack(batch)
     ball = np.array([t.ball for t in trials])
-    push_f = np.zeros(packed.velocities.shape)  # (B, N, 2): each trial's push on its ball
+    push_f = np.zeros(batch.velocities.shape)  # (B, N, 2): each trial's push on its ball
     push_f[np.arange(n), ball] = np.asarray(forces, dtype=np.float64).reshape(n, 2)
-    vel = np.zeros(packed.velocities.shape)  # the velocities before the push, padded
-    for i, t in enumerate(trials):
-        vel[i, : t.world.n_balls] = t.world.velocities
     # The pushed worlds' v_0 (the push replaces any force of the trial's world), computed as
     # WorldBatch.initial_velocities computes it for them.
-    packed = packed.with_velocities(vel + push_f / packed.masses[..., None])
+    packed = packed.with_velocities(batch.velocities + push_f / batch.masses[..., None])
     roll = simulate_packed(packed, cfg.horizon, physics)
     ev = roll.events  # (E, 4): world, frame, ball_i, ball_j (-1: a wall)
     traj = roll.positions  # (B, T+1, N, 2), padded balls zero
