@@ -290,6 +290,34 @@ def test_presets_hide_walls_from_object_centric_glimpses_only():
     assert resolve("oc", "cpu", "x", steps=7).train.steps == 7
 
 
+@pytest.mark.parametrize("native", [True, False])
+def test_cpu_preset_autocasts_to_bf16_only_where_the_device_has_it(monkeypatch, native):
+    """OC's bf16 autocast resolves to float32 on hardware that would emulate bf16; FC stays in
+    float32 either way, the paper preset does not autocast, and ``--set`` wins over the rule."""
+    import cueball.train as train_module
+
+    seen = []
+    monkeypatch.setattr(train_module, "native_bf16", lambda d: seen.append(d) or native)
+    assert resolve("oc", "cpu", "x").train.bf16 is native
+    assert resolve("oc", "cpu", "x", device="cuda:1").train.bf16 is native
+    assert seen == ["cpu", "cuda:1"]
+    assert resolve("fc", "cpu", "x").train.bf16 is False
+    assert resolve("oc", "paper", "x").train.bf16 is False
+    forced = resolve("oc", "cpu", "x", sets={"train": {"bf16": True}})
+    assert forced.train.bf16 is True
+
+
+def test_native_bf16_reads_the_cpu_features(monkeypatch):
+    from cueball.train import native_bf16
+
+    for amx, avx in [(False, False), (True, False), (False, True)]:
+        monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda a=amx: a, raising=False)
+        monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda a=avx: a,
+                            raising=False)
+        assert native_bf16("cpu") is (amx or avx)
+    assert native_bf16("meta") is False
+
+
 @pytest.mark.parametrize("name,family,balls", [
     ("oc-rect-1b", "rect", 1), ("oc-rect-3b", "rect", 3),
     ("oc-rect-1b", "rect-large", 1),  # tables twice the training size: memory, not the view

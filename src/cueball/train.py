@@ -59,6 +59,25 @@ class Preset:
     """Per model kind, ``TrainConfig`` fields that differ from ``train`` (e.g. FC's precision)."""
     kind_model: dict = field(default_factory=dict)
     """Per model kind, ``ModelConfig`` fields that differ from the defaults (FC's norm)."""
+    bf16_if_native: bool = False
+    """``train.bf16`` holds only where the device computes bf16 natively (:func:`native_bf16`);
+    elsewhere the run resolves to float32, which is faster there. The resolved value is what
+    ``config.json`` records; ``--set train.bf16=...`` overrides it."""
+
+
+def native_bf16(device: str | torch.device) -> bool:
+    """Whether ``device`` has native bf16 arithmetic, where autocast to it speeds training up: a
+    CUDA GPU that supports it, or a CPU with AMX tiles or AVX512-BF16. Without them torch emulates
+    bf16 and trains slower than in float32 (this 2-core AVX-512 CPU, OC with the ``cpu`` preset:
+    98 windows/s with autocast against 187 without)."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return False
+    cpu = torch.cpu
+    checks = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")
+    return any(bool(getattr(cpu, name, lambda: False)()) for name in checks)
 
 
 PRESETS: dict[str, Preset] = {
@@ -70,7 +89,8 @@ PRESETS: dict[str, Preset] = {
         train=TrainConfig(steps=12, batch=4, warmup=2, val_every=6, val_batches=2, ckpt_every=4,
                           log_every=2),
     ),
-    # This 2-core CPU: a strided 32-64-96-128 CNN on 32-px glimpses, 2 x 256 LSTM.
+    # This 2-core CPU: a strided 32-64-96-128 CNN on 32-px glimpses, 2 x 256 LSTM; OC with bf16
+    # autocast where the CPU has native bf16 (AMX / AVX512-BF16), float32 elsewhere.
     # A quarter of the windows start at the push (frame 0), so the force input is trained: with
     # uniform start frames only ~1 % do, and the model predicted half the push's velocity.
     # OC: three quarters of the windows hide walls from the glimpse for stretches, so that the
@@ -93,6 +113,7 @@ PRESETS: dict[str, Preset] = {
         # baseline").
         kind_train={"oc": {"steps": 4000}, "fc": {"bf16": False, "steps": 5000}},
         kind_model={"fc": {"norm": "group"}},
+        bf16_if_native=True,
     ),
     # The paper's AlexNet-style layout at 227 px, for a GPU (conv2/conv3 take AlexNet weights).
     "paper": Preset(
@@ -127,8 +148,11 @@ def resolve(kind: str, preset: str, data: str | os.PathLike, sets: dict | None =
                         image_px=window.input_shape()[2], conv=p.conv, encoder=p.encoder,
                         lstm=p.lstm, lstm_layers=p.lstm_layers, horizon=window.horizon,
                         **p.kind_model.get(kind, {}))
-    run = RunConfig(model=model, window=window, train=dataclasses.replace(p.train, **train_over),
-                    preset=preset, data=str(data), **run_over)
+    train = dataclasses.replace(p.train, **train_over)
+    if p.bf16_if_native and train.bf16 and not native_bf16(run_over.get("device") or "cpu"):
+        train = dataclasses.replace(train, bf16=False)
+    run = RunConfig(model=model, window=window, train=train, preset=preset, data=str(data),
+                    **run_over)
     return configure(run, sets) if sets else run
 
 
