@@ -57,6 +57,37 @@ def test_forces_override_and_observed_frames():
         imagine(Oracle(), [w], 5, forces=np.zeros((2, 2)))
 
 
+@pytest.mark.parametrize("rest", [2, 4])
+def test_a_ball_resting_through_the_observed_frames_is_imagined_as_from_a_fresh_start(rest):
+    """A learned model's push after frames at rest equals the same push from a reset state
+    (the memory of the resting frames is cleared at the push), in a batch with a world whose
+    ball moves before the push and is not restarted."""
+    from cueball.checkpoint import shipped_checkpoint
+
+    pred = ModelPredictor.load(shipped_checkpoint("oc-rect-1b"))
+    rng = np.random.default_rng(7)
+    w = sample_world("rect", 1, rng)
+    w = w.replace(velocities=np.zeros((1, 2)), forces=[[30000.0, 12000.0]])
+    still = np.repeat(w.positions[None, None], rest, axis=1)  # (1, K, 1, 2)
+    moving = still + np.arange(rest)[None, :, None, None] * np.array([1.5, 0.0]) - (
+        rest - 1) * np.array([1.5, 0.0])  # arrives at the same push state, moving
+    fresh = imagine(pred, [w], 12)
+    both = imagine(pred, [w, w], rest - 1 + 12, observed=np.concatenate([still, moving]))
+    np.testing.assert_allclose(both[0, rest - 1:], fresh[0], atol=1e-3)  # batch rounding
+    assert np.abs(both[1, rest - 1:] - fresh[0]).max() > 0.1  # the moving one remembers
+    spied = []
+
+    class Spy(ConstantVelocity):
+        def restart(self, state, balls):
+            spied.append(balls.copy())
+            return state
+
+    imagine(Spy(), [w, w], rest + 3, observed=np.concatenate([still, moving]))
+    assert len(spied) == 1 and spied[0].tolist() == [[True], [False]]
+    imagine(Spy(), [w], 5)  # no observed frames: nothing to restart
+    assert len(spied) == 1
+
+
 def test_imagination_error_on_a_test_set(tmp_path):
     generate(GenerateConfig(family="rect", balls=2, sequences=4, seed=9, min_frames=30,
                             max_frames=40), tmp_path, workers=1)

@@ -32,12 +32,14 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
     ``forces`` ``(B, N, 2)`` newtons replace the worlds' own (so one world can be tried under
     many pushes without building new worlds). ``observed`` ``(B, K, N, 2)``: true positions of
     frames 0 .. K-1, fed instead of the imagined ones for those frames. The push comes at the
-    last observed frame (frame 0 without ``observed``). ``progress`` (a tqdm bar) is advanced
-    per frame. ``until(so_far)``, given the frames so far ``(B, t + 1, N, 2)`` after each new
-    frame ``t``, may end the rollout early by returning True: then only those frames are returned
-    (the planner stops once no candidate's cost can change). It may also return a ``(B,)`` bool
-    array, True for the worlds it no longer needs: those stop being stepped (when the predictor
-    can :meth:`~cueball.predictors.Predictor.select`; their later frames are then NaN); the
+    last observed frame (frame 0 without ``observed``); a ball at rest through all the observed
+    frames is restarted there (:meth:`~cueball.predictors.Predictor.restart`). ``progress``
+    (a tqdm bar) is advanced per frame. ``until(so_far)``, given the frames so far
+    ``(B, t + 1, N, 2)`` after each new frame ``t``, may end the rollout early by returning
+    True: then only those frames are returned (the planner stops once no candidate's cost can
+    change). It may also return a ``(B,)`` bool array, True for the worlds it no longer needs:
+    those stop being stepped (when the predictor can
+    :meth:`~cueball.predictors.Predictor.select`; their later frames are then NaN); the
     rollout ends once every world is done. Worlds never interact, so stopping some changes
     nothing of the others.
     """
@@ -58,11 +60,17 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
     out = np.empty((len(worlds), int(frames) + 1, *pos.shape[1:]))
     out[:, 0] = pos if obs is None else obs[:, 0]
     push = 0 if obs is None else obs.shape[1] - 1
+    # Balls at rest through every observed frame start afresh at the push: their past holds
+    # nothing to remember, and a learned model met every push of its training from a fresh
+    # state (Predictor.restart).
+    resting = None if obs is None or push == 0 else (obs == obs[:, :1]).all(axis=(1, 3))
     state = predictor.reset(worlds)
     rows = np.arange(len(worlds))  # the worlds the predictor steps (its state's, in order)
     done = np.zeros(len(worlds), bool)
     for t in range(int(frames)):
         every = len(rows) == len(worlds)
+        if t == push and resting is not None and resting.any():
+            state = predictor.restart(state, resting[rows])
         u, state = predictor.step(state, out[:, t] if every else out[rows, t],
                                   (f0 if every else f0[rows]) if t == push else None)
         nxt = out[rows, t] + u[:, :, 0]

@@ -47,10 +47,11 @@ from cueball.physics import PhysicsConfig, pack, simulate_packed
 from cueball.windows import WindowConfig
 from cueball.world import World
 
-INFERENCE_VERSION = 2
+INFERENCE_VERSION = 3
 """Bumped when what a learned predictor outputs for the same checkpoint and inputs changes (so
 results made with it are re-made; ``cueball reproduce`` keys its stages on it). 1: the training
-precision everywhere; 2: float32 on CPU, and ATen's LSTM kernel for one frame per call."""
+precision everywhere; 2: float32 on CPU, and ATen's LSTM kernel for one frame per call; 3: a ball
+at rest through the observed frames starts afresh at the push (:meth:`Predictor.restart`)."""
 
 
 class Predictor(ABC):
@@ -76,6 +77,14 @@ class Predictor(ABC):
         can stop stepping worlds it no longer needs (the planner's early stop). ``None``: not
         supported (the caller then keeps stepping every world)."""
         return None
+
+    def restart(self, state: Any, balls: np.ndarray) -> Any:
+        """The state with the memory of ``balls`` (a ``(B, N)`` boolean mask) cleared, so that
+        their next step is taken as if it were their first. :func:`cueball.imagine.imagine`
+        restarts the balls that rest through the observed frames, at the push. A predictor
+        without per-ball memory (CV: a resting ball's last displacement is zero already; the
+        Oracle: its carried velocity is zero) returns the state as it is."""
+        return state
 
 
 def _worlds(worlds: Sequence[World]) -> list[World]:
@@ -235,8 +244,13 @@ class ModelPredictor(Predictor):
         frame = new[:, :c]
         k = self.window.history
         # The last K images, oldest first; before frame 0 they repeat frame 0 (as in training).
-        imgs = (frame.unsqueeze(1).expand(-1, k, *frame.shape[1:]) if state["images"] is None
-                else torch.cat([state["images"][:, 1:], frame[:, None]], 1))  # (M, K, C, P, P)
+        fresh = state.get("fresh")  # pairs restarted: their history starts at this frame
+        if state["images"] is None:
+            imgs = frame.unsqueeze(1).expand(-1, k, *frame.shape[1:])  # (M, K, C, P, P)
+        else:
+            imgs = torch.cat([state["images"][:, 1:], frame[:, None]], 1)  # (M, K, C, P, P)
+            if fresh is not None:
+                imgs[fresh] = frame[fresh].unsqueeze(1).expand(-1, k, *frame.shape[1:])
         x = imgs.flatten(1, 2)
         if self.window.model == "fc":
             x = torch.cat([x, new[:, c:]], 1)  # + the queried ball's mask
@@ -247,7 +261,22 @@ class ModelPredictor(Predictor):
             u, lstm = self.model(x[:, None], force[:, None], state["lstm"])  # (M, 1, h, 2)
         out = np.zeros((*pad.ball_mask.shape, self.horizon, 2))
         out[b_idx, n_idx] = u[:, 0].float().cpu().numpy()
-        return out, {**state, "images": imgs, "lstm": lstm}
+        return out, {**state, "images": imgs, "lstm": lstm, "fresh": None}
+
+    def restart(self, state, balls):
+        """OC and FC keep an LSTM state and an image history per (world, ball) pair: the
+        restarted pairs' are zeroed (what :meth:`reset` starts from) and their history begins
+        again at the next frame. Every push of the training data met such a fresh state (the
+        sequences start at it), and a push after frames at rest is far off the data: the
+        shipped 1-ball OC model, pushed after 3 frames at rest, is 51.6 px off at frame 10
+        against 4.9 px from a fresh state (docs/planning.md, "Hit")."""
+        pm = np.asarray(balls, bool)[state["pairs"]]  # (M,)
+        if state["lstm"] is None or not pm.any():
+            return state  # nothing remembered yet
+        dev = state["lstm"][0].device
+        keep = torch.from_numpy(~pm).to(dev)[None, :, None]  # (1, M, 1)
+        fresh = torch.from_numpy(pm).to(state["images"].device)
+        return {**state, "lstm": tuple(x * keep for x in state["lstm"]), "fresh": fresh}
 
     def select(self, state, keep):
         keep = np.asarray(keep, bool)
@@ -260,7 +289,9 @@ class ModelPredictor(Predictor):
                 "static": {k: v[pt] for k, v in state["static"].items()},
                 "images": None if state["images"] is None else state["images"][pt.to(
                     state["images"].device)],
-                "lstm": None if lstm is None else tuple(x[:, pt.to(x.device)] for x in lstm)}
+                "lstm": None if lstm is None else tuple(x[:, pt.to(x.device)] for x in lstm),
+                "fresh": None if state.get("fresh") is None else state["fresh"][
+                    pt.to(state["fresh"].device)]}
 
     @torch.no_grad()
     def observe_sequences(self, states: dict, forces: torch.Tensor, chunk: int = 2000

@@ -93,10 +93,11 @@ class PlanSpec:
 
 
 def _learned_run(task: str, method: str) -> str | None:
-    """The run a learned method plans ``task`` with: the model of the task's ball count (on
-    seed 1's 40 hit trials the 3-ball OC model collided more often, 70 % against 52 %, but on
-    the reported seed 0 less, 45 % against 56 %: no reason to prefer it)."""
-    return f"{method}-{2 if task == 'hit' else 1}b" if method in ("fc", "oc") else None
+    """The run a learned method plans ``task`` with: the 1-ball model, hit included. Chosen on
+    seed 1, not the reported seed 0: on its 60 hit trials the shipped 1-ball OC model collided
+    in 93 %, the 3-ball one in 82 % (a ball imagined alone is imagined best up to the contact,
+    which is all that decides a hit; docs/planning.md)."""
+    return f"{method}-1b" if method in ("fc", "oc") else None
 
 
 PLANS = (*(PlanSpec(task, "rect", m, _learned_run(task, m))
@@ -582,7 +583,7 @@ def report_text(ctx: Context) -> str:
               "Trials of seed 0 (the same worlds and targets for every method of a row group; "
               "bank's are reach's); % of trials whose true closest approach lies within 10 / "
               "25 / 50 px (bank: after the ball's first wall contact); the paper's reach "
-              "figures in brackets. Reach and bank use the 1-ball models, hit the 2-ball ones; "
+              "figures in brackets. Every task plans with the 1-ball models (hit too); "
               "reach on polygon tables the mixed-family OC model, on rect-large the 1-ball one "
               "(trained on small tables only). The time weight is the planner's cost per frame "
               "of delay (px); seconds per shot are each lockstep batch's time over its trials "
