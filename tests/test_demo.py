@@ -9,9 +9,27 @@ from cueball.cli import main
 from cueball.demo import DemoConfig, run_demo
 
 
-def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path):
+def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monkeypatch):
+    import cueball.demo
+    import cueball.plan
+
+    loaded, planned = {}, []
+    load, plan = cueball.demo.load_predictor, cueball.plan.run_plan
+
+    def spy_load(path, device="cpu"):
+        loaded[path] = load(path, device)
+        return loaded[path]
+
+    def spy_plan(method, pc, trials, seed, pred, **kw):
+        planned.append((pc.task, pred))
+        return plan(method, pc, trials, seed, pred, **kw)
+
+    monkeypatch.setattr(cueball.demo, "load_predictor", spy_load)
+    monkeypatch.setattr(cueball.plan, "run_plan", spy_plan)
     cfg = DemoConfig(frames=6, reach_shots=2, population=4, generations=2)
     s = run_demo(cfg, tmp_path, log=lambda _: None, progress=False)
+    one = loaded["shipped:oc-rect-1b"]  # reach and hit plan with the 1-ball model
+    assert [(task, pred is one) for task, pred in planned] == [("reach", True), ("hit", True)]
     assert [sh["task"] for sh in s["shots"]] == ["reach", "reach", "hit"]
     for sh in s["shots"]:
         assert (tmp_path / sh["video"]).stat().st_size > 0
@@ -26,7 +44,7 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path):
     assert json.loads((tmp_path / "summary.json").read_text())["seed"] == 20_000
     assert set(s["imagination_error_px"]) == {"5"}  # frames 5, 20, 60 that exist
     assert s["models"] == {"reach": "shipped:oc-rect-1b", "imagination": "shipped:oc-rect-3b",
-                           "hit": "shipped:oc-rect-3b"}
+                           "hit": "shipped:oc-rect-1b"}
     # Each shot's outcome is its push executed in the simulator: re-checked from the record
     import numpy as np
 
@@ -47,6 +65,7 @@ def test_demo_without_reach_shots_links_only_what_it_wrote(tmp_path):
                      generations=1)
     s = run_demo(cfg, tmp_path, log=lambda _: None, progress=False)
     assert [sh["task"] for sh in s["shots"]] == ["hit"] and not (tmp_path / "reach.png").exists()
+    assert s["models"]["hit"] == "shipped:oc-mixed-1b"  # one ball on polygons: nothing else
     md = (tmp_path / "summary.md").read_text()
     for link in re.findall(r"\]\(([^)]+)\)", md):
         assert (tmp_path / link).is_file(), link

@@ -300,11 +300,16 @@ def test_cpu_preset_autocasts_to_bf16_only_where_the_device_has_it(monkeypatch, 
     monkeypatch.setattr(train_module, "native_bf16", lambda d: seen.append(d) or native)
     assert resolve("oc", "cpu", "x").train.bf16 is native
     assert resolve("oc", "cpu", "x", device="cuda:1").train.bf16 is native
-    assert seen == ["cpu", "cuda:1"]
+    # the CLI's --device comes as a run-field --set
+    assert resolve("oc", "cpu", "x", sets={"": {"device": "cuda:2"}}).train.bf16 is native
+    assert seen == ["cpu", "cuda:1", "cuda:2"]
     assert resolve("fc", "cpu", "x").train.bf16 is False
     assert resolve("oc", "paper", "x").train.bf16 is False
-    forced = resolve("oc", "cpu", "x", sets={"train": {"bf16": True}})
-    assert forced.train.bf16 is True
+    for forced in (resolve("oc", "cpu", "x", sets={"train": {"bf16": True}}),
+                   resolve("oc", "cpu", "x", bf16=True)):
+        assert forced.train.bf16 is True
+    assert resolve("oc", "cpu", "x", sets={"train": {"bf16": False}}).train.bf16 is False
+    assert len(seen) == 3  # a chosen precision asks nothing of the device
 
 
 def test_native_bf16_reads_the_cpu_features(monkeypatch):

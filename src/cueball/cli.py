@@ -516,7 +516,7 @@ def _add_demo(sub) -> None:
         "summary.md. A few minutes on a 2-core CPU.",
     )
     p.add_argument("--model", help="checkpoint to use for everything (default: the shipped "
-                   "oc-rect-1b for reach, oc-rect-3b for imagination and hit)")
+                   "oc-rect-1b for reach and hit, oc-rect-3b for imagination)")
     _add_world_options(p, balls=2)
     p.add_argument("--frames", type=_positive_int, default=60, help="imagination frames")
     p.add_argument("--shots", type=_nonneg_int, default=3, help="reach shots to plan")

@@ -34,8 +34,10 @@ SEED_BASE = 20_000
 @dataclass(frozen=True)
 class DemoConfig:
     """What the demo shows. Models default to the shipped OC checkpoints: ``oc-rect-1b`` for
-    reach on rectangular tables (``oc-mixed-1b`` on the other families), ``oc-rect-3b`` for
-    imagination with several balls and for hit."""
+    reach and hit on rectangular tables (``oc-mixed-1b`` on the other families), ``oc-rect-3b``
+    for imagination with several balls. Hit plans with the 1-ball model: a ball imagined as if
+    alone is imagined best up to the contact (docs/planning.md, "A push after frames at
+    rest")."""
 
     model: str | None = None
     """One checkpoint for everything instead of the shipped ones."""
@@ -61,7 +63,7 @@ class DemoConfig:
 
 TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 10000 --seed 0 "
               "--out data/rect-1b && cueball train --model oc --data data/rect-1b --preset cpu "
-              "--out runs/oc-1b` (25 min on a 2-core CPU; README, 'Training'), then pass "
+              "--out runs/oc-1b` (10-25 min on a 2-core CPU; README, 'Training'), then pass "
               "--model runs/oc-1b/model.safetensors")
 
 
@@ -101,14 +103,14 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
         raise ValueError(f"--out {out} exists and is not a folder")
     t0 = time.perf_counter()
     seed = SEED_BASE + cfg.seed
-    models = {n: cfg.checkpoint(n) for n in (1, 2)}
+    key = 1 if cfg.balls == 1 else 2  # the imagination's model; reach and hit take the 1-ball
+    models = {n: cfg.checkpoint(n) for n in sorted({1, key})}
     preds = {n: load_predictor(m, cfg.device) for n, m in models.items()}
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. Visual imagination
     log(f"1/3 imagination: {cfg.worlds} world, {cfg.balls} balls, {cfg.frames} frames")
     world = sample_world(cfg.worlds, cfg.balls, np.random.default_rng(seed))
-    key = 1 if cfg.balls == 1 else 2
     im = write_imagination(preds[key], world, cfg.frames, out / "imagination", progress=progress,
                            title=f"imagined (x) vs true (o), {cfg.worlds}, demo seed {cfg.seed}",
                            config={"model": models[key],
@@ -118,14 +120,14 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
 
     # 2. Reach shots, 3. one hit shot
     shots = []
-    for task, trials, n in (("reach", cfg.reach_shots, 1), ("hit", 1, 2)):
+    for task, trials in (("reach", cfg.reach_shots), ("hit", 1)):
         if trials < 1:
             continue
         log(f"{2 if task == 'reach' else 3}/3 plan {trials} {task} shot(s) with CMA-ES "
             f"({cfg.population} x {cfg.generations} imagined rollouts each)")
         pc = PlanConfig(task=task, family=cfg.worlds, population=cfg.population,
                         generations=cfg.generations)
-        res = run_plan("oc", pc, trials, seed, preds[n], progress=progress, keep_first=True,
+        res = run_plan("oc", pc, trials, seed, preds[1], progress=progress, keep_first=True,
                        keep_executed=True)
         plan_figure(pc, res["first"], out / f"{task}.png", title=f"{task}, OC, demo shot 0")
         for i, (rec, (world, traj)) in enumerate(zip(res["trials"], res["executed"],
@@ -150,7 +152,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
                 shot["seconds_per_shot"] = s["median_seconds_per_trial"]
     seconds = time.perf_counter() - t0
     summary = {"cueball_version": __version__, "config": asdict(cfg), "seed": seed,
-               "models": {"reach": models[1], "imagination": models[key], "hit": models[2]},
+               "models": {"reach": models[1], "imagination": models[key], "hit": models[1]},
                "imagination_error_px": err, "shots": shots,
                "seconds": round(seconds, 1)}
     write_json(out / "summary.json", summary)

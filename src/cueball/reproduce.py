@@ -356,8 +356,8 @@ def _report_stage(ctx: Context) -> list[Path]:
     return [written, write_index(written, f"cueball reproduce: {ctx.preset_name} preset")]
 
 
-def stages(preset: ReproducePreset) -> list[Stage]:
-    """Every stage of a reproduction, in order, with what it needs."""
+def stages(preset: ReproducePreset, device: str = "cpu") -> list[Stage]:
+    """Every stage of a reproduction on ``device``, in order, with what it needs."""
     from cueball.predictors import INFERENCE_VERSION
 
     out: list[Stage] = []
@@ -367,8 +367,10 @@ def stages(preset: ReproducePreset) -> list[Stage]:
     out.append(Stage("data-test", "data", (), {"protocol": _protocol()}, _test_data_stage))
     for name, spec in RUN_SPECS.items():
         needs = (f"data-{spec.data}",) + ((f"train-{spec.init}",) if spec.init else ())
-        run = _run_config(preset, name).to_dict()
-        run.pop("device")  # where it trains does not change what it learns
+        run = _run_config(preset, name, device=device).to_dict()
+        # Where it trains does not change what it learns, except the precision, which the
+        # device decides (train.bf16, native bf16 only) and which stays in the key.
+        run.pop("device")
         out.append(Stage(f"train-{name}", "train", needs, run,
                          lambda ctx, name=name: _train_stage(ctx, name)))
     trained = tuple(f"train-{r}" for r in RUNS)
@@ -484,7 +486,7 @@ def reproduce(out: str | Path, preset: str = "cpu", only: list[str] | None = Non
     if out.exists() and not out.is_dir():
         raise ValueError(f"{out} exists and is not a folder")
     ctx = Context(out, PRESETS[preset], preset, device, progress, log)
-    all_stages = stages(ctx.preset)
+    all_stages = stages(ctx.preset, ctx.device)
     by_name = {s.name: s for s in all_stages}
     chosen = select(all_stages, only)
     out.mkdir(parents=True, exist_ok=True)

@@ -62,7 +62,8 @@ class Preset:
     bf16_if_native: bool = False
     """``train.bf16`` holds only where the device computes bf16 natively (:func:`native_bf16`);
     elsewhere the run resolves to float32, which is faster there. The resolved value is what
-    ``config.json`` records; ``--set train.bf16=...`` overrides it."""
+    ``config.json`` records; ``bf16`` given to :func:`resolve` (or ``--set train.bf16=...``)
+    overrides it."""
 
 
 def native_bf16(device: str | torch.device) -> bool:
@@ -148,12 +149,13 @@ def resolve(kind: str, preset: str, data: str | os.PathLike, sets: dict | None =
                         image_px=window.input_shape()[2], conv=p.conv, encoder=p.encoder,
                         lstm=p.lstm, lstm_layers=p.lstm_layers, horizon=window.horizon,
                         **p.kind_model.get(kind, {}))
-    train = dataclasses.replace(p.train, **train_over)
-    if p.bf16_if_native and train.bf16 and not native_bf16(run_over.get("device") or "cpu"):
-        train = dataclasses.replace(train, bf16=False)
-    run = RunConfig(model=model, window=window, train=train, preset=preset, data=str(data),
-                    **run_over)
-    return configure(run, sets) if sets else run
+    run = RunConfig(model=model, window=window, train=dataclasses.replace(p.train, **train_over),
+                    preset=preset, data=str(data), **run_over)
+    run = configure(run, sets) if sets else run
+    chosen = "bf16" in train_over or "bf16" in (sets or {}).get("train", {})
+    if p.bf16_if_native and run.train.bf16 and not chosen and not native_bf16(run.device):
+        run = dataclasses.replace(run, train=dataclasses.replace(run.train, bf16=False))
+    return run
 
 
 SECTIONS = ("window", "model", "train")
