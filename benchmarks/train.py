@@ -8,6 +8,7 @@ is meant for a GPU; on this CPU it is timed over fewer steps.
 
     python benchmarks/train.py            # debug, cpu, paper
     python benchmarks/train.py --quick    # debug and cpu, fewer steps
+    python benchmarks/train.py --precision  # cpu OC with and without bf16 autocast, the ratio
 """
 
 from __future__ import annotations
@@ -24,9 +25,11 @@ import cueball.train as T
 from cueball.generate import GenerateConfig, generate
 
 
-def measure(preset: str, kind: str, data: Path, steps: int, out: Path) -> tuple[float, float]:
-    """Median step time and median render time (s) over ``steps`` steps after one warm-up."""
-    run = T.resolve(kind, preset, data, steps=steps + 1, workers=0)
+def measure(preset: str, kind: str, data: Path, steps: int, out: Path,
+            **train) -> tuple[float, float]:
+    """Median step time and median render time (s) over ``steps`` steps after one warm-up;
+    ``train``: ``TrainConfig`` overrides (e.g. ``bf16=False``)."""
+    run = T.resolve(kind, preset, data, steps=steps + 1, workers=0, **train)
     r = T._Run(run, out, resume=False)
     render_times, step_times = [], []
     original = T.render_inputs
@@ -58,7 +61,12 @@ def measure(preset: str, kind: str, data: Path, steps: int, out: Path) -> tuple[
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--precision", action="store_true",
+                        help="only the cpu preset's OC step with bf16 autocast and in float32")
     args = parser.parse_args()
+    if args.precision:
+        precision()
+        return
     plan = [("debug", 10), ("cpu", 5 if args.quick else 12)]
     if not args.quick:
         plan.append(("paper", 2))
@@ -74,6 +82,26 @@ def main() -> None:
                 batch = T.PRESETS[preset].train.batch
                 print(f"{preset:7} {kind:5} {batch:5d} {step * 1e3:9.0f} {batch / step:10.1f} "
                       f"{render * 1e3:10.1f} {render / step:11.1%}", flush=True)
+
+
+def precision(steps: int = 12) -> None:
+    """The ``cpu`` preset's OC step with bf16 autocast against float32, in the same run; the
+    preset itself picks bf16 only where :func:`cueball.train.native_bf16` says the device has
+    it."""
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; native bf16 on this "
+          f"CPU: {T.native_bf16('cpu')} (the cpu preset resolves OC to bf16="
+          f"{T.resolve('oc', 'cpu', 'x').train.bf16})")
+    batch = T.PRESETS["cpu"].train.batch
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(tmp) / "data"
+        generate(GenerateConfig(family="rect", balls=1, sequences=200, seed=0), data, workers=1)
+        rate = {}
+        for bf16 in (True, False):
+            step, _ = measure("cpu", "oc", data, steps, Path(tmp) / f"bf16-{bf16}", bf16=bf16)
+            rate[bf16] = batch / step
+            print(f"cpu oc, bf16 autocast {bf16!s:5}: {step * 1e3:6.0f} ms/step, "
+                  f"{rate[bf16]:6.1f} windows/s", flush=True)
+    print(f"float32 / bf16 windows/s: {rate[False] / rate[True]:.2f}x")
 
 
 if __name__ == "__main__":

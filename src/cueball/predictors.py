@@ -210,7 +210,7 @@ class ModelPredictor(Predictor):
                   "ball": torch.from_numpy(n_idx.astype(np.int64)),
                   "frame_center": torch.from_numpy(centers[b_idx])}
         return {"padded": pad, "pairs": (b_idx, n_idx), "static": static, "images": None,
-                "lstm": None}
+                "lstm": None, "fresh": None}
 
     def _render(self, state, pos: np.ndarray) -> torch.Tensor:
         """The newest input of every (world, ball) pair at ball positions ``pos`` ``(B, N, 2)``:
@@ -244,7 +244,7 @@ class ModelPredictor(Predictor):
         frame = new[:, :c]
         k = self.window.history
         # The last K images, oldest first; before frame 0 they repeat frame 0 (as in training).
-        fresh = state.get("fresh")  # pairs restarted: their history starts at this frame
+        fresh = state["fresh"]  # pairs restarted: their history starts at this frame
         if state["images"] is None:
             imgs = frame.unsqueeze(1).expand(-1, k, *frame.shape[1:])  # (M, K, C, P, P)
         else:
@@ -269,7 +269,7 @@ class ModelPredictor(Predictor):
         again at the next frame. Every push of the training data met such a fresh state (the
         sequences start at it), and a push after frames at rest is far off the data: the
         shipped 1-ball OC model, pushed after 3 frames at rest, is 51.6 px off at frame 10
-        against 4.9 px from a fresh state (docs/planning.md, "Hit")."""
+        against 4.9 px from a fresh state (docs/planning.md, "A push after frames at rest")."""
         pm = np.asarray(balls, bool)[state["pairs"]]  # (M,)
         if state["lstm"] is None or not pm.any():
             return state  # nothing remembered yet
@@ -290,7 +290,7 @@ class ModelPredictor(Predictor):
                 "images": None if state["images"] is None else state["images"][pt.to(
                     state["images"].device)],
                 "lstm": None if lstm is None else tuple(x[:, pt.to(x.device)] for x in lstm),
-                "fresh": None if state.get("fresh") is None else state["fresh"][
+                "fresh": None if state["fresh"] is None else state["fresh"][
                     pt.to(state["fresh"].device)]}
 
     @torch.no_grad()
