@@ -2,9 +2,10 @@
 
 One ``ModelPredictor.step`` of the shipped 1-ball OC model (what imagination and the planner call
 once per frame) for B candidate worlds, and its parts measured alone: drawing the new glimpses
-(``render_inputs``), the network (and its convolutions alone), the rest. Reference, measured in
-the same run: the same step at 16 candidates (one CMA-ES population, a shot planned alone);
-printed as the cost per candidate and its ratio to the reference.
+(the step's prepared ``StepInputs``; and ``render_inputs``, which draws the same bits from
+scratch, as its reference), the network (and its convolutions alone), the rest. Reference,
+measured in the same run: the same step at 16 candidates (one CMA-ES population, a shot
+planned alone); printed as the cost per candidate and its ratio to the reference.
 
     python benchmarks/predict_step.py                 # B = 16 and 1600, torch's threads
     python benchmarks/predict_step.py --sizes 16,400,1600 --threads 1
@@ -50,7 +51,9 @@ def measure(oc: ModelPredictor, b: int, repeats: int, compiled: bool = False) ->
     st = box["state"]
     b_idx, _ = st["pairs"]
     states = {**st["static"], "positions": torch.from_numpy(pos[b_idx][:, None])}
-    render = _time(lambda: render_inputs(states, oc.one, device=oc.device), repeats)
+    p = torch.from_numpy(pos[b_idx])
+    render = _time(lambda: st["inputs"](p), repeats)
+    scratch = _time(lambda: render_inputs(states, oc.one, device=oc.device), repeats)
     new = render_inputs(states, oc.one, device=oc.device)[:, 0]
     x = torch.cat([new] * oc.window.history, 1)[:, None]  # (M, 1, K * C, P, P)
     if oc.channels_last:
@@ -59,7 +62,8 @@ def measure(oc: ModelPredictor, b: int, repeats: int, compiled: bool = False) ->
     with torch.no_grad():
         net = _time(lambda: oc.model(x, f, st["lstm"]), repeats)
         conv = _time(lambda: oc.model.backbone(x.flatten(0, 1)), repeats)
-        out = {"step": total, "render": render, "network": net, "convs": conv}
+        out = {"step": total, "render": render, "scratch": scratch, "network": net,
+               "convs": conv}
         if compiled:  # torch.compile (inductor) of the network, static shapes
             t = time.perf_counter()
             fast = torch.compile(oc.model, dynamic=False)
@@ -88,8 +92,9 @@ def main() -> None:
         per = m["step"] / b
         print(f"B={b}: step {1e3 * m['step']:.2f} ms = {1e6 * per:.1f} us per candidate "
               f"({per / (ref['step'] / 16):.2f}x the B=16 reference); glimpses "
-              f"{1e3 * m['render']:.2f} ms, network {1e3 * m['network']:.2f} ms (convolutions "
-              f"{1e3 * m['convs']:.2f}), rest {1e3 * rest:.2f} ms")
+              f"{1e3 * m['render']:.2f} ms (from scratch {1e3 * m['scratch']:.2f} ms, "
+              f"{m['render'] / m['scratch']:.2f}x), network {1e3 * m['network']:.2f} ms "
+              f"(convolutions {1e3 * m['convs']:.2f}), rest {1e3 * rest:.2f} ms")
         if "network_compiled" in m:
             print(f"  torch.compile: network {1e3 * m['network_compiled']:.2f} ms "
                   f"({m['network_compiled'] / m['network']:.2f}x eager; compiled in "

@@ -6,11 +6,12 @@ import torch
 
 from cueball.dataset import BilliardsData
 from cueball.generate import GenerateConfig, generate
+from cueball.inputs import render_inputs
 from cueball.models import DisplacementNet
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle, get
 from cueball.train import resolve
 from cueball.windows import WindowDataset
-from cueball.world import Table, World
+from cueball.world import Table, World, sample_world
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +50,51 @@ def test_stepping_a_model_equals_running_it_on_the_whole_sequence(data, kind):
             with torch.no_grad():
                 ref, _ = net(item["inputs"][None], item["forces"][None])
             np.testing.assert_allclose(stepped[b, :n, ball], ref[0].numpy(), atol=2e-5)
+
+
+@pytest.mark.parametrize("kind", ["oc", "fc"])
+def test_step_inputs_draw_what_render_inputs_draws(kind):
+    """A step's inputs come from tables prepared at reset (and again at select): the same bits
+    as render_inputs of a one-frame window, for every (world, ball) pair, after narrowing too."""
+    run = resolve(kind, "debug", "x")
+    pred = ModelPredictor(DisplacementNet(run.model), run.window)
+    rng = np.random.default_rng(5)
+    worlds = [sample_world("rect", 1, rng), sample_world("polygon", 3, rng, shape="L"),
+              sample_world("polygon", 2, rng, shape="convex")]
+    state = pred.reset(worlds)
+    for keep in (None, [True, False, True]):
+        if keep is not None:
+            state = pred.select(state, np.array(keep))
+        b_idx, _ = state["pairs"]
+        for _ in range(2):
+            pos = state["padded"].positions + rng.normal(0, 15.0, state["padded"].positions.shape)
+            p = torch.from_numpy(pos[b_idx])
+            ref = render_inputs({**state["static"], "positions": p[:, None]}, pred.one)[:, 0]
+            assert torch.equal(state["inputs"](p), ref)
+    assert len(b_idx) == 1 + 2
+
+
+def test_the_one_frame_lstm_equals_nn_lstm_and_follows_weight_changes():
+    """Inference steps one frame at a time through a stacked-weight LSTM cell: equal to the
+    network's nn.LSTM over a whole window (to float rounding), and a weight changed in place
+    (an optimiser step) is seen at the next frame, not a stale copy."""
+    torch.manual_seed(1)
+    net = DisplacementNet(resolve("oc", "debug", "x").model).eval()
+    c, p = net.config.in_channels, net.config.image_px
+    x, f = torch.rand(5, 6, c, p, p), torch.rand(5, 6, 2) * 5e4
+    for _ in range(2):
+        with torch.no_grad():
+            ref, (h_ref, c_ref) = net(x, f)
+            state, outs = None, []
+            for t in range(6):
+                u, state = net(x[:, t:t + 1], f[:, t:t + 1], state)
+                outs.append(u)
+        assert net._frame_weights is not None  # the frame path ran
+        torch.testing.assert_close(torch.cat(outs, 1), ref, atol=1e-5, rtol=1e-4)
+        torch.testing.assert_close(state[0], h_ref, atol=1e-6, rtol=1e-5)
+        torch.testing.assert_close(state[1], c_ref, atol=1e-6, rtol=1e-5)
+        with torch.no_grad():
+            net.lstm.weight_hh_l1.mul_(-1.5)  # in place, as an optimiser step changes it
 
 
 def test_the_oracle_predicts_the_data_exactly(data):

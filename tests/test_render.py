@@ -8,6 +8,7 @@ import torch
 
 from cueball.geometry import distance_to_boundary, points_in_polygon
 from cueball.render import (
+    GlimpseRenderer,
     Scene,
     frame_window,
     render_ball_glimpses,
@@ -149,6 +150,25 @@ def test_batch_equals_single_renders(color):
         g = render_ball_glimpses(one, 0, color=color)[0]
         assert (frames[i] - f).abs().max() <= 1e-6
         assert (glimpses[i] - g).abs().max() <= 1e-6
+
+
+@pytest.mark.parametrize("color", ["rgb", "grey"])
+def test_a_prepared_glimpse_renderer_draws_the_same_bits_as_render_glimpses(color):
+    """Imagination's renderer keeps the tables' sorted edges and colours across frames: at new
+    positions (balls moved, glimpses on other balls, a chunked reference) every glimpse equals
+    render_glimpses of the moved scene, bit for bit."""
+    sc = Scene.from_worlds(mixed_worlds())
+    prepared = GlimpseRenderer(sc, 500.0, 24, color=color)
+    rng = np.random.default_rng(3)
+    for k in range(3):
+        pos = sc.positions + torch.from_numpy(rng.normal(0, 20.0, sc.positions.shape)).float()
+        which = torch.from_numpy(rng.integers(0, sc.ball_mask.sum(1).numpy()))  # (B,)
+        centers = pos[torch.arange(sc.batch_size), which]
+        ref = render_glimpses(sc.with_positions(pos), centers, 500.0, 24, color=color,
+                              chunk_pixels=None if k else 2 * 24 * 24)
+        assert torch.equal(prepared(pos, centers), ref)
+    with pytest.raises(ValueError, match="positions must be"):
+        prepared(sc.positions[:2], centers[:2])
 
 
 def test_padded_balls_and_edges_do_not_change_image():

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from cueball.render import SCENE_FIELDS, Scene, render_frames, render_glimpses
+from cueball.render import SCENE_FIELDS, GlimpseRenderer, Scene, render_frames, render_glimpses
 
 if TYPE_CHECKING:  # the config lives with the window sampling; no import at run time
     from cueball.windows import WindowConfig
@@ -83,3 +83,55 @@ def render_inputs(batch: dict, config: WindowConfig, device=None,
     frames = stacks(imgs[: n_b * n_f].view(n_b, n_f, *imgs.shape[1:]))
     mask = 1 - imgs[n_b * n_f:, :1].view(n_b, n_w, 1, *imgs.shape[2:])
     return torch.cat([frames, mask], 2)  # (B, W, K * C + 1, P, P)
+
+
+class StepInputs:
+    """The newest input of M (world, ball) pairs, drawn again at every frame of an imagination
+    (:class:`cueball.predictors.ModelPredictor`): :func:`render_inputs` of a one-frame window
+    at new positions, the same bits. ``states`` are window states without ``positions`` (the
+    tables, balls and queried ball of each pair); for OC the tables are prepared once
+    (:class:`cueball.render.GlimpseRenderer`), FC draws through :func:`render_inputs`."""
+
+    def __init__(self, states: dict, config: WindowConfig, device=None) -> None:
+        if config.n_frames != 1:
+            raise ValueError("StepInputs draws one frame: the config needs window = history = 1")
+        if states["vertices"].dim() != 3:
+            raise ValueError("StepInputs needs one table per pair: vertices (M, V, 2)")
+        self.states, self.config = states, config
+        self.device = torch.device(device) if device is not None else states["radii"].device
+        self.glimpses = None
+        if config.model == "oc":
+            dev, f32 = self.device, torch.float32
+
+            def put(x, dt=f32):
+                return x.to(device=dev, dtype=dt)
+
+            n_m = len(states["ball"])
+            self.ball = (torch.arange(n_m, device=dev), states["ball"].to(dev, torch.long))
+            scene = Scene(put(states["vertices"]), put(states["vertex_mask"], torch.bool),
+                          torch.zeros((n_m, states["radii"].shape[1], 2), device=dev, dtype=f32),
+                          put(states["radii"]), put(states["ball_mask"], torch.bool),
+                          put(states["ball_colors"]), put(states["wall_color"]))
+            self.glimpses = GlimpseRenderer(scene, config.glimpse_world, config.glimpse_px,
+                                            color=config.color)
+
+    def take(self, index: torch.Tensor) -> StepInputs:
+        """The inputs of pairs ``index`` ``(M',)``, what was prepared gathered (as
+        :meth:`cueball.predictors.ModelPredictor.select` narrows its state)."""
+        out = object.__new__(StepInputs)
+        out.states = {k: v[index] for k, v in self.states.items()}
+        out.config, out.device = self.config, self.device
+        out.glimpses = None if self.glimpses is None else self.glimpses.take(
+            index.to(self.device))
+        if self.glimpses is not None:
+            out.ball = (torch.arange(len(index), device=self.device),
+                        self.ball[1][index.to(self.device)])
+        return out
+
+    def __call__(self, positions: torch.Tensor) -> torch.Tensor:
+        """Every pair's balls at ``positions`` ``(M, N, 2)`` -> ``(M, C (+1 FC mask), P, P)``."""
+        if self.glimpses is None:
+            return render_inputs({**self.states, "positions": positions[:, None]}, self.config,
+                                 device=self.device)[:, 0]
+        p = positions.to(device=self.device, dtype=torch.float32)
+        return self.glimpses(p, p[self.ball])

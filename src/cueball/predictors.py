@@ -41,7 +41,7 @@ from cueball.checkpoint import (
     read_checkpoint,
     shipped_checkpoint,
 )
-from cueball.inputs import render_inputs
+from cueball.inputs import StepInputs, render_inputs
 from cueball.models import DisplacementNet
 from cueball.physics import PhysicsConfig, pack, simulate_packed
 from cueball.windows import WindowConfig
@@ -209,15 +209,15 @@ class ModelPredictor(Predictor):
                   "ball_colors": scene.ball_colors[b_t], "wall_color": scene.wall_color[b_t],
                   "ball": torch.from_numpy(n_idx.astype(np.int64)),
                   "frame_center": torch.from_numpy(centers[b_idx])}
-        return {"padded": pad, "pairs": (b_idx, n_idx), "static": static, "images": None,
+        return {"padded": pad, "pairs": (b_idx, n_idx), "static": static,
+                "inputs": StepInputs(static, self.one, self.device), "images": None,
                 "lstm": None, "fresh": None}
 
     def _render(self, state, pos: np.ndarray) -> torch.Tensor:
         """The newest input of every (world, ball) pair at ball positions ``pos`` ``(B, N, 2)``:
         ``(M, C (+1 FC mask), P, P)``."""
         b_idx, _ = state["pairs"]
-        states = {**state["static"], "positions": torch.from_numpy(pos[b_idx][:, None])}
-        return render_inputs(states, self.one, device=self.device)[:, 0]
+        return state["inputs"](torch.from_numpy(pos[b_idx]))
 
     @torch.no_grad()
     def views(self, world: World, history) -> np.ndarray:
@@ -287,6 +287,7 @@ class ModelPredictor(Predictor):
         lstm = state["lstm"]
         return {"padded": state["padded"].take(keep), "pairs": (renumber[b_idx[pk]], n_idx[pk]),
                 "static": {k: v[pt] for k, v in state["static"].items()},
+                "inputs": state["inputs"].take(pt),
                 "images": None if state["images"] is None else state["images"][pt.to(
                     state["images"].device)],
                 "lstm": None if lstm is None else tuple(x[:, pt.to(x.device)] for x in lstm),

@@ -275,20 +275,63 @@ def render_glimpses(scene: Scene, centers, glimpse_world: float = 600.0, glimpse
     scene item ``items[m]`` (default m, with M = B): many glimpses of one scene need no copies.
     """
     _check_color(color)
+    c0, step, grid = _glimpse_grid(scene, glimpse_world, glimpse_px)
+    if items is not None:
+        items = _tensor(items, scene.device, torch.long).reshape(-1)
+    m = scene.batch_size if items is None else len(items)
+    ref = _tensor(centers, scene.device, scene.dtype)
+    if ref.shape != (m, 2):
+        raise ValueError(f"centers must have shape ({m}, 2), got {tuple(ref.shape)}")
+    return _render(scene, items, ref, grid, grid, c0, step, color, None, chunk_pixels)
+
+
+def _glimpse_grid(scene: Scene, glimpse_world: float, glimpse_px: int
+                  ) -> tuple[float, float, torch.Tensor]:
+    """A glimpse's ``c0``, pixel size and pixel-centre offsets ``(G,)`` (symmetric about 0)."""
     g = int(glimpse_px)
     if g < 1 or not glimpse_world > 0:
         raise ValueError(f"need glimpse_px >= 1 and glimpse_world > 0, got {glimpse_px}, "
                          f"{glimpse_world}")
-    if items is None:
-        items = torch.arange(scene.batch_size, device=scene.device)
-    items = _tensor(items, scene.device, torch.long).reshape(-1)
-    ref = _tensor(centers, scene.device, scene.dtype)
-    if ref.shape != (len(items), 2):
-        raise ValueError(f"centers must have shape ({len(items)}, 2), got {tuple(ref.shape)}")
     step = float(glimpse_world) / g
     c0 = 0.5 - g / 2
-    grid = _grid(g, c0, step, scene)  # (G,), symmetric about 0
-    return _render(scene, items, ref, grid, grid, c0, step, color, None, chunk_pixels)
+    return c0, step, _grid(g, c0, step, scene)
+
+
+class GlimpseRenderer:
+    """Glimpses of one scene's items drawn again and again at new ball positions, as
+    imagination draws every (world, ball) pair once per frame. What does not depend on the
+    positions -- the sorted edges, the colours, the pixel grid -- is computed once; a call draws
+    the same bits as ``render_glimpses(scene.with_positions(positions), centers, ...)``."""
+
+    def __init__(self, scene: Scene, glimpse_world: float = 600.0, glimpse_px: int = 64, *,
+                 color: str = "rgb") -> None:
+        _check_color(color)
+        self.scene, self.color = scene, color
+        self.c0, self.step, self.grid = _glimpse_grid(scene, glimpse_world, glimpse_px)
+        self.static = _Static.of(scene, color)
+
+    def take(self, index: torch.Tensor) -> GlimpseRenderer:
+        """The renderer of items ``index`` ``(M,)`` (what it keeps, gathered: no recomputing)."""
+        out = object.__new__(GlimpseRenderer)
+        out.scene, out.color = self.scene.take(index), self.color
+        out.c0, out.step, out.grid = self.c0, self.step, self.grid
+        st = self.static
+        out.static = _Static((st.edges[0][index], st.edges[1][index]), st.ball_c[index],
+                             st.wall_c[index])
+        return out
+
+    def __call__(self, positions: torch.Tensor, centers: torch.Tensor) -> torch.Tensor:
+        """Item m's balls at ``positions[m]`` ``(B, N, 2)``, glimpse m centred on ``centers[m]``
+        ``(B, 2)`` (tensors of the scene's device and dtype) -> ``(B, C, G, G)``."""
+        sc = self.scene
+        if positions.shape != sc.positions.shape or centers.shape != (sc.batch_size, 2):
+            raise ValueError(f"positions must be {tuple(sc.positions.shape)} and centers "
+                             f"({sc.batch_size}, 2), got {tuple(positions.shape)}, "
+                             f"{tuple(centers.shape)}")
+        scene = Scene(sc.vertices, sc.vertex_mask, positions, sc.radii, sc.ball_mask,
+                      sc.ball_colors, sc.wall_color)
+        return _render(scene, None, centers, self.grid, self.grid, self.c0, self.step,
+                       self.color, None, None, static=self.static)
 
 
 def render_ball_glimpses(scene: Scene, ball=None, glimpse_world: float = 600.0,
@@ -376,19 +419,36 @@ def _sorted_edges(scene: Scene) -> tuple[torch.Tensor, torch.Tensor]:
     return torch.gather(a, 1, order), torch.gather(b, 1, order)
 
 
-def _render(scene: Scene, items: torch.Tensor, ref: torch.Tensor, xs: torch.Tensor,
+@dataclass(frozen=True, eq=False)
+class _Static:
+    """What :func:`_render` derives from a scene's tables and colours alone: its edges sorted
+    (:func:`_sorted_edges`) and the colours in the output colour space (:func:`_colors`)."""
+
+    edges: tuple[torch.Tensor, torch.Tensor] | None  # (B, V, 2) each; None: not needed
+    ball_c: torch.Tensor  # (B, N, C)
+    wall_c: torch.Tensor  # (B, C)
+
+    @classmethod
+    def of(cls, scene: Scene, color: str, edges: bool = True) -> _Static:
+        return cls(_sorted_edges(scene) if edges else None, *_colors(scene, color))
+
+
+def _render(scene: Scene, items: torch.Tensor | None, ref: torch.Tensor, xs: torch.Tensor,
             ys: torch.Tensor, c0: float, step: float, color: str, trails: _Trails | None,
             chunk_pixels: int | None, background: torch.Tensor | None = None,
-            in_place: bool = False) -> torch.Tensor:
+            in_place: bool = False, static: _Static | None = None) -> torch.Tensor:
     """Images ``(M, C, H, W)``: item ``items[m]`` on the grid ``ref[m] + (xs[j], ys[i])``,
     where ``xs = (j + c0) * step`` (needed by the row-crossing inside test); over
     ``background`` ``(M, C, H, W)`` instead of a newly drawn table layer when given (into it,
-    ``in_place``)."""
-    m_total, n_h, n_w = len(items), len(ys), len(xs)
-    ball_c, wall_c = _colors(scene, color)  # (B, N, C), (B, C)
+    ``in_place``). ``items=None``: image m shows item m (no gathers). ``static``: the scene's
+    :class:`_Static`, when the caller keeps it across renders of the same tables."""
+    if items is None and trails is not None:
+        items = torch.arange(len(ref), device=scene.device)
+    m_total, n_h, n_w = len(ref), len(ys), len(xs)
+    if static is None:  # the walls are drawn here, unless they come with the background
+        static = _Static.of(scene, color, edges=background is None)
+    ball_c, wall_c = static.ball_c, static.wall_c  # (B, N, C), (B, C)
     n_c = wall_c.shape[1]
-    if background is None:  # the walls are drawn here (else they come with the background)
-        a_all, b_all = _sorted_edges(scene)  # (B, V, 2)
     if chunk_pixels is None:
         chunk_pixels = _CHUNK_PIXELS.get(scene.device.type, _CHUNK_PIXELS["cuda"])
     chunk = max(1, chunk_pixels // (n_h * n_w))
@@ -396,10 +456,10 @@ def _render(scene: Scene, items: torch.Tensor, ref: torch.Tensor, xs: torch.Tens
                                                   device=scene.device, dtype=scene.dtype)
     for lo in range(0, m_total, chunk):
         sl = slice(lo, lo + chunk)
-        it, r = items[sl], ref[sl][:, None, :]  # (M,), (M, 1, 2)
+        it, r = (sl if items is None else items[sl]), ref[sl][:, None, :]  # (M,), (M, 1, 2)
         # Shapes relative to each image's reference point (exact zero for a fixated ball).
         if background is None:
-            a, b = a_all[it] - r, b_all[it] - r  # (M, V, 2)
+            a, b = static.edges[0][it] - r, static.edges[1][it] - r  # (M, V, 2)
             sd = _polygon_sd(a, b, xs, ys, c0, step)  # (M, H, W)
             img = _wall_layer(sd, wall_c[it], step, out[sl])  # (M, C, H, W), a view of out
         else:
