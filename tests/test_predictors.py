@@ -74,27 +74,37 @@ def test_step_inputs_draw_what_render_inputs_draws(kind):
     assert len(b_idx) == 1 + 2
 
 
-def test_the_one_frame_lstm_equals_nn_lstm_and_follows_weight_changes():
-    """Inference steps one frame at a time through a stacked-weight LSTM cell: equal to the
-    network's nn.LSTM over a whole window (to float rounding), and a weight changed in place
-    (an optimiser step) is seen at the next frame, not a stale copy."""
+def test_column_major_weights_compute_the_same_bits():
+    """On CPU a predictor stores the LSTM's and linear layers' matrices column-major (faster
+    products of few rows): the same values, so the same outputs frame by frame and over a
+    window, and the weights saved from it are unchanged."""
     torch.manual_seed(1)
     net = DisplacementNet(resolve("oc", "debug", "x").model).eval()
+    before = {k: v.clone() for k, v in net.state_dict().items()}
     c, p = net.config.in_channels, net.config.image_px
     x, f = torch.rand(5, 6, c, p, p), torch.rand(5, 6, 2) * 5e4
-    for _ in range(2):
+
+    def run():
         with torch.no_grad():
-            ref, (h_ref, c_ref) = net(x, f)
+            whole = net(x, f)
             state, outs = None, []
             for t in range(6):
                 u, state = net(x[:, t:t + 1], f[:, t:t + 1], state)
                 outs.append(u)
-        assert net._frame_weights is not None  # the frame path ran
-        torch.testing.assert_close(torch.cat(outs, 1), ref, atol=1e-5, rtol=1e-4)
-        torch.testing.assert_close(state[0], h_ref, atol=1e-6, rtol=1e-5)
-        torch.testing.assert_close(state[1], c_ref, atol=1e-6, rtol=1e-5)
-        with torch.no_grad():
-            net.lstm.weight_hh_l1.mul_(-1.5)  # in place, as an optimiser step changes it
+        return whole, torch.cat(outs, 1), state
+
+    ref = run()
+    ModelPredictor(net, resolve("oc", "debug", "x").window)
+    w = net.lstm.weight_hh_l0
+    assert w.stride() == (1, w.shape[0]) and net.encoder[0].weight.t().is_contiguous()
+    new = run()
+    # MKL may pick another kernel for the other layout (here: the same bits at 16 and 1600
+    # rows, not at 5), so the outputs agree to float rounding; the weights are the same values.
+    torch.testing.assert_close(new[0][0], ref[0][0], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(new[1], ref[1], atol=1e-5, rtol=1e-5)
+    for a, b in zip(new[2], ref[2], strict=True):
+        torch.testing.assert_close(a, b, atol=1e-6, rtol=1e-5)
+    assert all(torch.equal(v, before[k]) for k, v in net.state_dict().items())
 
 
 def test_the_oracle_predicts_the_data_exactly(data):

@@ -156,7 +156,6 @@ class DisplacementNet(nn.Module):
                                      nn.ReLU(inplace=True))
         self.lstm = nn.LSTM(cfg.encoder, cfg.lstm, cfg.lstm_layers, batch_first=True)
         self.decoder = nn.Linear(cfg.lstm, 2 * cfg.horizon)
-        self._frame_weights: tuple | None = None  # (key, per-layer weights) of _lstm_frame
 
     def forward(self, images: torch.Tensor, forces: torch.Tensor, state=None):
         """``images`` (B, W, C, P, P), ``forces`` (B, W, 2) newtons, ``state`` the LSTM's
@@ -165,48 +164,30 @@ class DisplacementNet(nn.Module):
         feats = self.backbone(images.flatten(0, 1)).view(b, w, -1)  # (B, W, D)
         f = (forces / self.config.force_scale).to(feats.dtype)  # (B, W, 2)
         z = self.encoder(torch.cat([feats, f], dim=-1))  # (B, W, E)
+        # One frame per call on CPU (imagination, planning): ATen's LSTM kernel takes about half
+        # the time of oneDNN's there (measured on a 2-core CPU: 1.0 vs 2.3 ms per step of 16).
         one_frame = w == 1 and z.device.type == "cpu"
-        if one_frame and not torch.is_grad_enabled() and not torch.is_autocast_enabled("cpu"):
-            out, state = self._lstm_frame(z[:, 0], state)  # (B, L)
-            out = out[:, None]  # (B, 1, L)
-        else:
-            # One frame per call on CPU with autograd: ATen's LSTM kernel takes about half
-            # the time of oneDNN's there (2-core CPU: 1.0 vs 2.3 ms per step of 16).
-            with _onednn(enabled=False) if one_frame else contextlib.nullcontext():
-                out, state = self.lstm(z, state)  # (B, W, L)
+        with _onednn(enabled=False) if one_frame else contextlib.nullcontext():
+            out, state = self.lstm(z, state)  # (B, W, L)
         u = self.decoder(out).view(b, w, self.config.horizon, 2)  # (B, W, h, 2)
         return u * self.config.velocity_scale, state
 
-    def _lstm_frame(self, z: torch.Tensor, state):
-        """One frame of :attr:`lstm` for inference on CPU (imagination and planning step one
-        frame per call): per layer one ``addmm`` of ``[x, h]`` by the layer's two weight
-        matrices stacked and transposed (kept until a parameter changes), then the gates; the
-        same function as ``nn.LSTM`` up to float rounding, 2.8x faster than ATen's kernel at 16
-        rows on a 2-core CPU (0.33 against 0.90 ms). ``z`` (B, E), ``state`` ``(h, c)`` each
-        (layers, B, L) or None -> (top layer's h (B, L), new state)."""
-        lstm = self.lstm
-        key = tuple((p.data_ptr(), p._version) for p in lstm.parameters())
-        if self._frame_weights is None or self._frame_weights[0] != key:
-            layers = []
-            for k in range(lstm.num_layers):
-                w_ih, w_hh = getattr(lstm, f"weight_ih_l{k}"), getattr(lstm, f"weight_hh_l{k}")
-                bias = getattr(lstm, f"bias_ih_l{k}") + getattr(lstm, f"bias_hh_l{k}")
-                layers.append((torch.cat([w_ih, w_hh], 1).t().contiguous().detach(),
-                               bias.detach()))  # (E + L, 4L), (4L,)
-            self._frame_weights = (key, layers)
-        if state is None:
-            zeros = z.new_zeros((lstm.num_layers, len(z), lstm.hidden_size))
-            state = (zeros, zeros)
-        h0, c0 = state
-        x, hs, cs = z, [], []
-        for k, (w, bias) in enumerate(self._frame_weights[1]):
-            gates = torch.addmm(bias, torch.cat([x, h0[k]], 1), w)  # (B, 4L): i, f, g, o
-            i, f, g, o = gates.chunk(4, 1)
-            c = torch.sigmoid(f).mul_(c0[k]).addcmul_(torch.sigmoid(i), torch.tanh(g))
-            x = torch.sigmoid(o).mul_(torch.tanh(c))
-            hs.append(x)
-            cs.append(c)
-        return x, (torch.stack(hs), torch.stack(cs))
+    @torch.no_grad()
+    def column_major_(self) -> DisplacementNet:
+        """Store the weight matrices of the LSTM and the linear layers column-major, in place
+        (the same values; returns self). ``x @ W.t()`` then reads ``W.t()`` contiguous, which
+        MKL multiplies much faster when x has few rows: one frame of the 2 x 256 LSTM at 16 rows
+        took 0.38 ms against 0.95 ms row-major (2-core CPU, 2 threads). The products agree to
+        float rounding (MKL may choose another kernel: the same bits at 16 and 1600 rows here,
+        not at 5). What
+        :class:`cueball.predictors.ModelPredictor` does on CPU; training keeps the default
+        layout."""
+        for m in self.modules():
+            if isinstance(m, nn.LSTM | nn.Linear):
+                for p in m.parameters(recurse=False):
+                    if p.dim() == 2 and p.is_contiguous():
+                        p.data = p.detach().t().contiguous().t()
+        return self
 
 
 # torchvision's AlexNet: features.3 is conv2 (192x64x5x5), features.6 is conv3 (384x192x3x3).

@@ -176,6 +176,8 @@ class ModelPredictor(Predictor):
         self.channels_last = bool(channels_last)
         if self.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
+        if self.device.type == "cpu":  # few rows per matrix product: column-major is faster
+            self.model.column_major_()
 
     @classmethod
     def load(cls, path, device: str | torch.device = "cpu", bf16: bool | None = None
