@@ -167,6 +167,9 @@ def test_a_prepared_glimpse_renderer_draws_the_same_bits_as_render_glimpses(colo
         ref = render_glimpses(sc.with_positions(pos), centers, 500.0, 24, color=color,
                               chunk_pixels=None if k else 2 * 24 * 24)
         assert torch.equal(prepared(pos, centers), ref)
+    assert torch.equal(prepared(pos.double().numpy(), centers.double()), ref)  # converted
+    idx = torch.tensor([3, 0, 3])  # take gathers (and may repeat) items
+    assert torch.equal(prepared.take(idx)(pos[idx], centers[idx]), ref[idx])
     with pytest.raises(ValueError, match="positions must be"):
         prepared(sc.positions[:2], centers[:2])
 

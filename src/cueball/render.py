@@ -322,8 +322,10 @@ class GlimpseRenderer:
 
     def __call__(self, positions: torch.Tensor, centers: torch.Tensor) -> torch.Tensor:
         """Item m's balls at ``positions[m]`` ``(B, N, 2)``, glimpse m centred on ``centers[m]``
-        ``(B, 2)`` (tensors of the scene's device and dtype) -> ``(B, C, G, G)``."""
+        ``(B, 2)`` (moved to the scene's device and dtype) -> ``(B, C, G, G)``."""
         sc = self.scene
+        positions = _tensor(positions, sc.device, sc.dtype)
+        centers = _tensor(centers, sc.device, sc.dtype)
         if positions.shape != sc.positions.shape or centers.shape != (sc.batch_size, 2):
             raise ValueError(f"positions must be {tuple(sc.positions.shape)} and centers "
                              f"({sc.batch_size}, 2), got {tuple(positions.shape)}, "
