@@ -550,7 +550,8 @@ def _add_reproduce(sub) -> None:
         "stages that finished with the same inputs and configuration (OUT/stages.json).",
     )
     p.add_argument("--preset", choices=tuple(PRESETS), default="cpu",
-                   help="cpu (this 2-core machine, <= 150 min), paper (a GPU), debug (seconds)")
+                   help="cpu (a 2-core CPU; sized for 150 min, measured 164 min on one "
+                        "without native bf16), paper (a GPU), debug (seconds)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--stages", help="comma-separated stages or groups to run "
                    f"({', '.join(GROUPS)}, or names such as train-oc-2b); default all")
