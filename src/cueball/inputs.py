@@ -17,6 +17,21 @@ STATE_KEYS = (*SCENE_FIELDS, "ball", "frame_center")
 """What a batch of window states holds (:func:`cueball.windows.window_states` makes them)."""
 
 
+def _scene(st: dict, positions: torch.Tensor, n_f: int, put) -> Scene:
+    """The scene of ``st``'s B tables and balls, each repeated for its F frames (item b * F + f),
+    with the balls at ``positions`` ``(B * F, N, 2)``; ``put(x, dtype)`` moves a state tensor."""
+
+    def per_frame(x, dt=None):  # (B, ...) -> (B * F, ...), item b * F + f
+        x = put(x) if dt is None else put(x, dt)
+        return x if n_f == 1 else x.repeat_interleave(n_f, 0)
+
+    verts = st["vertices"]  # (B, V, 2), or (B, F, V, 2) for per-frame views (hide_share)
+    verts = put(verts).flatten(0, 1) if verts.dim() == 4 else per_frame(verts)
+    return Scene(verts, per_frame(st["vertex_mask"], torch.bool), positions,
+                 per_frame(st["radii"]), per_frame(st["ball_mask"], torch.bool),
+                 per_frame(st["ball_colors"]), per_frame(st["wall_color"]))
+
+
 def render_inputs(batch: dict, config: WindowConfig, device=None,
                   dtype: torch.dtype = torch.float32) -> torch.Tensor:
     """Draw the inputs ``(B, *config.input_shape())`` of a collated batch of ``render=False``
@@ -41,15 +56,7 @@ def render_inputs(batch: dict, config: WindowConfig, device=None,
     positions = put(pos64)  # (B, F, N, 2)
     ball = st["ball"].to(dev, torch.long).reshape(n_b)
 
-    def per_frame(x, dt=dtype):  # (B, ...) -> (B * F, ...), item b * F + f
-        return put(x, dt).repeat_interleave(n_f, 0)
-
-    verts = st["vertices"]  # (B, V, 2), or (B, F, V, 2) for per-frame views (hide_share)
-    verts = put(verts).flatten(0, 1) if verts.dim() == 4 else per_frame(verts)
-    scene = Scene(verts, per_frame(st["vertex_mask"], torch.bool),
-                  positions.reshape(n_b * n_f, n_n, 2), per_frame(st["radii"]),
-                  per_frame(st["ball_mask"], torch.bool),
-                  per_frame(st["ball_colors"]), per_frame(st["wall_color"]))
+    scene = _scene(st, positions.reshape(n_b * n_f, n_n, 2), n_f, put)
 
     def stacks(imgs):  # (B, F, C, H, W) -> (B, W, K * C, H, W): step w holds frames w .. w+K-1
         return torch.cat([imgs[:, k:k + n_w] for k in range(n_k)], 2)  # (a copy: cat is fastest)
@@ -90,9 +97,11 @@ class StepInputs:
     (:class:`cueball.predictors.ModelPredictor`): :func:`render_inputs` of a one-frame window
     at new positions, the same bits. ``states`` are window states without ``positions`` (the
     tables, balls and queried ball of each pair); for OC the tables are prepared once
-    (:class:`cueball.render.GlimpseRenderer`), FC draws through :func:`render_inputs`."""
+    (:class:`cueball.render.GlimpseRenderer`, or ``glimpses``, one already prepared for these
+    states), FC draws through :func:`render_inputs`."""
 
-    def __init__(self, states: dict, config: WindowConfig, device=None) -> None:
+    def __init__(self, states: dict, config: WindowConfig, device=None,
+                 glimpses: GlimpseRenderer | None = None) -> None:
         if config.n_frames != 1:
             raise ValueError("StepInputs draws one frame: the config needs window = history = 1")
         if states["vertices"].dim() != 3:
@@ -101,32 +110,22 @@ class StepInputs:
         self.device = torch.device(device) if device is not None else states["radii"].device
         self.glimpses = None
         if config.model == "oc":
-            dev, f32 = self.device, torch.float32
-
-            def put(x, dt=f32):
-                return x.to(device=dev, dtype=dt)
-
-            n_m = len(states["ball"])
+            dev, n_m = self.device, len(states["ball"])
             self.ball = (torch.arange(n_m, device=dev), states["ball"].to(dev, torch.long))
-            scene = Scene(put(states["vertices"]), put(states["vertex_mask"], torch.bool),
-                          torch.zeros((n_m, states["radii"].shape[1], 2), device=dev, dtype=f32),
-                          put(states["radii"]), put(states["ball_mask"], torch.bool),
-                          put(states["ball_colors"]), put(states["wall_color"]))
-            self.glimpses = GlimpseRenderer(scene, config.glimpse_world, config.glimpse_px,
-                                            color=config.color)
+            if glimpses is None:
+                zeros = torch.zeros((n_m, states["radii"].shape[1], 2), device=dev)
+                scene = _scene(states, zeros, 1,
+                               lambda x, dt=torch.float32: x.to(device=dev, dtype=dt))
+                glimpses = GlimpseRenderer(scene, config.glimpse_world, config.glimpse_px,
+                                           color=config.color)
+            self.glimpses = glimpses
 
     def take(self, index: torch.Tensor) -> StepInputs:
         """The inputs of pairs ``index`` ``(M',)``, what was prepared gathered (as
         :meth:`cueball.predictors.ModelPredictor.select` narrows its state)."""
-        out = object.__new__(StepInputs)
-        out.states = {k: v[index] for k, v in self.states.items()}
-        out.config, out.device = self.config, self.device
-        out.glimpses = None if self.glimpses is None else self.glimpses.take(
-            index.to(self.device))
-        if self.glimpses is not None:
-            out.ball = (torch.arange(len(index), device=self.device),
-                        self.ball[1][index.to(self.device)])
-        return out
+        glimpses = None if self.glimpses is None else self.glimpses.take(index.to(self.device))
+        return StepInputs({k: v[index] for k, v in self.states.items()}, self.config,
+                          self.device, glimpses=glimpses)
 
     def __call__(self, positions: torch.Tensor) -> torch.Tensor:
         """Every pair's balls at ``positions`` ``(M, N, 2)`` -> ``(M, C (+1 FC mask), P, P)``."""

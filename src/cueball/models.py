@@ -179,9 +179,8 @@ class DisplacementNet(nn.Module):
         MKL multiplies much faster when x has few rows: one frame of the 2 x 256 LSTM at 16 rows
         took 0.38 ms against 0.95 ms row-major (2-core CPU, 2 threads). The products agree to
         float rounding (MKL may choose another kernel: the same bits at 16 and 1600 rows here,
-        not at 5). What
-        :class:`cueball.predictors.ModelPredictor` does on CPU; training keeps the default
-        layout."""
+        not at 5). :class:`cueball.predictors.ModelPredictor` does this on CPU; training keeps
+        the default layout."""
         for m in self.modules():
             if isinstance(m, nn.LSTM | nn.Linear):
                 for p in m.parameters(recurse=False):

@@ -287,9 +287,9 @@ class ModelPredictor(Predictor):
         renumber = np.cumsum(keep) - 1
         pt = torch.from_numpy(np.flatnonzero(pk))
         lstm = state["lstm"]
+        inputs = state["inputs"].take(pt)  # gathers the static states too
         return {"padded": state["padded"].take(keep), "pairs": (renumber[b_idx[pk]], n_idx[pk]),
-                "static": {k: v[pt] for k, v in state["static"].items()},
-                "inputs": state["inputs"].take(pt),
+                "static": inputs.states, "inputs": inputs,
                 "images": None if state["images"] is None else state["images"][pt.to(
                     state["images"].device)],
                 "lstm": None if lstm is None else tuple(x[:, pt.to(x.device)] for x in lstm),

@@ -304,21 +304,17 @@ class GlimpseRenderer:
     the same bits as ``render_glimpses(scene.with_positions(positions), centers, ...)``."""
 
     def __init__(self, scene: Scene, glimpse_world: float = 600.0, glimpse_px: int = 64, *,
-                 color: str = "rgb") -> None:
+                 color: str = "rgb", static: _Static | None = None) -> None:
         _check_color(color)
         self.scene, self.color = scene, color
+        self.glimpse_world, self.glimpse_px = glimpse_world, glimpse_px
         self.c0, self.step, self.grid = _glimpse_grid(scene, glimpse_world, glimpse_px)
-        self.static = _Static.of(scene, color)
+        self.static = _Static.of(scene, color) if static is None else static
 
     def take(self, index: torch.Tensor) -> GlimpseRenderer:
         """The renderer of items ``index`` ``(M,)`` (what it keeps, gathered: no recomputing)."""
-        out = object.__new__(GlimpseRenderer)
-        out.scene, out.color = self.scene.take(index), self.color
-        out.c0, out.step, out.grid = self.c0, self.step, self.grid
-        st = self.static
-        out.static = _Static((st.edges[0][index], st.edges[1][index]), st.ball_c[index],
-                             st.wall_c[index])
-        return out
+        return GlimpseRenderer(self.scene.take(index), self.glimpse_world, self.glimpse_px,
+                               color=self.color, static=self.static.take(index))
 
     def __call__(self, positions: torch.Tensor, centers: torch.Tensor) -> torch.Tensor:
         """Item m's balls at ``positions[m]`` ``(B, N, 2)``, glimpse m centred on ``centers[m]``
@@ -433,6 +429,11 @@ class _Static:
     @classmethod
     def of(cls, scene: Scene, color: str, edges: bool = True) -> _Static:
         return cls(_sorted_edges(scene) if edges else None, *_colors(scene, color))
+
+    def take(self, index: torch.Tensor) -> _Static:
+        """The same of items ``index`` (as :meth:`Scene.take`)."""
+        edges = None if self.edges is None else (self.edges[0][index], self.edges[1][index])
+        return _Static(edges, self.ball_c[index], self.wall_c[index])
 
 
 def _render(scene: Scene, items: torch.Tensor | None, ref: torch.Tensor, xs: torch.Tensor,
