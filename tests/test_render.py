@@ -8,6 +8,7 @@ import torch
 
 from cueball.geometry import distance_to_boundary, points_in_polygon
 from cueball.render import (
+    FrameRenderer,
     GlimpseRenderer,
     Scene,
     frame_window,
@@ -172,6 +173,29 @@ def test_a_prepared_glimpse_renderer_draws_the_same_bits_as_render_glimpses(colo
     assert torch.equal(prepared.take(idx)(pos[idx], centers[idx]), ref[idx])
     with pytest.raises(ValueError, match="positions must be"):
         prepared(sc.positions[:2], centers[:2])
+
+
+@pytest.mark.parametrize("color", ["rgb", "grey"])
+def test_a_prepared_frame_renderer_draws_the_same_bits_as_render_frames(color):
+    """FC imagination's renderer draws each item's table layer once (its window does not move)
+    and the balls over a copy of it at every call: at new positions every frame equals
+    render_frames of the moved scene, bit for bit, with one window per item or one for all."""
+    sc = Scene.from_worlds(mixed_worlds())
+    rng = np.random.default_rng(4)
+    origins = torch.from_numpy(rng.uniform(-40, 40, (sc.batch_size, 2)))
+    for origin, size in ((origins, (700.0, 700.0)), (None, None)):
+        prepared = FrameRenderer(sc, 12.0, origin=origin, size=size, color=color)
+        for k in range(3):
+            pos = sc.positions + torch.from_numpy(rng.normal(0, 30.0, sc.positions.shape)).float()
+            ref = render_frames(sc.with_positions(pos), 12.0, origin=origin, size=size,
+                                color=color, chunk_pixels=None if k else 2 * 60 * 60)
+            assert torch.equal(prepared(pos), ref)
+            assert not torch.equal(prepared(pos), prepared(sc.positions))  # the balls moved
+    assert torch.equal(prepared(pos.double().numpy()), ref)  # converted
+    idx = torch.tensor([3, 0, 3])  # take gathers (and may repeat) items
+    assert torch.equal(prepared.take(idx)(pos[idx]), ref[idx])
+    with pytest.raises(ValueError, match="positions must be"):
+        prepared(sc.positions[:2])
 
 
 def test_padded_balls_and_edges_do_not_change_image():

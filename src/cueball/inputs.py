@@ -8,7 +8,14 @@ from typing import TYPE_CHECKING
 
 import torch
 
-from cueball.render import SCENE_FIELDS, GlimpseRenderer, Scene, render_frames, render_glimpses
+from cueball.render import (
+    SCENE_FIELDS,
+    FrameRenderer,
+    GlimpseRenderer,
+    Scene,
+    render_frames,
+    render_glimpses,
+)
 
 if TYPE_CHECKING:  # the config lives with the window sampling; no import at run time
     from cueball.windows import WindowConfig
@@ -96,41 +103,62 @@ class StepInputs:
     """The newest input of M (world, ball) pairs, drawn again at every frame of an imagination
     (:class:`cueball.predictors.ModelPredictor`): :func:`render_inputs` of a one-frame window
     at new positions, the same bits. ``states`` are window states without ``positions`` (the
-    tables, balls and queried ball of each pair); for OC the tables are prepared once
-    (:class:`cueball.render.GlimpseRenderer`, or ``glimpses``, one already prepared for these
-    states), FC draws through :func:`render_inputs`."""
+    tables, balls and queried ball of each pair). The tables are prepared once: for OC their
+    sorted edges and colours (:class:`cueball.render.GlimpseRenderer`), for FC, whose frames do
+    not move, the table layer of each pair's frame and of its mask
+    (:class:`cueball.render.FrameRenderer`); ``renderer`` is one already prepared for these
+    states."""
 
     def __init__(self, states: dict, config: WindowConfig, device=None,
-                 glimpses: GlimpseRenderer | None = None) -> None:
+                 renderer: GlimpseRenderer | FrameRenderer | None = None) -> None:
         if config.n_frames != 1:
             raise ValueError("StepInputs draws one frame: the config needs window = history = 1")
         if states["vertices"].dim() != 3:
             raise ValueError("StepInputs needs one table per pair: vertices (M, V, 2)")
         self.states, self.config = states, config
-        self.device = torch.device(device) if device is not None else states["radii"].device
-        self.glimpses = None
-        if config.model == "oc":
-            dev, n_m = self.device, len(states["ball"])
-            self.ball = (torch.arange(n_m, device=dev), states["ball"].to(dev, torch.long))
-            if glimpses is None:
-                zeros = torch.zeros((n_m, states["radii"].shape[1], 2), device=dev)
-                scene = _scene(states, zeros, 1,
-                               lambda x, dt=torch.float32: x.to(device=dev, dtype=dt))
-                glimpses = GlimpseRenderer(scene, config.glimpse_world, config.glimpse_px,
+        dev = self.device = (torch.device(device) if device is not None
+                             else states["radii"].device)
+        n_m = len(states["ball"])
+        ball = states["ball"].to(dev, torch.long)
+        self.ball = (torch.arange(n_m, device=dev), ball)
+        if renderer is None:
+            def put(x, dt=torch.float32):
+                return x.to(device=dev, dtype=dt)
+
+            scene = _scene(states, torch.zeros((n_m, states["radii"].shape[1], 2), device=dev),
+                           1, put)
+            if config.model == "oc":
+                renderer = GlimpseRenderer(scene, config.glimpse_world, config.glimpse_px,
                                            color=config.color)
-            self.glimpses = glimpses
+            else:  # the frames of the pairs, then their masks: as render_inputs draws them
+                one = torch.zeros_like(scene.ball_mask)
+                one[self.ball] = True
+                masks = Scene(scene.vertices, torch.zeros_like(scene.vertex_mask),
+                              scene.positions, scene.radii, one,
+                              torch.zeros_like(scene.ball_colors),
+                              torch.ones_like(scene.wall_color))
+                both = Scene(*(torch.cat([getattr(scene, f), getattr(masks, f)])
+                               for f in SCENE_FIELDS))
+                origin = put(states["frame_center"], torch.float64) - config.frame_world / 2
+                renderer = FrameRenderer(both, config.frame_world / config.frame_px,
+                                         origin=torch.cat([origin, origin]),
+                                         size=(config.frame_world, config.frame_world),
+                                         color=config.color)
+        self.renderer = renderer
 
     def take(self, index: torch.Tensor) -> StepInputs:
         """The inputs of pairs ``index`` ``(M',)``, what was prepared gathered (as
         :meth:`cueball.predictors.ModelPredictor.select` narrows its state)."""
-        glimpses = None if self.glimpses is None else self.glimpses.take(index.to(self.device))
+        i = index.to(self.device)
+        if self.config.model == "fc":  # frames and masks
+            i = torch.cat([i, i + len(self.states["ball"])])
         return StepInputs({k: v[index] for k, v in self.states.items()}, self.config,
-                          self.device, glimpses=glimpses)
+                          self.device, renderer=self.renderer.take(i))
 
     def __call__(self, positions: torch.Tensor) -> torch.Tensor:
         """Every pair's balls at ``positions`` ``(M, N, 2)`` -> ``(M, C (+1 FC mask), P, P)``."""
-        if self.glimpses is None:
-            return render_inputs({**self.states, "positions": positions[:, None]}, self.config,
-                                 device=self.device)[:, 0]
         p = positions.to(device=self.device, dtype=torch.float32)
-        return self.glimpses(p, p[self.ball])
+        if self.config.model == "oc":
+            return self.renderer(p, p[self.ball])
+        imgs = self.renderer(torch.cat([p, p]))  # (2M, C, P, P): frames, then masks
+        return torch.cat([imgs[: len(p)], 1 - imgs[len(p):, :1]], 1)

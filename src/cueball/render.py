@@ -230,18 +230,8 @@ def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=No
     which saves the copy when the layer is not needed again.
     """
     _check_color(color)
-    pixel_size = float(pixel_size)
-    if not pixel_size > 0:
-        raise ValueError(f"pixel_size must be > 0, got {pixel_size}")
-    if origin is None or size is None:
-        d_origin, d_size = frame_window(scene, pixel_size)
-        origin = d_origin if origin is None else origin
-        size = d_size if size is None else size
-    size = np.asarray(size, dtype=np.float64).reshape(2)
-    n_w, n_h = (max(1, math.ceil(s / pixel_size - 1e-9)) for s in size)
-    ref = _per_item(origin, scene, "origin")  # (B, 2)
-    xs = _grid(n_w, 0.5, pixel_size, scene)  # (W,)
-    ys = _grid(n_h, 0.5, pixel_size, scene)  # (H,)
+    pixel_size, ref, xs, ys = _frame_grid(scene, pixel_size, origin, size)
+    n_h, n_w = len(ys), len(xs)
     tr = None
     if trails is not None:
         tr = _prepare_trails(scene, ref, trails, trail_alpha, trail_colors, trail_width,
@@ -262,6 +252,67 @@ def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=No
         raise ValueError("overwrite_background needs a background")
     return _render(scene, items, ref, xs, ys, 0.5, pixel_size, color, tr, chunk_pixels,
                    background, overwrite_background)
+
+
+def _frame_grid(scene: Scene, pixel_size: float, origin, size
+                ) -> tuple[float, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A frame window's pixel size, top-left corners ``(B, 2)`` and pixel-centre offsets
+    ``xs`` ``(W,)``, ``ys`` ``(H,)`` (``origin`` / ``size`` None: :func:`frame_window`)."""
+    pixel_size = float(pixel_size)
+    if not pixel_size > 0:
+        raise ValueError(f"pixel_size must be > 0, got {pixel_size}")
+    if origin is None or size is None:
+        d_origin, d_size = frame_window(scene, pixel_size)
+        origin = d_origin if origin is None else origin
+        size = d_size if size is None else size
+    size = np.asarray(size, dtype=np.float64).reshape(2)
+    n_w, n_h = (max(1, math.ceil(s / pixel_size - 1e-9)) for s in size)
+    ref = _per_item(origin, scene, "origin")  # (B, 2)
+    return pixel_size, ref, _grid(n_w, 0.5, pixel_size, scene), _grid(n_h, 0.5, pixel_size, scene)
+
+
+class FrameRenderer:
+    """Frames of one scene's items, each through its own fixed window, drawn again and again
+    at new ball positions (as FC imagination draws every (world, ball) pair once per frame).
+    The table layer does not move, so it is drawn once; a call copies it and draws the balls
+    over it: the same bits as ``render_frames(scene.with_positions(positions), pixel_size,
+    origin=origin, size=size, color=color)`` (the ``background`` path of
+    :func:`render_frames`)."""
+
+    def __init__(self, scene: Scene, pixel_size: float = 1.0, *, origin=None, size=None,
+                 color: str = "rgb", prepared: tuple | None = None) -> None:
+        _check_color(color)
+        self.scene, self.color = scene, color
+        if prepared is None:
+            grid = _frame_grid(scene, pixel_size, origin, size)
+            empty = Scene(scene.vertices, scene.vertex_mask, scene.positions, scene.radii,
+                          torch.zeros_like(scene.ball_mask), scene.ball_colors, scene.wall_color)
+            step, ref, xs, ys = grid
+            layer = _render(empty, None, ref, xs, ys, 0.5, step, color, None,
+                            None)  # (B, C, H, W): the walls alone (no ball)
+            prepared = (*grid, layer, _Static.of(scene, color, edges=False))
+        self.prepared = prepared
+
+    def take(self, index: torch.Tensor) -> FrameRenderer:
+        """The renderer of items ``index`` ``(M,)`` (what it keeps, gathered: no redrawing)."""
+        step, ref, xs, ys, layer, static = self.prepared
+        return FrameRenderer(self.scene.take(index), color=self.color,
+                             prepared=(step, ref[index], xs, ys, layer[index],
+                                       static.take(index)))
+
+    def __call__(self, positions: torch.Tensor) -> torch.Tensor:
+        """Item b's balls at ``positions[b]`` ``(B, N, 2)`` (moved to the scene's device and
+        dtype) -> ``(B, C, H, W)``."""
+        sc = self.scene
+        positions = _tensor(positions, sc.device, sc.dtype)
+        if positions.shape != sc.positions.shape:
+            raise ValueError(f"positions must be {tuple(sc.positions.shape)}, got "
+                             f"{tuple(positions.shape)}")
+        step, ref, xs, ys, layer, static = self.prepared
+        scene = Scene(sc.vertices, sc.vertex_mask, positions, sc.radii, sc.ball_mask,
+                      sc.ball_colors, sc.wall_color)
+        return _render(scene, None, ref, xs, ys, 0.5, step, self.color, None, None,
+                       layer.clone(), in_place=True, static=static)
 
 
 def render_glimpses(scene: Scene, centers, glimpse_world: float = 600.0, glimpse_px: int = 64,
