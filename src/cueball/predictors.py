@@ -245,19 +245,22 @@ class ModelPredictor(Predictor):
         c = self.window.channels
         frame = new[:, :c]
         k = self.window.history
-        # The last K images, oldest first; before frame 0 they repeat frame 0 (as in training).
+        # The network's input, written in one pass into its memory layout: the last K images,
+        # oldest first (before frame 0 they repeat frame 0, as in training), then FC's mask.
+        x = torch.empty((new.shape[0], k * c + new.shape[1] - c, *new.shape[2:]),
+                        device=new.device, dtype=new.dtype,
+                        memory_format=torch.channels_last if self.channels_last
+                        else torch.contiguous_format)  # (M, K * C (+1), P, P)
+        imgs = x[:, : k * c].unflatten(1, (k, c))  # (M, K, C, P, P), a view
         fresh = state["fresh"]  # pairs restarted: their history starts at this frame
         if state["images"] is None:
-            imgs = frame.unsqueeze(1).expand(-1, k, *frame.shape[1:])  # (M, K, C, P, P)
+            imgs.copy_(frame[:, None].expand_as(imgs))
         else:
-            imgs = torch.cat([state["images"][:, 1:], frame[:, None]], 1)  # (M, K, C, P, P)
+            imgs[:, :-1] = state["images"][:, 1:]
+            imgs[:, -1] = frame
             if fresh is not None:
-                imgs[fresh] = frame[fresh].unsqueeze(1).expand(-1, k, *frame.shape[1:])
-        x = imgs.flatten(1, 2)
-        if self.window.model == "fc":
-            x = torch.cat([x, new[:, c:]], 1)  # + the queried ball's mask
-        if self.channels_last:
-            x = x.contiguous(memory_format=torch.channels_last)
+                imgs[fresh] = frame[fresh, None].expand(-1, k, *frame.shape[1:])
+        x[:, k * c:] = new[:, c:]  # FC: the queried ball's mask (OC: nothing)
         force = torch.from_numpy(f[b_idx, n_idx]).to(self.device, torch.float32)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             u, lstm = self.model(x[:, None], force[:, None], state["lstm"])  # (M, 1, h, 2)
