@@ -13,6 +13,13 @@ Reference: the Oracle (CMA-ES on the simulator itself, through the same imaginat
 same trials and in the same mode; printed as OC / Oracle ratios. Targets (issue 14, this 2-core
 CPU): 100 reach trials in <= 60 s; one shot <= 1 s, i.e. <= 4x the Oracle's.
 
+A third figure bounds the single shot from below: the **network floor**, the OC network's
+forward pass alone (no glimpse drawn, no planner) at one population (16 candidates, one frame,
+with an LSTM state), times the predictor steps a shot took (the alone trials' median
+``imagined_frames``): what one shot would cost if drawing the glimpses and everything else
+were free. It is an upper estimate of that ideal only in that later steps of a generation have
+fewer live candidates.
+
     python benchmarks/plan.py                  # reach: 100 trials in lockstep, 5 alone
     python benchmarks/plan.py --tasks reach,bank,hit --trials 20 --alone 3
 """
@@ -22,6 +29,7 @@ from __future__ import annotations
 import argparse
 import time
 
+import numpy as np
 import torch
 
 from cueball.checkpoint import shipped_checkpoint
@@ -52,14 +60,37 @@ def main() -> None:
             same = sum(a == b for a, b in zip(alone["trials"], many["trials"][: args.alone],
                                                strict=True))
             row[name] = (wall, alone["summary"]["median_seconds_per_trial"], same,
-                         many["summary"])
-        (ow, oa, osame, _), (cw, ca, csame, csum) = row["oracle"], row["oc"]
+                         many["summary"], alone["trials"])
+        (ow, oa, osame, _, _), (cw, ca, csame, csum, ctrials) = row["oracle"], row["oc"]
+        steps = float(np.median([t["imagined_frames"] for t in ctrials]))
+        net = network_time(oc, cfg.population)
         print(f"{task}: {args.trials} trials in lockstep: oracle {ow:.1f} s, oc {cw:.1f} s "
               f"(oc / oracle {cw / ow:.2f}x; oc hits {100 * csum['hit_10']:.0f} / "
               f"{100 * csum['hit_25']:.0f} / {100 * csum['hit_50']:.0f} %); one shot alone "
               f"(median of {args.alone}): oracle {oa:.2f} s, oc {ca:.2f} s (oc / oracle "
               f"{ca / oa:.2f}x); records equal alone and in lockstep: oracle {osame}/"
               f"{args.alone}, oc {csame}/{args.alone}")
+        print(f"{task}: network floor of one shot: {steps:.0f} steps x {1e3 * net:.2f} ms (the "
+              f"OC network alone at {cfg.population} candidates) = {steps * net:.2f} s = "
+              f"{steps * net / oa:.2f}x the oracle's shot (the shot itself: {ca / oa:.2f}x)")
+
+
+def network_time(oc: ModelPredictor, rows: int, repeats: int = 200) -> float:
+    """Seconds of one forward pass of ``oc``'s network for ``rows`` candidates, one frame, with
+    an LSTM state: what a predictor step costs beside drawing its inputs."""
+    cfg = oc.model.config
+    x = torch.rand(rows, cfg.in_channels, cfg.image_px, cfg.image_px)
+    if oc.channels_last:
+        x = x.contiguous(memory_format=torch.channels_last)
+    x, f = x[:, None], torch.zeros(rows, 1, 2)
+    with torch.no_grad():
+        _, state = oc.model(x, f)
+        for _ in range(5):
+            oc.model(x, f, state)
+        t = time.perf_counter()
+        for _ in range(repeats):
+            oc.model(x, f, state)
+    return (time.perf_counter() - t) / repeats
 
 
 if __name__ == "__main__":
