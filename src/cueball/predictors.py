@@ -9,12 +9,13 @@ imagination its own predictions, planning many candidate pushes at once; all thr
 interface only, so every comparison is one loop over predictors.
 
 - :class:`ModelPredictor`: a trained OC or FC network. It renders, at each step, only the newest
-  image of each ball (a glimpse centred on it, or the frame and its mask) with the very code that
-  drew the training windows (:func:`cueball.inputs.render_inputs`), keeps the last ``history``
-  images, and advances the LSTM by one frame. Stepping frame by frame equals running the network
-  on the whole sequence at once (a test says so). On CPU it predicts in float32 by default: a
-  step is a few dozen small images, where bf16 autocast costs more than it saves (see
-  :meth:`ModelPredictor.load`).
+  image of each ball (a glimpse centred on it, or the frame and its mask), the same bits as the
+  code that drew the training windows (:func:`cueball.inputs.render_inputs`; the tables are
+  prepared once per imagination, :class:`cueball.inputs.StepInputs`), keeps the last
+  ``history`` images, and advances the LSTM by one frame. Stepping frame by frame equals
+  running the network on the whole sequence at once (a test says so). On CPU it predicts in
+  float32 by default: a step is a few dozen small images, where bf16 autocast costs more than
+  it saves (see :meth:`ModelPredictor.load`).
 - :class:`ConstantVelocity`: the last observed displacement, repeated (the paper's CV); a force
   applied at ``t`` adds its ``F / m`` (so CV can also be imagined and planned with from rest).
 - :class:`Oracle`: the simulator itself, restarted at every step from the observed positions and
