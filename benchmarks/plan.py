@@ -14,11 +14,12 @@ same trials and in the same mode; printed as OC / Oracle ratios. Targets (issue 
 CPU): 100 reach trials in <= 60 s; one shot <= 1 s, i.e. <= 4x the Oracle's.
 
 A third figure bounds the single shot from below: the **network floor**, the OC network's
-forward pass alone (no glimpse drawn, no planner) at one population (16 candidates, one frame,
-with an LSTM state), times the predictor steps a shot took (the alone trials' median
-``imagined_frames``): what one shot would cost if drawing the glimpses and everything else
-were free. It is an upper estimate of that ideal only in that later steps of a generation have
-fewer live candidates.
+forward pass alone (no glimpse drawn, no planner) at one population (16 candidates times the
+balls of a trial's world, one frame, with an LSTM state), times the predictor steps a shot took
+(the alone trials' median ``imagined_frames``, plus the observed frames before the push each
+generation steps through, for hit): what one shot would cost if drawing the glimpses and
+everything else were free. It is an upper estimate of that ideal only in that later steps of
+a generation have fewer live candidates.
 
     python benchmarks/plan.py                  # reach: 100 trials in lockstep, 5 alone
     python benchmarks/plan.py --tasks reach,bank,hit --trials 20 --alone 3
@@ -33,7 +34,7 @@ import numpy as np
 import torch
 
 from cueball.checkpoint import shipped_checkpoint
-from cueball.plan import PlanConfig, run_plan
+from cueball.plan import PlanConfig, make_trial, run_plan
 from cueball.predictors import ModelPredictor, Oracle
 
 
@@ -62,8 +63,13 @@ def main() -> None:
             row[name] = (wall, alone["summary"]["median_seconds_per_trial"], same,
                          many["summary"], alone["trials"])
         (ow, oa, osame, _, _), (cw, ca, csame, csum, ctrials) = row["oracle"], row["oc"]
-        steps = float(np.median([t["imagined_frames"] for t in ctrials]))
-        net = network_time(oc, cfg.population)
+        # A step runs the network on every (candidate, ball) pair, over the observed frames
+        # before the push too (hit).
+        trial = make_trial(cfg.resolve(oc), 0, 0)
+        steps = float(np.median([t["imagined_frames"] for t in ctrials])) + (
+            cfg.generations * (len(trial.past) - 1))
+        rows = cfg.population * trial.world.n_balls
+        net = network_time(oc, rows)
         print(f"{task}: {args.trials} trials in lockstep: oracle {ow:.1f} s, oc {cw:.1f} s "
               f"(oc / oracle {cw / ow:.2f}x; oc hits {100 * csum['hit_10']:.0f} / "
               f"{100 * csum['hit_25']:.0f} / {100 * csum['hit_50']:.0f} %); one shot alone "
@@ -71,7 +77,8 @@ def main() -> None:
               f"{ca / oa:.2f}x); records equal alone and in lockstep: oracle {osame}/"
               f"{args.alone}, oc {csame}/{args.alone}")
         print(f"{task}: network floor of one shot: {steps:.0f} steps x {1e3 * net:.2f} ms (the "
-              f"OC network alone at {cfg.population} candidates) = {steps * net:.2f} s = "
+              f"OC network alone at {rows} rows: {cfg.population} candidates x "
+              f"{trial.world.n_balls} balls) = {steps * net:.2f} s = "
               f"{steps * net / oa:.2f}x the oracle's shot (the shot itself: {ca / oa:.2f}x)")
 
 

@@ -72,6 +72,8 @@ def test_step_inputs_draw_what_render_inputs_draws(kind):
             ref = render_inputs({**state["static"], "positions": p[:, None]}, pred.one)[:, 0]
             assert torch.equal(state["inputs"](p), ref)
     assert len(b_idx) == 1 + 2
+    with pytest.raises(ValueError, match=r"positions must be \(3, 3, 2\), got \(2, 3, 2\)"):
+        state["inputs"](p[:2])
 
 
 def test_column_major_weights_compute_the_same_bits():

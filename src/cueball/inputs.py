@@ -157,6 +157,9 @@ class StepInputs:
 
     def __call__(self, positions: torch.Tensor) -> torch.Tensor:
         """Every pair's balls at ``positions`` ``(M, N, 2)`` -> ``(M, C (+1 FC mask), P, P)``."""
+        n_m, n_n = self.states["radii"].shape
+        if tuple(positions.shape) != (n_m, n_n, 2):
+            raise ValueError(f"positions must be ({n_m}, {n_n}, 2), got {tuple(positions.shape)}")
         p = positions.to(device=self.device, dtype=torch.float32)
         if self.config.model == "oc":
             return self.renderer(p, p[self.ball])

@@ -294,7 +294,8 @@ class FrameRenderer:
         self.prepared = prepared
 
     def take(self, index: torch.Tensor) -> FrameRenderer:
-        """The renderer of items ``index`` ``(M,)`` (what it keeps, gathered: no redrawing)."""
+        """The renderer of items ``index`` ``(M,)`` (what it keeps, gathered: no redrawing);
+        each item keeps its window (the default one too: that of the whole scene)."""
         step, ref, xs, ys, layer, static = self.prepared
         return FrameRenderer(self.scene.take(index), color=self.color,
                              prepared=(step, ref[index], xs, ys, layer[index],
