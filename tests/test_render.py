@@ -194,7 +194,7 @@ def test_a_prepared_frame_renderer_draws_the_same_bits_as_render_frames(color):
     assert torch.equal(prepared(pos.double().numpy()), ref)  # converted
     idx = torch.tensor([3, 0, 3])  # take gathers (and may repeat) items
     assert torch.equal(prepared.take(idx)(pos[idx]), ref[idx])
-    with pytest.raises(ValueError, match="positions must be"):
+    with pytest.raises(ValueError, match="positions must have shape"):
         prepared(sc.positions[:2])
 
 

@@ -39,6 +39,22 @@ def _scene(st: dict, positions: torch.Tensor, n_f: int, put) -> Scene:
                  per_frame(st["ball_colors"]), per_frame(st["wall_color"]))
 
 
+def _mask_scene(vertices: torch.Tensor, positions: torch.Tensor, radii: torch.Tensor,
+                one: torch.Tensor) -> Scene:
+    """FC's mask scene: the balls ``one`` ``(M, N)`` (the queried one) black on white, no table
+    (its vertices kept but masked); drawn, then inverted into the mask channel."""
+    n_m, n_n = one.shape
+    opts = {"dtype": radii.dtype, "device": radii.device}
+    return Scene(vertices, torch.zeros(vertices.shape[:2], dtype=torch.bool, device=radii.device),
+                 positions, radii, one, torch.zeros((n_m, n_n, 3), **opts),
+                 torch.ones((n_m, 3), **opts))
+
+
+def _joined(a: Scene, b: Scene) -> Scene:
+    """One scene of ``a``'s items, then ``b``'s (drawn in one renderer call)."""
+    return Scene(*(torch.cat([getattr(a, f), getattr(b, f)]) for f in SCENE_FIELDS))
+
+
 def render_inputs(batch: dict, config: WindowConfig, device=None,
                   dtype: torch.dtype = torch.float32) -> torch.Tensor:
     """Draw the inputs ``(B, *config.input_shape())`` of a collated batch of ``render=False``
@@ -81,14 +97,10 @@ def render_inputs(batch: dict, config: WindowConfig, device=None,
     def per_w(x):  # (B, ...) -> (B * W, ...)
         return x.repeat_interleave(n_w, 0)
 
-    masks = Scene(per_w(scene.vertices[::n_f]),
-                  torch.zeros((per_step, scene.vertices.shape[1]), dtype=torch.bool, device=dev),
-                  positions[:, n_k - 1:].reshape(per_step, n_n, 2), per_w(scene.radii[::n_f]),
-                  per_w(one), torch.zeros((per_step, n_n, 3), dtype=dtype, device=dev),
-                  torch.ones((per_step, 3), dtype=dtype, device=dev))
-    both = Scene(*(torch.cat([getattr(scene, f), getattr(masks, f)]) for f in
-                   ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "ball_colors",
-                    "wall_color")))
+    masks = _mask_scene(per_w(scene.vertices[::n_f]),
+                        positions[:, n_k - 1:].reshape(per_step, n_n, 2),
+                        per_w(scene.radii[::n_f]), per_w(one))
+    both = _joined(scene, masks)
     half = config.frame_world / 2
     origin = put(st["frame_center"], torch.float64) - half  # (B, 2)
     origin = torch.cat([origin.repeat_interleave(n_f, 0), origin.repeat_interleave(n_w, 0)])
@@ -133,12 +145,8 @@ class StepInputs:
             else:  # the frames of the pairs, then their masks: as render_inputs draws them
                 one = torch.zeros_like(scene.ball_mask)
                 one[self.ball] = True
-                masks = Scene(scene.vertices, torch.zeros_like(scene.vertex_mask),
-                              scene.positions, scene.radii, one,
-                              torch.zeros_like(scene.ball_colors),
-                              torch.ones_like(scene.wall_color))
-                both = Scene(*(torch.cat([getattr(scene, f), getattr(masks, f)])
-                               for f in SCENE_FIELDS))
+                both = _joined(scene, _mask_scene(scene.vertices, scene.positions,
+                                                  scene.radii, one))
                 origin = put(states["frame_center"], torch.float64) - config.frame_world / 2
                 renderer = FrameRenderer(both, config.frame_world / config.frame_px,
                                          origin=torch.cat([origin, origin]),

@@ -261,7 +261,8 @@ class ModelPredictor(Predictor):
             imgs[:, -1] = frame
             if fresh is not None:
                 imgs[fresh] = frame[fresh, None].expand(-1, k, *frame.shape[1:])
-        x[:, k * c:] = new[:, c:]  # FC: the queried ball's mask (OC: nothing)
+        if self.window.model == "fc":
+            x[:, k * c:] = new[:, c:]  # the queried ball's mask
         force = torch.from_numpy(f[b_idx, n_idx]).to(self.device, torch.float32)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             u, lstm = self.model(x[:, None], force[:, None], state["lstm"])  # (M, 1, h, 2)

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -285,8 +285,7 @@ class FrameRenderer:
         self.scene, self.color = scene, color
         if prepared is None:
             grid = _frame_grid(scene, pixel_size, origin, size)
-            empty = Scene(scene.vertices, scene.vertex_mask, scene.positions, scene.radii,
-                          torch.zeros_like(scene.ball_mask), scene.ball_colors, scene.wall_color)
+            empty = replace(scene, ball_mask=torch.zeros_like(scene.ball_mask))
             step, ref, xs, ys = grid
             layer = _render(empty, None, ref, xs, ys, 0.5, step, color, None,
                             None)  # (B, C, H, W): the walls alone (no ball)
@@ -304,14 +303,8 @@ class FrameRenderer:
     def __call__(self, positions: torch.Tensor) -> torch.Tensor:
         """Item b's balls at ``positions[b]`` ``(B, N, 2)`` (moved to the scene's device and
         dtype) -> ``(B, C, H, W)``."""
-        sc = self.scene
-        positions = _tensor(positions, sc.device, sc.dtype)
-        if positions.shape != sc.positions.shape:
-            raise ValueError(f"positions must be {tuple(sc.positions.shape)}, got "
-                             f"{tuple(positions.shape)}")
+        scene = self.scene.with_positions(positions)  # converted, its shape checked
         step, ref, xs, ys, layer, static = self.prepared
-        scene = Scene(sc.vertices, sc.vertex_mask, positions, sc.radii, sc.ball_mask,
-                      sc.ball_colors, sc.wall_color)
         return _render(scene, None, ref, xs, ys, 0.5, step, self.color, None, None,
                        layer.clone(), in_place=True, static=static)
 
@@ -378,10 +371,8 @@ class GlimpseRenderer:
             raise ValueError(f"positions must be {tuple(sc.positions.shape)} and centers "
                              f"({sc.batch_size}, 2), got {tuple(positions.shape)}, "
                              f"{tuple(centers.shape)}")
-        scene = Scene(sc.vertices, sc.vertex_mask, positions, sc.radii, sc.ball_mask,
-                      sc.ball_colors, sc.wall_color)
-        return _render(scene, None, centers, self.grid, self.grid, self.c0, self.step,
-                       self.color, None, None, static=self.static)
+        return _render(sc.with_positions(positions), None, centers, self.grid, self.grid,
+                       self.c0, self.step, self.color, None, None, static=self.static)
 
 
 def render_ball_glimpses(scene: Scene, ball=None, glimpse_world: float = 600.0,
