@@ -32,7 +32,7 @@ import torch
 
 from cueball import __version__
 from cueball.fileio import atomic_write
-from cueball.models import DisplacementNet, ModelConfig
+from cueball.models import DisplacementNet, ModelConfig, build
 from cueball.windows import WindowConfig
 
 FORMAT = 1
@@ -98,7 +98,7 @@ class RunConfig:
     cueball_version: str = field(default=__version__)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        return {**asdict(self), "model": self.model.to_dict()}
 
     @classmethod
     def from_dict(cls, d: dict) -> RunConfig:
@@ -233,7 +233,7 @@ def model_from_checkpoint(ckpt: dict, device: str | torch.device = "cpu",
     finite."""
     try:
         cfg = ModelConfig.from_dict(ckpt["model_config"])
-        model = DisplacementNet(cfg)
+        model = build(cfg)
     except (TypeError, ValueError, KeyError) as exc:
         raise ValueError(f"{where}: bad model_config ({exc})") from None
     weights = ckpt["model"]

@@ -211,7 +211,8 @@ def _add_train(sub) -> None:
         "model.safetensors (final; weights and config, safe to share) and TensorBoard scalars "
         "in tb/.",
     )
-    p.add_argument("--model", choices=("oc", "fc"), help="the model (not with --config)")
+    p.add_argument("--model", choices=("oc", "fc", "ioc"),  # models.KINDS (torch-free here)
+                   help="the model (not with --config)")
     p.add_argument("--data", type=Path,
                    help="dataset folder or shard file (with --config: default its data)")
     p.add_argument("--preset", choices=tuple(PRESETS), default="cpu")

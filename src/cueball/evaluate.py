@@ -228,7 +228,8 @@ def _teacher_forced(predictor: ModelPredictor, shard, js: list[int],
     states = torch.utils.data.default_collate(items)
     forces = torch.zeros((n_b * n_n, n_t, 2))
     forces[:, 0] = torch.from_numpy(shard.forces[js].reshape(-1, 2))
-    u = predictor.observe_sequences(states, forces)  # (B * N, T, h, 2)
+    u = predictor.observe_sequences(states, forces,
+                                    worlds=np.repeat(np.arange(n_b), n_n))  # (B * N, T, h, 2)
     return u.reshape(n_b, n_n, n_t, *u.shape[2:]).transpose(0, 2, 1, 3, 4)
 
 

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING
 
 import torch
 
+from cueball.models import Group
 from cueball.render import (
     SCENE_FIELDS,
     FrameRenderer,
@@ -84,7 +85,7 @@ def render_inputs(batch: dict, config: WindowConfig, device=None,
     def stacks(imgs):  # (B, F, C, H, W) -> (B, W, K * C, H, W): step w holds frames w .. w+K-1
         return torch.cat([imgs[:, k:k + n_w] for k in range(n_k)], 2)  # (a copy: cat is fastest)
 
-    if config.model == "oc":
+    if config.object_centric:
         centers = positions[torch.arange(n_b, device=dev), :, ball]  # (B, F, 2)
         imgs = render_glimpses(scene, centers.reshape(-1, 2), config.glimpse_world,
                                config.glimpse_px, color=config.color)
@@ -109,6 +110,28 @@ def render_inputs(batch: dict, config: WindowConfig, device=None,
     frames = stacks(imgs[: n_b * n_f].view(n_b, n_f, *imgs.shape[1:]))
     mask = 1 - imgs[n_b * n_f:, :1].view(n_b, n_w, 1, *imgs.shape[2:])
     return torch.cat([frames, mask], 2)  # (B, W, K * C + 1, P, P)
+
+
+def window_group(states: dict, history: int, worlds: torch.Tensor, n_worlds: int) -> Group:
+    """The :class:`cueball.models.Group` of M rows of window states (``positions`` ``(M, F, N,
+    2)``, ``ball``, ``radii``, ``ball_mask``): row m is ball ``ball[m]`` of world ``worlds[m]``
+    ``(M,)`` of ``n_worlds``; its centre at step w is its position at frame ``w + history - 1``
+    and its displacement the step from the frame before (zero where the window's frames before
+    0 repeat frame 0, as at a sequence's first frame). A row whose ball is padded
+    (``ball_mask`` False) is not real."""
+    if history < 2:
+        raise ValueError("grouping rows needs history >= 2 (the frame before each step)")
+    pos = states["positions"]
+    n_m, n_f, n_n = pos.shape[:3]
+    rows = torch.arange(n_m, device=pos.device)
+    ball = states["ball"].to(pos.device, torch.long).reshape(n_m)
+    track = pos[rows, :, ball]  # (M, F, 2)
+    centers = track[:, history - 1:]  # (M, W, 2)
+    displacements = centers - track[:, history - 2: n_f - 1]
+    worlds = worlds.to(pos.device, torch.long).reshape(n_m)
+    return Group(worlds * n_n + ball, int(n_worlds), n_n, centers, displacements,
+                 states["radii"].to(pos.device)[rows, ball],
+                 states["ball_mask"].to(pos.device, torch.bool)[rows, ball])
 
 
 class StepInputs:
@@ -139,7 +162,7 @@ class StepInputs:
 
             scene = _scene(states, torch.zeros((n_m, states["radii"].shape[1], 2), device=dev),
                            1, put)
-            if config.model == "oc":
+            if config.object_centric:
                 renderer = GlimpseRenderer(scene, config.glimpse_world, config.glimpse_px,
                                            color=config.color)
             else:  # the frames of the pairs, then their masks: as render_inputs draws them
@@ -158,7 +181,7 @@ class StepInputs:
         """The inputs of pairs ``index`` ``(M',)``, what was prepared gathered (as
         :meth:`cueball.predictors.ModelPredictor.select` narrows its state)."""
         i = index.to(self.device)
-        if self.config.model == "fc":  # frames and masks
+        if not self.config.object_centric:  # frames and masks
             i = torch.cat([i, i + len(self.states["ball"])])
         return StepInputs({k: v[index] for k, v in self.states.items()}, self.config,
                           self.device, renderer=self.renderer.take(i))
@@ -169,7 +192,7 @@ class StepInputs:
         if tuple(positions.shape) != (n_m, n_n, 2):
             raise ValueError(f"positions must be ({n_m}, {n_n}, 2), got {tuple(positions.shape)}")
         p = positions.to(device=self.device, dtype=torch.float32)
-        if self.config.model == "oc":
+        if self.config.object_centric:
             return self.renderer(p, p[self.ball])
         imgs = self.renderer(torch.cat([p, p]))  # (2M, C, P, P): frames, then masks
         return torch.cat([imgs[: len(p)], 1 - imgs[len(p):, :1]], 1)

@@ -9,6 +9,13 @@ OC and FC share one network, :class:`DisplacementNet`, sized entirely by :class:
 OC sees the 4-glimpse stack centred on one ball; FC sees whole frames plus a mask channel of
 the queried ball. The same network serves every ball of every world (batch over balls x worlds).
 Displacements are predicted in units of ``velocity_scale`` px/frame (a recorded scale).
+
+IOC (interaction OC, :class:`InteractionNet`) is OC whose balls see each other: before the
+LSTM, each ball's encoded glimpse is added the sum of pairwise messages from the other balls of
+its world (:class:`Interaction`), computed from both balls' encodings and their geometry -- the
+glimpse centres (which the OC model knows: it tracks every ball), their recent displacements,
+radii and pushes. The messages' last layer starts at zero, so an IOC network initialised from an
+OC checkpoint predicts exactly what OC does until it learns otherwise.
 """
 
 from __future__ import annotations
@@ -39,6 +46,8 @@ def _alexnet_layers(conv1: int = 64) -> tuple[ConvLayer, ...]:
 
 
 NORMS = ("none", "group")
+KINDS = ("oc", "fc", "ioc")
+"""The learned model kinds: object-centric, frame-centric, interaction object-centric."""
 
 
 def _groups(channels: int) -> int:
@@ -47,11 +56,27 @@ def _groups(channels: int) -> int:
 
 
 @dataclass(frozen=True)
+class RelationConfig:
+    """The interaction module of an ``ioc`` model."""
+
+    hidden: int = 128
+    """Width of the pairwise message network."""
+    position_scale: float = 100.0
+    """World px per unit of the relative positions and gaps the messages see."""
+
+    def __post_init__(self) -> None:
+        if isinstance(self.hidden, bool) or int(self.hidden) < 1:
+            raise ValueError(f"relation hidden must be >= 1, got {self.hidden!r}")
+        if not self.position_scale > 0:
+            raise ValueError(f"relation position_scale must be > 0, got {self.position_scale}")
+
+
+@dataclass(frozen=True)
 class ModelConfig:
     """Everything that shapes a model; saved in every checkpoint."""
 
     kind: str = "oc"
-    """``"oc"`` or ``"fc"``."""
+    """``"oc"``, ``"fc"`` or ``"ioc"`` (:data:`KINDS`)."""
     in_channels: int = 4
     """Image channels: history x colour channels (+ 1 mask channel for FC)."""
     image_px: int = 64
@@ -67,10 +92,21 @@ class ModelConfig:
     norm: str = "none"
     """Normalisation after each conv layer, before its ReLU: ``"none"`` (the paper's network)
     or ``"group"`` (GroupNorm, 8 groups or fewer), which gets FC off its no-motion plateau."""
+    relation: RelationConfig | None = None
+    """``ioc`` only (its default :class:`RelationConfig` if None); absent from the configs of
+    ``oc`` and ``fc``, whose saved form is thus what it always was."""
 
     def __post_init__(self) -> None:
-        if self.kind not in ("oc", "fc"):
-            raise ValueError(f"model kind must be 'oc' or 'fc', got {self.kind!r}")
+        if self.kind not in KINDS:
+            raise ValueError(f"model kind must be one of {', '.join(KINDS)}, got {self.kind!r}")
+        rel = self.relation
+        if isinstance(rel, dict):
+            rel = RelationConfig(**rel)
+        if self.kind == "ioc" and rel is None:
+            rel = RelationConfig()
+        if self.kind != "ioc" and rel is not None:
+            raise ValueError(f"a relation module belongs to 'ioc' models, not {self.kind!r}")
+        object.__setattr__(self, "relation", rel)
         conv = tuple(c if isinstance(c, ConvLayer) else ConvLayer(**c) for c in self.conv)
         object.__setattr__(self, "conv", conv)
         for name in ("in_channels", "image_px", "encoder", "lstm", "lstm_layers", "horizon"):
@@ -84,7 +120,10 @@ class ModelConfig:
             raise ValueError(f"norm must be one of {', '.join(NORMS)}, got {self.norm!r}")
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["relation"] is None:
+            del d["relation"]
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> ModelConfig:
@@ -157,13 +196,19 @@ class DisplacementNet(nn.Module):
         self.lstm = nn.LSTM(cfg.encoder, cfg.lstm, cfg.lstm_layers, batch_first=True)
         self.decoder = nn.Linear(cfg.lstm, 2 * cfg.horizon)
 
-    def forward(self, images: torch.Tensor, forces: torch.Tensor, state=None):
+    def forward(self, images: torch.Tensor, forces: torch.Tensor, state=None, group=None):
         """``images`` (B, W, C, P, P), ``forces`` (B, W, 2) newtons, ``state`` the LSTM's
-        ``(h, c)`` or None -> (displacements (B, W, h, 2) px/frame, new state)."""
+        ``(h, c)`` or None -> (displacements (B, W, h, 2) px/frame, new state). ``group`` (the
+        rows' worlds, :class:`Group`) is for :class:`InteractionNet`; OC and FC ignore it."""
         b, w = images.shape[:2]
         feats = self.backbone(images.flatten(0, 1)).view(b, w, -1)  # (B, W, D)
         f = (forces / self.config.force_scale).to(feats.dtype)  # (B, W, 2)
         z = self.encoder(torch.cat([feats, f], dim=-1))  # (B, W, E)
+        return self._decode(z, state)
+
+    def _decode(self, z: torch.Tensor, state):
+        """Encoded rows ``(B, W, E)`` -> LSTM -> (displacements (B, W, h, 2), new state)."""
+        b, w = z.shape[:2]
         # One frame per call on CPU (imagination, planning): ATen's LSTM kernel takes about half
         # the time of oneDNN's there (measured on a 2-core CPU: 1.0 vs 2.3 ms per step of 16).
         one_frame = w == 1 and z.device.type == "cpu"
@@ -187,6 +232,122 @@ class DisplacementNet(nn.Module):
                     if p.dim() == 2 and p.is_contiguous():
                         p.data = p.detach().t().contiguous().t()
         return self
+
+
+@dataclass(frozen=True)
+class Group:
+    """Which world each of M (world, ball) rows belongs to, and what the interaction module
+    sees of the ball: rows ``index`` ``(M,)`` are slots ``world * n_balls + ball`` of a
+    ``(n_worlds, n_balls)`` grid, ``real`` ``(M,)`` says which rows are balls (padded rows
+    neither send nor receive messages); per row and step the ball's glimpse centre ``centers``
+    ``(M, W, 2)`` px, its displacement since the step before ``displacements`` ``(M, W, 2)``
+    px/frame (zero at a window's first frame) and its radius ``radii`` ``(M,)`` px."""
+
+    index: torch.Tensor
+    n_worlds: int
+    n_balls: int
+    centers: torch.Tensor
+    displacements: torch.Tensor
+    radii: torch.Tensor
+    real: torch.Tensor
+
+    def grid(self, x: torch.Tensor) -> torch.Tensor:
+        """Rows ``(M, ...)`` -> ``(n_worlds, n_balls, ...)``, zeros in empty slots."""
+        out = x.new_zeros((self.n_worlds * self.n_balls, *x.shape[1:]))
+        out[self.index] = x
+        return out.view(self.n_worlds, self.n_balls, *x.shape[1:])
+
+    def rows(self, g: torch.Tensor) -> torch.Tensor:
+        """``(n_worlds, n_balls, ...)`` -> rows ``(M, ...)``."""
+        return g.flatten(0, 1)[self.index]
+
+
+GEOMETRY = 14
+"""Pair features: relative position (2), relative displacement (2), own displacement (2), gap
+between the discs at two scales (2), the other ball's push (2), the unit vector from one centre
+to the other (2), the closing speed (1) and the frames to contact at it (1, clipped)."""
+CONTACT_FRAMES = 40.0
+"""Frames to contact are clipped to this (a pair not closing gets it) and divided by it."""
+
+
+class Interaction(nn.Module):
+    """Pairwise messages between the balls of each world (an interaction network's relation
+    step): ball i receives ``sum_j phi([z_i, z_j, geometry_ij])`` over the other real balls j
+    of its world, mapped to the encoder's width by a layer that starts at zero. Equivariant
+    under any permutation of a world's balls; padded balls are ignored."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        rel = cfg.relation or RelationConfig()
+        self.config = cfg
+        self.message = nn.Sequential(nn.Linear(2 * cfg.encoder + GEOMETRY, rel.hidden),
+                                     nn.ReLU(inplace=True), nn.Linear(rel.hidden, rel.hidden),
+                                     nn.ReLU(inplace=True))
+        self.effect = nn.Linear(rel.hidden, cfg.encoder)
+        nn.init.zeros_(self.effect.weight)
+        nn.init.zeros_(self.effect.bias)
+
+    def geometry(self, group: Group, forces: torch.Tensor) -> torch.Tensor:
+        """``(B, N, N, W, GEOMETRY)``: what ball i (dim 1) sees of ball j (dim 2) per step."""
+        cfg, scale = self.config, self.config.relation.position_scale
+        p = group.grid(group.centers.float())  # (B, N, W, 2)
+        u = group.grid(group.displacements.float()) / cfg.velocity_scale
+        r = group.grid(group.radii.float())  # (B, N)
+        f = group.grid(forces.float()) / cfg.force_scale  # (B, N, W, 2)
+        d = p[:, None] - p[:, :, None]  # (B, N, N, W, 2): p_j - p_i
+        dist = d.norm(dim=-1, keepdim=True)  # (B, N, N, W, 1)
+        gap = dist - (r[:, None] + r[:, :, None])[..., None, None]
+        n = p.shape[1]
+        own = u[:, :, None].expand(-1, -1, n, -1, -1)
+        du = u[:, None] - u[:, :, None]  # (B, N, N, W, 2), units of velocity_scale
+        normal = d / dist.clamp_min(1e-6)
+        closing = -(normal * du).sum(-1, keepdim=True) * cfg.velocity_scale  # px/frame
+        frames = torch.where(closing > 1e-6, gap.clamp_min(0) / closing.clamp_min(1e-6),
+                             torch.full_like(gap, CONTACT_FRAMES)).clamp_max(CONTACT_FRAMES)
+        return torch.cat([d / scale, du, own, gap / scale, (gap / 10).clamp(-1, 5),
+                          f[:, None].expand(-1, n, -1, -1, -1), normal,
+                          closing / cfg.velocity_scale, frames / CONTACT_FRAMES], -1)
+
+    def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group) -> torch.Tensor:
+        """``z`` ``(M, W, E)`` encoded rows, ``forces`` ``(M, W, 2)`` N -> ``(M, W, E)``."""
+        zg = group.grid(z)  # (B, N, W, E)
+        n = zg.shape[1]
+        geo = self.geometry(group, forces).to(z.dtype)  # (B, N, N, W, G)
+        pair = torch.cat([zg[:, :, None].expand(-1, -1, n, -1, -1),
+                          zg[:, None].expand(-1, n, -1, -1, -1), geo], -1)
+        m = self.message(pair)  # (B, N, N, W, H)
+        real = group.grid(group.real)  # (B, N)
+        links = real[:, :, None] & real[:, None, :] & ~torch.eye(n, dtype=torch.bool,
+                                                                  device=z.device)
+        e = (m * links[..., None, None].to(m.dtype)).sum(2)  # (B, N, W, H)
+        return group.rows(self.effect(e))
+
+
+class InteractionNet(DisplacementNet):
+    """IOC: :class:`DisplacementNet` with :class:`Interaction` between encoder and LSTM; the
+    same weights as OC plus ``interaction.*`` (an OC checkpoint initialises it)."""
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__(cfg)
+        self.interaction = Interaction(cfg)
+
+    def forward(self, images: torch.Tensor, forces: torch.Tensor, state=None,
+                group: Group | None = None):
+        """As :meth:`DisplacementNet.forward`, the rows grouped into worlds by ``group``."""
+        if group is None:
+            raise ValueError("an ioc model needs its rows grouped into worlds (group=...)")
+        b, w = images.shape[:2]
+        feats = self.backbone(images.flatten(0, 1)).view(b, w, -1)  # (M, W, D)
+        f = (forces / self.config.force_scale).to(feats.dtype)  # (M, W, 2)
+        z = self.encoder(torch.cat([feats, f], dim=-1))  # (M, W, E)
+        z = z + self.interaction(z, forces, group)
+        return self._decode(z, state)
+
+
+def build(cfg: ModelConfig) -> DisplacementNet:
+    """The network of ``cfg``: :class:`InteractionNet` for ``ioc``, else
+    :class:`DisplacementNet`."""
+    return InteractionNet(cfg) if cfg.kind == "ioc" else DisplacementNet(cfg)
 
 
 # torchvision's AlexNet: features.3 is conv2 (192x64x5x5), features.6 is conv3 (384x192x3x3).

@@ -390,7 +390,7 @@ def lockstep_trials(cfg: PlanConfig, predictor: Predictor | None) -> int:
     rows = LOCKSTEP_ROWS
     window = getattr(predictor, "window", None)
     if window is not None:
-        px = window.glimpse_px if window.model == "oc" else window.frame_px
+        px = window.glimpse_px if window.object_centric else window.frame_px
         per_row = 8 * 4 * window.history * window.channels * px * px
         rows = min(rows, LOCKSTEP_BYTES // per_row)
     return max(1, rows // cfg.population)

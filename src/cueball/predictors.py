@@ -42,8 +42,8 @@ from cueball.checkpoint import (
     read_checkpoint,
     shipped_checkpoint,
 )
-from cueball.inputs import StepInputs, render_inputs
-from cueball.models import DisplacementNet
+from cueball.inputs import StepInputs, render_inputs, window_group
+from cueball.models import DisplacementNet, Group
 from cueball.physics import PhysicsConfig, pack, simulate_packed
 from cueball.windows import WindowConfig
 from cueball.world import World
@@ -214,7 +214,30 @@ class ModelPredictor(Predictor):
                   "frame_center": torch.from_numpy(centers[b_idx])}
         return {"padded": pad, "pairs": (b_idx, n_idx), "static": static,
                 "inputs": StepInputs(static, self.one, self.device), "images": None,
-                "lstm": None, "fresh": None}
+                "lstm": None, "fresh": None, "previous": None}
+
+    def _group(self, state, pos: np.ndarray) -> Group | None:
+        """IOC: the pairs grouped by world, at ``pos`` ``(B, N, 2)`` (None for OC and FC). A
+        pair's displacement is the step from the previous observation (zero at the first, and
+        for pairs restarted)."""
+        if not self.window.world_windows:
+            return None
+        b_idx, n_idx = state["pairs"]
+        n_w, n_n = state["padded"].ball_mask.shape
+        prev = state["previous"]
+        u = np.zeros_like(pos) if prev is None else pos - prev
+        if state["fresh"] is not None:
+            u[b_idx[state["fresh"].cpu().numpy()], n_idx[state["fresh"].cpu().numpy()]] = 0
+        dev = self.device
+
+        def rows(x):  # (B, N, 2) -> (M, 1, 2) on the device
+            return torch.from_numpy(x[b_idx, n_idx][:, None]).to(dev, torch.float32)
+
+        static = state["static"]
+        radii = static["radii"][torch.arange(len(n_idx)), static["ball"]]
+        index = torch.from_numpy(b_idx * n_n + n_idx).to(dev)
+        return Group(index, n_w, n_n, rows(pos), rows(u), radii.to(dev, torch.float32),
+                     torch.ones(len(n_idx), dtype=torch.bool, device=dev))
 
     def _render(self, state, pos: np.ndarray) -> torch.Tensor:
         """The newest input of every (world, ball) pair at ball positions ``pos`` ``(B, N, 2)``:
@@ -264,11 +287,13 @@ class ModelPredictor(Predictor):
         if self.window.model == "fc":
             x[:, k * c:] = new[:, c:]  # the queried ball's mask
         force = torch.from_numpy(f[b_idx, n_idx]).to(self.device, torch.float32)
+        group = self._group(state, pos)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            u, lstm = self.model(x[:, None], force[:, None], state["lstm"])  # (M, 1, h, 2)
+            u, lstm = self.model(x[:, None], force[:, None], state["lstm"],
+                                 group=group)  # (M, 1, h, 2)
         out = np.zeros((*pad.ball_mask.shape, self.horizon, 2))
         out[b_idx, n_idx] = u[:, 0].float().cpu().numpy()
-        return out, {**state, "images": imgs, "lstm": lstm, "fresh": None}
+        return out, {**state, "images": imgs, "lstm": lstm, "fresh": None, "previous": pos}
 
     def restart(self, state, balls):
         """OC and FC keep an LSTM state and an image history per (world, ball) pair: the
@@ -299,29 +324,49 @@ class ModelPredictor(Predictor):
                     state["images"].device)],
                 "lstm": None if lstm is None else tuple(x[:, pt.to(x.device)] for x in lstm),
                 "fresh": None if state["fresh"] is None else state["fresh"][
-                    pt.to(state["fresh"].device)]}
+                    pt.to(state["fresh"].device)],
+                "previous": None if state["previous"] is None else state["previous"][keep]}
 
     @torch.no_grad()
-    def observe_sequences(self, states: dict, forces: torch.Tensor, chunk: int = 2000
-                          ) -> np.ndarray:
+    def observe_sequences(self, states: dict, forces: torch.Tensor, chunk: int = 2000,
+                          worlds: np.ndarray | None = None) -> np.ndarray:
         """Teacher-forced fast path for evaluation: the predictions at every frame of M whole
         observed sequences in large batches -- ``states`` as :func:`render_inputs` takes them for
         windows of T frames (positions ``(M, T + K - 1, N, 2)``), ``forces`` ``(M, T, 2)`` --
         -> ``(M, T, h, 2)``. Equal to :meth:`step` frame by frame (a test says so); about
-        ``chunk`` frames are drawn and run at a time."""
+        ``chunk`` frames are drawn and run at a time. ``worlds`` ``(M,)`` (non-decreasing)
+        says which rows are balls of one world: needed by IOC, whose chunks hold whole
+        worlds."""
         n_m, n_t = forces.shape[:2]
         cfg = dataclasses.replace(self.window, window=n_t)
         out = np.zeros((n_m, n_t, self.horizon, 2))
         per = max(1, chunk // n_t)
-        for a in range(0, n_m, per):
-            part = {k: v[a: a + per] for k, v in states.items()}
+        grouped = self.window.world_windows
+        if grouped and worlds is None:
+            raise ValueError("an ioc model needs the rows' worlds (worlds=...)")
+        wid = np.arange(n_m) if worlds is None else np.asarray(worlds, dtype=np.int64)
+        if len(wid) != n_m or np.any(np.diff(wid) < 0):
+            raise ValueError(f"worlds must be {n_m} non-decreasing world ids")
+        a = 0
+        while a < n_m:  # rows a .. b-1: about `per` rows, never splitting a world
+            b = min(n_m, a + per)
+            if grouped and b < n_m and wid[b] == wid[b - 1]:
+                b = int(np.searchsorted(wid, wid[b - 1], side="right"))
+            part = {k: v[a:b] for k, v in states.items()}
             x = render_inputs(part, cfg, device=self.device)  # (m, T, C, P, P)
             if self.channels_last:
                 x = x.flatten(0, 1).contiguous(memory_format=torch.channels_last).view(x.shape)
-            f = forces[a: a + per].to(self.device, torch.float32)
+            f = forces[a:b].to(self.device, torch.float32)
+            group = None
+            if grouped:
+                _, local = np.unique(wid[a:b], return_inverse=True)
+                group = window_group({k: v.to(self.device) for k, v in part.items()},
+                                     self.window.history, torch.from_numpy(local),
+                                     int(local.max()) + 1)
             with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-                u, _ = self.model(x, f)
-            out[a: a + per] = u.float().cpu().numpy()
+                u, _ = self.model(x, f, group=group)
+            out[a:b] = u.float().cpu().numpy()
+            a = b
         return out
 
 

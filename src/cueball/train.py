@@ -39,8 +39,8 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig: re-expor
 )
 from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, write_json
-from cueball.inputs import render_inputs
-from cueball.models import ConvLayer, DisplacementNet, ModelConfig, load_alexnet
+from cueball.inputs import render_inputs, window_group
+from cueball.models import ConvLayer, DisplacementNet, Group, ModelConfig, build, load_alexnet
 from cueball.progress import progress_bar
 from cueball.windows import WindowConfig, WindowDataset
 
@@ -59,6 +59,9 @@ class Preset:
     """Per model kind, ``TrainConfig`` fields that differ from ``train`` (e.g. FC's precision)."""
     kind_model: dict = field(default_factory=dict)
     """Per model kind, ``ModelConfig`` fields that differ from the defaults (FC's norm)."""
+    kind_window: dict = field(default_factory=dict)
+    """Per model kind, ``WindowConfig`` fields that differ from ``window`` (IOC's contact
+    share)."""
     bf16_if_native: bool = False
     """``train.bf16`` holds only where the device computes bf16 natively (:func:`native_bf16`);
     elsewhere the run resolves to float32, which is faster there. The resolved value is what
@@ -112,8 +115,12 @@ PRESETS: dict[str, Preset] = {
         # no-motion plateau (loss 0.50) for ~1750 of its 2500 steps; with it the loss is 0.35
         # by step 400, and 5000 steps reach the paper's FC (docs/generalisation.md, "The FC
         # baseline").
-        kind_train={"oc": {"steps": 4000}, "fc": {"bf16": False, "steps": 5000}},
+        # IOC: a batch is 20 world windows (40-60 ball windows at 2-3 balls).
+        kind_train={"oc": {"steps": 4000}, "fc": {"bf16": False, "steps": 5000},
+                    "ioc": {"batch": 20}},
         kind_model={"fc": {"norm": "group"}},
+        # IOC: half of the windows not at the push hold a ball-ball contact (docs/multiball.md).
+        kind_window={"ioc": {"contact_share": 0.5}},
         bf16_if_native=True,
     ),
     # The paper's AlexNet-style layout at 227 px, for a GPU (conv2/conv3 take AlexNet weights).
@@ -144,7 +151,8 @@ def resolve(kind: str, preset: str, data: str | os.PathLike, sets: dict | None =
     run_over = {k: v for k, v in overrides.items() if k not in train_fields}
     # Hiding walls from the view is an object-centric augmentation; FC sees whole frames.
     window = dataclasses.replace(p.window, model=kind,
-                                 **({"hide_share": 0.0} if kind == "fc" else {}))
+                                 **({"hide_share": 0.0} if kind == "fc" else {}),
+                                 **p.kind_window.get(kind, {}))
     model = ModelConfig(kind=kind, in_channels=window.input_shape()[1],
                         image_px=window.input_shape()[2], conv=p.conv, encoder=p.encoder,
                         lstm=p.lstm, lstm_layers=p.lstm_layers, horizon=window.horizon,
@@ -271,6 +279,25 @@ class _Dist:
         return t
 
 
+def init_from(model: DisplacementNet, path: str) -> None:
+    """Start ``model`` from the weights of checkpoint ``path`` (``--init``): a model of the
+    same config, or for an ``ioc`` model also an ``oc`` one of the same sizes, whose weights
+    fill all but the interaction module (which starts at zero: the same predictions as the
+    OC model)."""
+    src = read_checkpoint(path)
+    model_from_checkpoint(src, where=f"--init {path}")  # checks the weights
+    have, want = ModelConfig.from_dict(src["model_config"]), model.config
+    if have == want:
+        model.load_state_dict(src["model"])
+        return
+    if want.kind == "ioc" and have == dataclasses.replace(want, kind="oc", relation=None):
+        missing, extra = model.load_state_dict(src["model"], strict=False)
+        assert not extra and all(k.startswith("interaction.") for k in missing), (missing, extra)
+        return
+    raise ValueError(f"--init {path}: its model does not match this one (same --model and "
+                     "--preset needed; an ioc model also starts from an oc one)")
+
+
 class _Run:
     """Everything one training run holds; :func:`train` drives it."""
 
@@ -290,7 +317,7 @@ class _Run:
         self.val_set = WindowDataset(self.data, run.window, cfg.val_batches * cfg.batch,
                                      cfg.seed + 1, render=False, sequences=val_ids)
         torch.manual_seed(cfg.seed)
-        self.model = DisplacementNet(run.model).to(self.device)
+        self.model = build(run.model).to(self.device)
         if cfg.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
         self.opt = torch.optim.AdamW(self.model.parameters(), lr=cfg.lr,
@@ -310,12 +337,7 @@ class _Run:
             self.step = int(ckpt["step"])
         else:
             if run.init:
-                src = read_checkpoint(run.init)
-                model_from_checkpoint(src, where=f"--init {run.init}")  # checks the weights
-                if ModelConfig.from_dict(src["model_config"]) != run.model:
-                    raise ValueError(f"--init {run.init}: its model does not match this one "
-                                     "(same --model and --preset needed)")
-                self.model.load_state_dict(src["model"])
+                init_from(self.model, run.init)
             if run.alexnet_weights:
                 load_alexnet(self.model, run.alexnet_weights)
         self.net = self.model  # what forward and backward go through (DDP-wrapped in a job)
@@ -339,12 +361,15 @@ class _Run:
         each holds its share of the numerator over the whole batch's denominator, times the
         world size (DDP averages gradients), so the gradient is the whole batch's."""
         cfg = self.run.train
+        group = None
+        if self.run.window.world_windows:
+            batch, group = flatten_worlds(batch, self.run.window.history, self.device)
         x = render_inputs(batch, self.run.window, device=self.device)  # (B, W, C, P, P)
         if cfg.channels_last:
             x = x.flatten(0, 1).contiguous(memory_format=torch.channels_last).view(x.shape)
         forces = batch["forces"].to(self.device)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
-            pred, _ = self.net(x, forces)
+            pred, _ = self.net(x, forces, group=group)
         num, den = prediction_error(pred, batch["targets"].to(self.device),
                                     batch["target_mask"].to(self.device),
                                     self.run.model.velocity_scale)
@@ -363,6 +388,22 @@ class _Run:
     def checkpoint(self) -> Path:
         return save_checkpoint(self.out / STATE_FILE, self.model, self.run, self.step, self.opt,
                                self.sched)
+
+
+def flatten_worlds(batch: dict, history: int, device) -> tuple[dict, Group]:
+    """A batch of B world windows (every entry ``(B, N, ...)``) as B * N rows (world-major)
+    and their :class:`cueball.models.Group`; a padded slot's targets are masked out."""
+    if "states" not in batch:
+        raise ValueError("world windows are grouped from their states: make the dataset "
+                         "with render=False")
+    mask = batch["ball_mask"]  # (B, N)
+    n_b, n_n = mask.shape
+    rows = {k: v.flatten(0, 1) for k, v in batch.items() if k not in ("states", "ball_mask")}
+    rows["target_mask"] = rows["target_mask"] & mask.flatten()[:, None, None]
+    rows["states"] = {k: v.flatten(0, 1) for k, v in batch["states"].items()}
+    states = {k: v.to(device) for k, v in rows["states"].items()}
+    worlds = torch.arange(n_b, device=device).repeat_interleave(n_n)
+    return rows, window_group(states, history, worlds, n_b)
 
 
 def _kill_switch() -> int | None:

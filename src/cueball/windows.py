@@ -89,7 +89,8 @@ from cueball.dataset import BilliardsData
 from cueball.inputs import STATE_KEYS, render_inputs  # noqa: F401 (re-exported)
 from cueball.render import COLORS
 
-MODELS = ("oc", "fc")
+MODELS = ("oc", "fc", "ioc")
+"""What a window is drawn for: the model kinds of :data:`cueball.models.KINDS`."""
 
 
 def _check_int(name: str, value, low: int) -> None:
@@ -103,7 +104,8 @@ class WindowConfig:
     """What a training window holds and how its inputs are drawn."""
 
     model: str = "oc"
-    """``"oc"``: glimpses centred on the ball; ``"fc"``: whole frames plus a ball mask."""
+    """``"oc"``: glimpses centred on the ball; ``"fc"``: whole frames plus a ball mask;
+    ``"ioc"``: OC's glimpses of every ball of a world in one item (a *world window*)."""
     window: int = 20
     """Consecutive frames per window (W)."""
     horizon: int = 20
@@ -154,8 +156,12 @@ class WindowConfig:
                     or not 0 <= share <= 1):
                 raise ValueError(f"{name} must lie in [0, 1], got {share!r}")
         _check_int("hide_margin", self.hide_margin, 0)
-        if self.hide_share > 0 and self.model != "oc":
-            raise ValueError("hide_share applies to object-centric glimpses only (model 'oc')")
+        if self.hide_share > 0 and not self.object_centric:
+            raise ValueError("hide_share applies to object-centric glimpses only (model 'oc' "
+                             "or 'ioc')")
+        if self.model == "ioc" and self.history < 2 and self.n_frames > 1:  # 1: one step
+            raise ValueError("an ioc window needs history >= 2 (each ball's displacement since "
+                             "the frame before)")
         if self.hide_share > 0 and self.hide_margin < self.horizon:
             raise ValueError(f"hide_margin ({self.hide_margin}) must be >= horizon "
                              f"({self.horizon}): a hidden wall must not hide a bounce that the "
@@ -165,6 +171,16 @@ class WindowConfig:
             if (isinstance(value, bool) or not isinstance(value, int | float | np.number)
                     or not math.isfinite(value) or value <= 0):
                 raise ValueError(f"{name} must be a finite number of world px > 0, got {value!r}")
+
+    @property
+    def object_centric(self) -> bool:
+        """Glimpses centred on each ball (``oc``, ``ioc``), not whole frames (``fc``)."""
+        return self.model != "fc"
+
+    @property
+    def world_windows(self) -> bool:
+        """An item holds every ball of a world (``ioc``), not one ball."""
+        return self.model == "ioc"
 
     @property
     def channels(self) -> int:
@@ -178,7 +194,7 @@ class WindowConfig:
 
     def input_shape(self) -> tuple[int, int, int, int]:
         """Shape of one item's ``inputs``: ``(W, channels, side, side)``."""
-        if self.model == "oc":
+        if self.object_centric:
             return (self.window, self.history * self.channels, self.glimpse_px, self.glimpse_px)
         return (self.window, self.history * self.channels + 1, self.frame_px, self.frame_px)
 
@@ -295,7 +311,14 @@ class WindowDataset(torch.utils.data.Dataset):
         index = int(index)
         if not 0 <= index < self.samples:
             raise IndexError(f"item {index} out of range [0, {self.samples})")
-        return self.window(*self.draw(index), hide=self.draw_hide(index))
+        return self._item(index, None)
+
+    def _item(self, index: int, render: bool | None) -> dict:
+        """Item ``index``: one ball's window, or with world windows (``ioc``) every ball's."""
+        seq, ball, t0 = self.draw(index)
+        if self.config.world_windows:
+            return self.world_window(seq, t0, render, hide=self.draw_hide(index))
+        return self.window(seq, ball, t0, render, hide=self.draw_hide(index))
 
     def __getitems__(self, indices) -> list[dict]:
         """A DataLoader batch's items; with ``render`` and ``render_batches`` their inputs are
@@ -305,13 +328,38 @@ class WindowDataset(torch.utils.data.Dataset):
         for i in indices:
             if not 0 <= int(i) < self.samples:
                 raise IndexError(f"item {int(i)} out of range [0, {self.samples})")
-        items = [self.window(*self.draw(int(i)), render=False, hide=self.draw_hide(int(i)))
-                 for i in indices]
+        items = [self._item(int(i), render=False) for i in indices]
         states = torch.utils.data.default_collate([it.pop("states") for it in items])
-        inputs = render_inputs(states, self.config, device="cpu")
-        for it, x in zip(items, inputs, strict=True):
+        lead = states["radii"].shape[:-1]  # (B,) or (B, N) for world windows
+        inputs = render_inputs({k: v.flatten(0, len(lead) - 1) for k, v in states.items()},
+                               self.config, device="cpu")
+        for it, x in zip(items, inputs.view(*lead, *inputs.shape[1:]), strict=True):
             it["inputs"] = x
         return items
+
+    def world_window(self, seq: int, t0: int, render: bool | None = None,
+                     hide: np.ndarray | None = None) -> dict:
+        """A world window: the items :meth:`window` gives for each ball of sequence ``seq``
+        from ``t0``, stacked along a new first dimension of the dataset's largest ball count
+        N, plus ``ball_mask`` ``(N,)``. A slot past the world's balls copies ball 0's item
+        with its targets masked out, no force, and its states naming the (padded) slot's
+        ball, so that it is drawn and carried but neither scored nor related to."""
+        n = int(self.n_balls[seq])
+        items = [self.window(seq, b, t0, render, hide=hide) for b in range(n)]
+        for b in range(n, self.max_balls):
+            pad = {k: (dict(v) if k == "states" else v.clone()) for k, v in items[0].items()}
+            pad["target_mask"][:] = False
+            pad["forces"][:] = 0
+            pad["index"][1] = b
+            if "states" in pad:
+                pad["states"]["ball"] = torch.tensor(b, dtype=torch.int64)
+            items.append(pad)
+        out = {k: torch.stack([it[k] for it in items]) for k in items[0] if k != "states"}
+        if "states" in items[0]:
+            out["states"] = {k: torch.stack([it["states"][k] for it in items])
+                             for k in items[0]["states"]}
+        out["ball_mask"] = torch.arange(self.max_balls) < n
+        return out
 
     def window(self, seq: int, ball: int, t0: int, render: bool | None = None,
                length: int | None = None, hide: np.ndarray | None = None) -> dict:
