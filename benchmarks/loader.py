@@ -34,7 +34,8 @@ from torch.utils.data import DataLoader, default_collate
 from _step import preset_step, timings
 from cueball.dataset import BilliardsData
 from cueball.generate import GenerateConfig, generate
-from cueball.windows import WindowDataset, render_inputs
+from cueball.inputs import render_inputs
+from cueball.windows import WindowDataset
 
 STEP, RUN = preset_step("cpu", "oc")
 BATCH = RUN.train.batch

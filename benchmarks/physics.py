@@ -21,8 +21,8 @@ import time
 
 import numpy as np
 
+from cueball.families import sample_world
 from cueball.physics import kinetic_energy, pack, simulate_packed
-from cueball.world import sample_world
 
 SUBSTEPS = 10
 SHARED = 100  # worlds per shared pymunk space

@@ -34,8 +34,9 @@ import numpy as np
 import torch
 
 from cueball.checkpoint import shipped_checkpoint
-from cueball.plan import PlanConfig, make_trial, run_plan
+from cueball.plan import PlanConfig, run_plan
 from cueball.predictors import ModelPredictor, Oracle
+from cueball.tasks import make_trial
 
 
 def main() -> None:

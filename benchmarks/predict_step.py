@@ -21,9 +21,10 @@ import numpy as np
 import torch
 
 from cueball.checkpoint import shipped_checkpoint
-from cueball.plan import PlanConfig, force_of, make_trial
+from cueball.inputs import render_inputs
+from cueball.plan import PlanConfig
 from cueball.predictors import ModelPredictor
-from cueball.windows import render_inputs
+from cueball.tasks import force_of, make_trial
 
 
 def _time(fn, repeats: int) -> float:

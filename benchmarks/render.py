@@ -23,8 +23,9 @@ import numpy as np
 import torch
 
 from _step import preset_step, timings
-from cueball.render import Scene, render_glimpses
-from cueball.world import sample_world
+from cueball.families import sample_world
+from cueball.render import render_glimpses
+from cueball.scene import Scene
 
 
 def polygon_worlds(n: int, rng: np.random.Generator, shapes=("U", "T", "notch")) -> list:

@@ -7,7 +7,8 @@ import sys
 
 import numpy as np
 
-from cueball.plan import THRESHOLDS, PlanConfig, run_plan
+from cueball.plan import PlanConfig, run_plan
+from cueball.tasks import THRESHOLDS
 
 PAPER = {10: 0.03, 25: 0.14, 50: 0.23}
 

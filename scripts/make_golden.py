@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from cueball.dataset import fingerprint
+from cueball.dataformat import fingerprint
 from cueball.generate import generate_golden
 
 OUT = Path(__file__).resolve().parent.parent / "tests" / "golden" / "datasets.json"

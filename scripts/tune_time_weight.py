@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import argparse
 
-from cueball.plan import THRESHOLDS, PlanConfig, run_plan
+from cueball.plan import PlanConfig, run_plan
 from cueball.predictors import get
+from cueball.tasks import THRESHOLDS
 
 
 def main() -> None:

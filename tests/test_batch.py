@@ -4,9 +4,9 @@ import numpy as np
 import torch
 
 from cueball.batch import WorldBatch
+from cueball.families import sample_world
 from cueball.physics import pack
-from cueball.render import Scene
-from cueball.world import sample_world
+from cueball.scene import Scene
 
 
 def test_a_batch_pads_worlds_as_documented_and_feeds_physics_and_the_renderer():
@@ -25,7 +25,8 @@ def test_a_batch_pads_worlds_as_documented_and_feeds_physics_and_the_renderer():
         v_ = w.table.vertices
         assert np.array_equal(b.centers[i], (v_.min(axis=0) + v_.max(axis=0)) / 2)
     assert np.array_equal(pack(worlds).velocities, b.initial_velocities)
-    a, c = b.to_scene(dtype=torch.float64), Scene.from_worlds(worlds, dtype=torch.float64)
+    a = Scene.from_batch(b, dtype=torch.float64)
+    c = Scene.from_worlds(worlds, dtype=torch.float64)
     assert all(torch.equal(getattr(a, f), getattr(c, f)) for f in ("vertices", "positions",
                                                                      "radii", "ball_mask"))
     one = b.take(np.array([False, True]))

@@ -8,16 +8,8 @@ import numpy as np
 import pytest
 
 from cueball.cli import main
-from cueball.dataset import (
-    FORMAT_VERSION,
-    SCHEMA,
-    BilliardsData,
-    DataFormatError,
-    Sequences,
-    Shard,
-    fingerprint,
-    shard_name,
-)
+from cueball.dataformat import FORMAT_VERSION, SCHEMA, Sequences, fingerprint, shard_name
+from cueball.dataset import BilliardsData, DataFormatError, Shard
 from cueball.generate import (
     GenerateConfig,
     generate,
@@ -119,7 +111,7 @@ def test_existing_output_is_refused_unless_overwrite(tmp_path):
 
 
 def test_interrupted_write_leaves_no_file(tmp_path, monkeypatch):
-    import cueball.dataset as ds
+    import cueball.dataformat as ds
 
     def boom(*args, **kwargs):
         raise KeyboardInterrupt
@@ -158,7 +150,7 @@ def test_sequence_i_of_seed_s_is_the_world_of_rng_s_i():
     ``default_rng([s, i])`` (then its length from the same generator), simulated; and the
     standard training sets (seeds 0, 1, 2) and test sets share no (seed, index) and no world."""
     from cueball.evaluate import TEST_SETS
-    from cueball.world import sample_world
+    from cueball.families import sample_world
 
     cfg = GenerateConfig(family="polygon", balls=2, sequences=3, seed=11, min_frames=20,
                          max_frames=40)
@@ -371,7 +363,7 @@ def test_a_flipped_byte_fails_the_checksum(tmp_path):
 def _rewritten(tmp_path, change) -> Path:
     """A shard of SMALL with its contents changed by ``change(seqs)`` and written afresh (so its
     checksums are right: the value checks must catch it)."""
-    from cueball.dataset import write_shard
+    from cueball.dataformat import write_shard
 
     generate(SMALL, tmp_path / "src", workers=1)
     shard = Shard(next((tmp_path / "src").glob("*.h5")))

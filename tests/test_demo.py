@@ -48,7 +48,8 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monk
     # Each shot's outcome is its push executed in the simulator: re-checked from the record
     import numpy as np
 
-    from cueball.plan import PlanConfig, execute, make_trial
+    from cueball.plan import PlanConfig
+    from cueball.tasks import execute, make_trial
 
     for sh in s["shots"]:
         pc = PlanConfig(task=sh["task"], family=cfg.worlds)

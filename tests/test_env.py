@@ -8,9 +8,10 @@ import pytest
 gymnasium = pytest.importorskip("gymnasium")
 
 import cueball.env  # noqa: E402,F401  (registers cueball/Billiards-v0)
+from cueball.distances import closest_approach  # noqa: E402
 from cueball.env import ENV_ID, BilliardsEnv  # noqa: E402
 from cueball.physics import simulate  # noqa: E402
-from cueball.plan import closest_approach  # noqa: E402
+from cueball.tasks import TASKS  # noqa: E402
 
 
 def test_passes_the_gymnasium_checker():
@@ -101,7 +102,8 @@ def _same(a: dict, b: dict, i: int | None = None) -> bool:
 
 
 @pytest.mark.parametrize(("task", "obs"), [("reach", "pixels"), ("hit", "pixels"),
-                                           ("bank", "state"), ("hit", "state")])
+                                           ("bank", "state"), ("hit", "state"),
+                                           ("pot", "pixels")])
 def test_the_vector_env_is_n_single_envs_stepped_together(task, obs):
     """make_vec(..., vector_entry_point): sub-environment i of a reset with seed s is the single
     environment reset with seed s + i -- the same observations, rewards, trajectories' ends --
@@ -128,8 +130,9 @@ def test_the_vector_env_is_n_single_envs_stepped_together(task, obs):
             assert t and term[i] and not trunc[i] and r == reward[i]
             assert _same(fo, inf["final_obs"], i)
             assert np.allclose(si["force"], inf["final_info"]["force"][i])
-            if task == "hit":
-                assert si["collided"] == inf["final_info"]["collided"][i]
+            for f in TASKS[task].outcome_fields:  # the task's own outcome fields
+                assert np.array_equal(np.nan if si[f] is None else si[f],
+                                      inf["final_info"][f][i], equal_nan=True)
             o, _ = single.reset()  # the next episode: the vector env started it already
             assert _same(o, nxt, i)
     with pytest.raises(ValueError, match="actions"):
@@ -139,7 +142,8 @@ def test_the_vector_env_is_n_single_envs_stepped_together(task, obs):
 
 
 @pytest.mark.parametrize(("task", "obs"), [("hit", "pixels"), ("bank", "pixels"),
-                                           ("reach", "state"), ("hit", "state")])
+                                           ("reach", "state"), ("hit", "state"),
+                                           ("pot", "pixels"), ("pot", "state")])
 def test_every_task_and_observation_passes_the_checker(task, obs):
     from gymnasium.utils.env_checker import check_env
 

@@ -104,7 +104,7 @@ def _bounce_data(tmp_path):
     """One hand-made sequence of 25 frames: a ball at 10 px/frame along +x, 53 px from the
     right cushion (contact at t = 5.3), back along -x; the next wall is 38 frames away. Frame 6
     straddles the bounce: u_6 = -4 px while the speed stays 10 px/frame."""
-    from cueball.dataset import write_shard
+    from cueball.dataformat import write_shard
     from cueball.generate import simulate_sequences
     from cueball.world import Table, World
 
@@ -194,7 +194,7 @@ def test_the_oracle_follows_the_data_physics(tmp_path):
 
 
 def test_cv_scores_zero_on_a_straight_line(tmp_path):
-    from cueball.dataset import Sequences, write_shard
+    from cueball.dataformat import Sequences, write_shard
     from cueball.physics import simulate
     from cueball.world import Table, World
 

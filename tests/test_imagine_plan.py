@@ -7,27 +7,24 @@ import pytest
 
 from cueball.cli import main
 from cueball.dataset import BilliardsData
+from cueball.distances import closest_approach
+from cueball.families import sample_world
 from cueball.generate import GenerateConfig, generate
 from cueball.imagine import imagination_error, imagine, position_error
 from cueball.models import DisplacementNet
 from cueball.physics import simulate
 from cueball.plan import (
-    TIME_WEIGHTS,
     PlanConfig,
-    Trial,
-    _cost,
-    closest_approach,
-    execute,
-    force_of,
     imagine_pushes,
-    make_trial,
     plan_document,
     plan_shot,
     run_plan,
 )
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
+from cueball.tasks import TASKS, Trial, execute, force_of, make_trial
+from cueball.tasks import imagined_cost as _cost
 from cueball.train import resolve
-from cueball.world import Table, World, sample_world
+from cueball.world import Table, World
 
 
 def test_the_oracle_imagines_the_truth():
@@ -233,12 +230,13 @@ def test_the_time_weight_is_resolved_per_predictor_and_recorded():
     for task in ("reach", "hit"):
         cfg = PlanConfig(task=task)
         assert cfg.time_weight is None
-        assert cfg.resolve(learned).time_weight == TIME_WEIGHTS[task] > 0
+        assert cfg.resolve(learned).time_weight == TASKS[task].time_weight > 0
         assert cfg.resolve(Oracle(1)).time_weight == cfg.resolve(None).time_weight == 0.0
         assert PlanConfig(task=task, time_weight=0.5).resolve(learned).time_weight == 0.5
     cfg = PlanConfig(task="reach", population=4, generations=2, horizon=10)
     res = run_plan("oc", cfg, 1, seed=0, predictor=learned)
-    assert plan_document("x", "oc", cfg, 0, res)["config"]["time_weight"] == TIME_WEIGHTS["reach"]
+    doc = plan_document("x", "oc", cfg, 0, res)
+    assert doc["config"]["time_weight"] == TASKS["reach"].time_weight
 
 
 class _Unsendable(ConstantVelocity):
@@ -408,7 +406,8 @@ def test_imagination_video_is_labelled_and_keeps_the_rendered_frames():
 
 
 def test_trials_on_another_family_and_the_paper_trials_unchanged():
-    from cueball.plan import PlanConfig, make_trial
+    from cueball.plan import PlanConfig
+    from cueball.tasks import make_trial
 
     poly = [make_trial(PlanConfig(family="polygon"), 0, i).world for i in range(6)]
     assert any(len(w.table.vertices) != 4 for w in poly)

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from cueball.families import FAMILIES, sample_world
 from cueball.physics import (
     PhysicsConfig,
     SimulationError,
@@ -13,7 +14,7 @@ from cueball.physics import (
     pack,
     simulate,
 )
-from cueball.world import FAMILIES, Table, World, sample_world
+from cueball.world import Table, World
 
 L_TABLE = Table(np.array([[0, 0], [400, 0], [400, 200], [200, 200], [200, 400], [0, 400]], float))
 

@@ -5,27 +5,23 @@ follows the first wall contact, and the planner's imagined bounces match the sim
 import numpy as np
 import pytest
 
+from cueball.distances import after_bounce, bounces, walls_of
+from cueball.families import sample_world
 from cueball.imagine import imagine
 from cueball.models import DisplacementNet
 from cueball.physics import simulate
 from cueball.plan import (
     PlanConfig,
-    Trial,
-    _after_bounce,
-    _cost,
-    _walls,
-    bounces,
-    execute,
-    force_of,
     imagine_pushes,
     imagine_trials,
-    make_trial,
     plan_document,
     run_plan,
 )
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle
+from cueball.tasks import Trial, execute, force_of, make_trial
+from cueball.tasks import imagined_cost as _cost
 from cueball.train import resolve
-from cueball.world import Table, World, sample_world
+from cueball.world import Table, World
 
 
 def _debug_model(seed: int = 0) -> ModelPredictor:
@@ -133,7 +129,7 @@ def test_imagined_bounces_are_found_off_edges_and_corners_only():
     gliding along a wall, one off the reflex corner of an L table; not fooled by the nearer
     wall in a corner of the table."""
     rect = World(Table.rectangle(400, 300), [[200.0, 150.0]])
-    walls = _walls([Trial(rect, 0, np.zeros(2), None, rect.positions[None], rect)], [1])
+    walls = walls_of([rect], [1])
     r = np.array([rect.radii[0]])
     t = np.arange(11.0)
     straight = np.stack([200 + 5 * t, np.full_like(t, 150)], -1)[None]
@@ -142,7 +138,7 @@ def test_imagined_bounces_are_found_off_edges_and_corners_only():
     y = np.abs((r[0] + 44.0) - 8 * t - r[0]) + r[0]
     path = np.stack([np.full_like(t, 200), y], -1)[None]
     assert bounces(path, walls, r)[0].nonzero()[0].tolist() == [5]
-    assert _after_bounce(path, walls, r)[0] == 6
+    assert after_bounce(path, walls, r)[0] == 6
     glide = np.stack([200 + 5 * t, np.full_like(t, r[0])], -1)[None]
     assert not bounces(glide, walls, r).any()
     # Near the top-left corner, nearer the left wall, bouncing off the top one.
@@ -155,7 +151,7 @@ def test_imagined_bounces_are_found_off_edges_and_corners_only():
     dist = np.abs(30.0 - 6 * t)  # in, touching at frame 5, out
     path = (c - d * (r[0] + dist[:, None]))[None]
     w = World(ell, path[:, 0])
-    walls = _walls([Trial(w, 0, np.zeros(2), None, w.positions[None], w)], [1])
+    walls = walls_of([w], [1])
     assert bounces(path, walls, r)[0].nonzero()[0].tolist() == [5]
     corner_only = {**walls, "edge_mask": np.zeros_like(walls["edge_mask"])}
     assert bounces(path, corner_only, r)[0].nonzero()[0].tolist() == [5]
@@ -175,8 +171,8 @@ def test_the_oracles_imagined_bounce_is_the_simulators_contact():
             f = force_of(rng.uniform([-1, 0], [1, 1], (1, 2)), cfg)
             traj = imagine_pushes(Oracle(1), cfg, trial, f, early_stop=False)
             first = execute(cfg, trial, f[0])["wall_contact_frame"]
-            walls = _walls([trial], [1])
-            seen = _after_bounce(traj[:, :, 0], walls, trial.world.radii[:1],
+            walls = walls_of([trial.world], [1])
+            seen = after_bounce(traj[:, :, 0], walls, trial.world.radii[:1],
                                  f / trial.world.masses[0])[0]
             if first is None:
                 assert seen == traj.shape[1]

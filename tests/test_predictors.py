@@ -5,13 +5,14 @@ import pytest
 import torch
 
 from cueball.dataset import BilliardsData
+from cueball.families import sample_world
 from cueball.generate import GenerateConfig, generate
 from cueball.inputs import render_inputs
 from cueball.models import DisplacementNet
 from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle, get
 from cueball.train import resolve
 from cueball.windows import WindowDataset
-from cueball.world import Table, World, sample_world
+from cueball.world import Table, World
 
 
 @pytest.fixture(scope="module")
@@ -171,7 +172,7 @@ def test_a_shipped_checkpoint_predicts_in_float32_on_cpu_and_agrees_with_bf16():
     """bf16-trained checkpoints default to float32 on CPU (faster there for small batches); the
     two precisions predict the same push to within bf16 rounding."""
     from cueball.checkpoint import read_checkpoint, shipped_checkpoint
-    from cueball.world import sample_world
+    from cueball.families import sample_world
 
     path = shipped_checkpoint("oc-rect-1b")
     assert read_checkpoint(path)["run_config"]["train"]["bf16"]  # trained with autocast

@@ -6,18 +6,19 @@ import numpy as np
 import pytest
 import torch
 
+from cueball.families import sample_world
 from cueball.geometry import distance_to_boundary, points_in_polygon
 from cueball.render import (
     FrameRenderer,
     GlimpseRenderer,
-    Scene,
     frame_window,
     render_ball_glimpses,
     render_frames,
     render_glimpses,
     to_uint8,
 )
-from cueball.world import WALL_BAND, Table, World, sample_world
+from cueball.scene import Scene
+from cueball.world import WALL_BAND, Table, World
 
 BLACK, WHITE = [[0.0, 0.0, 0.0]], [1.0, 1.0, 1.0]
 R = 25.0

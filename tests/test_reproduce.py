@@ -11,6 +11,7 @@ import cueball.evaluate as ev
 from cueball import reproduce as rp
 from cueball.cli import main
 from cueball.dataset import BilliardsData
+from cueball.stages import sha256
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +38,7 @@ def test_every_stage_runs_and_the_report_has_the_papers_numbers(done):
     assert not any("skipped" in line for line in log)
     for rec in records.values():
         for rel, digest in rec["outputs"].items():
-            assert rp.sha256(out / rel) == digest
+            assert sha256(out / rel) == digest
     # the curriculum: 2 balls start from the 1-ball run, 3 from the 2-ball run
     for kind in ("oc", "fc"):
         for n in (2, 3):

@@ -358,8 +358,8 @@ def test_shipped_checkpoint_predicts_the_push_at_frame_0(name):
     (training windows start at the push a quarter of the time; with uniform starts the model
     predicted about half of it)."""
     from cueball.evaluate import angle_error_deg
+    from cueball.families import sample_world
     from cueball.predictors import ModelPredictor
-    from cueball.world import sample_world
 
     rng = np.random.default_rng(4321)
     worlds = [sample_world("rect", 1, rng) for _ in range(16)]

@@ -9,8 +9,10 @@ from torch.utils.data import DataLoader, default_collate
 
 from cueball.dataset import BilliardsData
 from cueball.generate import GenerateConfig, generate
-from cueball.render import Scene, render_glimpses
-from cueball.windows import WindowConfig, WindowDataset, render_inputs
+from cueball.inputs import WindowConfig, render_inputs
+from cueball.render import render_glimpses
+from cueball.scene import Scene
+from cueball.windows import WindowDataset
 
 OC = WindowConfig(model="oc")
 FC = WindowConfig(model="fc")

@@ -6,16 +6,8 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from cueball.world import (
-    FAMILIES,
-    POLYGON_SHAPES,
-    SIDE_RANGES,
-    Table,
-    World,
-    mass_for_radius,
-    sample_table,
-    sample_world,
-)
+from cueball.families import FAMILIES, POLYGON_SHAPES, SIDE_RANGES, sample_table, sample_world
+from cueball.world import Table, World, mass_for_radius
 
 
 # -- table validation ---------------------------------------------------------------------------
@@ -165,7 +157,7 @@ def test_sample_world_is_valid_and_follows_the_contract(family):
 def test_positions_are_uniform_over_the_table():
     rng = np.random.default_rng(3)
     table = Table.rectangle(500, 500)
-    from cueball.world import sample_positions
+    from cueball.families import sample_positions
 
     pts = np.concatenate([sample_positions(table, [25.0], rng) for _ in range(4000)])
     # The free square is [25, 475]^2: each half holds half the mass.
@@ -192,7 +184,7 @@ def _kind(table: Table) -> str:
 
 
 def test_mixtures_draw_their_parts_and_the_held_out_shapes_are_held_out():
-    from cueball.world import HELD_OUT, MIXTURES
+    from cueball.families import HELD_OUT, MIXTURES
 
     n = 1200
     kinds = {f: Counter(_kind(sample_table(f, np.random.default_rng([7, i]))) for i in range(n))

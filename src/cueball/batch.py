@@ -1,5 +1,6 @@
 """One batch of worlds, padded to common ball and vertex counts: what the simulator packs, the
-renderer draws and the predictors step, built from a list of worlds in one place."""
+renderer draws (:meth:`cueball.scene.Scene.from_batch`) and the predictors step, built from a
+list of worlds in one place."""
 
 from __future__ import annotations
 
@@ -25,8 +26,9 @@ def world_list(worlds: Sequence[World], who: str = "") -> list[World]:
 
 
 class Rows:
-    """What every per-world array batch shares (a dataclass whose fields all lead with the B
-    worlds and that has ``positions`` ``(B, N, 2)``): its sizes and a selection of worlds."""
+    """What every per-world batch shares (a dataclass whose fields, numpy arrays or torch
+    tensors, all lead with the B worlds and that has ``positions`` ``(B, N, 2)``): its sizes and
+    a selection of worlds."""
 
     @property
     def n_worlds(self) -> int:
@@ -37,7 +39,8 @@ class Rows:
         return self.positions.shape[1]
 
     def take(self, rows):
-        """Worlds ``rows`` (indices or a boolean mask over the B worlds) only."""
+        """Worlds ``rows`` (indices or a boolean mask over the B worlds, indexing every field)
+        only."""
         return type(self)(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})
 
 
@@ -102,10 +105,3 @@ class WorldBatch(Rows):
         big = np.where(self.vertex_mask[..., None], self.vertices, np.inf)
         small = np.where(self.vertex_mask[..., None], self.vertices, -np.inf)
         return (big.min(axis=1) + small.max(axis=1)) / 2
-
-    def to_scene(self, positions=None, *, device=None, dtype=None):
-        """The renderer's :class:`cueball.render.Scene` of these worlds (``positions``, if
-        given, replaces the balls' positions; see ``Scene.from_batch``)."""
-        from cueball.render import Scene
-
-        return Scene.from_batch(self, positions, device=device, dtype=dtype)

@@ -32,8 +32,8 @@ import torch
 
 from cueball import __version__
 from cueball.fileio import atomic_write
+from cueball.inputs import WindowConfig
 from cueball.models import DisplacementNet, ModelConfig, build
-from cueball.windows import WindowConfig
 
 FORMAT = 1
 """The model checkpoint format (the ``"format"`` of its metadata)."""
@@ -259,23 +259,6 @@ def model_from_checkpoint(ckpt: dict, device: str | torch.device = "cpu",
 def load(path: str | os.PathLike, device: str | torch.device = "cpu") -> DisplacementNet:
     """Rebuild the network of a checkpoint from the file alone, in eval mode."""
     return model_from_checkpoint(read_checkpoint(path), device, where=str(path))
-
-
-def check_device(device: str | torch.device) -> torch.device:
-    """The torch device named ``device``; a ``ValueError`` for a bad name or an absent GPU."""
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError):
-        raise ValueError(f"unknown device {device!r}; use cpu, cuda, cuda:1, ...") from None
-    if dev.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ValueError(f"device {device!r}: no CUDA device here")
-        if dev.index is not None and dev.index >= torch.cuda.device_count():
-            raise ValueError(f"device {device!r}: this machine has "
-                             f"{torch.cuda.device_count()} CUDA device(s)")
-    elif dev.type != "cpu":
-        raise ValueError(f"device {device!r}: cueball runs on cpu or cuda")
-    return dev
 
 
 SHIPPED = Path(__file__).resolve().parent / "checkpoints"

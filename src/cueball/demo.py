@@ -70,7 +70,7 @@ TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 
 def load_predictor(path: str, device: str = "cpu"):
     """The OC predictor of checkpoint ``path``; a ``ValueError`` saying how to train one if it is
     missing, unreadable or not an object-centric model of this cueball."""
-    from cueball.checkpoint import check_device
+    from cueball.devices import check_device
     from cueball.predictors import get
 
     check_device(device)  # a device problem is not a checkpoint problem
@@ -93,10 +93,10 @@ def _video(world, positions: np.ndarray, path: Path) -> Path:
 
 def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True) -> dict:
     """Run the demo into folder ``out``; returns ``summary.json``'s content."""
+    from cueball.families import sample_world
     from cueball.figures import plan_figure
     from cueball.imagine import write_imagination
     from cueball.plan import run_plan
-    from cueball.world import sample_world
 
     out = Path(out)
     if out.exists() and not out.is_dir():

@@ -11,15 +11,17 @@ One episode is one push, a planning task of docs/planning.md (``task``): ``reach
 section 6) -- ``reset`` samples a world of ``family`` with ``balls`` balls at rest and a target
 point > 50 px from the pushed ball; ``bank`` -- the same, but only the trajectory after the
 ball's first wall contact counts; ``hit`` -- ball 1 is moving (observed for ``context`` frames
-up to the push) and is to be hit. The action is the force on ball 0 (the balls of a sampled
+up to the push) and is to be hit; ``pot`` -- ball 0 is to send ball 1 (at rest) to the target
+(any task of :data:`cueball.tasks.TASKS`). The action is the force on ball 0 (the balls of a sampled
 world are exchangeable), a ``Box(-1, 1, (2,))`` read as ``(angle / pi, magnitude)`` with the
 magnitude mapped linearly from [-1, 1] onto the force range [30 000, 80 000] N (the planner's own
-parametrisation); ``step`` simulates ``horizon`` frames (default: the task's, 65 / 65 / 40)
-exactly and ends the episode. The reward is minus the task's score distance (px) divided by 100:
-the closest approach of the ball's true trajectory to the target (bank: after its first wall
-contact; a bank shot that meets no wall scores the table's diagonal; hit: 0 once the balls
-touch); ``info`` has that distance, the 10/25/50 px hit flags, ``collided`` (hit),
-``wall_contact_frame`` (bank) and the trajectory.
+parametrisation); ``step`` simulates ``horizon`` frames (default: the task's, reach 65, bank 65,
+hit 40, pot 80) exactly and ends the episode. The reward is minus the task's score distance (px)
+divided by 100: the closest approach of the ball's true trajectory to the target (bank: after
+its first wall contact; a bank shot that meets no wall scores the table's diagonal; hit: 0 once
+the balls touch; pot: the object ball's, after the cue ball meets it, else the diagonal);
+``info`` has that distance, the 10/25/50 px hit flags, the task's own outcome fields
+(``collided``, ``wall_contact_frame``, ``contact_frame``) and the trajectory.
 
 Observations (``obs``) are dicts. ``"pixels"`` (default): ``frame`` -- the table rendered by the
 one renderer as an ``(image_px, image_px, 3)`` uint8 image, the table's bounding square fitted
@@ -46,10 +48,11 @@ except ModuleNotFoundError as exc:  # an optional extra
                               "pip install gymnasium)") from exc
 
 from cueball.batch import WorldBatch
+from cueball.families import FORCE_RANGE, SIDE_RANGES
 from cueball.physics import PhysicsConfig
-from cueball.plan import PlanConfig
 from cueball.tasks import (
     TASKS,
+    TaskConfig,
     Trial,
     execute,
     execute_all,
@@ -57,7 +60,7 @@ from cueball.tasks import (
     sample_trial,
     sample_trials,
 )
-from cueball.world import DEFAULT_RADIUS, FORCE_RANGE, SIDE_RANGES, mass_for_radius
+from cueball.world import DEFAULT_RADIUS, mass_for_radius
 
 ENV_ID = "cueball/Billiards-v0"
 OBS_KINDS = ("pixels", "state")
@@ -81,7 +84,7 @@ def _scaled_scene(worlds, positions: np.ndarray | None, px: int):
     balls, the table layer), and each world's window ``(origin (B, 2), side (B,))``."""
     import dataclasses
 
-    from cueball.render import Scene
+    from cueball.scene import Scene
 
     batch = worlds if isinstance(worlds, WorldBatch) else WorldBatch.of(worlds)
     origin, side = _windows(batch)
@@ -125,22 +128,24 @@ def observe(worlds, positions: np.ndarray, targets: np.ndarray, px: int, layer=N
     return {"frame": frames, "target": target}
 
 
-def _target_points(trials, positions: np.ndarray) -> np.ndarray:
-    """Per trial ``(B, 2)``: the target point, or (hit) the target ball at ``positions``."""
-    return np.stack([t.target if t.target is not None else positions[i, t.target_ball]
-                     for i, t in enumerate(trials)])
+def _target_points(task: str, trials, positions: np.ndarray) -> np.ndarray:
+    """Per trial ``(B, 2)``: the point the task marks (:meth:`cueball.tasks.Task.target_point`)
+    with the balls at ``positions``."""
+    spec = TASKS[task]
+    return np.stack([spec.target_point(t, positions[i]) for i, t in enumerate(trials)])
 
 
-def observe_trials(trials, positions: np.ndarray, velocities: np.ndarray, obs: str,
+def observe_trials(task: str, trials, positions: np.ndarray, velocities: np.ndarray, obs: str,
                    px: int, before: bool = True, layer=None, batch=None,
                    overwrite_layer: bool = False) -> dict:
-    """Batched observations of trials with balls at ``positions`` / ``velocities`` ``(B, N,
-    2)`` (see the module docstring). Hit's ``frames_before`` are the frames observed before the
-    push when ``before``, else (an episode's last observation) the current frame repeated.
+    """Batched observations of ``task``'s trials with balls at ``positions`` / ``velocities``
+    ``(B, N, 2)`` (see the module docstring). ``frames_before`` (a task that observes frames
+    before the push: hit) are those frames when ``before``, else (an episode's last
+    observation) the current frame repeated.
     ``layer``: the trials' :func:`table_layers` (pixels only), to draw the balls over;
     ``batch``: their worlds' :class:`cueball.batch.WorldBatch`, if made already;
     ``overwrite_layer``: draw into ``layer`` (when it is not needed again)."""
-    targets = _target_points(trials, positions)
+    targets = _target_points(task, trials, positions)
     if obs == "state":
         n = positions.shape[1]
         table = np.zeros((len(trials), MAX_VERTICES, 2), np.float32)
@@ -158,7 +163,7 @@ def observe_trials(trials, positions: np.ndarray, velocities: np.ndarray, obs: s
     out = observe(batch if batch is not None else worlds, positions, targets, px, layer,
                   overwrite_layer and layer is not None)
     k = len(trials[0].past) - 1
-    if trials[0].target_ball is not None and k > 0:  # hit
+    if k > 0:  # frames observed before the push (hit)
         if before:
             past = np.concatenate([t.past[:k] for t in trials])  # (B * k, N, 2)
             frames = observe([w for w in worlds for _ in range(k)], past,
@@ -170,7 +175,7 @@ def observe_trials(trials, positions: np.ndarray, velocities: np.ndarray, obs: s
     return out
 
 
-def _spaces(task: str, obs: str, balls: int, px: int, context: int) -> spaces.Dict:
+def _spaces(cfg: TaskConfig, obs: str, balls: int, px: int) -> spaces.Dict:
     if obs == "state":
         # Sampled tables lie in [0, largest side]^2; a push gives at most F_max / m px per
         # frame and a collision of equal balls at most sqrt(2) times that.
@@ -185,7 +190,8 @@ def _spaces(task: str, obs: str, balls: int, px: int, context: int) -> spaces.Di
             "target": spaces.Box(0.0, far, (2,), dtype=np.float32)})
     d = {"frame": spaces.Box(0, 255, (px, px, 3), dtype=np.uint8),
          "target": spaces.Box(0.0, 1.0, (2,), dtype=np.float32)}
-    if task == "hit" and context > 1:
+    context = cfg.spec.context(cfg)
+    if context > 1:
         d["frames_before"] = spaces.Box(0, 255, (context - 1, px, px, 3), dtype=np.uint8)
     return spaces.Dict(d)
 
@@ -212,7 +218,7 @@ class BilliardsEnv(gymnasium.Env):
             raise ValueError(f"unknown task {task!r}; choose from {', '.join(TASKS)}")
         if obs not in OBS_KINDS:
             raise ValueError(f"unknown obs {obs!r}; choose from {', '.join(OBS_KINDS)}")
-        least = 2 if task == "hit" else 1
+        least = TASKS[task].balls
         balls = least if balls is None else balls
         if int(balls) < least:
             raise ValueError(f"need balls >= {least} for {task}, got {balls}")
@@ -223,13 +229,13 @@ class BilliardsEnv(gymnasium.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.family, self.balls, self.task, self.obs = family, int(balls), task, obs
-        self.cfg = PlanConfig(task=task, family=family,
-                              horizon=0 if horizon is None else int(horizon))
+        self.cfg = TaskConfig(task=task, family=family,
+                              horizon=0 if horizon is None else int(horizon), balls=self.balls)
         self.physics = physics or PhysicsConfig()
         self.image_px, self.render_px = int(image_px), int(render_px)
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
-        self.observation_space = _spaces(task, obs, self.balls, self.image_px, self.cfg.context)
+        self.observation_space = _spaces(self.cfg, obs, self.balls, self.image_px)
         self._trial: Trial | None = None
         self._positions: np.ndarray | None = None  # current ball centres (N, 2)
         self._velocities: np.ndarray | None = None  # and velocities (N, 2)
@@ -244,7 +250,8 @@ class BilliardsEnv(gymnasium.Env):
     def _draw(self, px: int, trail: np.ndarray | None = None) -> np.ndarray:
         import torch
 
-        from cueball.render import Scene, render_frames, to_uint8
+        from cueball.render import render_frames, to_uint8
+        from cueball.scene import Scene
 
         origin, side = self._window()
         scene = Scene.from_worlds([self._trial.world], positions=self._positions[None])
@@ -257,8 +264,9 @@ class BilliardsEnv(gymnasium.Env):
         return to_uint8(img[:, :, :px, :px])[0]
 
     def _obs(self) -> dict:
-        obs = observe_trials([self._trial], self._positions[None], self._velocities[None],
-                             self.obs, self.image_px, before=self._trail is None)
+        obs = observe_trials(self.task, [self._trial], self._positions[None],
+                             self._velocities[None], self.obs, self.image_px,
+                             before=self._trail is None)
         return {k: v[0] for k, v in obs.items()}
 
     def force(self, action) -> np.ndarray:
@@ -276,7 +284,7 @@ class BilliardsEnv(gymnasium.Env):
         self._positions = self._trial.world.positions.copy()
         self._velocities = self._trial.world.velocities.copy()
         self._trail = None
-        target = _target_points([self._trial], self._positions[None])[0]
+        target = _target_points(self.task, [self._trial], self._positions[None])[0]
         return self._obs(), {"target_px": target}
 
     def step(self, action):
@@ -345,9 +353,9 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
         pos, vel = self._batch.positions, self._batch.velocities  # one ball count: no padding
         if self.obs == "pixels":  # each episode's table is drawn once, under both observations
             self._layer = table_layers(self._batch, self.image_px)
-        obs = observe_trials(self._trials, pos, vel, self.obs, self.image_px, layer=self._layer,
-                             batch=self._batch)
-        return obs, {"target_px": _target_points(self._trials, pos)}
+        obs = observe_trials(self.cfg.task, self._trials, pos, vel, self.obs, self.image_px,
+                             layer=self._layer, batch=self._batch)
+        return obs, {"target_px": _target_points(self.cfg.task, self._trials, pos)}
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         from gymnasium.utils import seeding
@@ -376,8 +384,9 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
         outcomes = execute_all(self.cfg, self._trials, list(forces), self.physics, self._batch)
         trails = [o.pop("true_trajectory") for o in outcomes]
         final_vel = np.stack([o.pop("true_velocities") for o in outcomes])
-        final_obs = observe_trials(self._trials, np.stack([tr[-1] for tr in trails]), final_vel,
-                                   self.obs, self.image_px, before=False, layer=self._layer,
+        final_obs = observe_trials(self.cfg.task, self._trials,
+                                   np.stack([tr[-1] for tr in trails]), final_vel, self.obs,
+                                   self.image_px, before=False, layer=self._layer,
                                    batch=self._batch, overwrite_layer=True)  # its last use
         rewards = np.array([_reward(t, o) for t, o in zip(self._trials, outcomes, strict=True)])
         final_info = {k: np.array([np.nan if o[k] is None else o[k] for o in outcomes])

@@ -71,11 +71,11 @@ def plan_figure(cfg, first: dict, path, title: str = "") -> None:
                 label="chosen push, imagined")
     true = first["outcome"]["true_trajectory"]
     ax.plot(true[:, b, 0], true[:, b, 1], color="C3", lw=2, label="executed (true)")
-    if trial.target is not None:
-        ax.plot(*trial.target, marker="*", color="gold", ms=16, mec="k", label="target")
-    if trial.target_ball is not None:
-        j = trial.target_ball
-        ax.plot(true[:, j, 0], true[:, j, 1], color="C2", lw=2, label="moving ball (true)")
+    marks = cfg.spec.marks(trial)  # what the task marks (cueball.tasks.Task.marks)
+    if marks["target"] is not None:
+        ax.plot(*marks["target"], marker="*", color="gold", ms=16, mec="k", label="target")
+    for j, label in marks["balls"].items():
+        ax.plot(true[:, j, 0], true[:, j, 1], color="C2", lw=2, label=label)
     ax.plot(*true[0, b], "o", color="k", ms=6)
     ax.set_aspect("equal")
     ax.invert_yaxis()

@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cueball.dataset import Sequences, shard_name, write_shard
-from cueball.physics import PhysicsConfig, pack, simulate_packed
-from cueball.world import DEFAULT_RADIUS, FAMILIES, FORCE_RANGE, sample_world
+from cueball.dataformat import Sequences, shard_name, write_shard
+from cueball.families import FAMILIES, FORCE_RANGE, sample_world
+from cueball.physics import PhysicsConfig, check_force_range, pack, simulate_packed
+from cueball.world import DEFAULT_RADIUS
 
 CHUNK = 200
 """Sequences per simulation batch (and per unit of work for a process)."""
@@ -51,9 +52,7 @@ class GenerateConfig:
         if not 2 <= self.min_frames <= self.max_frames:
             raise ValueError(f"need 2 <= min_frames <= max_frames, got {self.min_frames}, "
                              f"{self.max_frames}")
-        lo, hi = self.force_range
-        if not 0 <= lo <= hi:
-            raise ValueError(f"force range must satisfy 0 <= low <= high, got {self.force_range}")
+        check_force_range(self.force_range)
 
     def to_dict(self) -> dict:
         d = asdict(self)

@@ -273,8 +273,9 @@ CONTACT_FRAMES = 40.0
 class Interaction(nn.Module):
     """Pairwise messages between the balls of each world (an interaction network's relation
     step): ball i receives ``sum_j phi([z_i, z_j, geometry_ij])`` over the other real balls j
-    of its world, mapped to the encoder's width by a layer that starts at zero. Equivariant
-    under any permutation of a world's balls; padded balls are ignored."""
+    of its world, mapped to the encoder's width by a linear layer without bias that starts at
+    zero (a ball alone receives nothing). Equivariant under any permutation of a world's balls;
+    padded balls are ignored."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -283,9 +284,8 @@ class Interaction(nn.Module):
         self.message = nn.Sequential(nn.Linear(2 * cfg.encoder + GEOMETRY, rel.hidden),
                                      nn.ReLU(inplace=True), nn.Linear(rel.hidden, rel.hidden),
                                      nn.ReLU(inplace=True))
-        self.effect = nn.Linear(rel.hidden, cfg.encoder)
+        self.effect = nn.Linear(rel.hidden, cfg.encoder, bias=False)  # no message: no effect
         nn.init.zeros_(self.effect.weight)
-        nn.init.zeros_(self.effect.bias)
 
     def geometry(self, group: Group, forces: torch.Tensor) -> torch.Tensor:
         """``(B, N, N, W, GEOMETRY)``: what ball i (dim 1) sees of ball j (dim 2) per step."""

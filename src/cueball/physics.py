@@ -35,6 +35,20 @@ APPROACH_EPS = 1e-12
 """Relative normal speed below which a contact is grazing and exchanges nothing."""
 
 
+def check_force_range(force_range) -> None:
+    """``ValueError`` unless ``force_range`` is two finite force magnitudes (N) ``low, high``
+    with ``0 <= low <= high`` and ``high > 0``: the one rule for every command that pushes
+    balls (generation, planning, the environment)."""
+    try:
+        lo, hi = (float(v) for v in force_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"force range must be two numbers (low, high), got "
+                         f"{force_range!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo <= hi and hi > 0):
+        raise ValueError(f"force range must satisfy 0 <= low <= high, high > 0 (finite), got "
+                         f"{tuple(force_range)}")
+
+
 class SimulationError(RuntimeError):
     """Raised when a simulation cannot finish (e.g. an inelastic collapse of endless collisions)."""
 

@@ -18,50 +18,36 @@ import functools
 import numbers
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
 from cueball.imagine import imagine
 from cueball.predictors import Predictor
 from cueball.progress import progress_bar
-from cueball.tasks import (  # noqa: F401 (re-exported: the planner's API names the tasks too)
-    HORIZONS,
-    TASKS,
+from cueball.tasks import (
     THRESHOLDS,
+    TaskConfig,
     Trial,
-    _after_bounce,
-    _cost,
-    _goal,
-    _relative,
-    _walls,
-    bounces,
-    closest_approach,
-    execute,
     execute_all,
     force_of,
+    imagined_cost,
     make_trial,
     pushed,
     random_push,
-    sample_trial,
+    take_goal,
     trial_record,
 )
-from cueball.world import FAMILIES, FORCE_RANGE
 
-TIME_WEIGHTS = {"reach": 2.0, "hit": 1.0, "bank": 2.0}
-"""The time weight (px per frame) learned models plan with by default, per task, chosen on seed 1
-(not the reported seed 0) with the OC checkpoints; see docs/planning.md."""
+__all__ = ["PlanConfig", "imagine_pushes", "imagine_trials", "lockstep_trials", "plan_document",
+           "plan_shot", "plan_shots", "run_plan", "summary_line", "torch_threads"]
 
 
 @dataclass(frozen=True)
-class PlanConfig:
-    """One planning experiment; saved in its JSON."""
+class PlanConfig(TaskConfig):
+    """One planning experiment (the task's trials, :class:`cueball.tasks.TaskConfig`, and the
+    planner's settings); saved in its JSON."""
 
-    task: str = "reach"
-    family: str = "rect"
-    """World family of the trials (the paper's: rect)."""
-    horizon: int = 0
-    """Frames after the push (0: the task's default in ``HORIZONS``)."""
     population: int = 16
     generations: int = 10
     """CMA-ES generations. 10 rather than 8, chosen on seed 1 (not the reported seed 0): with the
@@ -70,21 +56,14 @@ class PlanConfig:
     time_weight: float | None = None
     """Planner's cost: closest distance + ``time_weight`` (px per frame) x the frame it happens,
     so that of two pushes imagined equally close the earlier wins. ``None`` (auto): for a learned
-    predictor, whose imagination error grows with the horizon, the task's ``TIME_WEIGHTS``; for
-    the Oracle and CV, 0 (the distance alone, as in the paper: an exact model loses accuracy by
-    trading distance for time). Scoring always uses the distance alone."""
-    context: int = 4
-    """hit: frames of the moving ball observed before the push (the push is at the last)."""
-    force_range: tuple[float, float] = FORCE_RANGE
+    predictor, whose imagination error grows with the horizon, the task's default
+    (:attr:`cueball.tasks.Task.time_weight`); for the Oracle and CV, 0 (the distance alone, as
+    in the paper: an exact model loses accuracy by trading distance for time). Scoring always
+    uses the distance alone."""
 
     def __post_init__(self) -> None:
-        if self.task not in TASKS:
-            raise ValueError(f"unknown task {self.task!r}; choose from {', '.join(TASKS)}")
-        if self.family not in FAMILIES:
-            raise ValueError(f"unknown family {self.family!r}; choose from {', '.join(FAMILIES)}")
-        if self.horizon == 0:
-            object.__setattr__(self, "horizon", HORIZONS[self.task])
-        for name in ("horizon", "population", "generations", "context"):
+        super().__post_init__()
+        for name in ("population", "generations"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.time_weight is not None:
@@ -95,14 +74,10 @@ class PlanConfig:
             object.__setattr__(self, "time_weight", float(w))
         if self.population < 2:
             raise ValueError("CMA-ES needs a population of at least 2")
-        lo, hi = self.force_range
-        if not 0 < lo <= hi:
-            raise ValueError(f"force range must satisfy 0 < low <= high, got {self.force_range}")
 
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["force_range"] = list(self.force_range)
-        return d
+    def task_config(self) -> TaskConfig:
+        """The task half of this config."""
+        return TaskConfig(**{f.name: getattr(self, f.name) for f in fields(TaskConfig)})
 
     def resolve(self, predictor: Predictor | None) -> PlanConfig:
         """This config with an auto ``time_weight`` made concrete for ``predictor`` (None:
@@ -114,7 +89,7 @@ class PlanConfig:
         an exact one (see ``time_weight``)."""
         if self.time_weight is not None:
             return self
-        return replace(self, time_weight=TIME_WEIGHTS[self.task] if learned else 0.0)
+        return replace(self, time_weight=self.spec.time_weight if learned else 0.0)
 
 
 class _Settled:
@@ -122,26 +97,25 @@ class _Settled:
     which candidates' rollouts can stop because their cost cannot change any more.
 
     A frame ``s`` frames after the push costs at least ``time_weight * s`` plus the smallest
-    distance there can be (reach, bank: 0; hit: minus the two radii, the balls overlapping
-    wholly), and every later frame or segment costs more. So once that floor reaches a
-    candidate's cost so far, the rest of its rollout cannot change its cost, and stopping it
-    there is exact (its later frames are NaN, which :func:`closest_approach` passes over). A
-    trial is done when its last candidate is: its frames imagined are that frame. The cost so
-    far is kept up one segment per frame; for bank, a bounce at frame s - 1 is known at frame s
-    (it needs ``u_s``) and counts from frame s, so the frames not yet known to count cost at
-    least the same floor. Trials whose ``early_stop`` is False run to the horizon."""
+    distance there can be (:meth:`cueball.tasks.Task.floor`), and every later frame or segment
+    costs more. So once that floor reaches a candidate's cost so far, the rest of its rollout
+    cannot change its cost, and stopping it there is exact (its later frames are NaN, which the
+    cost passes over). A trial is done when its last candidate is: its frames imagined are that
+    frame. The cost so far is kept up one segment per frame with the task's own distance
+    (:meth:`cueball.tasks.Task.distance`), counting the frames the task counts as they become
+    known (:meth:`cueball.tasks.Task.advance_first`); a candidate none of whose frames counts yet
+    costs infinity so far and goes on. Trials whose ``early_stop`` is False run to the
+    horizon."""
 
     def __init__(self, cfg: PlanConfig, trials: Sequence[Trial], counts: Sequence[int],
                  early_stop: Sequence[bool], forces: np.ndarray) -> None:
-        self.cfg, self.push = cfg, len(trials[0].past) - 1
-        self.goal = _goal(cfg, trials, counts, forces)
+        self.cfg, self.task, self.push = cfg, cfg.spec, len(trials[0].past) - 1
+        self.goal = self.task.goal(trials, counts, forces)
         self.bounds = np.concatenate([[0], np.cumsum(counts)])
         self.trial_of = np.repeat(np.arange(len(trials)), counts)
-        self.floor = (np.zeros(len(trials)) if cfg.task != "hit" else
-                      -np.array([t.world.radii[t.ball] + t.world.radii[t.target_ball]
-                                 for t in trials]))
+        self.floor = self.task.floor(trials)
         self.best = np.full(len(self.trial_of), np.inf)  # each candidate's cost so far
-        self.first = np.full(len(self.trial_of), np.iinfo(np.int64).max)  # bank: counts from
+        self.first = np.full(len(self.trial_of), np.iinfo(np.int64).max)  # counts from
         # Candidates that may still stop: those of trials allowed to, until they do.
         self.stoppable = np.asarray(early_stop, bool)[self.trial_of]
         self.live = self.stoppable.copy()
@@ -152,25 +126,11 @@ class _Settled:
         if s < 1 or not self.live.any():
             return self.frames[self.trial_of] >= 0
         rows = np.flatnonzero(self.live)
-        goal = {k: (v[rows] if k != "walls" else {w: a[rows] for w, a in v.items()})
-                for k, v in self.goal.items()}
-        pair = so_far[rows, -2:]  # frames s - 1 and s: (A, 2, N, 2)
-        rel = _relative(self.cfg, goal, pair)
-        if self.cfg.task == "bank":  # a bounce at frame s - 1 counts from frame s on
-            if s >= 2:
-                me = so_far[rows, -3:][np.arange(len(rows)), :, goal["ball"]]
-                turned = bounces(me, goal["walls"], goal["radius"])[:, 1]
-            else:  # frame 0: the push stands in for u_0
-                me = so_far[rows, -2:][np.arange(len(rows)), :, goal["ball"]]
-                turned = bounces(me, goal["walls"], goal["radius"], goal["push"])[:, 0]
-            self.first[rows] = np.where(turned & (self.first[rows] > s), s, self.first[rows])
-            counts_from = self.first[rows]
-            rel = np.where((np.array([s - 1, s])[None] >= counts_from[:, None])[..., None],
-                           rel, np.nan)
+        goal = take_goal(self.goal, rows)
+        after = so_far[rows, self.push:]  # frames 0 .. s after the push
+        self.first[rows] = self.task.advance_first(goal, after, s, self.first[rows])
         w = self.cfg.time_weight
-        last = closest_approach(rel, w, t0=s - 1)  # frames s - 1, s and between
-        if self.cfg.task == "hit":
-            last = last - goal["gap"]
+        last = self.task.distance(goal, after[:, -2:], self.first[rows], w, t0=s - 1)
         self.best[rows] = np.fmin(self.best[rows], last)
         self.live[rows] = w * s + self.floor[self.trial_of[rows]] < self.best[rows]
         # A trial ends once none of its candidates is live (and it was allowed to stop).
@@ -292,7 +252,8 @@ def plan_shots(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial],
         trajs, used = imagine_trials(predictor, cfg, trials, forces, [not k for k in keep])
         for i, (trial, traj) in enumerate(zip(trials, trajs, strict=True)):
             frames[i] += used[i]
-            cost = np.nan_to_num(_cost(cfg, trial, traj, cfg.time_weight, forces=forces[i]),
+            cost = np.nan_to_num(imagined_cost(cfg, trial, traj, cfg.time_weight,
+                                               forces=forces[i]),
                                  nan=1e9, posinf=1e9, neginf=-1e9)
             searches[i].tell(xs[i], cost)
             j = int(np.argmin(cost))
@@ -473,11 +434,7 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
                "seconds_per_trial": float(np.mean(times)),
                "median_seconds_per_trial": float(np.median(times)), "wall_seconds": wall,
                "workers": n_jobs, "threads": threads, "lockstep": per}
-    if cfg.task == "hit":
-        summary["collided"] = float(np.mean([r["collided"] for r in records]))
-    if cfg.task == "bank":
-        summary["wall_contact"] = float(np.mean([r["wall_contact_frame"] is not None
-                                                 for r in records]))
+    summary.update(cfg.spec.summary(records))
     out = {"summary": summary, "trials": records, "first": shots[0]["first"], "config": cfg}
     if keep_executed:
         out["executed"] = [s["executed"] for s in shots]
@@ -498,8 +455,7 @@ def plan_document(model: str, method: str, cfg: PlanConfig, seed: int, result: d
 def summary_line(cfg: PlanConfig, method: str, summary: dict) -> str:
     """One printed line: hit rates, collisions, seconds per shot."""
     line = ", ".join(f"{p} px {100 * summary[f'hit_{p}']:.0f} %" for p in THRESHOLDS)
-    extra = f"; collided {100 * summary['collided']:.0f} %" if "collided" in summary else ""
-    if "wall_contact" in summary:
-        extra = f"; met a wall {100 * summary['wall_contact']:.0f} %"
+    extra = "".join(f"; {word} {100 * summary[k]:.0f} %"
+                    for k, word in cfg.spec.summary_words.items() if k in summary)
     return (f"{cfg.task} with {method}: {summary['trials']} trials, within {line}{extra}; "
             f"median {summary['median_seconds_per_trial']:.2f} s per shot")

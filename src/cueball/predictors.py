@@ -35,17 +35,12 @@ import numpy as np
 import torch
 
 from cueball.batch import WorldBatch, world_list
-from cueball.checkpoint import (
-    RunConfig,
-    check_device,
-    model_from_checkpoint,
-    read_checkpoint,
-    shipped_checkpoint,
-)
-from cueball.inputs import StepInputs, render_inputs, window_group
+from cueball.checkpoint import RunConfig, model_from_checkpoint, read_checkpoint, shipped_checkpoint
+from cueball.devices import check_device
+from cueball.inputs import StepInputs, WindowConfig, render_inputs, window_group
 from cueball.models import DisplacementNet, Group
 from cueball.physics import PhysicsConfig, pack, simulate_packed
-from cueball.windows import WindowConfig
+from cueball.scene import Scene
 from cueball.world import World
 
 INFERENCE_VERSION = 3
@@ -204,7 +199,7 @@ class ModelPredictor(Predictor):
         worlds = _worlds(worlds)
         pad = WorldBatch.of(worlds)
         b_idx, n_idx = np.nonzero(pad.ball_mask)  # the (world, ball) pairs, M of them
-        scene = pad.to_scene(dtype=torch.float64)  # padded tables and balls
+        scene = Scene.from_batch(pad, dtype=torch.float64)  # padded tables and balls
         centers = pad.centers  # (B, 2), as in training windows
         b_t = torch.from_numpy(b_idx)
         static = {"vertices": scene.vertices[b_t], "vertex_mask": scene.vertex_mask[b_t],

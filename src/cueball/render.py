@@ -2,7 +2,7 @@
 
 Frames, glimpses, videos and figures all draw through :func:`render_frames` and
 :func:`render_glimpses`; the same code runs on CPU and GPU (every tensor is made on the device of
-the :class:`Scene`).
+the :class:`cueball.scene.Scene`).
 
 Antialiasing is by coverage from signed distance: a pixel whose centre lies at signed distance
 ``sd`` (world px, negative inside) from a shape is covered ``clamp(0.5 - sd / pixel_size, 0, 1)``,
@@ -19,179 +19,19 @@ the inside test counts edge crossings per row with a scatter and a cumulative su
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
-from cueball.world import WALL_BAND, World
+from cueball.scene import Scene, to_tensor
+from cueball.world import WALL_BAND
 
 LUMA = (0.299, 0.587, 0.114)
 """Greyscale weights (ITU-R BT.601 luma) applied to RGB colours."""
 COLORS = ("rgb", "grey")
-_FAR = 1e18
-"""Masked edges are moved this far away (world px), so they are never the nearest."""
 _CHUNK_PIXELS = {"cpu": 1 << 19, "cuda": 1 << 25}
 """Pixels rendered per chunk (bounds memory; the CPU value keeps temporaries near cache size)."""
-
-
-# ------------------------------------------------------------------------------------------
-# Scene: a batch of worlds as padded tensors
-# ------------------------------------------------------------------------------------------
-@dataclass(frozen=True, eq=False)
-class Scene:
-    """A batch of B worlds as padded tensors, all on one device and of one float dtype.
-
-    Valid vertices and balls come first in each row; masked slots never affect an image.
-    Vertices follow :class:`cueball.world.Table` (interior left of each edge, y down).
-    """
-
-    vertices: torch.Tensor  # (B, V, 2) world px
-    vertex_mask: torch.Tensor  # (B, V) bool, a prefix of each row
-    positions: torch.Tensor  # (B, N, 2) ball centres, world px
-    radii: torch.Tensor  # (B, N)
-    ball_mask: torch.Tensor  # (B, N) bool
-    ball_colors: torch.Tensor  # (B, N, 3) RGB in [0, 1]
-    wall_color: torch.Tensor  # (B, 3) RGB in [0, 1]
-
-    @classmethod
-    def from_worlds(cls, worlds: Sequence[World], positions=None, *, device=None,
-                    dtype: torch.dtype = torch.float32) -> Scene:
-        """Pack worlds (which may differ in vertex and ball counts) into one padded batch
-        (:class:`cueball.batch.WorldBatch`, then :meth:`from_batch`).
-
-        ``positions`` optionally replaces the balls' positions, e.g. by a simulated frame: an
-        array or tensor ``(B, N', 2)`` with ``N' >= max n_balls`` (world ``b`` uses its first
-        ``n_balls`` rows), or a sequence of ``(n_balls, 2)`` arrays.
-        """
-        from cueball.batch import WorldBatch
-
-        worlds = list(worlds)
-        if not worlds:
-            raise ValueError("Scene.from_worlds needs at least one world")
-        return cls.from_batch(WorldBatch.of(worlds), positions, device=device, dtype=dtype)
-
-    @classmethod
-    def from_batch(cls, batch, positions=None, *, device=None,
-                   dtype: torch.dtype | None = None) -> Scene:
-        """The scene of a :class:`cueball.batch.WorldBatch` (float32 unless ``dtype``)."""
-        dtype = torch.float32 if dtype is None else dtype
-        if not isinstance(dtype, torch.dtype) or not dtype.is_floating_point:
-            raise ValueError(f"dtype must be a torch floating dtype, got {dtype!r}")
-        if torch.finfo(dtype).max < 1e37:
-            raise ValueError(f"dtype {dtype} has too small a range for world coordinates")
-
-        def put(x):
-            return _tensor(x, device, dtype if x.dtype != bool else torch.bool)
-
-        scene = cls(put(batch.vertices), put(batch.vertex_mask), put(batch.positions),
-                    put(batch.radii), put(batch.ball_mask), put(batch.ball_colors),
-                    put(batch.wall_colors))
-        if positions is not None:
-            counts = batch.ball_mask.sum(axis=1)
-            scene = scene.with_positions(_pad_positions(positions, counts, scene))
-        return scene
-
-    # -- properties -------------------------------------------------------------------------
-    @property
-    def batch_size(self) -> int:
-        return self.vertices.shape[0]
-
-    @property
-    def n_balls(self) -> int:
-        """Padded ball count N (the largest in the batch)."""
-        return self.positions.shape[1]
-
-    @property
-    def device(self) -> torch.device:
-        return self.vertices.device
-
-    @property
-    def dtype(self) -> torch.dtype:
-        return self.vertices.dtype
-
-    # -- derived scenes ---------------------------------------------------------------------
-    def to(self, device=None, dtype: torch.dtype | None = None) -> Scene:
-        """The same scene on another device and/or float dtype."""
-
-        def move(x):
-            return x.to(device=device, dtype=dtype if x.is_floating_point() else None)
-
-        return Scene(*(move(getattr(self, f)) for f in SCENE_FIELDS))
-
-    def with_positions(self, positions) -> Scene:
-        """The same worlds with balls at ``positions`` ``(B, N, 2)`` (e.g. one simulated frame)."""
-        p = _tensor(positions, self.device, self.dtype)
-        if p.shape != self.positions.shape:
-            raise ValueError(f"positions must have shape {tuple(self.positions.shape)}, "
-                             f"got {tuple(p.shape)}")
-        return Scene(self.vertices, self.vertex_mask, p, self.radii, self.ball_mask,
-                     self.ball_colors, self.wall_color)
-
-    def take(self, index) -> Scene:
-        """Select (or repeat) batch items: ``index`` ``(M,)`` of ints -> a scene of M items."""
-        idx = _tensor(index, self.device, torch.long)
-        return Scene(*(getattr(self, f)[idx] for f in SCENE_FIELDS))
-
-    def frames(self, positions) -> Scene:
-        """Every frame of B trajectories at once: ``positions`` ``(B, T, N, 2)`` -> a scene of
-        ``B * T`` items, item ``b * T + t`` being world ``b`` at frame ``t``."""
-        p = _tensor(positions, self.device, self.dtype)
-        n_b, n_n = self.batch_size, self.n_balls
-        if p.ndim != 4 or p.shape[0] != n_b or p.shape[2:] != (n_n, 2):
-            raise ValueError(f"positions must have shape ({n_b}, T, {n_n}, 2), "
-                             f"got {tuple(p.shape)}")
-        t = p.shape[1]
-        idx = torch.arange(n_b, device=self.device).repeat_interleave(t)
-        return self.take(idx).with_positions(p.reshape(n_b * t, n_n, 2))
-
-    # -- geometry ---------------------------------------------------------------------------
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Union bounding box ``(min_xy, max_xy)`` of all tables' interiors (float64 numpy)."""
-        v = self.vertices.detach().to("cpu", torch.float64).numpy()
-        m = self.vertex_mask.cpu().numpy()
-        pts = v[m]
-        return pts.min(axis=0), pts.max(axis=0)
-
-    def edges(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Edge starts and ends ``(B, V, 2)``: edge i joins vertex i to the next valid vertex;
-        masked edges are degenerate and far away (never nearest, never crossed)."""
-        n_v = self.vertices.shape[1]
-        count = self.vertex_mask.sum(1, keepdim=True)  # (B, 1)
-        idx = torch.arange(n_v, device=self.device).expand(self.batch_size, n_v)
-        nxt = torch.where(idx + 1 < count, idx + 1, 0)  # (B, V)
-        ends = torch.gather(self.vertices, 1, nxt[..., None].expand(-1, -1, 2))
-        far = torch.full_like(self.vertices, _FAR)
-        valid = self.vertex_mask[..., None]
-        return torch.where(valid, self.vertices, far), torch.where(valid, ends, far)
-
-
-SCENE_FIELDS = ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "ball_colors",
-                "wall_color")
-"""A :class:`Scene`'s tensors, in order."""
-
-
-def _pad_positions(positions, counts, scene: Scene) -> torch.Tensor:
-    """Positions given per world or as one array, as a ``(B, N, 2)`` tensor (padding kept)."""
-    n_b, n_n = scene.batch_size, scene.n_balls
-    if isinstance(positions, torch.Tensor) or (
-        isinstance(positions, np.ndarray) and positions.dtype != object
-    ):
-        p = _tensor(positions, scene.device, scene.dtype)
-        if p.ndim != 3 or p.shape[0] != n_b or p.shape[1] < n_n or p.shape[2] != 2:
-            raise ValueError(f"positions must have shape ({n_b}, >={n_n}, 2), "
-                             f"got {tuple(p.shape)}")
-        return torch.where(scene.ball_mask[..., None], p[:, :n_n], scene.positions)
-    if len(positions) != n_b:
-        raise ValueError(f"got positions for {len(positions)} worlds, expected {n_b}")
-    out = scene.positions.detach().to("cpu", torch.float64).numpy().copy()
-    for i, (k, p) in enumerate(zip(counts, positions, strict=True)):
-        p = np.asarray(p, dtype=np.float64)
-        if p.shape != (int(k), 2):
-            raise ValueError(f"positions[{i}] must have shape ({int(k)}, 2), got {p.shape}")
-        out[i, : int(k)] = p
-    return _tensor(out, scene.device, scene.dtype)
 
 
 # ------------------------------------------------------------------------------------------
@@ -267,7 +107,7 @@ def _frame_grid(scene: Scene, pixel_size: float, origin, size
         size = d_size if size is None else size
     size = np.asarray(size, dtype=np.float64).reshape(2)
     n_w, n_h = (max(1, math.ceil(s / pixel_size - 1e-9)) for s in size)
-    ref = _per_item(origin, scene, "origin")  # (B, 2)
+    ref = scene.per_item(origin, "origin")  # (B, 2)
     return pixel_size, ref, _grid(n_w, 0.5, pixel_size, scene), _grid(n_h, 0.5, pixel_size, scene)
 
 
@@ -322,9 +162,9 @@ def render_glimpses(scene: Scene, centers, glimpse_world: float = 600.0, glimpse
     _check_color(color)
     c0, step, grid = _glimpse_grid(scene, glimpse_world, glimpse_px)
     if items is not None:
-        items = _tensor(items, scene.device, torch.long).reshape(-1)
+        items = to_tensor(items, scene.device, torch.long).reshape(-1)
     m = scene.batch_size if items is None else len(items)
-    ref = _tensor(centers, scene.device, scene.dtype)
+    ref = to_tensor(centers, scene.device, scene.dtype)
     if ref.shape != (m, 2):
         raise ValueError(f"centers must have shape ({m}, 2), got {tuple(ref.shape)}")
     return _render(scene, items, ref, grid, grid, c0, step, color, None, chunk_pixels)
@@ -365,8 +205,8 @@ class GlimpseRenderer:
         """Item m's balls at ``positions[m]`` ``(B, N, 2)``, glimpse m centred on ``centers[m]``
         ``(B, 2)`` (moved to the scene's device and dtype) -> ``(B, C, G, G)``."""
         sc = self.scene
-        positions = _tensor(positions, sc.device, sc.dtype)
-        centers = _tensor(centers, sc.device, sc.dtype)
+        positions = to_tensor(positions, sc.device, sc.dtype)
+        centers = to_tensor(centers, sc.device, sc.dtype)
         if positions.shape != sc.positions.shape or centers.shape != (sc.batch_size, 2):
             raise ValueError(f"positions must be {tuple(sc.positions.shape)} and centers "
                              f"({sc.batch_size}, 2), got {tuple(positions.shape)}, "
@@ -383,7 +223,7 @@ def render_ball_glimpses(scene: Scene, ball=None, glimpse_world: float = 600.0,
     padded balls get blank (1.0) images."""
     n_b, n_n = scene.batch_size, scene.n_balls
     if ball is not None:
-        k = _tensor(ball, scene.device, torch.long).expand(n_b)
+        k = to_tensor(ball, scene.device, torch.long).expand(n_b)
         centers = scene.positions[torch.arange(n_b, device=scene.device), k]  # (B, 2)
         return render_glimpses(scene, centers, glimpse_world, glimpse_px, color=color,
                                chunk_pixels=chunk_pixels)
@@ -408,13 +248,6 @@ def to_uint8(images: torch.Tensor, overwrite: bool = False) -> np.ndarray:
 # ------------------------------------------------------------------------------------------
 # Core: one chunk of images at a time
 # ------------------------------------------------------------------------------------------
-def _tensor(x, device, dtype: torch.dtype) -> torch.Tensor:
-    """``x`` (tensor, array or nested sequence) as a tensor on ``device`` of ``dtype``."""
-    if not isinstance(x, torch.Tensor):
-        x = torch.from_numpy(np.array(x))  # a copy: world arrays are read-only
-    return x.to(device=device, dtype=dtype)
-
-
 def _check_color(color: str) -> None:
     if color not in COLORS:
         raise ValueError(f"color must be one of {COLORS}, got {color!r}")
@@ -424,16 +257,6 @@ def _grid(n: int, c0: float, step: float, scene: Scene) -> torch.Tensor:
     """Pixel-centre offsets ``(j + c0) * step`` for j < n, ``(n,)`` (computed in float64)."""
     j = torch.arange(n, dtype=torch.float64, device=scene.device)
     return ((j + c0) * step).to(scene.dtype)
-
-
-def _per_item(x, scene: Scene, name: str) -> torch.Tensor:
-    """A point ``(2,)`` or per-item points ``(B, 2)`` as a ``(B, 2)`` tensor."""
-    t = _tensor(x, scene.device, scene.dtype)
-    if t.shape == (2,):
-        t = t.expand(scene.batch_size, 2)
-    if t.shape != (scene.batch_size, 2):
-        raise ValueError(f"{name} must have shape (2,) or ({scene.batch_size}, 2)")
-    return t
 
 
 def _colors(scene: Scene, color: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -450,20 +273,10 @@ def _luma(rgb: torch.Tensor) -> torch.Tensor:
     return (r * LUMA[0] + g * LUMA[1] + b * LUMA[2])[..., None]
 
 
-def _sorted_edges(scene: Scene) -> tuple[torch.Tensor, torch.Tensor]:
-    """Edges ``(B, V, 2)`` reordered per item with axis-aligned ones first (so that whole edge
-    slots of a chunk can take the separable fast path); order does not change the image."""
-    a, b = scene.edges()
-    d = b - a
-    oblique = (d[..., 0] != 0) & (d[..., 1] != 0)  # (B, V)
-    order = torch.argsort(oblique.to(torch.int8), dim=1, stable=True)[..., None].expand(-1, -1, 2)
-    return torch.gather(a, 1, order), torch.gather(b, 1, order)
-
-
 @dataclass(frozen=True, eq=False)
 class _Static:
     """What :func:`_render` derives from a scene's tables and colours alone: its edges sorted
-    (:func:`_sorted_edges`) and the colours in the output colour space (:func:`_colors`)."""
+    (:meth:`Scene.sorted_edges`) and the colours in the output colour space (:func:`_colors`)."""
 
     edges: tuple[torch.Tensor, torch.Tensor] | None  # (B, V, 2) each; None: not needed
     ball_c: torch.Tensor  # (B, N, C)
@@ -471,7 +284,7 @@ class _Static:
 
     @classmethod
     def of(cls, scene: Scene, color: str, edges: bool = True) -> _Static:
-        return cls(_sorted_edges(scene) if edges else None, *_colors(scene, color))
+        return cls(scene.sorted_edges() if edges else None, *_colors(scene, color))
 
     def take(self, index: torch.Tensor) -> _Static:
         """The same of items ``index`` (as :meth:`Scene.take`)."""
@@ -661,12 +474,12 @@ def _prepare_trails(scene: Scene, ref: torch.Tensor, trails, trail_alpha, trail_
                     width: float, step: float, color: str) -> _Trails:
     """Check and convert the trail arguments of :func:`render_frames`."""
     dev, dt = scene.device, scene.dtype
-    pts = _tensor(trails, dev, dt)  # (B, L, K, 2)
+    pts = to_tensor(trails, dev, dt)  # (B, L, K, 2)
     n_b = scene.batch_size
     if pts.ndim != 4 or pts.shape[0] != n_b or pts.shape[3] != 2:
         raise ValueError(f"trails must have shape ({n_b}, L, K, 2), got {tuple(pts.shape)}")
     alpha = (torch.ones(pts.shape[:3], device=dev, dtype=dt) if trail_alpha is None
-             else _tensor(trail_alpha, dev, dt))  # (B, L, K)
+             else to_tensor(trail_alpha, dev, dt))  # (B, L, K)
     if alpha.shape != pts.shape[:3]:
         raise ValueError(f"trail_alpha must have shape {tuple(pts.shape[:3])}")
     if trail_colors is None:
@@ -674,7 +487,7 @@ def _prepare_trails(scene: Scene, ref: torch.Tensor, trails, trail_alpha, trail_
             raise ValueError("trail_colors is needed unless there is one trail per ball")
         cols = _colors(scene, color)[0]  # (B, L, C)
     else:
-        cols = _tensor(trail_colors, dev, dt)  # (B, L, 3)
+        cols = to_tensor(trail_colors, dev, dt)  # (B, L, 3)
         if cols.shape != (*pts.shape[:2], 3):
             raise ValueError(f"trail_colors must have shape {(*pts.shape[:2], 3)}")
         if color == "grey":

@@ -26,12 +26,8 @@ on the change.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
-import os
 import shutil
-import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +37,8 @@ from cueball.fileio import atomic_write, write_json
 from cueball.htmlpage import write_index
 from cueball.plan import PlanConfig
 from cueball.progress import progress_bar
+from cueball.report import report_text
+from cueball.stages import Context, Stage, load_state, run_stages, select
 
 TRAIN_SETS = {"rect-1b": ("rect", 1, 0), "rect-2b": ("rect", 2, 1), "rect-3b": ("rect", 3, 2),
               "mixed-1b": ("mixed", 1, 4), "mixed-convex-1b": ("mixed-convex", 1, 5)}
@@ -156,34 +154,6 @@ PRESETS = {
 }
 
 
-@dataclass
-class Context:
-    """What every stage sees."""
-
-    out: Path
-    preset: ReproducePreset
-    preset_name: str
-    device: str = "cpu"
-    progress: bool = True
-    log: Callable[[str], None] = print
-    key: str = ""
-    """The key of the stage being run (training folders record it, to resume only their own)."""
-
-    def run_dir(self, name: str) -> Path:
-        return self.out / "runs" / name
-
-
-@dataclass(frozen=True)
-class Stage:
-    """One resumable step: ``run(ctx)`` writes files under ``ctx.out`` and returns them."""
-
-    name: str
-    group: str
-    needs: tuple[str, ...]
-    config: dict
-    run: Callable[[Context], list[Path]]
-
-
 # -- stages -------------------------------------------------------------------------------------
 def _generate_config(preset: ReproducePreset, name: str):
     from cueball.generate import GenerateConfig
@@ -288,9 +258,9 @@ def _imagine_stage(ctx: Context) -> list[Path]:
 
     from cueball.dataset import BilliardsData
     from cueball.evaluate import ensure_test_set
+    from cueball.families import sample_world
     from cueball.imagine import imagination_error, write_imagination
     from cueball.predictors import get
-    from cueball.world import sample_world
 
     out = ctx.out / "imagine"
     frames = ctx.preset.imagine_frames
@@ -352,7 +322,7 @@ def _plan_stage(ctx: Context, spec: PlanSpec) -> list[Path]:
 
 def _report_stage(ctx: Context) -> list[Path]:
     path = ctx.out / "report.md"
-    text = report_text(ctx)
+    text = report_text(ctx, PLANS, PAPER_TABLE2, IMAGINE_VIDEOS)
     written = atomic_write(path, lambda tmp: tmp.write_text(text))
     return [written, write_index(written, f"cueball reproduce: {ctx.preset_name} preset")]
 
@@ -405,80 +375,11 @@ def _protocol() -> dict:
             "sets": {k: dataclasses.asdict(v) for k, v in TEST_SETS.items()}}
 
 
-# -- bookkeeping --------------------------------------------------------------------------------
-_SHA_CACHE: dict[tuple, str] = {}
-
-
-def sha256(path: Path) -> str:
-    """Hex digest of a file (cached by path, size and modification time)."""
-    st = Path(path).stat()
-    key = (str(Path(path).resolve()), st.st_size, st.st_mtime_ns)
-    if key not in _SHA_CACHE:
-        _SHA_CACHE[key] = _digest(path)
-    return _SHA_CACHE[key]
-
-
-def _digest(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _key(stage: Stage, records: dict) -> str:
-    inputs = {n: records[n]["outputs"] for n in stage.needs}
-    blob = json.dumps({"stage": stage.name, "config": stage.config, "inputs": inputs},
-                      sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()
-
-
-def _fresh(stage: Stage, records: dict, out: Path, by_name: dict[str, Stage]) -> bool:
-    """Finished with the current key, its files intact, and every stage it needs fresh too."""
-    rec = records.get(stage.name)
-    if rec is None or any(n not in records for n in stage.needs):
-        return False
-    if rec["key"] != _key(stage, records):
-        return False
-    if not all((out / p).is_file() and sha256(out / p) == h for p, h in rec["outputs"].items()):
-        return False
-    return all(_fresh(by_name[n], records, out, by_name) for n in stage.needs)
-
-
-def select(all_stages: list[Stage], names: list[str] | None) -> list[Stage]:
-    """The stages named (stage or group names), in order; all of them for ``None``."""
-    if names is None:
-        return all_stages
-    if not names:
-        raise ValueError("no stage named; stages are groups "
-                         f"({', '.join(GROUPS)}) or names such as train-oc-2b, plan-reach-oc")
-    known = {s.name for s in all_stages} | set(GROUPS)
-    bad = [n for n in names if n not in known]
-    if bad:
-        raise ValueError(f"unknown stage {', '.join(bad)}; stages are groups "
-                         f"({', '.join(GROUPS)}) or names such as train-oc-2b, plan-reach-oc")
-    return [s for s in all_stages if s.name in names or s.group in names]
-
-
-def _load_state(path: Path) -> dict:
-    if not path.exists():
-        return {}
-    try:
-        state = json.loads(path.read_text())
-        for name, rec in state.get("stages", {}).items():
-            if not {"key", "seconds", "finished", "outputs"} <= set(rec):
-                raise ValueError(f"stage {name}'s record lacks fields")
-    except (OSError, ValueError, AttributeError) as exc:
-        raise ValueError(f"{path} is damaged ({exc}); remove it to redo every stage (finished "
-                         "training runs still resume from their checkpoints)") from None
-    return state
-
-
 def reproduce(out: str | Path, preset: str = "cpu", only: list[str] | None = None,
               device: str = "cpu", progress: bool = True, log=print) -> dict:
     """Run (or resume) a reproduction into ``out``. Returns ``{"ran": [...], "skipped":
     [...], "stages": records}`` (the records as in ``stages.json``)."""
-    from cueball.checkpoint import check_device
+    from cueball.devices import check_device
 
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose from {', '.join(PRESETS)}")
@@ -488,146 +389,11 @@ def reproduce(out: str | Path, preset: str = "cpu", only: list[str] | None = Non
         raise ValueError(f"{out} exists and is not a folder")
     ctx = Context(out, PRESETS[preset], preset, device, progress, log)
     all_stages = stages(ctx.preset, ctx.device)
-    by_name = {s.name: s for s in all_stages}
-    chosen = select(all_stages, only)
-    out.mkdir(parents=True, exist_ok=True)
-    state_path = out / "stages.json"
-    state = _load_state(state_path)
+    chosen = select(all_stages, only, GROUPS, example=" such as train-oc-2b, plan-reach-oc")
+    state = load_state(out / "stages.json")
     if state and state.get("preset") != preset:
         raise ValueError(f"{out} holds a reproduction with preset {state.get('preset')!r}; "
                          "choose another --out")
-    records: dict = state.get("stages", {})
-    attempts: dict = state.get("attempts", {})
-
-    def save() -> None:
-        write_json(state_path, {"preset": preset, "cueball_version": __version__,
-                                "config": dataclasses.asdict(ctx.preset), "stages": records,
-                                "attempts": attempts})
-
-    ran, skipped = [], []
-    for i, stage in enumerate(chosen, 1):
-        head = f"[{i}/{len(chosen)}] {stage.name}"
-        if _fresh(stage, records, out, by_name):
-            log(f"{head}: up to date ({records[stage.name]['seconds']:.0f} s when run), skipped")
-            skipped.append(stage.name)
-            continue
-        stale = [n for n in stage.needs if not _fresh(by_name[n], records, out, by_name)]
-        if stale:
-            raise ValueError(f"stage {stage.name} needs {', '.join(stale)}, not (freshly) run; "
-                             "run those stages first (or run without --stages)")
-        log(f"{head} ...")
-        ctx.key = _key(stage, records)
-        attempts[stage.name] = attempts.get(stage.name, 0) + 1
-        records.pop(stage.name, None)  # not finished until it finishes
-        save()
-        t0 = time.perf_counter()
-        paths = stage.run(ctx)
-        seconds = time.perf_counter() - t0
-        records[stage.name] = {
-            "key": ctx.key, "seconds": round(seconds, 1),
-            "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "attempts": attempts[stage.name],
-            "outputs": {str(Path(p).relative_to(out)): sha256(Path(p)) for p in paths}}
-        attempts[stage.name] = 0
-        save()
-        ran.append(stage.name)
-        log(f"{head}: done in {_minutes(seconds)}")
-    return {"ran": ran, "skipped": skipped, "stages": records}
-
-
-def _minutes(seconds: float) -> str:
-    m, s = divmod(round(seconds), 60)
-    return f"{m} min {s:02d} s" if m else f"{s} s"
-
-
-# -- the report ---------------------------------------------------------------------------------
-def _torch_version() -> str:
-    import torch
-
-    return torch.__version__
-
-
-def _gpu() -> str:
-    import torch
-
-    return f", GPU {torch.cuda.get_device_name()}" if torch.cuda.is_available() else ", no GPU"
-
-
-def _read(path: Path) -> dict | None:
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
-def report_text(ctx: Context) -> str:
-    """``report.md``: stage times, Table 1 and the suite beside the paper, Figure 4, Table 2
-    beside the paper, imagination errors, links to videos and figures."""
-    out = ctx.out
-    state = _read(out / "stages.json") or {"stages": {}}
-    recs = state["stages"]
-    total = sum(r["seconds"] for r in recs.values())
-    lines = [f"# cueball reproduction ({ctx.preset_name} preset)", "",
-             f"cueball {__version__}; command `cueball reproduce --preset {ctx.preset_name} "
-             f"--out {out.name}`, torch {_torch_version()}, {os.cpu_count()} CPU cores"
-             f"{_gpu()}. The paper's numbers are in brackets or beside ours.", "",
-             f"Total time of the stages: **{_minutes(total)}** (the sum of the stage times "
-             "below; a stage that was interrupted and run again counts its last attempt only, "
-             "marked with its number of attempts).", "",
-             "| stage | seconds | finished | attempts |", "|---|---|---|---|"]
-    lines += [f"| {k} | {v['seconds']:.0f} | {v['finished']} | {v.get('attempts', 1)} |"
-              for k, v in recs.items()]
-    suite = out / "suite" / "table.md"
-    if suite.is_file():
-        body = suite.read_text().splitlines()[1:]  # drop its title
-        lines += ["", "## Evaluation (Table 1, Figure 4)"]
-        lines += [("#" + x) if x.startswith("## ") else x for x in body]
-        lines += ["", "![Figure 4, left](suite/figure4_left.png) "
-                  "![Figure 4, right](suite/figure4_right.png)", "",
-                  "Why the OC model needs the hidden-wall windows to carry over to bigger "
-                  "tables, and the ablation behind the `cpu` preset: docs/generalisation.md."]
-    lines += ["", "## Planning (Table 2)", "",
-              "Trials of seed 0 (the same worlds and targets for every method of a row group; "
-              "bank's are reach's); % of trials whose true closest approach lies within 10 / "
-              "25 / 50 px (bank: after the ball's first wall contact); the paper's reach "
-              "figures in brackets. Every task plans with the 1-ball models (hit too); "
-              "reach on polygon tables the mixed-family OC model, on rect-large the 1-ball one "
-              "(trained on small tables only). The time weight is the planner's cost per frame "
-              "of delay (px); seconds per shot are each lockstep batch's time over its trials "
-              "(docs/planning.md).", "",
-              "| task | tables | method | trials | within 10 / 25 / 50 px | collided / met a "
-              "wall | mean closest (px) | s/shot | time weight |",
-              "|---|---|---|---|---|---|---|---|---|"]
-    for spec in PLANS:
-        doc = _read(out / "plan" / spec.file)
-        if doc is None:
-            continue
-        s = doc["summary"]
-        hits = " / ".join(f"{100 * s[f'hit_{p}']:.0f}" for p in (10, 25, 50))
-        if (spec.task, spec.family) == ("reach", "rect") and spec.method in PAPER_TABLE2:
-            hits += " (" + " / ".join(str(v) for v in PAPER_TABLE2[spec.method]) + ")"
-        share = s.get("collided", s.get("wall_contact"))
-        share = "-" if share is None else f"{100 * share:.0f} %"
-        closest = s["mean_min_distance"]
-        lines.append(f"| {spec.task} | {spec.family} | {spec.method} | {s['trials']} | {hits} | "
-                     f"{share} | {'-' if closest is None else f'{closest:.1f}'} | "
-                     f"{s['median_seconds_per_trial']:.2f} | "
-                     f"{doc['config'].get('time_weight', 0.0) or 0:g} |")
-    figs = sorted((out / "plan").glob("*.png")) if (out / "plan").is_dir() else []
-    if figs:
-        lines += ["", " ".join(f"![{p.stem}](plan/{p.name})" for p in figs)]
-    errs = _read(out / "imagine" / "errors.json")
-    if errs is not None:
-        frames = sorted({int(k) for e in errs["errors"].values() for k in e["frames"]})
-        lines += ["", "## Visual imagination", "",
-                  "Mean distance (px) between imagined and true balls, imagining test sequences "
-                  "from the push on (no true frame seen after frame 0).", "",
-                  "| model @ test set | sequences | " + " | ".join(
-                      f"frame {k}" for k in frames) + " |", "|---|---|" + "---|" * len(frames)]
-        for key, e in errs["errors"].items():
-            lines.append(f"| {key} | {e['sequences']} | " + " | ".join(
-                f"{e['frames'][str(k)]:.1f}" for k in frames) + " |")
-        lines += ["", "Imagination (left) beside the simulated truth (right), world seed 3; the "
-                  "full-resolution `imagination.mp4` lies beside each GIF in the reproduction "
-                  "folder.", ""]
-        lines += [f"- {m} on {f} ({b} ball{'s' if b > 1 else ''}): "
-                  f"![imagination](imagine/{m}-{f}/imagination.gif) "
-                  f"![trajectories](imagine/{m}-{f}/trajectories.png)"
-                  for m, f, b in IMAGINE_VIDEOS]
-    return "\n".join(lines) + "\n"
+    header = {"preset": preset, "cueball_version": __version__,
+              "config": dataclasses.asdict(ctx.preset)}
+    return run_stages(ctx, all_stages, chosen, header)

@@ -38,7 +38,12 @@ from typing import Any, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict
 
-from cueball.world import FAMILIES, FORCE_RANGE, World
+from cueball.families import FAMILIES, FORCE_RANGE
+from cueball.tasks import TASKS
+from cueball.world import World
+
+OUTCOME_FIELDS = ("collided", *dict.fromkeys(f for t in TASKS.values() for f in t.outcome_fields))
+"""The outcome fields of a planned shot's score (every task's; None where not the shot's)."""
 
 log = logging.getLogger("cueball.serve")
 
@@ -225,7 +230,8 @@ def table_picture(world: World, limits: Limits) -> dict:
 
     import torch
 
-    from cueball.render import Scene, frame_window, render_frames, to_uint8
+    from cueball.render import frame_window, render_frames, to_uint8
+    from cueball.scene import Scene
 
     scene = Scene.from_worlds([world])
     scene = dataclasses.replace(scene, ball_mask=torch.zeros_like(scene.ball_mask))
@@ -257,7 +263,7 @@ def world_record(world: World, limits: Limits) -> dict:
 
 # -- the work behind each endpoint (plain functions: the tests call them too) --------------------
 def sample(family: str, balls: int, seed: int | None, limits: Limits) -> dict:
-    from cueball.world import sample_world
+    from cueball.families import sample_world
 
     if family not in FAMILIES:
         raise BadRequest(f"unknown family {family!r}; choose from {', '.join(FAMILIES)}")
@@ -346,17 +352,20 @@ def plan_push(preds: Predictors, world: World, task: str, ball: int, target, tar
         cfg = PlanConfig(task=task)
     except ValueError as exc:
         raise BadRequest(str(exc)) from None
+    spec = cfg.spec
     pred = preds[model]
     rest = world.replace(velocities=np.zeros((world.n_balls, 2)),
                          forces=np.zeros((world.n_balls, 2)))
-    if task == "hit":
+    if world.n_balls < spec.balls:
+        raise BadRequest(f"{task} needs at least {spec.balls} balls")
+    point = other = None
+    if "target_ball" in spec.needs:
         if target_ball is None:
-            raise BadRequest("hit needs target_ball")
-        target_ball = check_ball(world, target_ball, "target_ball")
-        if target_ball == ball:
+            raise BadRequest(f"{task} needs target_ball")
+        other = check_ball(world, target_ball, "target_ball")
+        if other == ball:
             raise BadRequest("target_ball must differ from ball")
-        trial = Trial(rest, ball, None, target_ball, rest.positions[None], rest)
-    else:
+    if "target" in spec.needs:
         if target is None:
             raise BadRequest(f"{task} needs a target point")
         point = np.asarray(target, dtype=np.float64)
@@ -364,7 +373,7 @@ def plan_push(preds: Predictors, world: World, task: str, ball: int, target, tar
             raise BadRequest("target must be two finite numbers")
         if not bool(world.table.contains(point[None])[0]):
             raise BadRequest("target must lie on the table")
-        trial = Trial(rest, ball, point, None, rest.positions[None], rest)
+    trial = Trial(rest, ball, point, other, rest.positions[None], rest)
     t0 = time.perf_counter()
     with _PLAN_LOCK:  # pycma draws from numpy's global generator, swapped in per search
         force, rec = plan_shot(pred, cfg, trial, seed, 0, keep_last=True)
@@ -379,8 +388,8 @@ def plan_push(preds: Predictors, world: World, task: str, ball: int, target, tar
             "score": {"min_distance": (None if outcome["min_distance"] is None
                                        else round(outcome["min_distance"], 2)),
                       **{f"hit_{p}": outcome[f"hit_{p}"] for p in THRESHOLDS},
-                      "collided": outcome["collided"],
-                      "wall_contact_frame": outcome.get("wall_contact_frame")},
+                      **{f: outcome.get(f) for f in OUTCOME_FIELDS}},
+            "outcome": spec.describe(outcome),
             "thresholds": list(THRESHOLDS), "horizon": cfg.horizon,
             "seconds": round(planned, 3)}
 
@@ -417,7 +426,7 @@ class GlimpsesIn(Body):
 
 class PlanIn(Body):
     world: dict
-    task: Literal["reach", "bank", "hit"] = "reach"
+    task: Literal[tuple(TASKS)] = "reach"
     ball: int = 0
     target: list[float] | None = None
     target_ball: int | None = None
@@ -504,7 +513,8 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     @app.get("/api/info")
     async def info():
         return {"models": preds.info(), "families": list(FAMILIES), "limits": asdict(limits),
-                "force_range": list(FORCE_RANGE), "tasks": ["reach", "bank", "hit"],
+                "force_range": list(FORCE_RANGE), "tasks": list(TASKS),
+                "task_needs": {name: list(t.needs) for name, t in TASKS.items()},
                 "results": cfg.results is not None}
 
     @app.post("/api/world")

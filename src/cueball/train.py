@@ -39,10 +39,10 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig: re-expor
 )
 from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, write_json
-from cueball.inputs import render_inputs, window_group
+from cueball.inputs import WindowConfig, render_inputs, window_group
 from cueball.models import ConvLayer, DisplacementNet, Group, ModelConfig, build, load_alexnet
 from cueball.progress import progress_bar
-from cueball.windows import WindowConfig, WindowDataset
+from cueball.windows import WindowDataset
 
 
 @dataclass(frozen=True)

@@ -66,7 +66,8 @@ def iter_rollout_frames(world, positions, *, trail: int = 40, pixel_size: float 
     """
     import torch
 
-    from cueball.render import Scene, frame_window, render_frames
+    from cueball.render import frame_window, render_frames
+    from cueball.scene import Scene
 
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim != 3 or pos.shape[1:] != (world.n_balls, 2):

@@ -51,7 +51,8 @@ workers keep the epoch they were started with.
 Example::
 
     from torch.utils.data import DataLoader
-    from cueball.windows import WindowConfig, WindowDataset, render_inputs
+    from cueball.inputs import WindowConfig, render_inputs
+    from cueball.windows import WindowDataset
 
     cfg = WindowConfig(model="oc")
     ds = WindowDataset("data/rect-1", cfg, samples=50 * 1000, seed=0, render=False)
@@ -78,128 +79,13 @@ step either way (and workers compete with the step for the two cores). On a GPU,
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
-from dataclasses import asdict, dataclass
 
 import numpy as np
 import torch
 
 from cueball.dataset import BilliardsData
-from cueball.inputs import STATE_KEYS, render_inputs  # noqa: F401 (re-exported)
-from cueball.render import COLORS
-
-MODELS = ("oc", "fc", "ioc")
-"""What a window is drawn for: the model kinds of :data:`cueball.models.KINDS`."""
-
-
-def _check_int(name: str, value, low: int) -> None:
-    """``ValueError`` unless ``value`` is an integer (not a bool) >= ``low``."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-
-
-@dataclass(frozen=True)
-class WindowConfig:
-    """What a training window holds and how its inputs are drawn."""
-
-    model: str = "oc"
-    """``"oc"``: glimpses centred on the ball; ``"fc"``: whole frames plus a ball mask;
-    ``"ioc"``: OC's glimpses of every ball of a world in one item (a *world window*)."""
-    window: int = 20
-    """Consecutive frames per window (W)."""
-    horizon: int = 20
-    """Future displacements per frame (h)."""
-    history: int = 4
-    """Images per input stack: the current frame and ``history - 1`` previous ones (K)."""
-    glimpse_world: float = 600.0
-    """Side of a glimpse in world px (OC)."""
-    glimpse_px: int = 64
-    """Side of a glimpse in pixels (OC)."""
-    frame_world: float = 640.0
-    """Side of the square world window of a whole frame, centred on the table (FC)."""
-    frame_px: int = 64
-    """Side of a whole frame in pixels (FC)."""
-    color: str = "grey"
-    """``"grey"`` (1 channel per image) or ``"rgb"`` (3)."""
-    first_frame_share: float = 0.0
-    """Share of sampled windows that start at frame 0 (the push), the rest uniform over start
-    frames. Uniform starts put ~1 % of windows at the push, so the force input is barely
-    trained; a larger share teaches the push -> velocity mapping that imagination starts from."""
-    contact_share: float = 0.0
-    """Share of sampled windows drawn around a ball-ball contact of their ball: uniform over the
-    dataset's (contact, ball) pairs, the contact at a uniform step of the window. Uniform starts
-    put few ball-ball contacts in a batch; the multi-ball models are judged near them. A dataset
-    without ball-ball contacts (one ball) draws every window uniformly."""
-    hide_share: float = 0.0
-    """OC only: share of windows in which walls leave the glimpse for stretches (see
-    :func:`hidden_walls`). On a 300-550 px table a 600-px glimpse always shows walls of both
-    axes, so the whole velocity can be read off the stack and the LSTM never has to remember it;
-    on bigger tables it must (``docs/generalisation.md``)."""
-    hide_margin: int = 20
-    """A hidden wall comes back into view this many frames either side of the ball's contact
-    with it, so a blank view never hides a bounce within the prediction horizon (as on a big
-    table, where a wall is in view for >= 27 frames before and after a contact); at least
-    ``horizon``. A non-rectangular table is one wall group: it hides in ``hide_share / 2`` of the
-    windows (a rectangle's sides in ``hide_share * 15/16``)."""
-
-    def __post_init__(self) -> None:
-        if self.model not in MODELS:
-            raise ValueError(f"model must be one of {MODELS}, got {self.model!r}")
-        if self.color not in COLORS:
-            raise ValueError(f"color must be one of {COLORS}, got {self.color!r}")
-        for name in ("window", "horizon", "history", "glimpse_px", "frame_px"):
-            _check_int(name, getattr(self, name), 1)
-        for name in ("first_frame_share", "contact_share", "hide_share"):
-            share = getattr(self, name)
-            if (isinstance(share, bool) or not isinstance(share, int | float)
-                    or not 0 <= share <= 1):
-                raise ValueError(f"{name} must lie in [0, 1], got {share!r}")
-        _check_int("hide_margin", self.hide_margin, 0)
-        if self.hide_share > 0 and not self.object_centric:
-            raise ValueError("hide_share applies to object-centric glimpses only (model 'oc' "
-                             "or 'ioc')")
-        if self.model == "ioc" and self.history < 2 and self.n_frames > 1:  # 1: one step
-            raise ValueError("an ioc window needs history >= 2 (each ball's displacement since "
-                             "the frame before)")
-        if self.hide_share > 0 and self.hide_margin < self.horizon:
-            raise ValueError(f"hide_margin ({self.hide_margin}) must be >= horizon "
-                             f"({self.horizon}): a hidden wall must not hide a bounce that the "
-                             "targets hold")
-        for name in ("glimpse_world", "frame_world"):
-            value = getattr(self, name)
-            if (isinstance(value, bool) or not isinstance(value, int | float | np.number)
-                    or not math.isfinite(value) or value <= 0):
-                raise ValueError(f"{name} must be a finite number of world px > 0, got {value!r}")
-
-    @property
-    def object_centric(self) -> bool:
-        """Glimpses centred on each ball (``oc``, ``ioc``), not whole frames (``fc``)."""
-        return self.model != "fc"
-
-    @property
-    def world_windows(self) -> bool:
-        """An item holds every ball of a world (``ioc``), not one ball."""
-        return self.model == "ioc"
-
-    @property
-    def channels(self) -> int:
-        """Colour channels per image (1 grey, 3 rgb)."""
-        return 1 if self.color == "grey" else 3
-
-    @property
-    def n_frames(self) -> int:
-        """Distinct frames a window draws: ``window + history - 1``."""
-        return self.window + self.history - 1
-
-    def input_shape(self) -> tuple[int, int, int, int]:
-        """Shape of one item's ``inputs``: ``(W, channels, side, side)``."""
-        if self.object_centric:
-            return (self.window, self.history * self.channels, self.glimpse_px, self.glimpse_px)
-        return (self.window, self.history * self.channels + 1, self.frame_px, self.frame_px)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+from cueball.inputs import WindowConfig, check_int, render_inputs
 
 
 class WindowDataset(torch.utils.data.Dataset):
@@ -219,8 +105,8 @@ class WindowDataset(torch.utils.data.Dataset):
                  render_batches: bool = True, sequences=None) -> None:
         if not isinstance(config, WindowConfig):
             raise TypeError(f"config must be a WindowConfig, got {type(config).__name__}")
-        _check_int("samples", samples, 1)
-        _check_int("seed", seed, 0)
+        check_int("samples", samples, 1)
+        check_int("seed", seed, 0)
         self.data = data if isinstance(data, BilliardsData) else BilliardsData(data)
         self.config = config
         self.samples = int(samples)
@@ -268,7 +154,7 @@ class WindowDataset(torch.utils.data.Dataset):
 
     def set_epoch(self, epoch: int) -> None:
         """Draw a fresh set of windows (items depend on (seed, epoch, index))."""
-        _check_int("epoch", epoch, 0)
+        check_int("epoch", epoch, 0)
         self.epoch = int(epoch)
 
     def __len__(self) -> int:
@@ -352,7 +238,7 @@ class WindowDataset(torch.utils.data.Dataset):
             pad["forces"][:] = 0
             pad["index"][1] = b
             if "states" in pad:
-                pad["states"]["ball"] = torch.tensor(b, dtype=torch.int64)
+                pad["states"]["ball"] = torch.full_like(pad["states"]["ball"], b)
             items.append(pad)
         out = {k: torch.stack([it[k] for it in items]) for k in items[0] if k != "states"}
         if "states" in items[0]:

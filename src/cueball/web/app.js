@@ -291,7 +291,7 @@ canvas.addEventListener("mousedown", (ev) => {
   const b = ballAt(x, y);
   S.drag = b >= 0 ? { ball: b, from: [x, y], to: null } : null;
   if (b < 0) { // a target point
-    S.target = toWorld(x, y); S.targetBall = null; S.plan = null; draw();
+    S.target = toWorld(x, y); S.plan = null; draw();
   }
 });
 canvas.addEventListener("mousemove", (ev) => {
@@ -303,8 +303,8 @@ window.addEventListener("mouseup", async () => {
   const d = S.drag;
   S.drag = null;
   if (!d) return;
-  if (!d.to) { // a click on a ball: the ball to hit
-    S.targetBall = d.ball === Number($("push-ball").value) ? null : d.ball; S.target = null; draw(); return;
+  if (!d.to) { // a click on a ball: the target ball (hit) or object ball (pot)
+    S.targetBall = d.ball === Number($("push-ball").value) ? null : d.ball; draw(); return;
   }
   S.drag = d; const { force } = dragForce(); S.drag = null;
   const models = [...document.querySelectorAll("#models input:checked")].map((x) => x.value);
@@ -326,10 +326,12 @@ $("plan").addEventListener("click", async () => {
   if (!S.world) return;
   const task = $("task").value, ball = Number($("push-ball").value);
   const body = { world: S.world, task, ball, model: $("planner").value };
-  if (task === "hit") {
-    if (S.targetBall === null) { $("plan-result").textContent = "click a ball to hit first"; return; }
+  const needs = S.info.task_needs[task];
+  if (needs.includes("target_ball")) {
+    if (S.targetBall === null) { $("plan-result").textContent = "click another ball first"; return; }
     body.target_ball = S.targetBall;
-  } else {
+  }
+  if (needs.includes("target")) {
     if (!S.target) { $("plan-result").textContent = "click the table to set a target first"; return; }
     body.target = S.target;
   }
@@ -341,9 +343,7 @@ $("plan").addEventListener("click", async () => {
     S.plan = p;
     const sc = p.score;
     const hits = p.thresholds.map((th) => `${sc["hit_" + th] ? "hit" : "miss"} at ${th} px`).join(", ");
-    const dist = sc.min_distance === null ? "no wall contact first" : `closest ${sc.min_distance.toFixed(1)} px`;
-    const extra = task === "hit" ? `, ${sc.collided ? "collided" : "no collision"}` : "";
-    $("plan-result").textContent = `${task} planned with ${p.model} in ${p.seconds.toFixed(1)} s, push ${Math.round(p.magnitude)} N: ${dist}${extra} (${hits})`;
+    $("plan-result").textContent = `${task} planned with ${p.model} in ${p.seconds.toFixed(1)} s, push ${Math.round(p.magnitude)} N: ${p.outcome} (${hits})`;
     showRollout({ world: S.world, truth: p.truth, imagined: { [p.model]: p.chosen_imagined }, error_px: null });
   } catch (err) { $("plan-result").textContent = err.message; }
 });
@@ -358,6 +358,7 @@ async function start() {
     S.info = await api("/api/info");
   } catch (err) { status(err.message); return; }
   $("family").innerHTML = S.info.families.map((f) => `<option>${f}</option>`).join("");
+  $("task").innerHTML = S.info.tasks.map((t) => `<option>${t}</option>`).join("");
   $("balls").max = S.info.limits.max_balls;
   $("frames").max = S.info.limits.max_frames;
   $("models").innerHTML = S.info.models.map((m) =>

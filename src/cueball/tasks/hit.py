@@ -1,0 +1,82 @@
+"""Hit a moving ball."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cueball.families import sample_positions, sample_world
+from cueball.physics import simulate
+from cueball.tasks.base import THRESHOLDS, Task, Trial, at_rest, contact_frames
+
+__all__ = ["Hit"]
+
+
+class Hit(Task):
+    """Push the first ball so that it collides with the second, already moving."""
+
+    name, horizon, time_weight = "hit", 40, 1.0
+    balls, stream = 2, 1
+    needs = ("target_ball",)
+    outcome_fields = ("collided",)
+    summary_words = {"collided": "collided"}
+
+    def sample(self, cfg, rng, balls):
+        w = at_rest(sample_world(cfg.family, balls, rng))
+        far = max(THRESHOLDS)  # no free hits: the other rim starts beyond 50 px
+        for _ in range(1000):
+            if np.linalg.norm(w.positions[0] - w.positions[1]) - w.radii[:2].sum() > far:
+                break
+            w = w.replace(positions=sample_positions(w.table, w.radii, rng))
+        angle = rng.uniform(0, 2 * np.pi)
+        speed = rng.uniform(*cfg.force_range) / w.masses[1]
+        vel = np.zeros((balls, 2))
+        vel[1] = speed * np.array([np.cos(angle), np.sin(angle)])
+        k = cfg.context
+        # The observed past: simulate backwards from the push state (the physics is reversible).
+        back = simulate(w.replace(velocities=-vel), k - 1)
+        past = back.positions[0, ::-1].copy()  # (k, N, 2), frame k-1 = the push state
+        start = w.replace(positions=past[0], velocities=-back.velocities[0, -1])
+        return Trial(w.replace(velocities=vel), 0, None, 1, past, start)
+
+    def goal(self, trials, counts, forces=None):
+        goal = super().goal(trials, counts)
+        idx = np.repeat(np.arange(len(trials)), counts)
+        goal["offset"] = np.array([t.world.radii[t.ball] + t.world.radii[t.target_ball]
+                                   for t in trials])[idx]
+        return goal
+
+    def relative(self, goal, traj):
+        """The pushed ball from the other ball: the distance is the gap between the rims
+        (negative while they overlap, which only imagination allows: deeper is a more central
+        hit)."""
+        rows = np.arange(len(traj))
+        return traj[rows, :, goal["ball"]] - traj[rows, :, goal["other"]]
+
+    def floor(self, trials):
+        """The balls overlapping wholly."""
+        return -np.array([t.world.radii[t.ball] + t.world.radii[t.target_ball] for t in trials])
+
+    def score(self, trials, roll):
+        dist, _ = super().score(trials, roll)
+        ball = np.array([t.ball for t in trials])
+        other = np.array([t.target_ball for t in trials])
+        collided = contact_frames(roll, ball, other) <= roll.positions.shape[1] - 1
+        # The rims touched (frames may straddle the contact): distance 0.
+        dist = [0.0 if c else d for d, c in zip(dist, collided, strict=True)]
+        return dist, {"collided": collided.tolist()}
+
+    def summary(self, records):
+        return {"collided": float(np.mean([r["collided"] for r in records]))}
+
+    def describe(self, outcome):
+        return (f"collided: {outcome['collided']}, closest gap "
+                f"{outcome['min_distance']:.1f} px")
+
+    def target_point(self, trial, positions):
+        return positions[trial.target_ball]
+
+    def marks(self, trial):
+        return {"target": None, "balls": {trial.target_ball: "moving ball (true)"}}
+
+    def context(self, cfg):
+        return cfg.context

@@ -1,0 +1,184 @@
+"""The interaction OC model (IOC): world windows equal their per-ball construction; the
+interaction module is equivariant under a permutation of a world's balls and ignores padded
+balls; stepping equals the teacher-forced pass; an OC checkpoint starts it exactly."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from cueball.checkpoint import read_checkpoint
+from cueball.dataset import BilliardsData
+from cueball.evaluate import evaluate
+from cueball.generate import GenerateConfig, generate
+from cueball.inputs import render_inputs, window_group
+from cueball.models import Group, InteractionNet, ModelConfig, build
+from cueball.predictors import ModelPredictor
+from cueball.train import flatten_worlds, init_from, resolve, save_checkpoint, train
+from cueball.windows import WindowDataset
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ioc")
+    generate(GenerateConfig(family="rect", balls=3, sequences=8, seed=4, min_frames=30,
+                            max_frames=50), out / "3b", workers=1)
+    generate(GenerateConfig(family="rect", balls=2, sequences=4, seed=5, min_frames=30,
+                            max_frames=50), out / "2b", workers=1)
+    return out
+
+
+def _stir(net: InteractionNet, seed: int = 0) -> InteractionNet:
+    """Random non-zero weights in the interaction's last layer (it starts at zero)."""
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in net.interaction.effect.parameters():
+            p.copy_(torch.randn(p.shape, generator=g) * 0.2)
+    return net
+
+
+def test_a_world_window_is_its_balls_windows(data):
+    run = resolve("ioc", "debug", "x", sets={"window": {"hide_share": 0.5, "hide_margin": 5,
+                                                        "contact_share": 0.5}})
+    ds = WindowDataset(BilliardsData(data / "3b"), run.window, 8, seed=3, render=True)
+    oc = WindowDataset(ds.data, dataclasses.replace(run.window, model="oc"), 8, seed=3)
+    for i in range(8):
+        item = ds[i]
+        seq, _, t0 = ds.draw(i)
+        assert item["inputs"].shape == (3, *run.window.input_shape())
+        assert item["ball_mask"].all()
+        for b in range(3):
+            ref = oc.window(seq, b, t0, hide=ds.draw_hide(i))
+            for k in ("inputs", "forces", "targets", "target_mask", "velocities", "index"):
+                assert torch.equal(item[k][b], ref[k]), (i, b, k)
+    # A batch drawn in one renderer call holds the same inputs as item by item.
+    batch = ds.__getitems__(list(range(8)))
+    for i, it in enumerate(batch):
+        assert torch.equal(it["inputs"], ds[i]["inputs"])
+
+
+def test_a_smaller_world_is_padded_and_its_padding_is_never_scored(data):
+    """A 2-ball world among bigger ones (here: the dataset told it holds 3 balls at most): its
+    third slot is drawn and carried, but has no targets, no force, and is not a real ball."""
+    run = resolve("ioc", "debug", "x")
+    ds = WindowDataset(BilliardsData(data / "2b"), run.window, 4, render=False)
+    ds.max_balls = 3
+    item = ds.world_window(0, 0)
+    assert item["ball_mask"].tolist() == [True, True, False]
+    assert not item["target_mask"][2].any() and not item["forces"][2].any()
+    assert int(item["states"]["ball"][2]) == 2
+    batch = torch.utils.data.default_collate([item, ds.world_window(1, 0)])
+    rows, group = flatten_worlds(batch, run.window.history, "cpu")
+    assert group.real.tolist() == [True, True, False] * 2
+    assert not rows["target_mask"][2::3].any()
+
+
+def _group(pos, disp, radii, real):
+    """A Group of one step for worlds ``pos`` ``(B, N, 2)``, every slot a row."""
+    b, n = real.shape
+    return Group(torch.arange(b * n), b, n, torch.as_tensor(pos).reshape(b * n, 1, 2).float(),
+                 torch.as_tensor(disp).reshape(b * n, 1, 2).float(),
+                 torch.as_tensor(radii).reshape(-1).float(), torch.as_tensor(real).reshape(-1))
+
+
+def test_the_interaction_is_equivariant_and_ignores_padded_balls():
+    torch.manual_seed(0)
+    cfg = ModelConfig(kind="ioc", encoder=16, lstm=16, image_px=16, in_channels=4,
+                      conv=({"out": 8, "kernel": 3, "stride": 2, "padding": 1},))
+    net = _stir(build(cfg))
+    inter = net.interaction
+    rng = np.random.default_rng(1)
+    b, n = 2, 4
+    pos = rng.uniform(0, 300, (b, n, 2))
+    disp = rng.normal(0, 4, (b, n, 2))
+    radii = rng.uniform(15, 30, (b, n))
+    real = np.ones((b, n), bool)
+    z = torch.randn(b * n, 1, 16)
+    f = torch.randn(b * n, 1, 2) * 5e4
+    out = inter(z, f, _group(pos, disp, radii, real))
+    assert out.abs().max() > 1e-3  # it does something
+    perm = np.array([2, 0, 3, 1])
+    rows = torch.as_tensor((np.arange(b)[:, None] * n + perm[None]).reshape(-1))
+    out_p = inter(z[rows], f[rows], _group(pos[:, perm], disp[:, perm], radii[:, perm], real))
+    assert torch.allclose(out_p, out[rows], atol=1e-5)
+    # A padded ball (real False), wherever it is and whatever it holds, changes nothing.
+    real_pad = real.copy()
+    real_pad[:, 3] = False
+    pos2, z2 = pos.copy(), z.clone()
+    pos2[:, 3] += 1000 * rng.normal(size=(b, 2))
+    z2[3::n] = 100
+    base = inter(z, f, _group(pos, disp, radii, real_pad))
+    moved = inter(z2, f, _group(pos2, disp, radii, real_pad))
+    keep = torch.as_tensor(real_pad.reshape(-1))
+    assert torch.allclose(base[keep], moved[keep], atol=1e-6)
+    # ... and is the same as that world without the padded ball.
+    three = inter(z.view(b, n, 1, -1)[:, :3].reshape(b * 3, 1, -1),
+                  f.view(b, n, 1, -1)[:, :3].reshape(b * 3, 1, -1),
+                  _group(pos[:, :3], disp[:, :3], radii[:, :3], real[:, :3]))
+    assert torch.allclose(base[keep], three, atol=1e-5)
+    # A ball alone in its world receives nothing.
+    alone = inter(z[:1], f[:1], _group(pos[:1, :1], disp[:1, :1], radii[:1, :1], real[:1, :1]))
+    assert alone.abs().max() == 0
+
+
+def test_stepping_equals_the_teacher_forced_pass(data):
+    """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the
+    predictor interface (pairs grouped by world each frame) give the same scores."""
+    torch.manual_seed(1)
+    run = resolve("ioc", "debug", "x")
+    pred = ModelPredictor(_stir(build(run.model)), run.window)
+    d = BilliardsData(data / "3b")
+    fast = evaluate(pred, d, sequences=range(5), fast=True, batch=6)  # chunks of 2 worlds
+    slow = evaluate(pred, d, sequences=range(5), fast=False)
+    for g in ("overall", "near_collision"):
+        np.testing.assert_allclose(fast[g]["angle_deg"], slow[g]["angle_deg"], atol=1e-3)
+    # The rows' worlds matter: one world's rows in another's change the predictions.
+    with pytest.raises(ValueError, match="worlds"):
+        pred.observe_sequences({}, torch.zeros(3, 4, 2))
+
+
+def test_a_training_batch_groups_what_stepping_groups(data):
+    """window_group of a world window holds each ball's glimpse centre and the step from the
+    frame before (zero at a sequence's first frame)."""
+    run = resolve("ioc", "debug", "x")
+    ds = WindowDataset(BilliardsData(data / "3b"), run.window, 1, render=False)
+    item = ds.world_window(2, 0)
+    batch = torch.utils.data.default_collate([item])
+    rows, group = flatten_worlds(batch, run.window.history, "cpu")
+    pos = ds.data.shards[0].frames(2)
+    w = run.window.window
+    np.testing.assert_allclose(group.centers.numpy(), pos[:w].transpose(1, 0, 2), atol=1e-9)
+    disp = np.diff(pos[:w], axis=0, prepend=pos[:1]).transpose(1, 0, 2)
+    np.testing.assert_allclose(group.displacements.numpy(), disp, atol=1e-9)
+    assert group.index.tolist() == [0, 1, 2] and group.n_worlds == 1
+    x = render_inputs(rows, run.window)
+    assert x.shape == (3, *run.window.input_shape())
+    same = window_group(rows["states"], run.window.history, torch.zeros(3), 1)
+    assert torch.equal(same.centers, group.centers)
+
+
+def test_an_oc_checkpoint_starts_an_ioc_model_exactly(data, tmp_path):
+    oc_run = resolve("oc", "debug", data / "3b")
+    oc_path = train(oc_run, tmp_path / "oc", progress=False)
+    ioc_run = resolve("ioc", "debug", data / "3b", init=str(oc_path))
+    net = build(ioc_run.model)
+    init_from(net, str(oc_path))
+    oc = ModelPredictor.load(oc_path)
+    ioc = ModelPredictor(net, ioc_run.window)
+    d = BilliardsData(data / "3b")
+    a = evaluate(oc, d, sequences=range(4), fast=False)
+    b = evaluate(ioc, d, sequences=range(4), fast=False)
+    np.testing.assert_allclose(a["overall"]["angle_deg"], b["overall"]["angle_deg"], atol=1e-4)
+    # Training from it writes an ioc checkpoint that loads alone.
+    out = train(dataclasses.replace(ioc_run, train=dataclasses.replace(ioc_run.train, steps=4)),
+                tmp_path / "ioc", progress=False)
+    ckpt = read_checkpoint(out)
+    assert ckpt["model_config"]["kind"] == "ioc" and "relation" in ckpt["model_config"]
+    assert "relation" not in read_checkpoint(oc_path)["model_config"]
+    assert ModelPredictor.load(out).name == "ioc"
+    # An fc checkpoint does not start an ioc model.
+    fc = save_checkpoint(tmp_path / "fc.safetensors", build(resolve("fc", "debug", "x").model),
+                         resolve("fc", "debug", "x"), 0)
+    with pytest.raises(ValueError, match="does not match"):
+        init_from(build(ioc_run.model), str(fc))
