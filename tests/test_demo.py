@@ -29,8 +29,10 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monk
     cfg = DemoConfig(frames=6, reach_shots=2, population=4, generations=2)
     s = run_demo(cfg, tmp_path, log=lambda _: None, progress=False)
     one = loaded["shipped:oc-rect-1b"]  # reach and hit plan with the 1-ball model
-    assert [(task, pred is one) for task, pred in planned] == [("reach", True), ("hit", True)]
-    assert [sh["task"] for sh in s["shots"]] == ["reach", "reach", "hit"]
+    two = loaded["shipped:ioc-rect-3b"]  # pot with the interaction model
+    assert [(task, pred is one, pred is two) for task, pred in planned] == [
+        ("reach", True, False), ("hit", True, False), ("pot", False, True)]
+    assert [sh["task"] for sh in s["shots"]] == ["reach", "reach", "hit", "pot"]
     for sh in s["shots"]:
         assert (tmp_path / sh["video"]).stat().st_size > 0
         assert sh["min_distance_px"] >= 0 and isinstance(sh["hit_25"], bool)
@@ -43,8 +45,8 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monk
     assert 'src="imagination/trajectories.png"' in page and "<script" not in page
     assert json.loads((tmp_path / "summary.json").read_text())["seed"] == 20_000
     assert set(s["imagination_error_px"]) == {"5"}  # frames 5, 20, 60 that exist
-    assert s["models"] == {"reach": "shipped:oc-rect-1b", "imagination": "shipped:oc-rect-3b",
-                           "hit": "shipped:oc-rect-1b"}
+    assert s["models"] == {"reach": "shipped:oc-rect-1b", "imagination": "shipped:ioc-rect-3b",
+                           "hit": "shipped:oc-rect-1b", "pot": "shipped:ioc-rect-3b"}
     # Each shot's outcome is its push executed in the simulator: re-checked from the record
     import numpy as np
 
@@ -58,6 +60,7 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monk
         assert np.isclose(out["min_distance"], sh["min_distance_px"], atol=0.05)
         assert [out[f"hit_{p}"] for p in (10, 25, 50)] == [sh[f"hit_{p}"] for p in (10, 25, 50)]
         assert out["collided"] == sh["collided"]
+        assert all(out[f] == sh[f] for f in pc.spec.outcome_fields)
         assert 30_000 - 1e-6 <= np.linalg.norm(sh["force_newtons"]) <= 80_000 + 1e-6
 
 
@@ -66,6 +69,7 @@ def test_demo_without_reach_shots_links_only_what_it_wrote(tmp_path):
                      generations=1)
     s = run_demo(cfg, tmp_path, log=lambda _: None, progress=False)
     assert [sh["task"] for sh in s["shots"]] == ["hit"] and not (tmp_path / "reach.png").exists()
+    assert "pot" not in s["models"]  # the pot shot is shot on rectangular tables only
     assert s["models"]["hit"] == "shipped:oc-mixed-1b"  # one ball on polygons: nothing else
     md = (tmp_path / "summary.md").read_text()
     for link in re.findall(r"\]\(([^)]+)\)", md):

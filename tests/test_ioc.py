@@ -13,7 +13,7 @@ from cueball.dataset import BilliardsData
 from cueball.evaluate import evaluate
 from cueball.generate import GenerateConfig, generate
 from cueball.inputs import render_inputs, window_group
-from cueball.models import Group, InteractionNet, ModelConfig, build
+from cueball.models import Group, InteractionNet, ModelConfig, build, contact_frames
 from cueball.predictors import ModelPredictor
 from cueball.train import flatten_worlds, init_from, resolve, save_checkpoint, train
 from cueball.windows import WindowDataset
@@ -90,7 +90,7 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls():
     inter = net.interaction
     rng = np.random.default_rng(1)
     b, n = 2, 4
-    pos = rng.uniform(0, 300, (b, n, 2))
+    pos = rng.uniform(0, 90, (b, n, 2))  # close together: within each other's reach
     disp = rng.normal(0, 4, (b, n, 2))
     radii = rng.uniform(15, 30, (b, n))
     real = np.ones((b, n), bool)
@@ -117,6 +117,14 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls():
                   f.view(b, n, 1, -1)[:, :3].reshape(b * 3, 1, -1),
                   _group(pos[:, :3], disp[:, :3], radii[:, :3], real[:, :3]))
     assert torch.allclose(base[keep], three, atol=1e-5)
+    # A ball far from the others, not on course to meet them, sends nothing: the others
+    # receive what they receive without it.
+    far_pos = pos.copy()
+    far_pos[:, 3] = [[2000.0, 2000.0], [-2000.0, 500.0]]
+    far_disp = disp.copy()
+    far_disp[:, 3] = [[5.0, 5.0], [-5.0, 0.0]]  # moving away
+    with_far = inter(z, f, _group(far_pos, far_disp, radii, real))
+    assert torch.allclose(with_far[keep], three, atol=1e-5)
     # A ball alone in its world receives nothing.
     alone = inter(z[:1], f[:1], _group(pos[:1, :1], disp[:1, :1], radii[:1, :1], real[:1, :1]))
     assert alone.abs().max() == 0
@@ -182,3 +190,13 @@ def test_an_oc_checkpoint_starts_an_ioc_model_exactly(data, tmp_path):
                          resolve("fc", "debug", "x"), 0)
     with pytest.raises(ValueError, match="does not match"):
         init_from(build(ioc_run.model), str(fc))
+
+
+def test_frames_to_contact_of_straight_courses():
+    """Head on from 100 px at 10 px/frame with radii summing to 50: 5 frames; a course that
+    passes 60 px wide never meets; overlapping discs: 0."""
+    d = torch.tensor([[100.0, 0.0], [100.0, 60.0], [30.0, 0.0], [100.0, 0.0]])
+    du = torch.tensor([[-10.0, 0.0], [-10.0, 0.0], [1.0, 0.0], [10.0, 0.0]])
+    t = contact_frames(d, du, torch.full((4, 1), 50.0))[:, 0]
+    assert t[0] == pytest.approx(5.0) and t[2] == 0
+    assert t[1] == t[3] == 40.0  # never (clipped)

@@ -14,7 +14,8 @@ from fastapi.testclient import TestClient  # noqa: E402
 from cueball.imagine import imagine  # noqa: E402
 from cueball.physics import simulate  # noqa: E402
 from cueball.predictors import get  # noqa: E402
-from cueball.serve import Limits, Predictors, ServeConfig, create_app, model_name  # noqa: E402
+from cueball.serve import ServeConfig, create_app  # noqa: E402
+from cueball.service import Limits, Predictors, model_name  # noqa: E402
 from cueball.world import World  # noqa: E402
 
 MODEL = "shipped:oc-rect-1b"

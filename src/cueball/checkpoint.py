@@ -265,7 +265,8 @@ SHIPPED = Path(__file__).resolve().parent / "checkpoints"
 """Checkpoints shipped with cueball (see checkpoints/README.md there)."""
 
 
-SHIPPED_AS = {"oc-1b": "oc-rect-1b", "oc-3b": "oc-rect-3b", "oc-mixed-1b": "oc-mixed-1b"}
+SHIPPED_AS = {"oc-1b": "oc-rect-1b", "oc-3b": "oc-rect-3b", "oc-mixed-1b": "oc-mixed-1b",
+              "ioc-3b": "ioc-rect-3b"}
 """Which ``cueball reproduce`` run each shipped checkpoint is (run name -> shipped name)."""
 
 

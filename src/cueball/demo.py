@@ -1,12 +1,13 @@
 """``cueball demo``: the main job on the shipped checkpoints, in a few minutes on a CPU.
 
 It samples unseen worlds, shows a visual imagination beside the truth, plans ``reach`` shots and
-one ``hit`` shot with the object-centric model (CMA-ES over imagined rollouts), executes them in
-the simulator and writes a folder::
+one ``hit`` shot with the object-centric model and, on rectangular tables, one ``pot`` shot with
+the interaction model, whose balls see each other (CMA-ES over imagined rollouts), executes them
+in the simulator and writes a folder::
 
     OUT/imagination/imagination.mp4   imagination | truth (and trajectories.png, imagine.json)
-    OUT/reach.png, OUT/hit.png        planning figures (last CMA-ES generation, chosen, true)
-    OUT/reach-0.mp4 ... OUT/hit.mp4   the executed shots, simulated
+    OUT/reach.png, hit.png, pot.png   planning figures (last CMA-ES generation, chosen, true)
+    OUT/reach-0.mp4 ... OUT/pot.mp4   the executed shots, simulated
     OUT/summary.md, OUT/summary.json  what happened, with links
     OUT/index.html                    summary.md as a web page, videos inline
 
@@ -33,11 +34,12 @@ SEED_BASE = 20_000
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """What the demo shows. Models default to the shipped OC checkpoints: ``oc-rect-1b`` for
-    reach and hit on rectangular tables (``oc-mixed-1b`` on the other families), ``oc-rect-3b``
-    for imagination with several balls. Hit plans with the 1-ball model: a ball imagined as if
-    alone is imagined best up to the contact (docs/planning.md, "A push after frames at
-    rest")."""
+    """What the demo shows. Models default to the shipped checkpoints: ``oc-rect-1b`` for
+    reach and hit on rectangular tables (``oc-mixed-1b`` on the other families), the
+    interaction model ``ioc-rect-3b`` for imagination with several balls on rectangular tables
+    and for the pot shot (``oc-rect-3b`` imagines several balls on the other families, where no
+    pot is shot). Hit plans with the 1-ball model: a ball imagined as if alone is imagined best
+    up to the contact (docs/planning.md, "A push after frames at rest")."""
 
     model: str | None = None
     """One checkpoint for everything instead of the shipped ones."""
@@ -51,14 +53,18 @@ class DemoConfig:
     generations: int = PlanConfig.generations
     device: str = "cpu"
 
+    @property
+    def rect(self) -> bool:
+        """Rectangular tables, the interaction model's (and the pot shot's here)."""
+        return self.worlds in ("rect", "rect-large")
+
     def checkpoint(self, balls: int) -> str:
         """The checkpoint spec for worlds of ``balls`` balls."""
         if self.model is not None:
             return self.model
         if balls > 1:
-            return f"shipped:{SHIPPED_AS['oc-3b']}"
-        run = "oc-1b" if self.worlds in ("rect", "rect-large") else "oc-mixed-1b"
-        return f"shipped:{SHIPPED_AS[run]}"
+            return f"shipped:{SHIPPED_AS['ioc-3b' if self.rect else 'oc-3b']}"
+        return f"shipped:{SHIPPED_AS['oc-1b' if self.rect else 'oc-mixed-1b']}"
 
 
 TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 10000 --seed 0 "
@@ -68,8 +74,9 @@ TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 
 
 
 def load_predictor(path: str, device: str = "cpu"):
-    """The OC predictor of checkpoint ``path``; a ``ValueError`` saying how to train one if it is
-    missing, unreadable or not an object-centric model of this cueball."""
+    """The object-centric (OC or IOC) predictor of checkpoint ``path``; a ``ValueError`` saying
+    how to train one if it is missing, unreadable or not an object-centric model of this
+    cueball."""
     from cueball.devices import check_device
     from cueball.predictors import get
 
@@ -78,7 +85,7 @@ def load_predictor(path: str, device: str = "cpu"):
         pred = get(path, horizon=1, device=device)
     except (ValueError, RuntimeError, KeyError, TypeError) as exc:
         raise ValueError(f"cannot use checkpoint {path}: {exc}; {TRAIN_HINT}") from None
-    if pred.name != "oc":
+    if pred.name not in ("oc", "ioc"):
         raise ValueError(f"{path} is a {pred.name} model; the demo shows the object-centric "
                          f"one: {TRAIN_HINT}")
     return pred
@@ -104,7 +111,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
     t0 = time.perf_counter()
     seed = SEED_BASE + cfg.seed
     key = 1 if cfg.balls == 1 else 2  # the imagination's model; reach and hit take the 1-ball
-    models = {n: cfg.checkpoint(n) for n in sorted({1, key})}
+    models = {n: cfg.checkpoint(n) for n in sorted({1, key} | ({2} if cfg.rect else set()))}
     preds = {n: load_predictor(m, cfg.device) for n, m in models.items()}
     out.mkdir(parents=True, exist_ok=True)
 
@@ -118,33 +125,34 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
     err = im["position_error_px"]
     log("   position error (px): " + ", ".join(f"frame {k}: {v:.1f}" for k, v in err.items()))
 
-    # 2. Reach shots, 3. one hit shot
+    # 2. Reach shots, 3. one hit shot, 4. one pot shot (rectangular tables)
     shots = []
-    for task, trials in (("reach", cfg.reach_shots), ("hit", 1)):
+    plans = [("reach", cfg.reach_shots, 1), ("hit", 1, 1)] + ([("pot", 1, 2)] if cfg.rect else [])
+    for step, (task, trials, balls) in enumerate(plans, 2):
         if trials < 1:
             continue
-        log(f"{2 if task == 'reach' else 3}/3 plan {trials} {task} shot(s) with CMA-ES "
-            f"({cfg.population} x {cfg.generations} imagined rollouts each)")
+        pred = preds[balls]
+        log(f"{step}/{len(plans) + 1} plan {trials} {task} shot(s) with CMA-ES "
+            f"({cfg.population} x {cfg.generations} imagined rollouts each, {pred.name.upper()})")
         pc = PlanConfig(task=task, family=cfg.worlds, population=cfg.population,
                         generations=cfg.generations)
-        res = run_plan("oc", pc, trials, seed, preds[1], progress=progress, keep_first=True,
+        res = run_plan(pred.name, pc, trials, seed, pred, progress=progress, keep_first=True,
                        keep_executed=True)
-        plan_figure(pc, res["first"], out / f"{task}.png", title=f"{task}, OC, demo shot 0")
+        plan_figure(pc, res["first"], out / f"{task}.png",
+                    title=f"{task}, {pred.name.upper()}, demo shot 0")
         for i, (rec, (world, traj)) in enumerate(zip(res["trials"], res["executed"],
                                                      strict=True)):
-            name = f"{task}-{i}.mp4" if task == "reach" else "hit.mp4"
+            name = f"{task}-{i}.mp4" if trials > 1 or task == "reach" else f"{task}.mp4"
             _video(world, traj, out / name)
             shot = {"task": task, "index": i, "video": name,
                     "force_newtons": [round(x) for x in rec["force"]],
                     "min_distance_px": rec["min_distance"],
                     "hit_10": rec["hit_10"], "hit_25": rec["hit_25"], "hit_50": rec["hit_50"],
-                    "collided": rec["collided"]}
+                    **{f: rec[f] for f in ("collided", *pc.spec.outcome_fields)},
+                    "outcome": pc.spec.describe(rec)}
             shots.append(shot)
-            what = (f"closest {rec['min_distance']:.1f} px from the target"
-                    if task == "reach" else
-                    ("collided with the moving ball" if rec["collided"] else
-                     f"missed the moving ball by {rec['min_distance']:.1f} px"))
-            log(f"   {task} shot {i}: |F| = {np.linalg.norm(rec['force']):.0f} N, {what}")
+            log(f"   {task} shot {i}: |F| = {np.linalg.norm(rec['force']):.0f} N, "
+                f"{shot['outcome']}")
         s = res["summary"]
         log(f"   {s['median_seconds_per_trial']:.1f} s per shot (median)")
         for shot in shots:
@@ -152,7 +160,8 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
                 shot["seconds_per_shot"] = s["median_seconds_per_trial"]
     seconds = time.perf_counter() - t0
     summary = {"cueball_version": __version__, "config": asdict(cfg), "seed": seed,
-               "models": {"reach": models[1], "imagination": models[key], "hit": models[1]},
+               "models": {"reach": models[1], "imagination": models[key], "hit": models[1],
+                          **({"pot": models[2]} if cfg.rect else {})},
                "imagination_error_px": err, "shots": shots,
                "seconds": round(seconds, 1)}
     write_json(out / "summary.json", summary)
@@ -181,12 +190,7 @@ def summary_text(s: dict) -> str:
              "CMA-ES over imagined rollouts chooses each push; the simulator executes it.", "",
              "| shot | force (N) | outcome | video |", "|---|---|---|---|"]
     for sh in s["shots"]:
-        if sh["task"] == "reach":
-            outcome = (f"closest {sh['min_distance_px']:.1f} px from the target "
-                       f"({'hit' if sh['hit_25'] else 'miss'} at 25 px)")
-        else:
-            outcome = ("collided with the moving ball" if sh["collided"]
-                       else f"missed by {sh['min_distance_px']:.1f} px")
+        outcome = f"{sh['outcome']} ({'hit' if sh['hit_25'] else 'miss'} at 25 px)"
         lines.append(f"| {sh['task']} {sh['index']} | {sh['force_newtons']} | {outcome} | "
                      f"[{sh['video']}]({sh['video']}) |")
     tasks = list(dict.fromkeys(sh["task"] for sh in s["shots"]))

@@ -1,11 +1,23 @@
 """A Gymnasium environment over the simulator: ``cueball/Billiards-v0`` (needs the ``gym`` extra).
 
-Importing this module registers the id, so::
+Importing this module registers the id (without the import:
+``gymnasium.make("cueball.env:cueball/Billiards-v0")``):
 
-    import gymnasium
-    import cueball.env  # registers cueball/Billiards-v0
-    env = gymnasium.make("cueball/Billiards-v0", family="rect", balls=2)
-    # or, without the import: gymnasium.make("cueball.env:cueball/Billiards-v0")
+>>> import gymnasium
+>>> import numpy as np
+>>> import cueball.env  # registers cueball/Billiards-v0
+>>> env = gymnasium.make("cueball/Billiards-v0", family="rect", balls=1)  # reach, by default
+>>> obs, info = env.reset(seed=0)
+>>> obs["frame"].shape, obs["frame"].dtype  # the table drawn by the renderer
+((64, 64, 3), dtype('uint8'))
+>>> obs["target"].round(1)  # the target in the image, in [0, 1]^2
+array([0.9, 0.4], dtype=float32)
+>>> action = np.array([0.0, 1.0], dtype=np.float32)  # angle 0 (push right), full force
+>>> obs, reward, terminated, truncated, info = env.step(action)
+>>> terminated, truncated, info["force"].tolist(), info["trajectory"].shape
+(True, False, [80000.0, 0.0], (66, 1, 2))
+>>> reward == -info["min_distance"] / 100
+True
 
 One episode is one push, a planning task of docs/planning.md (``task``): ``reach`` (the paper's,
 section 6) -- ``reset`` samples a world of ``family`` with ``balls`` balls at rest and a target

@@ -178,7 +178,23 @@ def sample_forces(n: int, rng: np.random.Generator,
 def sample_world(family: str, n_balls: int, rng: np.random.Generator,
                  radius: float = DEFAULT_RADIUS, shape: str | None = None,
                  force_range: tuple[float, float] = FORCE_RANGE) -> World:
-    """A world of the named family with ``n_balls`` pushed balls and randomised shades."""
+    """A world of the named family with ``n_balls`` pushed balls and randomised shades.
+
+    Every draw comes from ``rng``, so a seed gives one world:
+
+    >>> import numpy as np
+    >>> from cueball.families import sample_world
+    >>> world = sample_world("rect", 2, np.random.default_rng(0))
+    >>> world.n_balls, world.positions.shape, world.forces.shape  # forces: newtons, per ball
+    (2, (2, 2), (2, 2))
+    >>> world.positions.round(1).tolist()  # ball centres, world px
+    [[41.8, 30.2], [264.9, 200.9]]
+    >>> bool(world.table.contains(world.positions).all())
+    True
+    >>> again = sample_world("rect", 2, np.random.default_rng(0))
+    >>> bool(np.array_equal(again.positions, world.positions))
+    True
+    """
     if not isinstance(n_balls, int | np.integer) or n_balls < 1:
         raise ValueError(f"n_balls must be a positive integer, got {n_balls!r}")
     if not radius > 0:

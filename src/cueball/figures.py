@@ -87,14 +87,16 @@ def plan_figure(cfg, first: dict, path, title: str = "") -> None:
 
 def figure4(results: dict[str, dict], out: Path) -> list[Path]:
     """Angle error near collisions vs horizon: left n-on-n (n = 1, 2, 3), right nB-on-mB;
-    OC solid, FC dashed (paper, figure 4)."""
+    OC solid, FC dashed, IOC dotted (paper, figure 4, with the interaction model beside it)."""
     plt = _pyplot()
+    kinds = ("oc", "fc", "ioc")
+    styles = {"oc": "-", "fc": "--", "ioc": ":"}
     panels = {
         "figure4_left.png": [(f"{m}-{n}b@rect-{n}b", f"{n}B-on-{n}B") for n in (1, 2, 3)
-                             for m in ("oc", "fc")],
+                             for m in kinds],
         "figure4_right.png": [(f"{m}-{n}b@rect-{k}b", f"{n}B-on-{k}B")
                               for n, k in ((2, 3), (2, 4), (2, 6), (3, 4), (3, 6))
-                              for m in ("oc", "fc")],
+                              for m in kinds],
     }
     written = []
     for name, curves in panels.items():
@@ -107,14 +109,14 @@ def figure4(results: dict[str, dict], out: Path) -> list[Path]:
             r = results[key]
             kind = key.split("-")[0]
             ys = [np.nan if v is None else v for v in r["near_collision"]["angle_deg"]]
-            ax.plot(r["horizons"], ys, color=colors[label],
-                    linestyle="-" if kind == "oc" else "--", label=f"{kind.upper()} {label}")
+            ax.plot(r["horizons"], ys, color=colors[label], linestyle=styles[kind],
+                    label=f"{kind.upper()} {label}")
         ax.set_xlabel("horizon (frames)")
         ax.set_ylabel("angle error near collisions (°)")
         ax.set_xlim(1, 20)
         ax.grid(alpha=0.3)
         if ax.lines:
-            ax.legend(fontsize=7)
+            ax.legend(fontsize=6, ncol=2)
         fig.tight_layout()
         path = out / name
         save_figure(fig, path, dpi=120)

@@ -42,6 +42,24 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
     :meth:`~cueball.predictors.Predictor.select`; their later frames are then NaN); the
     rollout ends once every world is done. Worlds never interact, so stopping some changes
     nothing of the others.
+
+    A world under its own push, imagined by the shipped 1-ball OC model and by the Oracle:
+
+    >>> import numpy as np
+    >>> from cueball.families import sample_world
+    >>> from cueball.imagine import imagine
+    >>> from cueball.physics import simulate
+    >>> from cueball.predictors import get
+    >>> world = sample_world("rect", 1, np.random.default_rng(3))
+    >>> imagined = imagine(get("shipped:oc-rect-1b"), [world], 10)
+    >>> imagined.shape  # (worlds, frames + 1, balls, xy), world px
+    (1, 11, 1, 2)
+    >>> error = np.linalg.norm(imagined - simulate(world, 10).positions, axis=-1)  # px
+    >>> bool(error[0, 0, 0] == 0), bool(0 < error.max() < 10)  # frame 0 is the world's
+    (True, True)
+    >>> exact = imagine(get("oracle"), [world], 10)  # the Oracle steps the simulator
+    >>> bool(np.allclose(exact, simulate(world, 10).positions))
+    True
     """
     worlds = list(worlds)
     if int(frames) != frames or frames < 0:

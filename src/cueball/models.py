@@ -221,11 +221,11 @@ class DisplacementNet(nn.Module):
     def column_major_(self) -> DisplacementNet:
         """Store the weight matrices of the LSTM and the linear layers column-major, in place
         (the same values; returns self). ``x @ W.t()`` then reads ``W.t()`` contiguous, which
-        MKL multiplies much faster when x has few rows: one frame of the 2 x 256 LSTM at 16 rows
-        took 0.38 ms against 0.95 ms row-major (2-core CPU, 2 threads). The products agree to
-        float rounding (MKL may choose another kernel: the same bits at 16 and 1600 rows here,
-        not at 5). :class:`cueball.predictors.ModelPredictor` does this on CPU; training keeps
-        the default layout."""
+        MKL multiplies much faster when x has few rows (measured in docs/planning.md, "Speed",
+        "Weight matrices stored column-major"). The products agree to float rounding (MKL may
+        choose another kernel: the same bits at 16 and 1600 rows here, not at 5).
+        :class:`cueball.predictors.ModelPredictor` does this on CPU; training keeps the default
+        layout."""
         for m in self.modules():
             if isinstance(m, nn.LSTM | nn.Linear):
                 for p in m.parameters(recurse=False):
@@ -262,20 +262,44 @@ class Group:
         return g.flatten(0, 1)[self.index]
 
 
-GEOMETRY = 14
-"""Pair features: relative position (2), relative displacement (2), own displacement (2), gap
-between the discs at two scales (2), the other ball's push (2), the unit vector from one centre
-to the other (2), the closing speed (1) and the frames to contact at it (1, clipped)."""
+GEOMETRY = 12
+"""Pair features: relative position (2), relative displacement (2), gap between the discs at two
+scales (2), the other ball's push (2), the unit vector from one centre to the other (2), the
+closing speed (1) and the frames to contact (1). No absolute motion of the receiving ball: what a
+contact changes depends on the relative motion only."""
 CONTACT_FRAMES = 40.0
-"""Frames to contact are clipped to this (a pair not closing gets it) and divided by it."""
+"""Frames to contact are clipped to this (a pair not on course to meet gets it) and divided."""
+REACH_FRAMES = 20.0
+"""A pair sends messages only while it is on course to meet within this many frames (the
+prediction horizon) or its rims are within :data:`REACH_PX`; the weight falls linearly to 0."""
+REACH_PX = 20.0
+
+
+def contact_frames(d: torch.Tensor, du: torch.Tensor, reach: torch.Tensor) -> torch.Tensor:
+    """Frames until two discs meet if both go straight on: ``d`` ``(..., 2)`` the centre of
+    one from the other's (px), ``du`` ``(..., 2)`` its motion relative to the other (px per
+    frame), ``reach`` ``(..., 1)`` the sum of the radii -> ``(..., 1)``; 0 where they overlap,
+    :data:`CONTACT_FRAMES` where they never meet (or not so soon)."""
+    a = (du * du).sum(-1, keepdim=True)
+    b = 2 * (d * du).sum(-1, keepdim=True)
+    c = (d * d).sum(-1, keepdim=True) - reach * reach
+    disc = b * b - 4 * a * c
+    t = (-b - disc.clamp_min(0).sqrt()) / (2 * a).clamp_min(1e-9)
+    meet = (a > 1e-9) & (disc >= 0) & (t >= 0)
+    t = torch.where(meet, t, torch.full_like(t, CONTACT_FRAMES))
+    return torch.where(c <= 0, torch.zeros_like(t), t).clamp_max(CONTACT_FRAMES)
 
 
 class Interaction(nn.Module):
     """Pairwise messages between the balls of each world (an interaction network's relation
-    step): ball i receives ``sum_j phi([z_i, z_j, geometry_ij])`` over the other real balls j
-    of its world, mapped to the encoder's width by a linear layer without bias that starts at
-    zero (a ball alone receives nothing). Equivariant under any permutation of a world's balls;
-    padded balls are ignored."""
+    step): ball i receives ``sum_j k_ij g_ij phi([z_i, z_j, geometry_ij])`` over the other real
+    balls j of its world, mapped to the encoder's width by a linear layer without bias that
+    starts at zero. ``k_ij`` is a fixed locality weight, 1 for a pair in contact and falling
+    to exactly 0 for a pair that is neither on course to meet within :data:`REACH_FRAMES`
+    frames nor within :data:`REACH_PX` px (so that however many balls a world holds, those far
+    from a contact say nothing, and a ball alone receives nothing, as in training); ``g_ij`` a
+    learned gate in (0, 1). Equivariant under any permutation of a world's balls; padded balls
+    are ignored."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -284,38 +308,44 @@ class Interaction(nn.Module):
         self.message = nn.Sequential(nn.Linear(2 * cfg.encoder + GEOMETRY, rel.hidden),
                                      nn.ReLU(inplace=True), nn.Linear(rel.hidden, rel.hidden),
                                      nn.ReLU(inplace=True))
+        self.gate = nn.Linear(rel.hidden, 1)
         self.effect = nn.Linear(rel.hidden, cfg.encoder, bias=False)  # no message: no effect
         nn.init.zeros_(self.effect.weight)
 
-    def geometry(self, group: Group, forces: torch.Tensor) -> torch.Tensor:
-        """``(B, N, N, W, GEOMETRY)``: what ball i (dim 1) sees of ball j (dim 2) per step."""
+    def geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, N, N, W, GEOMETRY)``: what ball i (dim 1) sees of ball j (dim 2) per step,
+        and the locality weights ``k`` ``(B, N, N, W, 1)``."""
         cfg, scale = self.config, self.config.relation.position_scale
         p = group.grid(group.centers.float())  # (B, N, W, 2)
-        u = group.grid(group.displacements.float()) / cfg.velocity_scale
+        u = group.grid(group.displacements.float())  # px/frame
         r = group.grid(group.radii.float())  # (B, N)
         f = group.grid(forces.float()) / cfg.force_scale  # (B, N, W, 2)
         d = p[:, None] - p[:, :, None]  # (B, N, N, W, 2): p_j - p_i
         dist = d.norm(dim=-1, keepdim=True)  # (B, N, N, W, 1)
-        gap = dist - (r[:, None] + r[:, :, None])[..., None, None]
+        reach = (r[:, None] + r[:, :, None])[..., None, None].expand_as(dist)
+        gap = dist - reach
         n = p.shape[1]
-        own = u[:, :, None].expand(-1, -1, n, -1, -1)
-        du = u[:, None] - u[:, :, None]  # (B, N, N, W, 2), units of velocity_scale
+        du = u[:, None] - u[:, :, None]  # (B, N, N, W, 2): u_j - u_i, px/frame
         normal = d / dist.clamp_min(1e-6)
-        closing = -(normal * du).sum(-1, keepdim=True) * cfg.velocity_scale  # px/frame
-        frames = torch.where(closing > 1e-6, gap.clamp_min(0) / closing.clamp_min(1e-6),
-                             torch.full_like(gap, CONTACT_FRAMES)).clamp_max(CONTACT_FRAMES)
-        return torch.cat([d / scale, du, own, gap / scale, (gap / 10).clamp(-1, 5),
-                          f[:, None].expand(-1, n, -1, -1, -1), normal,
-                          closing / cfg.velocity_scale, frames / CONTACT_FRAMES], -1)
+        closing = -(normal * du).sum(-1, keepdim=True)  # px/frame
+        frames = contact_frames(d, du, reach)
+        k = torch.maximum((1 - frames / REACH_FRAMES).clamp_min(0),
+                          (1 - gap / REACH_PX).clamp(0, 1))
+        geo = torch.cat([d / scale, du / cfg.velocity_scale, gap / scale,
+                         (gap / 10).clamp(-1, 5), f[:, None].expand(-1, n, -1, -1, -1), normal,
+                         closing / cfg.velocity_scale, frames / CONTACT_FRAMES], -1)
+        return geo, k
 
     def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group) -> torch.Tensor:
         """``z`` ``(M, W, E)`` encoded rows, ``forces`` ``(M, W, 2)`` N -> ``(M, W, E)``."""
         zg = group.grid(z)  # (B, N, W, E)
         n = zg.shape[1]
-        geo = self.geometry(group, forces).to(z.dtype)  # (B, N, N, W, G)
+        geo, k = self.geometry(group, forces)  # (B, N, N, W, G), (B, N, N, W, 1)
+        geo, k = geo.to(z.dtype), k.to(z.dtype)
         pair = torch.cat([zg[:, :, None].expand(-1, -1, n, -1, -1),
                           zg[:, None].expand(-1, n, -1, -1, -1), geo], -1)
         m = self.message(pair)  # (B, N, N, W, H)
+        m = m * (k * torch.sigmoid(self.gate(m)))  # local, and gated
         real = group.grid(group.real)  # (B, N)
         links = real[:, :, None] & real[:, None, :] & ~torch.eye(n, dtype=torch.bool,
                                                                   device=z.device)

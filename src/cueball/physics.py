@@ -472,7 +472,22 @@ def _assemble(packed, config, s_grid, seg_world, seg_s, seg_p, seg_w,
 
 def simulate(worlds: World | Sequence[World], frames: int,
              config: PhysicsConfig | None = None) -> Rollout:
-    """Simulate one world or a batch for ``frames`` frames (states at ``t = 0..frames``)."""
+    """Simulate one world or a batch for ``frames`` frames (states at ``t = 0..frames``).
+
+    >>> import numpy as np
+    >>> from cueball.families import sample_world
+    >>> from cueball.physics import simulate
+    >>> world = sample_world("rect", 2, np.random.default_rng(0))
+    >>> roll = simulate(world, 30)
+    >>> roll.positions.shape  # (worlds, frames + 1, balls, xy), world px
+    (1, 31, 2, 2)
+    >>> bool(np.allclose(roll.positions[0, 0], world.positions))  # frame 0 is the world
+    True
+    >>> roll.events.tolist()  # (world, frame, ball, other ball; -1: a wall)
+    [[0, 1, 0, -1], [0, 8, 0, -1]]
+    >>> roll.positions[0, -1].round(1).tolist()
+    [[76.0, 273.2], [307.0, 33.2]]
+    """
     if isinstance(worlds, World):
         worlds = [worlds]
     return simulate_packed(pack(worlds), frames, config)

@@ -272,7 +272,26 @@ def plan_shots(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial],
 def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, index: int,
               keep_last: bool = False) -> tuple[np.ndarray, dict]:
     """CMA-ES over the push of one trial (:func:`plan_shots` of one): the chosen force ``(2,)``
-    and a record (cost, frames imagined, last generation)."""
+    and a record (cost, frames imagined, last generation).
+
+    A reach shot planned with CV on a small budget (8 pushes x 4 generations), then executed:
+
+    >>> import numpy as np
+    >>> from cueball.plan import PlanConfig, plan_shot
+    >>> from cueball.predictors import get
+    >>> from cueball.tasks import execute, make_trial
+    >>> cfg = PlanConfig(task="reach", population=8, generations=4)
+    >>> trial = make_trial(cfg, seed=0, index=0)
+    >>> force, record = plan_shot(get("cv"), cfg, trial, seed=0, index=0)
+    >>> force.shape, bool(30000 <= np.linalg.norm(force) <= 80000)  # newtons, in the range
+    ((2,), True)
+    >>> outcome = execute(cfg, trial, force)  # the push in the simulator, scored
+    >>> bool(outcome["hit_25"]), bool(outcome["hit_10"])  # within 25 px of the target, not 10
+    (True, False)
+    >>> again, _ = plan_shot(get("cv"), cfg, trial, seed=0, index=0)  # seeded: the same push
+    >>> bool(np.array_equal(again, force))
+    True
+    """
     return plan_shots(predictor, cfg, [trial], [(seed, index)], [keep_last])[0]
 
 
@@ -373,7 +392,16 @@ def run_plan(method: str, cfg: PlanConfig, trials: int, seed: int,
     ``if __name__ == "__main__":`` guard); the trials and pushes are the same as with one.
     ``threads``: torch's threads in each planning process (``None``: the parent's, shared out
     among the workers). Seconds per shot: each lockstep batch's planning time over its
-    trials."""
+    trials.
+
+    >>> from cueball.plan import PlanConfig, run_plan
+    >>> from cueball.predictors import get
+    >>> cfg = PlanConfig(task="reach", population=8, generations=4)
+    >>> result = run_plan("cv", cfg, trials=4, seed=0, predictor=get("cv"))
+    >>> s = result["summary"]
+    >>> s["trials"], len(result["trials"]), s["hit_25"], s["hit_50"]  # hit rates over trials
+    (4, 4, 0.75, 1.0)
+    """
     import torch
 
     if method != "random" and predictor is None:

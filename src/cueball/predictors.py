@@ -180,9 +180,8 @@ class ModelPredictor(Predictor):
              ) -> ModelPredictor:
         """From a checkpoint (``cueball train``'s ``model.safetensors``) alone, in the memory
         layout it was trained with (channels-last or not). ``bf16`` (autocast) defaults to the
-        training precision on a GPU and to float32 on CPU: there, planning with the 1-ball OC
-        checkpoint measured 3.4 s per shot in float32 against 6.4 s with bf16 autocast (2-core
-        CPU)."""
+        training precision on a GPU and to float32 on CPU, which plans faster there
+        (docs/planning.md, "Speed")."""
         ckpt = read_checkpoint(path)
         try:
             run = RunConfig.from_dict(ckpt["run_config"])
@@ -369,7 +368,17 @@ def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
         physics: PhysicsConfig | None = None) -> Predictor:
     """A predictor by name: ``"cv"``, ``"oracle"``, ``"shipped:NAME"`` (a checkpoint shipped
     with cueball, e.g. ``shipped:oc-rect-1b``) or the path of a trained checkpoint.
-    ``horizon`` applies to CV and the Oracle (a checkpoint has its own)."""
+    ``horizon`` applies to CV and the Oracle (a checkpoint has its own).
+
+    >>> from cueball.predictors import get
+    >>> oc = get("shipped:oc-rect-1b")  # the 1-ball object-centric model, on CPU
+    >>> oc.name, oc.learned, oc.horizon, oc.window.history  # it sees 4 frames, predicts 20
+    ('oc', True, 20, 4)
+    >>> cv = get("cv", horizon=1)
+    >>> cv.name, cv.learned, cv.horizon
+    ('cv', False, 1)
+
+    :func:`cueball.imagine.imagine` rolls any of them out."""
     check_device(device)
     if spec == "cv":
         return ConstantVelocity(horizon)

@@ -6,12 +6,15 @@ Stages, in order (each writes under the output folder ``DIR``):
   (``DIR/data/NAME``, seeds in :data:`TRAIN_SETS`); ``data-test``: the standard test sets of
   :mod:`cueball.evaluate` (``DIR/data/test``).
 - ``train-{oc,fc}-{1,2,3}b``: the curriculum (2 balls start from the 1-ball weights, 3 from the
-  2-ball ones); ``train-oc-mixed-1b`` (rect and polygon tables) and ``train-oc-mixed-convex-1b``
-  (the held-out-shape experiment: no L, T, U or notched table), both from the 1-ball rect
-  weights; all into ``DIR/runs`` (the layout ``--suite paper --runs`` reads).
+  2-ball ones); ``train-ioc-{2,3}b``: the interaction OC model, 2 balls from the 1-ball OC
+  weights, 3 from its 2-ball ones; ``train-oc-mixed-1b`` (rect and polygon tables) and
+  ``train-oc-mixed-convex-1b`` (the held-out-shape experiment: no L, T, U or notched table),
+  both from the 1-ball rect weights; all into ``DIR/runs`` (the layout ``--suite paper
+  --runs`` reads).
 - ``evaluate``: ``--suite paper`` into ``DIR/suite`` (Table 1, nB-on-mB, Figure 4).
 - ``imagine``: imagination errors at frames 5/20/60 and videos into ``DIR/imagine``.
-- ``plan-{reach,hit,bank}-{oracle,random,cv,fc,oc}``: Table 2 into ``DIR/plan``; and
+- ``plan-{reach,hit,bank}-{oracle,random,cv,fc,oc}``: Table 2 into ``DIR/plan``;
+  ``plan-pot-{oracle,random,cv,fc,oc,ioc}``: the pot shot with the 2-ball models; and
   ``plan-reach-{polygon,rect-large}-{oracle,random,cv,oc}``: reach on the other families.
 - ``report``: ``DIR/report.md`` with our tables beside the paper's, and ``DIR/index.html`` (the
   same as a web page, videos inline).
@@ -39,6 +42,7 @@ from cueball.plan import PlanConfig
 from cueball.progress import progress_bar
 from cueball.report import report_text
 from cueball.stages import Context, Stage, load_state, run_stages, select
+from cueball.tasks import TASKS, Task
 
 TRAIN_SETS = {"rect-1b": ("rect", 1, 0), "rect-2b": ("rect", 2, 1), "rect-3b": ("rect", 3, 2),
               "mixed-1b": ("mixed", 1, 4), "mixed-convex-1b": ("mixed-convex", 1, 5)}
@@ -61,9 +65,12 @@ RUN_SPECS = {
     "fc-3b": RunSpec("fc", "rect-3b", "fc-2b"),
     "oc-mixed-1b": RunSpec("oc", "mixed-1b", "oc-1b"),
     "oc-mixed-convex-1b": RunSpec("oc", "mixed-convex-1b", "oc-1b"),
+    "ioc-2b": RunSpec("ioc", "rect-2b", "oc-1b"), "ioc-3b": RunSpec("ioc", "rect-3b", "ioc-2b"),
 }
 RUNS = tuple(RUN_SPECS)
 METHODS = ("oracle", "random", "cv", "fc", "oc")
+"""The planning methods of the paper's Table 2; a task planned with multi-ball models
+(:attr:`cueball.tasks.Task.model_balls`) adds the interaction model, ``ioc``."""
 PAPER_TABLE2 = {"oracle": (95, 100, 100), "random": (3, 14, 23), "fc": (15, 39, 60),
                 "oc": (30, 56, 85)}
 """The paper's Table 2 (reach), % of trials within 10 / 25 / 50 px."""
@@ -90,16 +97,21 @@ class PlanSpec:
         return self.name.removeprefix("plan-") + ".json"
 
 
-def _learned_run(task: str, method: str) -> str | None:
-    """The run a learned method plans ``task`` with: the 1-ball model, hit included. Chosen on
-    seed 1, not the reported seed 0: on its 60 hit trials the shipped 1-ball OC model collided
-    in 93 %, the 3-ball one in 82 % (a ball imagined alone is imagined best up to the contact,
-    which is all that decides a hit; docs/planning.md)."""
-    return f"{method}-1b" if method in ("fc", "oc") else None
+def _learned_run(task: Task, method: str) -> str | None:
+    """The run a learned method plans ``task`` with: its ``model_balls``-ball model -- the
+    1-ball one for reach, bank and hit (chosen on seed 1, not the reported seed 0: on its 60 hit
+    trials the shipped 1-ball OC model collided in 93 %, the 3-ball one in 82 %; a ball imagined
+    alone is imagined best up to the contact, which is all that decides a hit;
+    docs/planning.md), the 2-ball ones for pot."""
+    return f"{method}-{task.model_balls}b" if method in ("fc", "oc", "ioc") else None
 
 
-PLANS = (*(PlanSpec(task, "rect", m, _learned_run(task, m))
-           for task in ("reach", "hit", "bank") for m in METHODS),
+def _methods(task: Task) -> tuple[str, ...]:
+    return METHODS + (("ioc",) if task.model_balls > 1 else ())
+
+
+PLANS = (*(PlanSpec(task.name, "rect", m, _learned_run(task, m))
+           for task in TASKS.values() for m in _methods(task)),
          *(PlanSpec("reach", "polygon", m, "oc-mixed-1b" if m == "oc" else None)
            for m in ("oracle", "random", "cv", "oc")),
          *(PlanSpec("reach", "rect-large", m, "oc-1b" if m == "oc" else None)
@@ -145,12 +157,14 @@ PRESETS = {
     "cpu": ReproducePreset("cpu", sequences=10_000,
                            steps={"oc-1b": 4000, "oc-2b": 1500, "oc-3b": 6000, "fc-1b": 5000,
                                   "fc-2b": 800, "fc-3b": 800, "oc-mixed-1b": 6000,
-                                  "oc-mixed-convex-1b": 6000}),
+                                  "oc-mixed-convex-1b": 6000, "ioc-2b": 3000,
+                                  "ioc-3b": 4000}),
     # A GPU, the paper's network and image size.
     "paper": ReproducePreset("paper", sequences=10_000,
                              steps={"oc-1b": 60_000, "oc-2b": 20_000, "oc-3b": 20_000,
                                     "fc-1b": 60_000, "fc-2b": 20_000, "fc-3b": 20_000,
-                                    "oc-mixed-1b": 20_000, "oc-mixed-convex-1b": 20_000}),
+                                    "oc-mixed-1b": 20_000, "oc-mixed-convex-1b": 20_000,
+                                    "ioc-2b": 20_000, "ioc-3b": 20_000}),
 }
 
 
@@ -247,7 +261,8 @@ def _evaluate_stage(ctx: Context) -> list[Path]:
 IMAGINE_VIDEOS = (("oc-2b", "rect", 2), ("fc-2b", "rect", 2), ("oc-1b", "rect-large", 1),
                   ("oc-mixed-1b", "polygon", 1), ("oc-mixed-convex-1b", "polygon-concave", 1))
 """(model, world family, balls) of the imagination videos (seed 3); rect-large is figure 7."""
-IMAGINE_SETS = {"rect-1b": ("cv", "fc-1b", "oc-1b"), "rect-3b": ("cv", "fc-3b", "oc-3b"),
+IMAGINE_SETS = {"rect-1b": ("cv", "fc-1b", "oc-1b"),
+                "rect-3b": ("cv", "fc-3b", "oc-3b", "ioc-3b"),
                 "rect-large-1b": ("cv", "oc-1b"), "polygon-1b": ("cv", "oc-1b", "oc-mixed-1b"),
                 "polygon-concave-1b": ("cv", "oc-mixed-1b", "oc-mixed-convex-1b")}
 """Test set -> the predictors whose imagination error is measured on it."""

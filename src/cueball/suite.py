@@ -2,7 +2,8 @@
 Figure-4 curves. The metrics themselves live in :mod:`cueball.evaluate`.
 
 Models come from a runs folder laid out as ``cueball reproduce`` and the README train them:
-``RUNS/{oc,fc}-{1,2,3}b/model.safetensors``, ``RUNS/oc-mixed-1b/model.safetensors`` (rect and
+``RUNS/{oc,fc}-{1,2,3}b/model.safetensors``, ``RUNS/ioc-{2,3}b/model.safetensors`` (the
+interaction OC model, whose balls see each other), ``RUNS/oc-mixed-1b/model.safetensors`` (rect and
 polygon tables) and ``RUNS/oc-mixed-convex-1b/model.safetensors`` (no non-convex table: the
 held-out-shape experiment); a missing model with a shipped checkpoint (:data:`SHIPPED_AS`) falls
 back to it. Whatever is still missing is skipped and listed in ``results.json``.
@@ -42,7 +43,7 @@ PAPER_TABLE1 = {
 
 
 MODELS = ("oc-1b", "oc-2b", "oc-3b", "fc-1b", "fc-2b", "fc-3b", "oc-mixed-1b",
-          "oc-mixed-convex-1b")
+          "oc-mixed-convex-1b", "ioc-2b", "ioc-3b")
 """The suite's model names (folders of a runs folder)."""
 """Suite model -> the shipped checkpoint standing in for it when a runs folder lacks it."""
 
@@ -68,8 +69,10 @@ def _groups() -> dict[str, list[Entry]]:
     shapes = ([Entry("oc-mixed-1b", t) for t in ("rect-1b", "rect-large-1b", "polygon-1b",
                                                   "polygon-concave-1b")]
               + [Entry(m, "polygon-concave-1b") for m in ("cv", "oc-1b", "oc-mixed-convex-1b")])
+    balls = [Entry(m, f"rect-{k}b") for k in (1, 2, 3, 4, 6) for m in ("ioc-2b", "ioc-3b")]
     return {"n-ball models on n-ball worlds (Figure 4, left)": nn,
             "nB-on-mB: generalisation to more balls (Figure 4, right)": gen,
+            "Balls that see each other: the interaction OC model (IOC) on 1-6 balls": balls,
             "Bigger (800-1200 px) and polygonal tables": other,
             "Trained on rect and polygon tables (mixed); held-out shapes (mixed-convex: no L, "
             "T, U or notched table in training, tested on them only)": shapes}

@@ -115,9 +115,10 @@ PRESETS: dict[str, Preset] = {
         # no-motion plateau (loss 0.50) for ~1750 of its 2500 steps; with it the loss is 0.35
         # by step 400, and 5000 steps reach the paper's FC (docs/generalisation.md, "The FC
         # baseline").
-        # IOC: a batch is 20 world windows (40-60 ball windows at 2-3 balls).
+        # IOC: a batch is 20 world windows (40-60 ball windows at 2-3 balls); it starts from
+        # a trained OC model (docs/multiball.md), hence half the learning rate.
         kind_train={"oc": {"steps": 4000}, "fc": {"bf16": False, "steps": 5000},
-                    "ioc": {"batch": 20}},
+                    "ioc": {"batch": 20, "lr": 5e-4}},
         kind_model={"fc": {"norm": "group"}},
         # IOC: half of the windows not at the push hold a ball-ball contact (docs/multiball.md).
         kind_window={"ioc": {"contact_share": 0.5}},

@@ -53,7 +53,18 @@ TASKS.update({t.name: t for t in (Reach(), Hit(), Bank(), Pot())})
 
 # -- trials, pushes and execution ------------------------------------------------------------
 def make_trial(cfg: TaskConfig, seed: int, index: int) -> Trial:
-    """Trial ``index`` of ``seed`` (the same for every method; bank's are reach's)."""
+    """Trial ``index`` of ``seed`` (the same for every method; bank's are reach's).
+
+    >>> from cueball.tasks import TaskConfig, make_trial
+    >>> cfg = TaskConfig(task="reach")  # one ball at rest, a target point; rect tables
+    >>> trial = make_trial(cfg, seed=0, index=0)
+    >>> trial.world.n_balls, trial.ball, trial.target.round(1).tolist(), cfg.horizon
+    (1, 0, [417.5, 142.3], 65)
+    >>> bool((make_trial(cfg, 0, 0).target == trial.target).all())  # keyed by (seed, index)
+    True
+    >>> bool((make_trial(cfg, 0, 1).target == trial.target).all())
+    False
+    """
     return sample_trial(cfg, np.random.default_rng([seed, index, cfg.spec.stream]))
 
 

@@ -102,6 +102,9 @@ class Task:
     """Fields the task adds to a trial's outcome (and JSON record), beside the distance."""
     summary_words: ClassVar[dict[str, str]] = {}
     """The fields :meth:`summary` adds, and how a printed summary line names them."""
+    model_balls: ClassVar[int] = 1
+    """The ball count of the training worlds of the learned models a reproduction plans the
+    task with (``cueball reproduce``: its ``{fc,oc,ioc}-{n}b`` runs)."""
     needs: ClassVar[tuple[str, ...]] = ("target",)
     """What a trial set by hand (``cueball serve``) must name beside the pushed ball:
     ``target`` (a point) and / or ``target_ball`` (another ball)."""
@@ -188,7 +191,7 @@ class Task:
 
     def describe(self, outcome: dict) -> str:
         """A few words on one executed shot (demo, logs)."""
-        return f"closest approach {outcome['min_distance']:.1f} px"
+        return f"closest {outcome['min_distance']:.1f} px"
 
     # what the environment and the figures show
     def target_point(self, trial: Trial, positions: np.ndarray) -> np.ndarray:

@@ -69,8 +69,8 @@ class Hit(Task):
         return {"collided": float(np.mean([r["collided"] for r in records]))}
 
     def describe(self, outcome):
-        return (f"collided: {outcome['collided']}, closest gap "
-                f"{outcome['min_distance']:.1f} px")
+        return (f"closest {outcome['min_distance']:.1f} px, "
+                f"{'collided' if outcome['collided'] else 'no collision'}")
 
     def target_point(self, trial, positions):
         return positions[trial.target_ball]

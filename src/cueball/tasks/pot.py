@@ -22,6 +22,7 @@ class Pot(Task):
     name, horizon, time_weight = "pot", 80, 1.0
     balls, stream = 2, 4
     needs = ("target", "target_ball")
+    model_balls = 2
     outcome_fields = ("contact_frame",)
     summary_words = {"contact": "met the object ball"}
     max_cut_deg: ClassVar[float] = 45.0
@@ -122,7 +123,7 @@ class Pot(Task):
     def describe(self, outcome):
         if outcome["contact_frame"] is None:
             return "missed the object ball"
-        return f"object ball's closest approach {outcome['min_distance']:.1f} px"
+        return f"object ball closest {outcome['min_distance']:.1f} px"
 
     def marks(self, trial):
         return {"target": trial.target, "balls": {trial.target_ball: "object ball (true)"}}

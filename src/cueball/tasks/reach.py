@@ -109,5 +109,5 @@ class Bank(Reach):
 
     def describe(self, outcome):
         if outcome["min_distance"] is None:
-            return "met no wall"
-        return f"after the cushion, closest approach {outcome['min_distance']:.1f} px"
+            return "no wall contact first"
+        return f"after the cushion, closest {outcome['min_distance']:.1f} px"

@@ -1,0 +1,36 @@
+"""The runnable examples (``>>>``) in the docstrings of the public entry points: a newcomer's
+first steps (sample and simulate a world, load a shipped model and imagine, plan a shot, make
+the Gymnasium environment) run as written and print what they say."""
+
+from __future__ import annotations
+
+import doctest
+import importlib
+
+import pytest
+
+FLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
+
+EXAMPLES = {
+    "cueball.families": ["sample_world"],
+    "cueball.physics": ["simulate"],
+    "cueball.predictors": ["get"],
+    "cueball.imagine": ["imagine"],
+    "cueball.tasks": ["make_trial"],
+    "cueball.plan": ["plan_shot", "run_plan"],
+    "cueball.env": [None],  # the module docstring
+}
+"""Module -> the objects whose docstrings must hold an example (None: the module's own)."""
+
+
+@pytest.mark.parametrize("name", list(EXAMPLES))
+def test_the_examples_run_as_written(name):
+    if name == "cueball.env":
+        pytest.importorskip("gymnasium")
+    module = importlib.import_module(name)
+    for attr in EXAMPLES[name]:
+        doc = (getattr(module, attr) if attr else module).__doc__ or ""
+        assert ">>>" in doc, f"{name}.{attr or '__doc__'} has no example"
+    failed, attempted = doctest.testmod(module, optionflags=FLAGS, report=True)
+    assert attempted >= len(EXAMPLES[name]), f"{name}: {attempted} examples"
+    assert failed == 0, f"{name}: {failed} of {attempted} examples failed (output above)"
