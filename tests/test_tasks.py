@@ -133,7 +133,7 @@ def test_the_pot_sampler_places_a_straight_pot(balls):
         assert w.n_balls == balls and np.all(w.velocities == 0)
         assert np.linalg.norm(trial.target - w.positions[1]) > 50
         aim = pot.straight_push(w, trial.target, cfg.force_range[1])
-        assert aim is not None  # the cut is at most 45 degrees
+        assert aim is not None  # a cut of 10 to 60 degrees
         out = execute(cfg, trial, aim)
         assert out["contact_frame"] is not None and out["min_distance"] <= 1.0
         # The aim is at the ghost ball: the cue ball's path before the contact passes through

@@ -25,8 +25,10 @@ class Pot(Task):
     model_balls = 2
     outcome_fields = ("contact_frame",)
     summary_words = {"contact": "met the object ball"}
-    max_cut_deg: ClassVar[float] = 45.0
-    """Largest cut angle of a sampled trial's straight pot."""
+    cut_deg: ClassVar[tuple[float, float]] = (10.0, 60.0)
+    """The cut angles a sampled trial's straight pot may have: a cut, never a straight line
+    from the cue ball through the object ball to the target (where aiming at the object ball,
+    which needs no imagination of the contact, would pot), nor a thin one."""
     moved_px: ClassVar[float] = 0.5
     """An imagined object ball farther than this from its start has been hit."""
 
@@ -34,7 +36,7 @@ class Pot(Task):
         """Worlds of ``cfg.family`` at rest and a target for ball 1, redrawn (up to 1000 times)
         until a straight pot exists: the ghost-ball position (where the cue ball's centre must
         be at contact to send ball 1 straight at the target) is reached from ball 0's centre at
-        a cut angle of at most :attr:`max_cut_deg`, and the simulator confirms the shot -- ball
+        a cut angle within :attr:`cut_deg`, and the simulator confirms the shot -- ball
         0 pushed at the force range's top straight at the ghost ball brings ball 1 within 1 px
         of the target within the horizon, its first contact being ball 0's (no other ball in
         the way)."""
@@ -54,13 +56,16 @@ class Pot(Task):
     def straight_push(self, w: World, target: np.ndarray, magnitude: float
                       ) -> np.ndarray | None:
         """The push ``(2,)`` N of ball 0 aimed at the ghost ball of a straight pot of ball 1
-        into ``target``, or None where the cut is wider than :attr:`max_cut_deg`."""
+        into ``target``, or None where the cut angle lies outside :attr:`cut_deg`."""
         line = target - w.positions[1]
         line = line / np.linalg.norm(line)
         ghost = w.positions[1] - line * (w.radii[0] + w.radii[1])
         aim = ghost - w.positions[0]
         dist = np.linalg.norm(aim)
-        if dist < 1e-9 or aim @ line / dist < np.cos(np.radians(self.max_cut_deg)):
+        if dist < 1e-9:
+            return None
+        cut = np.degrees(np.arccos(np.clip(aim @ line / dist, -1.0, 1.0)))
+        if not self.cut_deg[0] <= cut <= self.cut_deg[1]:
             return None
         return aim / dist * magnitude
 
