@@ -159,10 +159,10 @@ def test_get_and_bad_specs(tmp_path):
 
 def test_shipped_spec_names_a_shipped_checkpoint():
     from cueball.checkpoint import shipped_checkpoint
-    from cueball.predictors import ModelPredictor, checkpoint_path, get
+    from cueball.predictors import ModelPredictor, get, resolve_spec
 
-    assert checkpoint_path("shipped:oc-rect-1b") == str(shipped_checkpoint("oc-rect-1b"))
-    assert checkpoint_path("runs/x/model.safetensors") == "runs/x/model.safetensors"
+    assert resolve_spec("shipped:oc-rect-1b") == str(shipped_checkpoint("oc-rect-1b"))
+    assert resolve_spec("runs/x/model.safetensors") == "runs/x/model.safetensors"
     assert isinstance(get("shipped:oc-rect-1b"), ModelPredictor)
     with pytest.raises(ValueError, match="no shipped checkpoint 'nope'"):
         get("shipped:nope")

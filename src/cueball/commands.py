@@ -107,7 +107,7 @@ def cmd_train(args) -> int:
     from cueball.checkpoint import RunConfig
     from cueball.devices import check_device
     from cueball.overrides import parse_sets
-    from cueball.predictors import checkpoint_path
+    from cueball.predictors import resolve_spec
     from cueball.train import configure, resolve, train
 
     check_writable(args.out, folder=True)
@@ -116,7 +116,7 @@ def cmd_train(args) -> int:
     sets.setdefault("train", {}).update({k: v for k, v in flags.items() if v is not None})
     run_flags = {"data": None if args.data is None else str(args.data),
                  "device": args.device,
-                 "init": checkpoint_path(args.init) if args.init else None,
+                 "init": resolve_spec(args.init) if args.init else None,
                  "alexnet_weights": str(args.alexnet_weights) if args.alexnet_weights
                  else None}
     sets.setdefault("", {}).update({k: v for k, v in run_flags.items() if v is not None})
@@ -140,7 +140,7 @@ def cmd_evaluate(args) -> int:
     from cueball.dataset import BilliardsData
     from cueball.evaluate import check_disjoint, evaluate, physics_of, result_record, table_rows
     from cueball.fileio import write_json
-    from cueball.predictors import checkpoint_path, get
+    from cueball.predictors import get, resolve_spec
     from cueball.suite import run_suite
 
     if args.suite:
@@ -164,7 +164,7 @@ def cmd_evaluate(args) -> int:
     check_writable(args.out)
     data = BilliardsData(args.data)
     if args.model not in ("cv", "oracle"):
-        check_disjoint(checkpoint_path(args.model), data)
+        check_disjoint(resolve_spec(args.model), data)
     pred = get(args.model, device=args.device, physics=physics_of(data))
     n = data.n_sequences if args.sequences is None else min(args.sequences, data.n_sequences)
     scores = evaluate(pred, data, range(n), progress=True)

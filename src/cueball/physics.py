@@ -241,7 +241,7 @@ def simulate_packed(packed: PackedWorlds, frames: int,
     p = packed.positions.copy()
     w = packed.velocities * packed.ball_mask[..., None]
     s_now = np.zeros(B)
-    geo = _Geometry.take(packed)
+    geo = _Geometry.of(packed)
 
     seg_world, seg_s, seg_p, seg_w = [ids], [s_now], [p], [w.copy()]
     ev_world, ev_s, ev_i, ev_j = [], [], [], []
@@ -255,7 +255,7 @@ def simulate_packed(packed: PackedWorlds, frames: int,
         if not hit.all():  # finished worlds leave the active set
             keep = np.flatnonzero(hit)
             ids, p, w, s_now, k, dt = ids[keep], p[keep], w[keep], s_now[keep], k[keep], dt[keep]
-            geo = geo.subset(keep)
+            geo = geo.take(keep)
             if not len(ids):
                 break
         # Every active world has one collision per pass, so passes count collisions.
@@ -304,7 +304,7 @@ class _Geometry:
     corner_mask: np.ndarray  # (A, 1, C)
 
     @classmethod
-    def take(cls, packed: PackedWorlds) -> _Geometry:
+    def of(cls, packed: PackedWorlds) -> _Geometry:
         n, d, a = packed.edge_normal, packed.edge_dir, packed.edge_start
         col = np.ascontiguousarray
         return cls(
@@ -318,7 +318,7 @@ class _Geometry:
             corner_mask=packed.corner_mask[:, None, :],
         )
 
-    def subset(self, keep: np.ndarray) -> _Geometry:
+    def take(self, keep: np.ndarray) -> _Geometry:
         return _Geometry(**{f: getattr(self, f)[keep] for f in self.__dataclass_fields__})
 
 

@@ -384,10 +384,10 @@ def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
         return ConstantVelocity(horizon)
     if spec == "oracle":
         return Oracle(horizon, physics)
-    return ModelPredictor.load(checkpoint_path(spec), device)
+    return ModelPredictor.load(resolve_spec(spec), device)
 
 
-def checkpoint_path(spec: str) -> str:
+def resolve_spec(spec: str) -> str:
     """The file behind a checkpoint spec: ``shipped:NAME`` -> the shipped file; else ``spec``."""
     if spec.startswith("shipped:"):
         return str(shipped_checkpoint(spec.split(":", 1)[1]))
