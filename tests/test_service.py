@@ -81,3 +81,21 @@ def test_limits_and_requests_are_checked_without_a_server():
     with pytest.raises(BadRequest, match="differ"):
         plan_push(preds, world, "hit", 0, None, 0, "cv", 0)
     assert np.array_equal(parse_world(world.to_dict(), limits).positions, world.positions)
+
+
+def test_a_pot_request_names_the_object_ball_and_the_target():
+    """The task's needs decide what a request must name; a pot shot planned with the Oracle on a
+    hand-made straight pot sends the object ball to the target."""
+    from cueball.tasks import TASKS
+
+    world = World.from_dict({"table": {"vertices": [[0, 0], [600, 0], [600, 400], [0, 400]]},
+                             "positions": [[100, 200], [300, 200]], "radii": [25, 25]})
+    preds = Predictors([])
+    with pytest.raises(BadRequest, match="pot needs target_ball"):
+        plan_push(preds, world, "pot", 0, [450, 230], None, "oracle", 0)
+    with pytest.raises(BadRequest, match="pot needs a target point"):
+        plan_push(preds, world, "pot", 0, None, 1, "oracle", 0)
+    shot = plan_push(preds, world, "pot", 0, [450, 230], 1, "oracle", 0)
+    assert shot["score"]["contact_frame"] is not None and shot["score"]["hit_10"]
+    assert shot["outcome"].startswith("object ball closest")
+    assert set(TASKS["pot"].needs) == {"target", "target_ball"}

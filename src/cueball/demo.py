@@ -181,7 +181,7 @@ def summary_text(s: dict) -> str:
                  f"{k} `{Path(v).name}`" for k, v in s["models"].items()) + ".", "",
              "## Visual imagination", "",
              f"A {c['worlds']} world with {c['balls']} balls (seed {s['seed']}), pushed and "
-             f"imagined for {c['frames']} frames by the object-centric model, each frame "
+             f"imagined for {c['frames']} frames by `{s['models']['imagination']}`, each frame "
              "rendered from its own predictions: [video (imagination | truth)]"
              "(imagination/imagination.mp4), ![trajectories](imagination/trajectories.png)", "",
              "Mean position error (px): " + ", ".join(
