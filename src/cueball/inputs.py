@@ -11,12 +11,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from cueball.models import Group
+from cueball.models import KINDS, Group
 from cueball.render import COLORS, FrameRenderer, GlimpseRenderer, render_frames, render_glimpses
 from cueball.scene import SCENE_FIELDS, Scene
 
-MODELS = ("oc", "fc", "ioc")
-"""What a window is drawn for: the model kinds of :data:`cueball.models.KINDS`."""
+MODELS = KINDS
+"""What a window is drawn for: the model kinds, :data:`cueball.models.KINDS`."""
 
 
 def check_int(name: str, value, low: int) -> None:

@@ -200,11 +200,14 @@ class DisplacementNet(nn.Module):
         """``images`` (B, W, C, P, P), ``forces`` (B, W, 2) newtons, ``state`` the LSTM's
         ``(h, c)`` or None -> (displacements (B, W, h, 2) px/frame, new state). ``group`` (the
         rows' worlds, :class:`Group`) is for :class:`InteractionNet`; OC and FC ignore it."""
+        return self._decode(self._encode(images, forces), state)
+
+    def _encode(self, images: torch.Tensor, forces: torch.Tensor) -> torch.Tensor:
+        """Images ``(B, W, C, P, P)`` and forces ``(B, W, 2)`` -> encoded rows ``(B, W, E)``."""
         b, w = images.shape[:2]
         feats = self.backbone(images.flatten(0, 1)).view(b, w, -1)  # (B, W, D)
         f = (forces / self.config.force_scale).to(feats.dtype)  # (B, W, 2)
-        z = self.encoder(torch.cat([feats, f], dim=-1))  # (B, W, E)
-        return self._decode(z, state)
+        return self.encoder(torch.cat([feats, f], dim=-1))  # (B, W, E)
 
     def _decode(self, z: torch.Tensor, state):
         """Encoded rows ``(B, W, E)`` -> LSTM -> (displacements (B, W, h, 2), new state)."""
@@ -303,7 +306,7 @@ class Interaction(nn.Module):
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
-        rel = cfg.relation or RelationConfig()
+        rel = cfg.relation  # set for every ioc config
         self.config = cfg
         self.message = nn.Sequential(nn.Linear(2 * cfg.encoder + GEOMETRY, rel.hidden),
                                      nn.ReLU(inplace=True), nn.Linear(rel.hidden, rel.hidden),
@@ -366,12 +369,8 @@ class InteractionNet(DisplacementNet):
         """As :meth:`DisplacementNet.forward`, the rows grouped into worlds by ``group``."""
         if group is None:
             raise ValueError("an ioc model needs its rows grouped into worlds (group=...)")
-        b, w = images.shape[:2]
-        feats = self.backbone(images.flatten(0, 1)).view(b, w, -1)  # (M, W, D)
-        f = (forces / self.config.force_scale).to(feats.dtype)  # (M, W, 2)
-        z = self.encoder(torch.cat([feats, f], dim=-1))  # (M, W, E)
-        z = z + self.interaction(z, forces, group)
-        return self._decode(z, state)
+        z = self._encode(images, forces)  # (M, W, E)
+        return self._decode(z + self.interaction(z, forces, group), state)
 
 
 def build(cfg: ModelConfig) -> DisplacementNet:

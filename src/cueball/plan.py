@@ -18,7 +18,7 @@ import functools
 import numbers
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -74,10 +74,6 @@ class PlanConfig(TaskConfig):
             object.__setattr__(self, "time_weight", float(w))
         if self.population < 2:
             raise ValueError("CMA-ES needs a population of at least 2")
-
-    def task_config(self) -> TaskConfig:
-        """The task half of this config."""
-        return TaskConfig(**{f.name: getattr(self, f.name) for f in fields(TaskConfig)})
 
     def resolve(self, predictor: Predictor | None) -> PlanConfig:
         """This config with an auto ``time_weight`` made concrete for ``predictor`` (None:

@@ -221,7 +221,8 @@ class ModelPredictor(Predictor):
         prev = state["previous"]
         u = np.zeros_like(pos) if prev is None else pos - prev
         if state["fresh"] is not None:
-            u[b_idx[state["fresh"].cpu().numpy()], n_idx[state["fresh"].cpu().numpy()]] = 0
+            fresh = state["fresh"].cpu().numpy()
+            u[b_idx[fresh], n_idx[fresh]] = 0
         dev = self.device
 
         def rows(x):  # (B, N, 2) -> (M, 1, 2) on the device
@@ -347,6 +348,8 @@ class ModelPredictor(Predictor):
             if grouped and b < n_m and wid[b] == wid[b - 1]:
                 b = int(np.searchsorted(wid, wid[b - 1], side="right"))
             part = {k: v[a:b] for k, v in states.items()}
+            if grouped:  # on the device once, for the renderer and the grouping alike
+                part = {k: v.to(self.device) for k, v in part.items()}
             x = render_inputs(part, cfg, device=self.device)  # (m, T, C, P, P)
             if self.channels_last:
                 x = x.flatten(0, 1).contiguous(memory_format=torch.channels_last).view(x.shape)
@@ -354,8 +357,7 @@ class ModelPredictor(Predictor):
             group = None
             if grouped:
                 _, local = np.unique(wid[a:b], return_inverse=True)
-                group = window_group({k: v.to(self.device) for k, v in part.items()},
-                                     self.window.history, torch.from_numpy(local),
+                group = window_group(part, self.window.history, torch.from_numpy(local),
                                      int(local.max()) + 1)
             with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
                 u, _ = self.model(x, f, group=group)

@@ -401,10 +401,9 @@ def flatten_worlds(batch: dict, history: int, device) -> tuple[dict, Group]:
     n_b, n_n = mask.shape
     rows = {k: v.flatten(0, 1) for k, v in batch.items() if k not in ("states", "ball_mask")}
     rows["target_mask"] = rows["target_mask"] & mask.flatten()[:, None, None]
-    rows["states"] = {k: v.flatten(0, 1) for k, v in batch["states"].items()}
-    states = {k: v.to(device) for k, v in rows["states"].items()}
+    rows["states"] = {k: v.flatten(0, 1).to(device) for k, v in batch["states"].items()}
     worlds = torch.arange(n_b, device=device).repeat_interleave(n_n)
-    return rows, window_group(states, history, worlds, n_b)
+    return rows, window_group(rows["states"], history, worlds, n_b)
 
 
 def _kill_switch() -> int | None:

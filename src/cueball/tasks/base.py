@@ -15,7 +15,7 @@ from cueball.physics import Rollout, check_force_range
 from cueball.world import World
 
 __all__ = ["TASKS", "THRESHOLDS", "Task", "TaskConfig", "Trial", "at_rest", "contact_frames",
-           "far_target", "push", "pushed", "take_goal"]
+           "far_target", "push", "pushed", "rims", "take_goal"]
 
 THRESHOLDS = (10, 25, 50)
 """Score thresholds (px): a trial is a hit at p if its score distance is within p."""
@@ -133,6 +133,7 @@ class Task:
             goal["target"] = np.stack([t.target for t in trials])[idx]
         if trials[0].target_ball is not None:
             goal["other"] = np.array([t.target_ball for t in trials])[idx]
+            goal["gap"] = rims(trials)[idx]  # the centres' distance when the two rims touch
         return goal
 
     def relative(self, goal: dict, traj: np.ndarray) -> np.ndarray:
@@ -220,17 +221,21 @@ def contact_frames(roll: Rollout, ball: np.ndarray, other: np.ndarray) -> np.nda
     return first
 
 
-def far_target(w: World, ball: int, rng: np.random.Generator, clear: bool = True
-                ) -> np.ndarray:
+def rims(trials: Sequence[Trial]) -> np.ndarray:
+    """Per trial, the radii of its pushed ball and its other ball (``target_ball``) summed."""
+    return np.array([t.world.radii[t.ball] + t.world.radii[t.target_ball] for t in trials])
+
+
+def far_target(w: World, ball: int, rng: np.random.Generator) -> np.ndarray:
     """A target point for ``ball`` of ``w``: more than the largest threshold from it (no free
-    hits) and, with ``clear``, where the ball fits clear of the other balls."""
+    hits), where the ball fits clear of the other balls."""
     far = max(THRESHOLDS)
     others = np.arange(w.n_balls) != ball
     for _ in range(1000):
         target = sample_positions(w.table, np.array([w.radii[ball]]), rng)[0]
         gaps = (np.linalg.norm(w.positions[others] - target, axis=1) - w.radii[others]
                 - w.radii[ball])
-        if np.linalg.norm(target - w.positions[ball]) > far and (not clear or np.all(gaps > 0)):
+        if np.linalg.norm(target - w.positions[ball]) > far and np.all(gaps > 0):
             break
     return target
 

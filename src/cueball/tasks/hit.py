@@ -6,7 +6,7 @@ import numpy as np
 
 from cueball.families import sample_positions, sample_world
 from cueball.physics import simulate
-from cueball.tasks.base import THRESHOLDS, Task, Trial, at_rest, contact_frames
+from cueball.tasks.base import THRESHOLDS, Task, Trial, at_rest, contact_frames, rims
 
 __all__ = ["Hit"]
 
@@ -40,9 +40,7 @@ class Hit(Task):
 
     def goal(self, trials, counts, forces=None):
         goal = super().goal(trials, counts)
-        idx = np.repeat(np.arange(len(trials)), counts)
-        goal["offset"] = np.array([t.world.radii[t.ball] + t.world.radii[t.target_ball]
-                                   for t in trials])[idx]
+        goal["offset"] = goal["gap"]
         return goal
 
     def relative(self, goal, traj):
@@ -54,7 +52,7 @@ class Hit(Task):
 
     def floor(self, trials):
         """The balls overlapping wholly."""
-        return -np.array([t.world.radii[t.ball] + t.world.radii[t.target_ball] for t in trials])
+        return -rims(trials)
 
     def score(self, trials, roll):
         dist, _ = super().score(trials, roll)

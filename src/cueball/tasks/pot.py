@@ -72,8 +72,6 @@ class Pot(Task):
     def goal(self, trials, counts, forces=None):
         goal = super().goal(trials, counts)
         idx = np.repeat(np.arange(len(trials)), counts)
-        goal["gap"] = np.array([t.world.radii[t.ball] + t.world.radii[t.target_ball]
-                                for t in trials])[idx]
         goal["rest"] = np.stack([t.world.positions[t.target_ball] for t in trials])[idx]
         goal["diagonal"] = np.array([np.linalg.norm(np.subtract(*t.world.table.bounds[::-1]))
                                      for t in trials])[idx]
@@ -103,11 +101,12 @@ class Pot(Task):
         """:meth:`distance` after the imagined contact; with none, the diagonal plus the
         closest gap between the cue ball's and the object ball's rims, so that a search is
         drawn towards the object ball."""
-        d = super().cost(goal, traj, time_weight, t0)
+        first = self.imagined_first(goal, traj, t0)
+        d = self.distance(goal, traj, first, time_weight, t0)
         rows = np.arange(len(traj))
         rel = traj[rows, :, goal["ball"]] - traj[rows, :, goal["other"]]
         miss = goal["diagonal"] + np.maximum(closest_approach(rel) - goal["gap"], 0.0)
-        return np.where(self.imagined_first(goal, traj, t0) < t0 + traj.shape[1], d, miss)
+        return np.where(first < t0 + traj.shape[1], d, miss)
 
     def true_first(self, trials, roll):
         ball = np.array([t.ball for t in trials])
