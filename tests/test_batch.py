@@ -24,7 +24,7 @@ def test_a_batch_pads_worlds_as_documented_and_feeds_physics_and_the_renderer():
         assert np.array_equal(b.vertices[i, :v], w.table.vertices)
         v_ = w.table.vertices
         assert np.array_equal(b.centers[i], (v_.min(axis=0) + v_.max(axis=0)) / 2)
-    assert np.array_equal(pack(worlds).velocities, b.initial_velocities)
+    assert np.array_equal(pack(worlds).initial_velocities, b.initial_velocities)
     a = Scene.from_batch(b, dtype=torch.float64)
     c = Scene.from_worlds(worlds, dtype=torch.float64)
     assert all(torch.equal(getattr(a, f), getattr(c, f)) for f in ("vertices", "positions",
@@ -39,13 +39,13 @@ def _padded_reference(worlds):
     nv = max(w.table.n_vertices for w in worlds)
     ref = {"vertices": np.zeros((b, nv, 2)), "vertex_mask": np.zeros((b, nv), bool),
            "positions": np.zeros((b, n, 2)), "radii": np.ones((b, n)),
-           "ball_colors": np.ones((b, n, 3)), "wall_colors": np.zeros((b, 3)),
+           "ball_colors": np.ones((b, n, 3)), "wall_color": np.zeros((b, 3)),
            "ball_mask": np.zeros((b, n), bool)}
     for i, w in enumerate(worlds):
         k, v = w.n_balls, w.table.n_vertices
         ref["vertices"][i, :v], ref["vertex_mask"][i, :v] = w.table.vertices, True
         ref["positions"][i, :k], ref["radii"][i, :k] = w.positions, w.radii
-        ref["ball_colors"][i, :k], ref["wall_colors"][i] = w.ball_colors, w.wall_color
+        ref["ball_colors"][i, :k], ref["wall_color"][i] = w.ball_colors, w.wall_color
         ref["ball_mask"][i, :k] = True
     return ref
 

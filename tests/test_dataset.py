@@ -209,12 +209,29 @@ def test_other_format_version(tmp_path, data_dir):
     bad = _copy(data_dir / shard_name(0, 1), tmp_path / "v.h5")
     with h5py.File(bad, "a") as f:
         f.attrs["format_version"] = FORMAT_VERSION + 1
-    with pytest.raises(DataFormatError, match="format version 2"):
+    with pytest.raises(DataFormatError, match=f"format version {FORMAT_VERSION + 1}"):
         Shard(bad)
     with h5py.File(bad, "a") as f:
         f.attrs["format"] = "something-else"
     with pytest.raises(DataFormatError, match="not a cueball dataset"):
         Shard(bad)
+
+
+def test_version_1_shards_read_with_their_old_field_name(tmp_path, data_dir):
+    """Version 1 stored ``wall_color`` as ``wall_colors`` (its checksum under that name too):
+    such a shard reads as the same data, and a flipped byte there still fails the checksum."""
+    old = _copy(data_dir / shard_name(0, 1), tmp_path / "v1.h5")
+    with h5py.File(old, "a") as f:
+        f.move("wall_color", "wall_colors")
+        f.attrs["format_version"] = 1
+        sums = json.loads(f.attrs["checksums"])
+        sums["wall_colors"] = sums.pop("wall_color")
+        f.attrs["checksums"] = json.dumps(sums)
+    assert_same(Shard(old).load(), Shard(data_dir / shard_name(0, 1)).load())
+    with h5py.File(old, "a") as f:
+        f["wall_colors"][0, 0] += 0.25
+    with pytest.raises(DataFormatError, match="checksum"):
+        Shard(old)
 
 
 @pytest.mark.parametrize("field", ["events", "positions", "table_offsets"])

@@ -203,7 +203,7 @@ def test_cv_scores_zero_on_a_straight_line(tmp_path):
     seqs = Sequences(
         positions=r.positions[0], velocities=r.velocities[0], frame_offsets=np.array([0, 60]),
         radii=w.radii[None], masses=w.masses[None], forces=w.forces[None],
-        ball_colors=w.ball_colors[None], wall_colors=w.wall_color[None],
+        ball_colors=w.ball_colors[None], wall_color=w.wall_color[None],
         table_vertices=w.table.vertices, table_offsets=np.array([0, 4]),
         events=np.zeros((0, 4), np.int64), sequence_seeds=np.array([[0, 0]]))
     attrs = {"family": "rect", "n_balls": 1, "physics": {}, "generator_seed": 0,

@@ -165,7 +165,7 @@ def test_a_prepared_glimpse_renderer_draws_the_same_bits_as_render_glimpses(colo
     for k in range(3):
         pos = sc.positions + torch.from_numpy(rng.normal(0, 20.0, sc.positions.shape)).float()
         which = torch.from_numpy(rng.integers(0, sc.ball_mask.sum(1).numpy()))  # (B,)
-        centers = pos[torch.arange(sc.batch_size), which]
+        centers = pos[torch.arange(sc.n_worlds), which]
         ref = render_glimpses(sc.with_positions(pos), centers, 500.0, 24, color=color,
                               chunk_pixels=None if k else 2 * 24 * 24)
         assert torch.equal(prepared(pos, centers), ref)
@@ -183,7 +183,7 @@ def test_a_prepared_frame_renderer_draws_the_same_bits_as_render_frames(color):
     render_frames of the moved scene, bit for bit, with one window per item or one for all."""
     sc = Scene.from_worlds(mixed_worlds())
     rng = np.random.default_rng(4)
-    origins = torch.from_numpy(rng.uniform(-40, 40, (sc.batch_size, 2)))
+    origins = torch.from_numpy(rng.uniform(-40, 40, (sc.n_worlds, 2)))
     for origin, size in ((origins, (700.0, 700.0)), (None, None)):
         prepared = FrameRenderer(sc, 12.0, origin=origin, size=size, color=color)
         for k in range(3):

@@ -59,7 +59,7 @@ class WorldBatch(Rows):
     masses: np.ndarray  # (B, N) kg
     ball_mask: np.ndarray  # (B, N) bool
     ball_colors: np.ndarray  # (B, N, 3) RGB in [0, 1]
-    wall_colors: np.ndarray  # (B, 3) RGB in [0, 1]
+    wall_color: np.ndarray  # (B, 3) RGB in [0, 1]
 
     @classmethod
     def of(cls, worlds: Sequence[World]) -> WorldBatch:
@@ -79,19 +79,19 @@ class WorldBatch(Rows):
                        velocities=stack("velocities"), forces=stack("forces"),
                        radii=stack("radii"), masses=stack("masses"),
                        ball_mask=np.ones((b, n), bool), ball_colors=stack("ball_colors"),
-                       wall_colors=stack("wall_color"))
+                       wall_color=stack("wall_color"))
         out = cls(vertices=np.zeros((b, nv, 2)), vertex_mask=np.zeros((b, nv), bool),
                   positions=np.zeros((b, n, 2)), velocities=np.zeros((b, n, 2)),
                   forces=np.zeros((b, n, 2)), radii=np.ones((b, n)), masses=np.ones((b, n)),
                   ball_mask=np.zeros((b, n), bool), ball_colors=np.ones((b, n, 3)),
-                  wall_colors=np.zeros((b, 3)))
+                  wall_color=np.zeros((b, 3)))
         for i, w in enumerate(worlds):
             k, v = w.n_balls, w.table.n_vertices
             out.vertices[i, :v], out.vertex_mask[i, :v] = w.table.vertices, True
             out.positions[i, :k], out.velocities[i, :k] = w.positions, w.velocities
             out.forces[i, :k], out.radii[i, :k], out.masses[i, :k] = w.forces, w.radii, w.masses
             out.ball_mask[i, :k], out.ball_colors[i, :k] = True, w.ball_colors
-            out.wall_colors[i] = w.wall_color
+            out.wall_color[i] = w.wall_color
         return out
 
     @property

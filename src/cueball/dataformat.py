@@ -21,7 +21,10 @@ from cueball import __version__
 from cueball.fileio import atomic_write
 
 FORMAT_NAME = "cueball-billiards"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+LEGACY_FIELDS: dict[int, dict[str, str]] = {1: {"wall_color": "wall_colors"}}
+"""Older format versions that are still read, and the stored names of their renamed fields
+(version 1 called ``wall_color`` ``wall_colors``)."""
 SHARD_GLOB = "shard-*.h5"
 
 
@@ -42,7 +45,7 @@ class Sequences:
     masses: np.ndarray  # (S, N) float64
     forces: np.ndarray  # (S, N, 2) float64 newtons, applied at frame 0
     ball_colors: np.ndarray  # (S, N, 3) float64 RGB in [0, 1]
-    wall_colors: np.ndarray  # (S, 3) float64 RGB in [0, 1]
+    wall_color: np.ndarray  # (S, 3) float64 RGB in [0, 1]
     table_vertices: np.ndarray  # (V, 2) float64
     table_offsets: np.ndarray  # (S+1,) int64
     events: np.ndarray  # (E, 4) int64
@@ -91,7 +94,7 @@ SCHEMA: dict[str, tuple[str, tuple]] = {
     "masses": ("f", ("S", "N")),
     "forces": ("f", ("S", "N", 2)),
     "ball_colors": ("f", ("S", "N", 3)),
-    "wall_colors": ("f", ("S", 3)),
+    "wall_color": ("f", ("S", 3)),
     "table_vertices": ("f", ("V", 2)),
     "table_offsets": ("i", ("S+1",)),
     "events": ("i", ("E", 4)),
@@ -176,6 +179,6 @@ def fingerprint(seqs: Sequences) -> dict:
             "masses": per_sequence(seqs.masses),
             "forces": per_sequence(seqs.forces),
             "ball_colors": per_sequence(seqs.ball_colors),
-            "wall_colors": per_sequence(seqs.wall_colors),
+            "wall_color": per_sequence(seqs.wall_color),
         },
     }

@@ -23,6 +23,7 @@ from cueball.dataformat import (
     FORMAT_NAME,
     FORMAT_VERSION,
     GENERATION_ATTRS,
+    LEGACY_FIELDS,
     REQUIRED_ATTRS,
     SCHEMA,
     SHARD_GLOB,
@@ -81,7 +82,7 @@ class Shard:
     masses = _Field()
     forces = _Field()
     ball_colors = _Field()
-    wall_colors = _Field()
+    wall_color = _Field()
     table_vertices = _Field()
     events = _Field()
     sequence_seeds = _Field()
@@ -95,12 +96,15 @@ class Shard:
         try:
             f = self._handle()
             self.attrs = self._read_attrs(f)
+            legacy = LEGACY_FIELDS.get(self.attrs["format_version"], {})
+            self._stored = {name: legacy.get(name, name) for name in SCHEMA}
             shapes, kinds = {}, {}
-            for name in SCHEMA:
-                if name not in f:
-                    raise DataFormatError(f"{self.path}: missing field {name!r}; not a complete "
-                                          f"cueball dataset (format version {FORMAT_VERSION})")
-                shapes[name], kinds[name] = f[name].shape, f[name].dtype.kind
+            for name, stored in self._stored.items():
+                if stored not in f:
+                    raise DataFormatError(
+                        f"{self.path}: missing field {stored!r}; not a complete cueball dataset "
+                        f"(format version {self.attrs['format_version']})")
+                shapes[name], kinds[name] = f[stored].shape, f[stored].dtype.kind
             _check_shapes(self.path, shapes, kinds)
             self.n_sequences = shapes["frame_offsets"][0] - 1
             self.n_balls = shapes["positions"][1]
@@ -133,7 +137,7 @@ class Shard:
 
     def _read(self, name: str, index=slice(None)) -> np.ndarray:
         try:
-            return np.asarray(self._handle()[name][index])
+            return np.asarray(self._handle()[self._stored[name]][index])
         except (OSError, KeyError, ValueError, RuntimeError) as exc:
             raise DataFormatError(f"{self.path}: cannot read field {name!r} (truncated or "
                                   f"corrupt?): {exc}") from None
@@ -147,9 +151,12 @@ class Shard:
             raise DataFormatError(f"{self.path}: not a cueball dataset (format attribute "
                                   f"{attrs.get('format')!r}, expected {FORMAT_NAME!r})")
         version = attrs.get("format_version")
-        if version != FORMAT_VERSION:
+        if isinstance(version, np.generic):
+            version = version.item()
+        if version != FORMAT_VERSION and version not in LEGACY_FIELDS:
             raise DataFormatError(f"{self.path}: format version {version}, but this cueball "
-                                  f"({__version__}) reads version {FORMAT_VERSION}; regenerate "
+                                  f"({__version__}) reads versions "
+                                  f"{sorted({*LEGACY_FIELDS, FORMAT_VERSION})}; regenerate "
                                   "the data with `cueball generate`")
         missing = [k for k in REQUIRED_ATTRS if k not in attrs]
         if missing:
@@ -189,7 +196,8 @@ class Shard:
         if sums is None:
             return
         for name, values in self._cache.items():
-            if name in sums and checksum(values) != sums[name]:
+            stored = self._stored[name]  # a checksum is recorded under the stored name
+            if stored in sums and checksum(values) != sums[stored]:
                 raise DataFormatError(f"{self.path}: field {name!r} does not match its recorded "
                                       "checksum (the file was altered or corrupted)")
 
@@ -202,7 +210,7 @@ class Shard:
         """Values a simulation can have: finite numbers, positive radii and masses, colours in
         [0, 1], events that name existing frames and balls, balls inside their tables."""
         s = np.arange(self.n_sequences)
-        for name in ("radii", "masses", "forces", "ball_colors", "wall_colors"):
+        for name in ("radii", "masses", "forces", "ball_colors", "wall_color"):
             bad = ~np.isfinite(self._cache[name])
             if bad.any():
                 raise self._bad(f"{name} are not finite", s, bad)
@@ -210,7 +218,7 @@ class Shard:
             bad = self._cache[name] <= 0
             if bad.any():
                 raise self._bad(f"{name} must be > 0", s, bad)
-        for name in ("ball_colors", "wall_colors"):
+        for name in ("ball_colors", "wall_color"):
             bad = (self._cache[name] < 0) | (self._cache[name] > 1)
             if bad.any():
                 raise self._bad(f"{name} lie outside [0, 1]", s, bad)
@@ -302,7 +310,7 @@ class Shard:
             Table(self.table(seq)), self.frames(seq, 0, 1)[0], radii=self.radii[seq],
             masses=masses, velocities=v0 - self.forces[seq] / masses[:, None],
             forces=self.forces[seq], ball_colors=self.ball_colors[seq],
-            wall_color=self.wall_colors[seq],
+            wall_color=self.wall_color[seq],
         )
 
     def load(self) -> Sequences:

@@ -97,7 +97,7 @@ def simulate_sequences(worlds: list, lengths, seeds, physics: PhysicsConfig | No
         masses=np.stack([w.masses for w in worlds]),
         forces=np.stack([w.forces for w in worlds]),
         ball_colors=np.stack([w.ball_colors for w in worlds]),
-        wall_colors=np.stack([w.wall_color for w in worlds]),
+        wall_color=np.stack([w.wall_color for w in worlds]),
         table_vertices=np.concatenate(tables),
         table_offsets=np.concatenate([[0], np.cumsum([len(t) for t in tables])]).astype(np.int64),
         events=ev.astype(np.int64),

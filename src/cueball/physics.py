@@ -105,7 +105,7 @@ class PackedWorlds(Rows):
     """
 
     positions: np.ndarray  # (B, N, 2) initial centres
-    velocities: np.ndarray  # (B, N, 2) v_0: velocities after the pushes
+    initial_velocities: np.ndarray  # (B, N, 2) v_0: velocities after the pushes
     radii: np.ndarray  # (B, N)
     masses: np.ndarray  # (B, N)
     ball_mask: np.ndarray  # (B, N) bool
@@ -117,14 +117,16 @@ class PackedWorlds(Rows):
     corners: np.ndarray  # (B, C, 2) vertices a ball can touch (not strictly convex)
     corner_mask: np.ndarray  # (B, C) bool
 
-    def with_velocities(self, velocities: np.ndarray) -> PackedWorlds:
-        """The same worlds started with other ``v_0`` (``(B, N, 2)``, px/frame)."""
-        v = np.asarray(velocities, dtype=np.float64)
-        if v.shape != self.velocities.shape:
-            raise ValueError(f"velocities must have shape {self.velocities.shape}, got {v.shape}")
+    def with_initial_velocities(self, initial_velocities: np.ndarray) -> PackedWorlds:
+        """The same worlds started with other ``v_0`` (``(B, N, 2)``, px/frame, after the push)."""
+        v = np.asarray(initial_velocities, dtype=np.float64)
+        if v.shape != self.initial_velocities.shape:
+            raise ValueError(f"initial velocities must have shape "
+                             f"{self.initial_velocities.shape}, got {v.shape}")
         if not np.all(np.isfinite(v)):
-            raise ValueError("velocities contain non-finite numbers")
-        return dataclasses.replace(self, velocities=np.where(self.ball_mask[..., None], v, 0.0))
+            raise ValueError("initial velocities contain non-finite numbers")
+        return dataclasses.replace(self, initial_velocities=np.where(self.ball_mask[..., None], v,
+                                                                     0.0))
 
 
 def pack(worlds: Sequence[World] | WorldBatch) -> PackedWorlds:
@@ -156,7 +158,7 @@ def pack(worlds: Sequence[World] | WorldBatch) -> PackedWorlds:
     corners = np.where(corner_mask[..., None], start[rows, order], 0.0)
     out = {
         "positions": batch.positions,
-        "velocities": batch.initial_velocities,
+        "initial_velocities": batch.initial_velocities,
         "radii": batch.radii,
         "masses": batch.masses,
         "ball_mask": batch.ball_mask,
@@ -239,7 +241,7 @@ def simulate_packed(packed: PackedWorlds, frames: int,
     # Active state (compacted as worlds finish).
     ids = np.arange(B)
     p = packed.positions.copy()
-    w = packed.velocities * packed.ball_mask[..., None]
+    w = packed.initial_velocities * packed.ball_mask[..., None]
     s_now = np.zeros(B)
     geo = _Geometry.of(packed)
 

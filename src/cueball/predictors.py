@@ -136,13 +136,14 @@ class Oracle(Predictor):
     def reset(self, worlds):
         worlds = _worlds(worlds)
         packed = pack([w.replace(forces=np.zeros_like(w.forces)) for w in worlds])
-        return {"packed": packed, "padded": WorldBatch.of(worlds), "velocities": packed.velocities}
+        return {"packed": packed, "padded": WorldBatch.of(worlds),
+                "velocities": packed.initial_velocities}
 
     def step(self, state, positions, forces=None):
         pad = state["padded"]
         pos, f = _check_obs(positions, forces, pad.ball_mask)
         v = state["velocities"] + np.where(pad.ball_mask[..., None], f / pad.masses[..., None], 0)
-        packed = dataclasses.replace(state["packed"], positions=pos).with_velocities(v)
+        packed = dataclasses.replace(state["packed"], positions=pos).with_initial_velocities(v)
         roll = simulate_packed(packed, self.horizon, self.physics)
         u = np.diff(roll.positions, axis=1).transpose(0, 2, 1, 3)  # (B, N, h, 2)
         return u, {**state, "velocities": roll.velocities[:, 1]}

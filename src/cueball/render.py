@@ -76,9 +76,9 @@ def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=No
     if trails is not None:
         tr = _prepare_trails(scene, ref, trails, trail_alpha, trail_colors, trail_width,
                              pixel_size, color)
-    items = torch.arange(scene.batch_size, device=scene.device)
+    items = torch.arange(scene.n_worlds, device=scene.device)
     if background is not None:
-        want = (scene.batch_size, 3 if color == "rgb" else 1, n_h, n_w)
+        want = (scene.n_worlds, 3 if color == "rgb" else 1, n_h, n_w)
         if not isinstance(background, torch.Tensor) or tuple(background.shape) != want:
             raise ValueError(f"background must be a tensor of shape {want}, got "
                              f"{getattr(background, 'shape', type(background).__name__)}")
@@ -163,7 +163,7 @@ def render_glimpses(scene: Scene, centers, glimpse_world: float = 600.0, glimpse
     c0, step, grid = _glimpse_grid(scene, glimpse_world, glimpse_px)
     if items is not None:
         items = to_tensor(items, scene.device, torch.long).reshape(-1)
-    m = scene.batch_size if items is None else len(items)
+    m = scene.n_worlds if items is None else len(items)
     ref = to_tensor(centers, scene.device, scene.dtype)
     if ref.shape != (m, 2):
         raise ValueError(f"centers must have shape ({m}, 2), got {tuple(ref.shape)}")
@@ -207,9 +207,9 @@ class GlimpseRenderer:
         sc = self.scene
         positions = to_tensor(positions, sc.device, sc.dtype)
         centers = to_tensor(centers, sc.device, sc.dtype)
-        if positions.shape != sc.positions.shape or centers.shape != (sc.batch_size, 2):
+        if positions.shape != sc.positions.shape or centers.shape != (sc.n_worlds, 2):
             raise ValueError(f"positions must be {tuple(sc.positions.shape)} and centers "
-                             f"({sc.batch_size}, 2), got {tuple(positions.shape)}, "
+                             f"({sc.n_worlds}, 2), got {tuple(positions.shape)}, "
                              f"{tuple(centers.shape)}")
         return _render(sc.with_positions(positions), None, centers, self.grid, self.grid,
                        self.c0, self.step, self.color, None, None, static=self.static)
@@ -221,7 +221,7 @@ def render_ball_glimpses(scene: Scene, ball=None, glimpse_world: float = 600.0,
     """Glimpses centred on balls: ``ball`` an int or ``(B,)`` ints -> ``(B, C, G, G)``, each
     item fixating its ball ``ball[b]``; ``ball=None`` -> every ball, ``(B, N, C, G, G)``, where
     padded balls get blank (1.0) images."""
-    n_b, n_n = scene.batch_size, scene.n_balls
+    n_b, n_n = scene.n_worlds, scene.n_balls
     if ball is not None:
         k = to_tensor(ball, scene.device, torch.long).expand(n_b)
         centers = scene.positions[torch.arange(n_b, device=scene.device), k]  # (B, 2)
@@ -475,7 +475,7 @@ def _prepare_trails(scene: Scene, ref: torch.Tensor, trails, trail_alpha, trail_
     """Check and convert the trail arguments of :func:`render_frames`."""
     dev, dt = scene.device, scene.dtype
     pts = to_tensor(trails, dev, dt)  # (B, L, K, 2)
-    n_b = scene.batch_size
+    n_b = scene.n_worlds
     if pts.ndim != 4 or pts.shape[0] != n_b or pts.shape[3] != 2:
         raise ValueError(f"trails must have shape ({n_b}, L, K, 2), got {tuple(pts.shape)}")
     alpha = (torch.ones(pts.shape[:3], device=dev, dtype=dt) if trail_alpha is None

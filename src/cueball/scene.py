@@ -65,17 +65,13 @@ class Scene(Rows):
 
         scene = cls(put(batch.vertices), put(batch.vertex_mask), put(batch.positions),
                     put(batch.radii), put(batch.ball_mask), put(batch.ball_colors),
-                    put(batch.wall_colors))
+                    put(batch.wall_color))
         if positions is not None:
             counts = batch.ball_mask.sum(axis=1)
             scene = scene.with_positions(_pad_positions(positions, counts, scene))
         return scene
 
     # -- properties -------------------------------------------------------------------------
-    @property
-    def batch_size(self) -> int:
-        return self.vertices.shape[0]
-
     @property
     def device(self) -> torch.device:
         return self.vertices.device
@@ -110,7 +106,7 @@ class Scene(Rows):
         """Every frame of B trajectories at once: ``positions`` ``(B, T, N, 2)`` -> a scene of
         ``B * T`` items, item ``b * T + t`` being world ``b`` at frame ``t``."""
         p = to_tensor(positions, self.device, self.dtype)
-        n_b, n_n = self.batch_size, self.n_balls
+        n_b, n_n = self.n_worlds, self.n_balls
         if p.ndim != 4 or p.shape[0] != n_b or p.shape[2:] != (n_n, 2):
             raise ValueError(f"positions must have shape ({n_b}, T, {n_n}, 2), "
                              f"got {tuple(p.shape)}")
@@ -123,9 +119,9 @@ class Scene(Rows):
         ``(B, 2)`` tensor on the scene's device, of its dtype."""
         t = to_tensor(x, self.device, self.dtype)
         if t.shape == (2,):
-            t = t.expand(self.batch_size, 2)
-        if t.shape != (self.batch_size, 2):
-            raise ValueError(f"{name} must have shape (2,) or ({self.batch_size}, 2)")
+            t = t.expand(self.n_worlds, 2)
+        if t.shape != (self.n_worlds, 2):
+            raise ValueError(f"{name} must have shape (2,) or ({self.n_worlds}, 2)")
         return t
 
     # -- geometry ---------------------------------------------------------------------------
@@ -141,7 +137,7 @@ class Scene(Rows):
         masked edges are degenerate and far away (never nearest, never crossed)."""
         n_v = self.vertices.shape[1]
         count = self.vertex_mask.sum(1, keepdim=True)  # (B, 1)
-        idx = torch.arange(n_v, device=self.device).expand(self.batch_size, n_v)
+        idx = torch.arange(n_v, device=self.device).expand(self.n_worlds, n_v)
         nxt = torch.where(idx + 1 < count, idx + 1, 0)  # (B, V)
         ends = torch.gather(self.vertices, 1, nxt[..., None].expand(-1, -1, 2))
         far = torch.full_like(self.vertices, _FAR)
@@ -167,7 +163,7 @@ SCENE_FIELDS = ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "b
 
 def _pad_positions(positions, counts, scene: Scene) -> torch.Tensor:
     """Positions given per world or as one array, as a ``(B, N, 2)`` tensor (padding kept)."""
-    n_b, n_n = scene.batch_size, scene.n_balls
+    n_b, n_n = scene.n_worlds, scene.n_balls
     if isinstance(positions, torch.Tensor) or (
         isinstance(positions, np.ndarray) and positions.dtype != object
     ):

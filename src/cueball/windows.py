@@ -402,6 +402,6 @@ def window_states(shard, j: int, ball: int, pos: np.ndarray, n_v: int, n_n: int,
     center = (table.min(axis=0) + table.max(axis=0)) / 2
     out = {"vertices": verts, "vertex_mask": vmask, "positions": positions, "radii": radii,
            "ball_mask": bmask, "ball_colors": colors,
-           "wall_color": np.array(shard.wall_colors[j], dtype=np.float64),
+           "wall_color": np.array(shard.wall_color[j], dtype=np.float64),
            "ball": np.array(ball, dtype=np.int64), "frame_center": center}
     return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}

@@ -134,7 +134,7 @@ def execute_all(cfg: TaskConfig, trials: Sequence[Trial], forces: Sequence[np.nd
     push_f[np.arange(n), ball] = np.asarray(forces, dtype=np.float64).reshape(n, 2)
     # The pushed worlds' v_0 (the push replaces any force of the trial's world), computed as
     # WorldBatch.initial_velocities computes it for them.
-    packed = packed.with_velocities(batch.velocities + push_f / batch.masses[..., None])
+    packed = packed.with_initial_velocities(batch.velocities + push_f / batch.masses[..., None])
     roll = simulate_packed(packed, cfg.horizon, physics)
     dist, extra = cfg.spec.score(trials, roll)
     traj = roll.positions  # (B, T+1, N, 2), padded balls zero
