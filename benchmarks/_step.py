@@ -25,7 +25,7 @@ def preset_step(preset: str = "cpu", kind: str = "oc"):
     if cfg.channels_last:
         model = model.to(memory_format=torch.channels_last)
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    w, h = run.window.window, run.window.horizon
+    w, h = run.window.length, run.window.horizon
     x0 = torch.rand(b, w, *run.window.input_shape()[1:])  # (B, W, C, P, P)
     f0 = torch.zeros(b, w, 2)  # (B, W, 2)
     f0[:, 0] = torch.randn(b, 2) * 50_000.0

@@ -43,7 +43,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=256)
     ap.add_argument("--steps", type=int, default=10)
     ap.add_argument("--repeat", type=int, default=3, help="timed runs each; the best counts")
-    ap.add_argument("--task", default="reach", choices=("reach", "bank", "hit"))
+    ap.add_argument("--task", default="reach", choices=("reach", "bank", "intercept"))
     ap.add_argument("--family", default="rect")
     ap.add_argument("--obs", default="pixels", choices=("pixels", "state"))
     args = ap.parse_args()

@@ -97,7 +97,7 @@ def main() -> None:
         pred, data = get(args.model), BilliardsData(args.data)
     except ValueError as exc:  # a missing or unreadable checkpoint or dataset
         raise SystemExit(f"blank_glimpse_diagnosis: {exc}") from None
-    if not isinstance(pred, ModelPredictor) or pred.window.model != "oc":
+    if not isinstance(pred, ModelPredictor) or pred.window.kind != "oc":
         raise SystemExit("an object-centric checkpoint is needed")
     r = rows(pred, data)
     print(f"{args.model} on {args.data}: {len(r)} scored frames")

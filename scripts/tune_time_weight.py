@@ -16,7 +16,7 @@ from cueball.tasks import THRESHOLDS
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("task", choices=("reach", "hit"))
+    ap.add_argument("task", choices=("reach", "intercept"))
     ap.add_argument("model", help="checkpoint, shipped:NAME, oracle or cv")
     ap.add_argument("trials", type=int)
     ap.add_argument("weights", type=float, nargs="+", help="time weights (px per frame)")
@@ -26,7 +26,7 @@ def main() -> None:
     pred = get(args.model, horizon=1)
     for w in args.weights:
         cfg = PlanConfig(task=args.task, time_weight=w)
-        s = run_plan(pred.name, cfg, args.trials, args.seed, pred, workers=args.workers)["summary"]
+        s = run_plan(pred.kind, cfg, args.trials, args.seed, pred, workers=args.workers)["summary"]
         hits = " / ".join(f"{100 * s[f'hit_{p}']:.0f}" for p in THRESHOLDS)
         coll = f", collided {100 * s['collided']:.0f} %" if "collided" in s else ""
         print(f"{args.task} {args.model} w {w:g}: within 10 / 25 / 50 px {hits} %{coll}, mean "

@@ -61,7 +61,7 @@ CASES = [
     ("simulate-out", ["simulate", "--frames", "5", "--out", UNDER_A_FILE + ".mp4"],
      "is not a folder"),
     ("generate-out", ["generate", "--sequences", "2", "--out", UNDER_A_FILE], "is not a folder"),
-    ("train-out", ["train", "--model", "oc", "--data", "{r}/data", "--preset", "debug",
+    ("train-out", ["train", "--kind", "oc", "--data", "{r}/data", "--preset", "debug",
                    "--out", UNDER_A_FILE], "is not a folder"),
     ("evaluate-out", ["evaluate", "--model", "cv", "--data", "{r}/data",
                       "--out", UNDER_A_FILE + ".json"], "is not a folder"),
@@ -97,18 +97,18 @@ CASES = [
                                     "--out", "{r}/im"], "does not match its weights"),
     ("demo-nan-weights", ["demo", "--model", "{r}/nan.safetensors", "--out", "{r}/demo"],
      "non-finite weights"),
-    ("train-missing-data", ["train", "--model", "oc", "--data", "{r}/nodata", "--preset",
+    ("train-missing-data", ["train", "--kind", "oc", "--data", "{r}/nodata", "--preset",
                             "debug", "--out", "{r}/never-made"], "no such dataset"),
     # --set and --config
-    ("set-unknown-field", ["train", "--model", "oc", "--data", "{r}/data", "--preset", "debug",
+    ("set-unknown-field", ["train", "--kind", "oc", "--data", "{r}/data", "--preset", "debug",
                            "--set", "train.lrr=1", "--out", "{r}/t1"], "unknown field train.lrr"),
-    ("set-bad-kind", ["train", "--model", "oc", "--data", "{r}/data", "--preset", "debug",
+    ("set-bad-kind", ["train", "--kind", "oc", "--data", "{r}/data", "--preset", "debug",
                       "--set", "window.glimpse_px=4.5", "--out", "{r}/t2"], "takes an integer"),
-    ("set-bad-value", ["train", "--model", "oc", "--data", "{r}/data", "--preset", "debug",
+    ("set-bad-value", ["train", "--kind", "oc", "--data", "{r}/data", "--preset", "debug",
                        "--set", "train.lr=-1", "--out", "{r}/t3"], "lr > 0"),
-    ("set-derived", ["train", "--model", "oc", "--data", "{r}/data", "--preset", "debug",
+    ("set-derived", ["train", "--kind", "oc", "--data", "{r}/data", "--preset", "debug",
                      "--set", "model.image_px=40", "--out", "{r}/t4"], "follows the window"),
-    ("set-no-equals", ["train", "--model", "oc", "--data", "{r}/data", "--set", "train.lr",
+    ("set-no-equals", ["train", "--kind", "oc", "--data", "{r}/data", "--set", "train.lr",
                        "--out", "{r}/t5"], "FIELD=VALUE"),
     ("config-missing", ["train", "--config", "{r}/none.json", "--out", "{r}/t6"],
      "does not exist"),
@@ -213,7 +213,7 @@ def test_killed_writes_leave_no_temp_files_behind(tmp_path):
 
 def test_a_torn_last_metrics_line_does_not_block_resume(tmp_path, tiny, capsys):
     out = tmp_path / "run"
-    common = ["train", "--model", "oc", "--data", str(tiny / "data"), "--preset", "debug",
+    common = ["train", "--kind", "oc", "--data", str(tiny / "data"), "--preset", "debug",
               "--steps", "4", "--out", str(out)]
     assert main(common) == 0
     rows = (out / "metrics.jsonl").read_text()

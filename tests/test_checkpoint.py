@@ -78,7 +78,7 @@ def test_a_model_checkpoint_round_trips_and_is_deterministic(tmp_path):
     ["imagine", "--out", "{out}/im"],
     ["plan", "--trials", "1", "--out", "{out}/p.json"],
     ["demo", "--out", "{out}/d"],
-    ["train", "--model", "oc", "--data", "{data}", "--preset", "debug", "--out", "{out}/t"],
+    ["train", "--kind", "oc", "--data", "{data}", "--preset", "debug", "--out", "{out}/t"],
 ])
 def test_a_malicious_pickle_checkpoint_is_refused_and_runs_nothing(tmp_path, capsys, command,
                                                                     data):

@@ -14,7 +14,7 @@ from cueball.world import Table, World
 
 def test_simulate_writes_a_video_and_a_sidecar(tmp_path):
     out = tmp_path / "sim.mp4"
-    assert main(["simulate", "--worlds", "polygon", "--balls", "3", "--frames", "30",
+    assert main(["simulate", "--family", "polygon", "--balls", "3", "--frames", "30",
                  "--seed", "1", "--out", str(out)]) == 0
     reader = imageio.get_reader(out)
     frames = [f for f in reader]
@@ -78,3 +78,35 @@ def test_python_dash_m_entry_point():
     out = subprocess.run([sys.executable, "-m", "cueball", "--version"], capture_output=True,
                          text=True, check=True)
     assert out.stdout.startswith("cueball ")
+
+
+def test_train_kinds_are_the_model_kinds():
+    """cli.py spells the kinds without importing torch; they must be ``models.KINDS``."""
+    from cueball.cli import build_parser
+    from cueball.models import KINDS
+
+    train = build_parser()._subparsers._group_actions[0].choices["train"]
+    kind = next(a for a in train._actions if "--kind" in a.option_strings)
+    assert tuple(kind.choices) == KINDS
+
+
+@pytest.mark.parametrize(("old", "new", "value"), [
+    (["simulate", "--worlds"], "--family", "polygon"),
+    (["train", "--model"], "--kind", "fc"),
+])
+def test_old_option_names_still_work_and_say_the_new_one(capsys, old, new, value):
+    from cueball.cli import build_parser
+
+    args = build_parser().parse_args([*old, value, *(["--out", "x"] if old[0] == "train" else [])])
+    assert getattr(args, new.lstrip("-")) == value
+    assert f"{old[1]} is now called {new}" in capsys.readouterr().err
+    helptext = build_parser()._subparsers._group_actions[0].choices[old[0]].format_help()
+    assert new in helptext and old[1] + " " not in helptext
+
+
+def test_the_old_task_name_hit_plans_intercept(capsys):
+    from cueball.cli import build_parser
+
+    args = build_parser().parse_args(["plan", "--task", "hit", "--model", "cv", "--out", "x"])
+    assert args.task == "intercept"
+    assert "now called 'intercept'" in capsys.readouterr().err

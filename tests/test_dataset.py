@@ -284,7 +284,7 @@ def test_golden_fingerprints():
 
 # -- the command --------------------------------------------------------------------------------
 def test_generate_command(tmp_path, capsys):
-    args = ["generate", "--worlds", "rect", "--balls", "3", "--sequences", "12", "--seed", "1",
+    args = ["generate", "--family", "rect", "--balls", "3", "--sequences", "12", "--seed", "1",
             "--out", str(tmp_path), "--min-frames", "10", "--max-frames", "30", "--workers", "1"]
     assert main(args) == 0
     assert "sequences 0..11 of 12" in capsys.readouterr().out

@@ -31,8 +31,8 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monk
     one = loaded["shipped:oc-rect-1b"]  # reach and hit plan with the 1-ball model
     two = loaded["shipped:ioc-rect-3b"]  # pot with the interaction model
     assert [(task, pred is one, pred is two) for task, pred in planned] == [
-        ("reach", True, False), ("hit", True, False), ("pot", False, True)]
-    assert [sh["task"] for sh in s["shots"]] == ["reach", "reach", "hit", "pot"]
+        ("reach", True, False), ("intercept", True, False), ("pot", False, True)]
+    assert [sh["task"] for sh in s["shots"]] == ["reach", "reach", "intercept", "pot"]
     for sh in s["shots"]:
         assert (tmp_path / sh["video"]).stat().st_size > 0
         assert sh["min_distance_px"] >= 0 and isinstance(sh["hit_25"], bool)
@@ -46,7 +46,7 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monk
     assert json.loads((tmp_path / "summary.json").read_text())["seed"] == 20_000
     assert set(s["imagination_error_px"]) == {"5"}  # frames 5, 20, 60 that exist
     assert s["models"] == {"reach": "shipped:oc-rect-1b", "imagination": "shipped:ioc-rect-3b",
-                           "hit": "shipped:oc-rect-1b", "pot": "shipped:ioc-rect-3b"}
+                           "intercept": "shipped:oc-rect-1b", "pot": "shipped:ioc-rect-3b"}
     # Each shot's outcome is its push executed in the simulator: re-checked from the record
     import numpy as np
 
@@ -54,7 +54,7 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monk
     from cueball.tasks import execute, make_trial
 
     for sh in s["shots"]:
-        pc = PlanConfig(task=sh["task"], family=cfg.worlds)
+        pc = PlanConfig(task=sh["task"], family=cfg.family)
         out = execute(pc, make_trial(pc, s["seed"], sh["index"]), np.array(sh["force_newtons"]))
         # (the record rounds the force to 1 N: a few hundredths of a px at most)
         assert np.isclose(out["min_distance"], sh["min_distance_px"], atol=0.05)
@@ -65,12 +65,13 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monk
 
 
 def test_demo_without_reach_shots_links_only_what_it_wrote(tmp_path):
-    cfg = DemoConfig(worlds="polygon", balls=1, frames=3, reach_shots=0, population=4,
+    cfg = DemoConfig(family="polygon", balls=1, frames=3, reach_shots=0, population=4,
                      generations=1)
     s = run_demo(cfg, tmp_path, log=lambda _: None, progress=False)
-    assert [sh["task"] for sh in s["shots"]] == ["hit"] and not (tmp_path / "reach.png").exists()
+    assert [sh["task"] for sh in s["shots"]] == ["intercept"]
+    assert not (tmp_path / "reach.png").exists()
     assert "pot" not in s["models"]  # the pot shot is shot on rectangular tables only
-    assert s["models"]["hit"] == "shipped:oc-mixed-1b"  # one ball on polygons: nothing else
+    assert s["models"]["intercept"] == "shipped:oc-mixed-1b"  # one ball on polygons: nothing else
     md = (tmp_path / "summary.md").read_text()
     for link in re.findall(r"\]\(([^)]+)\)", md):
         assert (tmp_path / link).is_file(), link
@@ -83,11 +84,11 @@ def test_demo_on_a_missing_or_wrong_checkpoint_says_how_to_train_one(tmp_path, c
     assert "not a folder" in capsys.readouterr().err
     assert main(["demo", "--model", str(tmp_path / "nope.pt"), "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert "does not exist" in err and "cueball train --model oc" in err
+    assert "does not exist" in err and "cueball train --kind oc" in err
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a checkpoint")
     assert main(["demo", "--model", str(bad), "--out", str(tmp_path)]) == 2
-    assert "cueball train --model oc" in capsys.readouterr().err
+    assert "cueball train --kind oc" in capsys.readouterr().err
 
 
 def test_demo_refuses_a_frame_centric_model(tmp_path, capsys):

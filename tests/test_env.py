@@ -56,7 +56,7 @@ def test_action_maps_onto_the_force_range_and_reward_is_the_true_closest_distanc
 def test_target_is_drawn_where_the_observation_says():
     env = BilliardsEnv(image_px=64)
     obs, info = env.reset(seed=4)
-    origin, side = env._window()
+    origin, side = env._view()
     assert np.allclose(obs["target"], (info["target_px"] - origin) / side, atol=1e-6)
     # the ball is drawn where its centre maps: the darkest pixel lies within 2 px of it
     ball = (env._trial.world.positions[0] - origin) / side * 64
@@ -101,8 +101,8 @@ def _same(a: dict, b: dict, i: int | None = None) -> bool:
         np.array_equal(a[k], b[k] if i is None else b[k][i]) for k in a)
 
 
-@pytest.mark.parametrize(("task", "obs"), [("reach", "pixels"), ("hit", "pixels"),
-                                           ("bank", "state"), ("hit", "state"),
+@pytest.mark.parametrize(("task", "obs"), [("reach", "pixels"), ("intercept", "pixels"),
+                                           ("bank", "state"), ("intercept", "state"),
                                            ("pot", "pixels")])
 def test_the_vector_env_is_n_single_envs_stepped_together(task, obs):
     """make_vec(..., vector_entry_point): sub-environment i of a reset with seed s is the single
@@ -141,8 +141,8 @@ def test_the_vector_env_is_n_single_envs_stepped_together(task, obs):
         vec.reset(seed=[1, 2])
 
 
-@pytest.mark.parametrize(("task", "obs"), [("hit", "pixels"), ("bank", "pixels"),
-                                           ("reach", "state"), ("hit", "state"),
+@pytest.mark.parametrize(("task", "obs"), [("intercept", "pixels"), ("bank", "pixels"),
+                                           ("reach", "state"), ("intercept", "state"),
                                            ("pot", "pixels"), ("pot", "state")])
 def test_every_task_and_observation_passes_the_checker(task, obs):
     from gymnasium.utils.env_checker import check_env
@@ -151,13 +151,13 @@ def test_every_task_and_observation_passes_the_checker(task, obs):
 
 
 def test_hit_observes_the_moving_ball_and_scores_the_collision():
-    env = BilliardsEnv(task="hit", balls=2, image_px=48)
+    env = BilliardsEnv(task="intercept", balls=2, image_px=48)
     o, info = env.reset(seed=3)
     trial = env._trial
     assert o["frames_before"].shape == (trial.past.shape[0] - 1, 48, 48, 3)
     assert not np.array_equal(o["frames_before"][0], o["frame"])  # ball 1 moved
     np.testing.assert_array_equal(info["target_px"], trial.world.positions[1])
-    state = BilliardsEnv(task="hit", balls=2, obs="state")
+    state = BilliardsEnv(task="intercept", balls=2, obs="state")
     s, _ = state.reset(seed=3)
     np.testing.assert_allclose(s["velocities"], trial.world.velocities, rtol=1e-6)
     assert np.linalg.norm(s["velocities"][1]) > 0 and np.all(s["velocities"][0] == 0)
@@ -193,7 +193,7 @@ def test_a_bank_shot_that_never_meets_a_wall_scores_the_diagonal():
     with pytest.raises(ValueError, match="unknown obs"):
         BilliardsEnv(obs="sound")
     with pytest.raises(ValueError, match="balls >= 2"):
-        BilliardsEnv(task="hit", balls=1)
+        BilliardsEnv(task="intercept", balls=1)
 
 
 def test_the_vector_env_agrees_with_gymnasiums_sync_vector_env():

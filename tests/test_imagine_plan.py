@@ -95,7 +95,7 @@ def test_imagination_error_on_a_test_set(tmp_path):
     assert cv["frames"]["20"] > cv["frames"]["5"] >= 0
 
 
-@pytest.mark.parametrize("task", ["reach", "hit"])
+@pytest.mark.parametrize("task", ["reach", "intercept"])
 def test_trials_are_identical_across_methods_and_reproducible(task):
     cfg = PlanConfig(task=task, population=4, generations=2)
     a = run_plan("random", cfg, 3, seed=5)
@@ -113,7 +113,7 @@ def test_planning_in_worker_processes_gives_the_same_results():
     a torch model sent to them included."""
     run = resolve("oc", "debug", "x")
     model = ModelPredictor(DisplacementNet(run.model), run.window)
-    cfg = PlanConfig(task="hit", population=4, generations=2, horizon=10)
+    cfg = PlanConfig(task="intercept", population=4, generations=2, horizon=10)
     one = run_plan("oc", cfg, 3, seed=2, predictor=model, keep_first=True, keep_executed=True)
     two = run_plan("oc", cfg, 3, seed=2, predictor=model, keep_first=True, keep_executed=True,
                    workers=2)
@@ -127,7 +127,7 @@ def test_planning_in_worker_processes_gives_the_same_results():
         run_plan("cv", cfg, 2, seed=0, predictor=_Unsendable(1), workers=2)
 
 
-@pytest.mark.parametrize(("task", "w"), [("reach", 2.0), ("hit", 8.0), ("bank", 8.0)])
+@pytest.mark.parametrize(("task", "w"), [("reach", 2.0), ("intercept", 8.0), ("bank", 8.0)])
 def test_early_stopped_rollouts_change_no_cost(task, w):
     """Stopping a generation's rollouts once the time floor passes every candidate's cost so far
     is exact: every candidate's cost equals its cost rolled out to the horizon, and so do the
@@ -164,7 +164,7 @@ def test_early_stopped_rollouts_change_no_cost(task, w):
     assert plan_shot(Oracle(1), flat, trial, 0, 2)[1]["imagined_frames"] == 4 * flat.horizon
 
 
-@pytest.mark.parametrize("task", ["reach", "hit"])
+@pytest.mark.parametrize("task", ["reach", "intercept"])
 def test_rollouts_stop_exactly_when_the_last_candidate_arrives(task):
     """CV pushes straight along +x at 4 speeds: the reach target (hit: a resting ball, its
     centre) 400 px ahead is met at frame 400 / v. Up to then the cost so far is still falling
@@ -227,7 +227,7 @@ def test_the_time_weight_is_resolved_per_predictor_and_recorded():
     models do not; the resolved weight is what the JSON records."""
     run = resolve("oc", "debug", "x")
     learned = ModelPredictor(DisplacementNet(run.model), run.window)
-    for task in ("reach", "hit"):
+    for task in ("reach", "intercept"):
         cfg = PlanConfig(task=task)
         assert cfg.time_weight is None
         assert cfg.resolve(learned).time_weight == TASKS[task].time_weight > 0
@@ -247,7 +247,7 @@ class _Unsendable(ConstantVelocity):
 
 
 def test_hit_trials_show_the_moving_ball_before_the_push():
-    cfg = PlanConfig(task="hit")
+    cfg = PlanConfig(task="intercept")
     t = make_trial(cfg, 0, 0)
     assert t.past.shape == (cfg.context, 2, 2)
     assert np.allclose(t.past[-1], t.world.positions)
@@ -312,8 +312,8 @@ def test_execute_scores_the_true_outcome():
 
 def test_plan_command_writes_the_documented_json(tmp_path):
     out = tmp_path / "plan.json"
-    assert main(["plan", "--task", "hit", "--model", "cv", "--trials", "2", "--population", "4",
-                 "--generations", "2", "--seed", "3", "--out", str(out),
+    assert main(["plan", "--task", "intercept", "--model", "cv", "--trials", "2", "--population",
+                 "4", "--generations", "2", "--seed", "3", "--out", str(out),
                  "--figure", str(tmp_path / "f.png"), "--time-weight", "0.5",
                  "--threads", "1"]) == 0
     rec = json.loads(out.read_text())
@@ -343,7 +343,7 @@ def test_plan_command_writes_the_documented_json(tmp_path):
 
 def test_plan_takes_an_earlier_plans_config_and_set_overrides(tmp_path):
     first = tmp_path / "a.json"
-    assert main(["plan", "--task", "hit", "--model", "cv", "--trials", "1", "--population",
+    assert main(["plan", "--task", "intercept", "--model", "cv", "--trials", "1", "--population",
                  "4", "--generations", "2", "--set", "sigma0=0.3", "--out", str(first)]) == 0
     a = json.loads(first.read_text())
     assert a["config"]["sigma0"] == 0.3 and a["config"]["horizon"] == 40
@@ -415,7 +415,7 @@ def test_trials_on_another_family_and_the_paper_trials_unchanged():
     rect = make_trial(PlanConfig(), 0, 0)
     assert np.allclose(rect.world.positions, [[41.76802221952481, 30.246643001014487]])
     assert np.allclose(rect.target, [417.49333906557194, 142.2662033024958])
-    hit = make_trial(PlanConfig(task="hit"), 0, 3)
+    hit = make_trial(PlanConfig(task="intercept"), 0, 3)
     assert np.allclose(hit.world.positions, [[145.1740191461571, 412.8710204726505],
                                              [160.84982709767252, 157.02172924432054]])
     assert np.allclose(hit.world.velocities, [[0, 0], [2.8116988967405137, -4.920438087588668]])

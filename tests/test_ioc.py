@@ -42,7 +42,7 @@ def test_a_world_window_is_its_balls_windows(data):
     run = resolve("ioc", "debug", "x", sets={"window": {"hide_share": 0.5, "hide_margin": 5,
                                                         "contact_share": 0.5}})
     ds = WindowDataset(BilliardsData(data / "3b"), run.window, 8, seed=3, render=True)
-    oc = WindowDataset(ds.data, dataclasses.replace(run.window, model="oc"), 8, seed=3)
+    oc = WindowDataset(ds.data, dataclasses.replace(run.window, kind="oc"), 8, seed=3)
     for i in range(8):
         item = ds[i]
         seq, _, t0 = ds.draw(i)
@@ -155,7 +155,7 @@ def test_a_training_batch_groups_what_stepping_groups(data):
     batch = torch.utils.data.default_collate([item])
     rows, group = flatten_worlds(batch, run.window.history, "cpu")
     pos = ds.data.shards[0].frames(2)
-    w = run.window.window
+    w = run.window.length
     np.testing.assert_allclose(group.centers.numpy(), pos[:w].transpose(1, 0, 2), atol=1e-9)
     disp = np.diff(pos[:w], axis=0, prepend=pos[:1]).transpose(1, 0, 2)
     np.testing.assert_allclose(group.displacements.numpy(), disp, atol=1e-9)
@@ -184,7 +184,7 @@ def test_an_oc_checkpoint_starts_an_ioc_model_exactly(data, tmp_path):
     ckpt = read_checkpoint(out)
     assert ckpt["model_config"]["kind"] == "ioc" and "relation" in ckpt["model_config"]
     assert "relation" not in read_checkpoint(oc_path)["model_config"]
-    assert ModelPredictor.load(out).name == "ioc"
+    assert ModelPredictor.load(out).kind == "ioc"
     # An fc checkpoint does not start an ioc model.
     fc = save_checkpoint(tmp_path / "fc.safetensors", build(resolve("fc", "debug", "x").model),
                          resolve("fc", "debug", "x"), 0)

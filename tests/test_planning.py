@@ -32,14 +32,14 @@ def _debug_model(seed: int = 0) -> ModelPredictor:
     return ModelPredictor(DisplacementNet(run.model), run.window)
 
 
-@pytest.mark.parametrize("task", ["reach", "hit", "bank"])
+@pytest.mark.parametrize("task", ["reach", "intercept", "bank"])
 @pytest.mark.parametrize("name", ["oracle", "cv"])
 def test_a_trial_alone_and_in_lockstep_give_identical_results(task, name):
     """Exact predictors: planning 5 trials one by one, in one lockstep batch, or in blocks of 2
     gives the very same records (pushes, outcomes, frames imagined)."""
     pred = Oracle(1) if name == "oracle" else ConstantVelocity(1)
     cfg = PlanConfig(task=task, population=6, generations=3,
-                     time_weight=8.0 if task == "hit" else 2.0)
+                     time_weight=8.0 if task == "intercept" else 2.0)
     alone = run_plan(name, cfg, 5, seed=4, predictor=pred, lockstep=1)
     together = run_plan(name, cfg, 5, seed=4, predictor=pred)
     blocks = run_plan(name, cfg, 5, seed=4, predictor=pred, lockstep=2)
@@ -53,7 +53,7 @@ def test_a_learned_trial_in_lockstep_imagines_what_it_imagines_alone():
     """A network's rollouts of one trial's candidates, alone or stacked with other trials' (of
     other worlds), agree to float32 rounding; the planned pushes of a whole run stay close."""
     model = _debug_model()
-    cfg = PlanConfig(task="hit", population=5, generations=2, horizon=12)
+    cfg = PlanConfig(task="intercept", population=5, generations=2, horizon=12)
     trials = [make_trial(cfg, 0, i) for i in range(3)]
     rng = np.random.default_rng(0)
     forces = [force_of(rng.uniform([-1, 0], [1, 1], (5, 2)), cfg) for _ in trials]
@@ -86,7 +86,7 @@ def test_rows_that_stop_early_change_nothing_of_the_others():
                 assert same(part[i, :k], full[i, :k])
                 assert np.isnan(part[i, k:]).all()
             else:
-                assert same(part[i], full[i]), (pred.name, i)
+                assert same(part[i], full[i]), (pred.kind, i)
 
 
 def test_bank_counts_only_what_follows_the_first_wall_contact():
@@ -243,7 +243,8 @@ def _same_trial(a: Trial, b: Trial) -> bool:
 
 @pytest.mark.parametrize(("task", "family", "balls"), [
     ("reach", "rect", None), ("bank", "rect-large", 1),  # the fast path
-    ("reach", "polygon", None), ("reach", "rect", 2), ("hit", "rect", None)])  # sample_trial's
+    ("reach", "polygon", None), ("reach", "rect", 2),
+    ("intercept", "rect", None)])  # sample_trial's
 def test_sample_trials_draws_what_sample_trial_draws(task, family, balls):
     from cueball.tasks import sample_trial, sample_trials
 
@@ -259,7 +260,7 @@ def test_sample_trials_draws_what_sample_trial_draws(task, family, balls):
     assert [g.random() for g in again] == [g.random() for g in rngs]
 
 
-@pytest.mark.parametrize("task", ["reach", "bank", "hit"])
+@pytest.mark.parametrize("task", ["reach", "bank", "intercept"])
 def test_a_batch_of_shots_scores_each_as_it_scores_alone(task):
     from cueball.tasks import execute_all
 
@@ -275,5 +276,5 @@ def test_a_batch_of_shots_scores_each_as_it_scores_alone(task):
             assert np.array_equal(got[k], v) if isinstance(v, np.ndarray) else got[k] == v, k
     if task == "bank":  # both kinds of shot occur: some meet a wall, some do not
         assert {o["min_distance"] is None for o in together} == {True, False}
-    if task == "hit":
+    if task == "intercept":
         assert {o["collided"] for o in together} == {True, False}

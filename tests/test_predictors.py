@@ -144,13 +144,13 @@ def test_worlds_with_fewer_balls_are_padded():
     net = ModelPredictor(DisplacementNet(run.model), run.window)
     for pred in (Oracle(5), ConstantVelocity(5), net):
         u, _ = pred.step(pred.reset([a, b]), pos, forces)
-        assert u.shape == (2, 2, 5, 2) and np.all(u[0, 1] == 0), pred.name
+        assert u.shape == (2, 2, 5, 2) and np.all(u[0, 1] == 0), pred.kind
     with pytest.raises(ValueError, match="shape"):
         Oracle().step(Oracle().reset([a, b]), pos[:, :1], None)
 
 
 def test_get_and_bad_specs(tmp_path):
-    assert get("cv").name == "cv" and get("oracle").name == "oracle"
+    assert get("cv").kind == "cv" and get("oracle").kind == "oracle"
     with pytest.raises(ValueError, match="does not exist"):
         get(str(tmp_path / "missing.pt"))
     with pytest.raises(ValueError, match="at least one world"):

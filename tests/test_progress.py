@@ -44,7 +44,7 @@ def test_train_piped_to_a_log_prints_progress(tmp_path):
     generate(GenerateConfig(family="rect", balls=1, sequences=6, seed=3, min_frames=20,
                             max_frames=30), tmp_path / "d", workers=1)
     env = {**os.environ, "CUEBALL_PROGRESS_EVERY": "0", "OMP_NUM_THREADS": "1"}
-    done = subprocess.run([sys.executable, "-m", "cueball", "train", "--model", "oc", "--data",
+    done = subprocess.run([sys.executable, "-m", "cueball", "train", "--kind", "oc", "--data",
                            str(tmp_path / "d"), "--preset", "debug", "--out",
                            str(tmp_path / "r")], env=env, capture_output=True, text=True,
                           timeout=300)

@@ -11,7 +11,7 @@ from cueball.geometry import distance_to_boundary, points_in_polygon
 from cueball.render import (
     FrameRenderer,
     GlimpseRenderer,
-    frame_window,
+    frame_view,
     render_ball_glimpses,
     render_frames,
     render_glimpses,
@@ -55,7 +55,7 @@ def test_ball_mass_in_frames(pixel_size):
     for _ in range(5):
         w = lone_ball(rng.uniform(550, 650, 2), wall=[0.3, 0.3, 0.3])
         img = render_frames(Scene.from_worlds([w]), pixel_size, origin=(450, 450),
-                            size=(300, 300), color="grey")[0]  # no wall in this window
+                            size=(300, 300), color="grey")[0]  # no wall in this view
         mass, _ = ink_centroid(img)
         assert mass * pixel_size**2 == pytest.approx(np.pi * R**2, rel=0.01)
 
@@ -122,7 +122,7 @@ def test_a_world_renders_the_same_in_a_batch_and_in_another_thread():
 
     worlds = mixed_worlds()
     sc = Scene.from_worlds(worlds)
-    origin, size = frame_window(sc)
+    origin, size = frame_view(sc)
     batch = render_frames(sc, origin=origin, size=size)
     alone_scene = Scene.from_worlds(worlds[:1])
     alone = render_frames(alone_scene, origin=origin, size=size)
@@ -143,7 +143,7 @@ def test_batch_equals_single_renders(color):
     worlds = mixed_worlds()
     assert len({w.table.n_vertices for w in worlds}) > 2 and len({w.n_balls for w in worlds}) > 2
     sc = Scene.from_worlds(worlds)
-    origin, size = frame_window(sc)
+    origin, size = frame_view(sc)
     frames = render_frames(sc, 2.0, origin=origin, size=size, color=color)
     glimpses = render_ball_glimpses(sc, 0, color=color, chunk_pixels=3 * 64 * 64)
     for i, w in enumerate(worlds):
@@ -178,9 +178,9 @@ def test_a_prepared_glimpse_renderer_draws_the_same_bits_as_render_glimpses(colo
 
 @pytest.mark.parametrize("color", ["rgb", "grey"])
 def test_a_prepared_frame_renderer_draws_the_same_bits_as_render_frames(color):
-    """FC imagination's renderer draws each item's table layer once (its window does not move)
+    """FC imagination's renderer draws each item's table layer once (its view does not move)
     and the balls over a copy of it at every call: at new positions every frame equals
-    render_frames of the moved scene, bit for bit, with one window per item or one for all."""
+    render_frames of the moved scene, bit for bit, with one view per item or one for all."""
     sc = Scene.from_worlds(mixed_worlds())
     rng = np.random.default_rng(4)
     origins = torch.from_numpy(rng.uniform(-40, 40, (sc.n_worlds, 2)))
@@ -260,7 +260,7 @@ def test_wall_coverage_matches_reference_on_nonconvex_tables(ps):
     worlds = [sample_world("polygon", 1, rng, shape=s) for s in ("T", "vnotch", "convex")]
     worlds = [w.replace(ball_colors=[WHITE], wall_color=[0.0, 0.0, 0.0]) for w in worlds]
     sc = Scene.from_worlds(worlds, dtype=torch.float64)
-    origin, size = frame_window(sc, ps)
+    origin, size = frame_view(sc, ps)
     img = render_frames(sc, ps, origin=origin, size=size, color="grey")[:, 0]  # (B, H, W)
     n_h, n_w = img.shape[1:]
     xx, yy = np.meshgrid(origin[0] + (np.arange(n_w) + 0.5) * ps,

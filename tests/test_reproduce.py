@@ -61,7 +61,7 @@ def test_every_stage_runs_and_the_report_has_the_papers_numbers(done):
     page = (out / "index.html").read_text()
     assert "<table>" in page and 'src="imagine/oc-1b-rect-large/imagination.gif"' in page
     assert "Table 1" in report and "(5.1°/0.03)" in report  # the paper's OC t+1, beside ours
-    assert "(95 / 100 / 100)" in report and "| hit | rect | oc |" in report
+    assert "(95 / 100 / 100)" in report and "| intercept | rect | oc |" in report
     assert "| bank | rect | oc |" in report and "| reach | polygon | oc |" in report
     assert "| reach | rect-large | oc |" in report
     assert "imagine/oc-1b-rect-large/imagination.gif" in report

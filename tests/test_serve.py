@@ -154,9 +154,9 @@ def test_plan_reach_with_the_oracle_hits_and_is_scored(client):
 
 def test_plan_hit_and_bank(client):
     rec = world_of(client, balls=2, seed=3)
-    hit = client.post("/api/plan", json={"world": rec["world"], "task": "hit", "target_ball": 1,
-                                         "model": "cv"}).json()
-    assert hit["task"] == "hit" and hit["score"]["collided"] in (True, False)
+    hit = client.post("/api/plan", json={"world": rec["world"], "task": "intercept",
+                                         "target_ball": 1, "model": "cv"}).json()
+    assert hit["task"] == "intercept" and hit["score"]["collided"] in (True, False)
     assert hit["score"]["collided"] == (hit["score"]["min_distance"] == 0)
     w = World.from_dict(rec["world"])
     lo, hi = w.table.bounds
@@ -201,7 +201,7 @@ BAD = [
     ("/api/plan", {"world": "W", "task": "reach", "model": "cv"}, "needs a target"),
     ("/api/plan", {"world": "W", "task": "reach", "target": [-9999, 0], "model": "cv"},
      "on the table"),
-    ("/api/plan", {"world": "W", "task": "hit", "target_ball": 0, "model": "cv"}, "differ"),
+    ("/api/plan", {"world": "W", "task": "intercept", "target_ball": 0, "model": "cv"}, "differ"),
     ("/api/plan", {"world": "W", "task": "fly", "model": "cv"}, "task"),
     ("/api/plan", {"world": "W", "target": [1, 1], "model": "nope"}, "unknown model"),
     ("/api/timing", {"first_picture_ms": -1}, "first_picture_ms"),
@@ -256,7 +256,7 @@ def test_config_and_model_errors_are_clear(tmp_path):
         Predictors([MODEL, MODEL])
     assert model_name("runs/oc-1b/model.safetensors") == "oc-1b"
     assert model_name("shipped:oc-mixed-1b") == "oc-mixed-1b"
-    assert get("cv").name == "cv"
+    assert get("cv").kind == "cv"
 
 
 def test_serve_command_rejects_bad_options(capsys, tmp_path):

@@ -79,7 +79,7 @@ def test_limits_and_requests_are_checked_without_a_server():
     with pytest.raises(BadRequest, match="not a learned model"):
         preds.learned("cv")
     with pytest.raises(BadRequest, match="differ"):
-        plan_push(preds, world, "hit", 0, None, 0, "cv", 0)
+        plan_push(preds, world, "intercept", 0, None, 0, "cv", 0)
     assert np.array_equal(parse_world(world.to_dict(), limits).positions, world.positions)
 
 

@@ -73,7 +73,7 @@ def test_the_score_measures_with_the_costs_distance(task):
         if first is None:
             continue
         d = spec.distance(goal, traj, np.array([first]))[0]
-        if task == "hit" and out["collided"]:
+        if task == "intercept" and out["collided"]:
             assert out["min_distance"] == 0.0
         else:
             assert out["min_distance"] == pytest.approx(max(d, 0.0) if task != "bank" else d)

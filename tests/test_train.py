@@ -147,7 +147,7 @@ def test_split_holds_out_the_last_sequences():
 @pytest.mark.parametrize("kind", ["oc", "fc"])
 def test_train_command_writes_a_self_describing_run(tmp_path, data, kind):
     out = tmp_path / kind
-    assert main(["train", "--model", kind, "--data", str(data / "1b"), "--preset", "debug",
+    assert main(["train", "--kind", kind, "--data", str(data / "1b"), "--preset", "debug",
                  "--out", str(out)]) == 0
     rows = [json.loads(line) for line in (out / "metrics.jsonl").read_text().splitlines()]
     assert rows[-1]["step"] == PRESETS["debug"].train.steps and "val_loss" in rows[-1]
@@ -164,14 +164,14 @@ def test_train_command_writes_a_self_describing_run(tmp_path, data, kind):
         assert torch.equal(v, ckpt["model"][k])
     assert list((out / "tb").iterdir()), "TensorBoard scalars"
     # A second run into the same folder is refused without --resume.
-    assert main(["train", "--model", kind, "--data", str(data / "1b"), "--preset", "debug",
+    assert main(["train", "--kind", kind, "--data", str(data / "1b"), "--preset", "debug",
                  "--out", str(out)]) == 2
 
 
 def test_any_config_field_can_be_set_and_a_run_started_from_another_runs_config(tmp_path,
                                                                                   data):
     out = tmp_path / "a"
-    assert main(["train", "--model", "oc", "--data", str(data / "1b"), "--preset", "debug",
+    assert main(["train", "--kind", "oc", "--data", str(data / "1b"), "--preset", "debug",
                  "--set", "train.lr=3e-4", "--set", "window.glimpse_px=24", "--set",
                  "model.lstm=12", "--set", "train.bf16=false", "--steps", "3",
                  "--out", str(out)]) == 0
@@ -202,7 +202,7 @@ def test_training_lowers_the_validation_loss(tmp_path):
 
 
 def test_sigkilled_run_resumes_to_the_same_weights(tmp_path, data):
-    common = [sys.executable, "-m", "cueball", "train", "--model", "oc", "--data",
+    common = [sys.executable, "-m", "cueball", "train", "--kind", "oc", "--data",
               str(data / "1b"), "--preset", "debug"]
     # One thread: multi-threaded CPU kernels may round differently when the machine is busy
     # (seen in CI), which no checkpoint can pin down; resuming itself must add no difference.
@@ -240,18 +240,18 @@ def test_init_starts_from_another_checkpoint(tmp_path, data):
 
 
 def test_bad_train_arguments(tmp_path, data, capsys):
-    assert main(["train", "--model", "oc", "--data", str(tmp_path / "nope"), "--preset", "debug",
+    assert main(["train", "--kind", "oc", "--data", str(tmp_path / "nope"), "--preset", "debug",
                  "--out", str(tmp_path / "o")]) == 2
     assert "no such dataset" in capsys.readouterr().err
-    assert main(["train", "--model", "oc", "--data", str(data / "1b"), "--preset", "debug",
+    assert main(["train", "--kind", "oc", "--data", str(data / "1b"), "--preset", "debug",
                  "--out", str(tmp_path / "o"), "--init", str(tmp_path / "missing.pt")]) == 2
     assert "does not exist" in capsys.readouterr().err
     # --init takes shipped:NAME like every other checkpoint argument: an unknown name is one
     # line; a shipped one is found (and then refused: the debug network is another shape).
-    assert main(["train", "--model", "oc", "--data", str(data / "1b"), "--preset", "debug",
+    assert main(["train", "--kind", "oc", "--data", str(data / "1b"), "--preset", "debug",
                  "--out", str(tmp_path / "o2"), "--init", "shipped:nope"]) == 2
     assert "nope" in capsys.readouterr().err
-    assert main(["train", "--model", "oc", "--data", str(data / "1b"), "--preset", "debug",
+    assert main(["train", "--kind", "oc", "--data", str(data / "1b"), "--preset", "debug",
                  "--out", str(tmp_path / "o3"), "--init", "shipped:oc-rect-1b"]) == 2
     err = capsys.readouterr().err
     assert "does not match" in err and "oc-rect-1b.safetensors" in err
@@ -261,7 +261,7 @@ def test_torchrun_two_processes_match_one(tmp_path, data):
     """DDP on 2 CPU processes (gloo) follows the single-process loss trajectory."""
     one = train(resolve("oc", "debug", data / "1b"), tmp_path / "one", progress=False)
     cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2",
-           "-m", "cueball", "train", "--model", "oc", "--data", str(data / "1b"), "--preset",
+           "-m", "cueball", "train", "--kind", "oc", "--data", str(data / "1b"), "--preset",
            "debug", "--out", str(tmp_path / "two")]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "GLOO_SOCKET_IFNAME": "lo"}
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)

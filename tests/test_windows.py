@@ -14,8 +14,8 @@ from cueball.render import render_glimpses
 from cueball.scene import Scene
 from cueball.windows import WindowDataset
 
-OC = WindowConfig(model="oc")
-FC = WindowConfig(model="fc")
+OC = WindowConfig(kind="oc")
+FC = WindowConfig(kind="fc")
 
 
 @pytest.fixture(scope="module")
@@ -136,7 +136,7 @@ def test_a_share_of_windows_holds_a_ball_contact(two, one):
     def holds_contact(seq, ball, t0) -> bool:
         ev = shard.seq_events(seq)
         mine = ev[(ev[:, 2] >= 0) & ((ev[:, 1] == ball) | (ev[:, 2] == ball)), 0]
-        return bool(np.any((mine >= t0) & (mine < t0 + cfg.window)))
+        return bool(np.any((mine >= t0) & (mine < t0 + cfg.length)))
 
     draws = [ds.draw(i) for i in range(len(ds))]
     share = np.mean([holds_contact(*d) for d in draws])
@@ -145,7 +145,7 @@ def test_a_share_of_windows_holds_a_ball_contact(two, one):
     expected = 0.5 + 0.5 * base
     assert abs(share - expected) < 5 * np.sqrt(expected * (1 - expected) / len(draws))
     assert base < 0.5 < share
-    assert all(0 <= t0 <= int(shard.lengths[s]) - cfg.window for s, _, t0 in draws)
+    assert all(0 <= t0 <= int(shard.lengths[s]) - cfg.length for s, _, t0 in draws)
     # Every listed contact is a ball-ball event of that ball.
     for seq, ball, frame in ds.contacts[:50]:
         ev = shard.seq_events(int(seq))
@@ -208,7 +208,7 @@ def test_glimpses_are_centred_on_the_ball_in_their_own_frame(one):
 
 
 def test_rgb_glimpses_have_three_channels_per_frame(two):
-    cfg = WindowConfig(color="rgb", window=5, history=2, glimpse_px=32)
+    cfg = WindowConfig(color="rgb", length=5, history=2, glimpse_px=32)
     x = WindowDataset(two, cfg, samples=2)[0]["inputs"]
     assert x.shape == (5, 6, 32, 32) and x.dtype == torch.float32
     assert not torch.equal(x[:, 0], x[:, 1])  # colour, not grey
@@ -228,7 +228,7 @@ def assert_same_batches(a: list[dict], b: list[dict]) -> None:
 
 
 def test_loaders_are_deterministic_across_workers(two):
-    small = WindowConfig(window=6, horizon=5, glimpse_px=32)
+    small = WindowConfig(length=6, horizon=5, glimpse_px=32)
     make = lambda seed: WindowDataset(two, small, samples=20, seed=seed)  # noqa: E731
     a = collect(DataLoader(make(5), batch_size=10, num_workers=0))
     b = collect(DataLoader(make(5), batch_size=10, num_workers=0))
@@ -248,11 +248,11 @@ def test_loaders_are_deterministic_across_workers(two):
 
 
 @pytest.mark.parametrize(("data", "cfg"), [
-    ("mixed", OC), ("mixed", FC), ("mixed", WindowConfig(model="fc", color="rgb", frame_px=48)),
+    ("mixed", OC), ("mixed", FC), ("mixed", WindowConfig(kind="fc", color="rgb", frame_px=48)),
     ("poly", OC), ("poly", FC),
-    ("mixed", WindowConfig(model="oc", hide_share=1.0, hide_margin=2, horizon=2,
+    ("mixed", WindowConfig(kind="oc", hide_share=1.0, hide_margin=2, horizon=2,
                            contact_share=0.5)),
-    ("poly", WindowConfig(model="oc", hide_share=1.0, hide_margin=2, horizon=2)),
+    ("poly", WindowConfig(kind="oc", hide_share=1.0, hide_margin=2, horizon=2)),
 ], ids=["oc", "fc", "fc-rgb", "polygon-oc", "polygon-fc", "oc-hidden", "polygon-oc-hidden"])
 def test_render_paths_agree(request, dirs, data, cfg):
     source = request.getfixturevalue("mixed") if data == "mixed" else BilliardsData(dirs[data])
@@ -267,11 +267,11 @@ def test_render_paths_agree(request, dirs, data, cfg):
     for k in ("forces", "targets", "target_mask", "velocities", "index"):
         assert torch.equal(a[k], b[k])
     with pytest.raises(ValueError, match="frames per window"):
-        render_inputs(b, WindowConfig(model=cfg.model, history=2), device="cpu")
+        render_inputs(b, WindowConfig(kind=cfg.kind, history=2), device="cpu")
 
 
 def test_fc_mask_channel(two):
-    cfg = WindowConfig(model="fc", frame_px=128)
+    cfg = WindowConfig(kind="fc", frame_px=128)
     ds = WindowDataset(two, cfg, samples=4, seed=4)
     pixel = cfg.frame_world / cfg.frame_px
     for item in windows_of(ds, 4):
@@ -295,7 +295,7 @@ def test_fc_mask_channel(two):
 
 
 # -- walls that leave the view (hide_share) ----------------------------------------------------
-HIDE = WindowConfig(model="oc", glimpse_px=32, hide_share=1.0, hide_margin=3, horizon=3)
+HIDE = WindowConfig(kind="oc", glimpse_px=32, hide_share=1.0, hide_margin=3, horizon=3)
 
 
 def _side_contacts(track: np.ndarray, vel: np.ndarray) -> list[set[int]]:
@@ -329,7 +329,7 @@ def test_hidden_walls_glimpse_a_bigger_table(one):
         contacts = _side_contacts(track, vel)
         table = shard.table(j)
         lo, hi = table.min(0), table.max(0)
-        for w in range(HIDE.window):
+        for w in range(HIDE.length):
             f = t0 + w
             lo_f, hi_f = lo.copy(), hi.copy()
             for side in range(4):
@@ -351,7 +351,7 @@ def test_hidden_walls_glimpse_a_bigger_table(one):
                                   color="grey").numpy()[0, 0]
             np.testing.assert_allclose(x[w], ref, atol=1e-5)
             checked += 1
-    assert checked == 60 * HIDE.window and hidden_frames > 100
+    assert checked == 60 * HIDE.length and hidden_frames > 100
 
 
 def test_hiding_draws_its_own_stream_and_share(two):
@@ -366,13 +366,13 @@ def test_hiding_draws_its_own_stream_and_share(two):
     on = (draws >= 0).any(1).mean()
     expected = 0.3 * (1 - 0.5 ** 4)  # a window hides, and at least one side is picked
     assert abs(on - expected) < 5 * np.sqrt(expected * (1 - expected) / len(draws))
-    assert draws.max() < cfg.window and draws.min() == -1
+    assert draws.max() < cfg.length and draws.min() == -1
     # Items collate whether they hide or not, and the windows' targets are unchanged.
     a, b = plain[7], ds[7]
     assert np.array_equal(a["targets"], b["targets"])
     assert b["states"]["vertices"].shape == (cfg.n_frames, *a["states"]["vertices"].shape)
     with pytest.raises(ValueError, match="object-centric"):
-        WindowConfig(model="fc", hide_share=0.5)
+        WindowConfig(kind="fc", hide_share=0.5)
     with pytest.raises(ValueError, match="hide_margin"):  # would hide bounces in the targets
         WindowConfig(hide_share=0.5, hide_margin=5)
 
@@ -381,7 +381,7 @@ def test_hidden_polygon_leaves_only_the_balls(dirs):
     """A non-rectangular table leaves the view as a whole: the glimpse is that of the balls on
     an unbounded table (a huge square), and comes back near the ball's wall contacts."""
     data = BilliardsData(dirs["poly"])
-    cfg = WindowConfig(model="oc", glimpse_px=32, hide_share=1.0, hide_margin=2, horizon=2)
+    cfg = WindowConfig(kind="oc", glimpse_px=32, hide_share=1.0, hide_margin=2, horizon=2)
     ds = WindowDataset(data, cfg, samples=400, seed=1, render=True)
     hidden = shown = 0
     for i in range(400):
@@ -395,7 +395,7 @@ def test_hidden_polygon_leaves_only_the_balls(dirs):
         x = ds[i]["inputs"].numpy()[:, -1]
         pos = shard.frames(j)
         big = 1e5 * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=np.float64)
-        for w in range(starts[0], cfg.window):
+        for w in range(starts[0], cfg.length):
             f = t0 + w
             if np.any(np.abs(walls - f) <= cfg.hide_margin):
                 shown += 1
@@ -413,8 +413,19 @@ def test_hidden_polygon_leaves_only_the_balls(dirs):
 
 
 # -- errors --------------------------------------------------------------------------------------
+def test_old_field_names_are_read():
+    """Configs written by cueball 0.1.0 named the kind ``model`` and the length ``window``."""
+    new = WindowConfig(kind="fc", length=7)
+    assert WindowConfig.from_dict(new.to_dict()) == new
+    old = {("model" if k == "kind" else "window" if k == "length" else k): v
+           for k, v in new.to_dict().items()}
+    assert WindowConfig.from_dict(old) == new
+    with pytest.raises(ValueError, match="both 'model' and 'kind'"):
+        WindowConfig.from_dict({"model": "oc", "kind": "oc"})
+
+
 @pytest.mark.parametrize(("field", "value", "match"), [
-    ("model", "cnn", "model"), ("color", "gray", "color"), ("window", 0, "window"),
+    ("kind", "cnn", "kind"), ("color", "gray", "color"), ("length", 0, "length"),
     ("horizon", -1, "horizon"), ("history", 2.5, "history"), ("glimpse_px", 0, "glimpse_px"),
     ("frame_px", True, "frame_px"), ("glimpse_world", 0.0, "glimpse_world"),
     ("frame_world", float("nan"), "frame_world"), ("glimpse_world", "600", "glimpse_world"),
@@ -433,7 +444,7 @@ def test_bad_dataset_arguments(two, dirs, tmp_path):
     with pytest.raises(ValueError, match="seed"):
         WindowDataset(two, OC, samples=1, seed=-1)
     with pytest.raises(ValueError, match="long enough"):
-        WindowDataset(two, WindowConfig(window=61), samples=1)
+        WindowDataset(two, WindowConfig(length=61), samples=1)
     with pytest.raises(TypeError):
         WindowDataset(two, {"model": "oc"}, samples=1)
     ds = WindowDataset(dirs["two"], OC, samples=3)  # a path opens the dataset

@@ -102,8 +102,8 @@ class RunConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> RunConfig:
-        return cls(model=ModelConfig.from_dict(d["model"]), window=WindowConfig(**d["window"]),
-                   train=TrainConfig(**d["train"]),
+        return cls(model=ModelConfig.from_dict(d["model"]),
+                   window=WindowConfig.from_dict(d["window"]), train=TrainConfig(**d["train"]),
                    **{k: v for k, v in d.items() if k not in ("model", "window", "train")})
 
 
@@ -276,7 +276,7 @@ def shipped_checkpoint(name: str = "oc-rect-1b") -> Path:
     if not path.is_file():
         have = sorted(p.stem for p in SHIPPED.glob("*.safetensors"))
         raise ValueError(f"no shipped checkpoint {name!r} (have {have}); train one with "
-                         "`cueball train --model oc --data DIR --preset cpu --out DIR`")
+                         "`cueball train --kind oc --data DIR --preset cpu --out DIR`")
     return path
 
 

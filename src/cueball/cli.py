@@ -43,6 +43,38 @@ def _int_at_least(lo: int):
 _positive_int, _nonneg_int = _int_at_least(1), _int_at_least(0)
 
 
+class _Renamed(argparse.Action):
+    """An option's old name, still taken (hidden from ``--help``): it stores into the new
+    option's ``dest`` and says the new name once on stderr."""
+
+    def __init__(self, option_strings, dest, new: str, **kwargs) -> None:
+        self.new = new
+        super().__init__(option_strings, dest, help=argparse.SUPPRESS,
+                         default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"cueball: {option_string} is now called {self.new}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+RENAMED_TASKS = {"hit": "intercept"}
+"""Task names of cueball 0.1.0, still taken on the command line."""
+
+
+def _task_name(text: str) -> str:
+    """A ``--task`` value, an old name (:data:`RENAMED_TASKS`) taken with a note."""
+    if text in RENAMED_TASKS:
+        print(f"cueball: task {text!r} is now called {RENAMED_TASKS[text]!r}", file=sys.stderr)
+        return RENAMED_TASKS[text]
+    return text
+
+
+def _renamed(p, old: str, new: str, **kwargs) -> None:
+    """Take ``old`` as a hidden alias of the option ``new`` (added before it)."""
+    p.add_argument(old, action=_Renamed, new=new, dest=new.lstrip("-").replace("-", "_"),
+                   **kwargs)
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -54,10 +86,11 @@ def _positive_float(text: str) -> float:
 
 
 def _add_world_options(p, balls: int) -> None:
-    """``--worlds``, ``--balls`` and ``--seed``: which worlds to sample."""
+    """``--family``, ``--balls`` and ``--seed``: which worlds to sample."""
     from cueball.families import FAMILIES
 
-    p.add_argument("--worlds", choices=FAMILIES, default="rect", help="world family (default rect)")
+    p.add_argument("--family", choices=FAMILIES, default="rect", help="world family (default rect)")
+    _renamed(p, "--worlds", "--family", choices=FAMILIES)
     p.add_argument("--balls", type=_positive_int, default=balls,
                    help=f"balls per world (default {balls})")
     p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
@@ -127,14 +160,15 @@ def _add_train(sub) -> None:
 
     p = sub.add_parser(
         "train",
-        help="train the object-centric (oc) or frame-centric (fc) model",
+        help="train a model: object-centric (oc), frame-centric (fc) or interacting (ioc)",
         description="Train a model on a dataset folder (from `cueball generate`) with a named "
         "preset. The run folder gets config.json, metrics.jsonl, ckpt.pt (latest, for --resume), "
         "model.safetensors (final; weights and config, safe to share) and TensorBoard scalars "
         "in tb/.",
     )
-    p.add_argument("--model", choices=("oc", "fc", "ioc"),  # models.KINDS (torch-free here)
-                   help="the model (not with --config)")
+    kinds = ("oc", "fc", "ioc")  # models.KINDS, torch-free here (tests/test_cli.py checks)
+    p.add_argument("--kind", choices=kinds, help="the model kind (not with --config)")
+    _renamed(p, "--model", "--kind", choices=kinds)
     p.add_argument("--data", type=Path,
                    help="dataset folder or shard file (with --config: default its data)")
     p.add_argument("--preset", choices=tuple(PRESETS), default="cpu")
@@ -207,11 +241,11 @@ def _add_plan(sub) -> None:
 
     p = sub.add_parser(
         "plan",
-        help="plan pushes with CMA-ES over imagined rollouts (reach, hit, bank, pot)",
+        help="plan pushes with CMA-ES over imagined rollouts (reach, intercept, bank, pot)",
         description="Plan shots with a predictor (CMA-ES over its imagined rollouts; the trials "
         "run in lockstep, every trial's population of a generation imagined in one batch) or at "
         "random, execute each chosen push in the simulator and score it: reach -- hit within "
-        "10/25/50 px of the target; hit -- a collision with the moving ball; bank -- reach, "
+        "10/25/50 px of the target; intercept -- a collision with the moving ball; bank -- reach, "
         "counting only what follows the ball's first wall contact; pot -- the object ball "
         "(ball 1) within 10/25/50 px of the target after the cue ball meets it. Writes JSON "
         "with every trial (docs/planning.md). The same --seed gives the same trials for every "
@@ -219,9 +253,10 @@ def _add_plan(sub) -> None:
     )
     from cueball.families import FAMILIES
 
-    p.add_argument("--task", choices=TASKS, help="the task (default reach)")
-    p.add_argument("--worlds", choices=FAMILIES,
+    p.add_argument("--task", choices=TASKS, type=_task_name, help="the task (default reach)")
+    p.add_argument("--family", choices=FAMILIES,
                    help="world family of the trials (default rect, the paper's)")
+    _renamed(p, "--worlds", "--family", choices=FAMILIES)
     p.add_argument("--model", required=True,
                    help="checkpoint (.safetensors, a run folder, shipped:NAME), oracle, cv or "
                         "random")
@@ -263,12 +298,12 @@ def _add_demo(sub) -> None:
         "demo",
         help="the main job: imagination, planned shots and a summary, on the shipped model",
         description="Sample unseen worlds, show the object-centric model's visual imagination "
-        "beside the truth, plan reach shots and one hit shot with it (CMA-ES over imagined "
+        "beside the truth, plan reach shots and one intercept shot with it (CMA-ES over imagined "
         "rollouts), execute them in the simulator and write OUT: videos, planning figures and "
         "summary.md. A few minutes on a 2-core CPU.",
     )
     p.add_argument("--model", help="checkpoint to use for everything (default: the shipped "
-                   "oc-rect-1b for reach and hit, oc-rect-3b for imagination)")
+                   "oc-rect-1b for reach and intercept, oc-rect-3b for imagination)")
     _add_world_options(p, balls=2)
     p.add_argument("--frames", type=_positive_int, default=60, help="imagination frames")
     p.add_argument("--shots", type=_nonneg_int, default=3, help="reach shots to plan")
@@ -284,9 +319,9 @@ def _add_reproduce(sub) -> None:
         "reproduce",
         help="the paper end to end: data, training, evaluation, imagination, planning, report",
         description="Generate the datasets, train OC and FC for 1, 2, 3 balls (curriculum), run "
-        "--suite paper, measure imagination, plan (reach and hit, every method) and write "
-        "OUT/report.md with the paper's numbers beside ours. Resumable: a re-run skips the "
-        "stages that finished with the same inputs and configuration (OUT/stages.json).",
+        "--suite paper, measure imagination, plan (reach, bank, intercept and pot, every method) "
+        "and write OUT/report.md with the paper's numbers beside ours. Resumable: a re-run skips "
+        "the stages that finished with the same inputs and configuration (OUT/stages.json).",
     )
     p.add_argument("--preset", choices=tuple(PRESETS), default="cpu",
                    help="cpu (a 2-core CPU; sized for 150 min, measured 164 min on one "

@@ -54,7 +54,7 @@ def cmd_simulate(args) -> int:
     if args.world is not None:
         world = World.load(args.world)
     else:
-        world = sample_world(args.worlds, args.balls, np.random.default_rng(args.seed))
+        world = sample_world(args.family, args.balls, np.random.default_rng(args.seed))
     v = world.table.vertices
     side = float((v.max(axis=0) - v.min(axis=0)).max()) * args.scale
     if side > MAX_VIDEO_PX:
@@ -69,7 +69,7 @@ def cmd_simulate(args) -> int:
     write_json(sidecar, {
         "cueball_version": __version__,
         "command": "simulate",
-        "config": {"worlds": args.worlds if args.world is None else None,
+        "config": {"family": args.family if args.world is None else None,
                    "world_file": str(args.world) if args.world is not None else None,
                    "balls": world.n_balls, "frames": args.frames, "seed": args.seed,
                    "fps": args.fps, "scale": args.scale, "trail": args.trail,
@@ -89,12 +89,12 @@ def cmd_generate(args) -> int:
     from cueball.generate import GenerateConfig, generate, shard_range
 
     check_writable(args.out, folder=True)
-    cfg = GenerateConfig(family=args.worlds, balls=args.balls, sequences=args.sequences,
+    cfg = GenerateConfig(family=args.family, balls=args.balls, sequences=args.sequences,
                          seed=args.seed, min_frames=args.min_frames,
                          max_frames=args.max_frames, physics=physics_config(args))
     start, stop = shard_range(cfg.sequences, *args.shard)
     t0 = time.perf_counter()
-    with progress_bar(stop - start, f"generate {args.worlds} {args.balls}b", "seq") as bar:
+    with progress_bar(stop - start, f"generate {args.family} {args.balls}b", "seq") as bar:
         path = generate(cfg, args.out, workers=args.workers, shard=args.shard,
                         overwrite=args.overwrite, progress=bar)
     dt = time.perf_counter() - t0
@@ -121,15 +121,15 @@ def cmd_train(args) -> int:
                  else None}
     sets.setdefault("", {}).update({k: v for k, v in run_flags.items() if v is not None})
     if args.config is not None:
-        if args.model is not None:
-            raise ValueError("--config fixes the model; leave out --model (or --set "
-                             "window.model=oc|fc)")
+        if args.kind is not None:
+            raise ValueError("--config fixes the model kind; leave out --kind (or --set "
+                             "window.kind=oc|fc|ioc)")
         run = configure(read_config(args.config, "a run's config.json", RunConfig.from_dict),
                         sets)
     else:
-        if args.model is None or args.data is None:
-            raise ValueError("need --model and --data (or --config RUN/config.json)")
-        run = resolve(args.model, args.preset, args.data, sets=sets)
+        if args.kind is None or args.data is None:
+            raise ValueError("need --kind and --data (or --config RUN/config.json)")
+        run = resolve(args.kind, args.preset, args.data, sets=sets)
     check_device(run.device)
     path = train(run, args.out, resume=args.resume)
     print(f"wrote {path} ({run.train.steps} steps; metrics in {args.out / 'metrics.jsonl'})")
@@ -170,7 +170,7 @@ def cmd_evaluate(args) -> int:
     scores = evaluate(pred, data, range(n), progress=True)
     rec = result_record(args.model, str(args.data), scores, pred, data, n)
     write_json(args.out, rec)
-    print("\n".join(table_rows({pred.name: rec})))
+    print("\n".join(table_rows({pred.kind: rec})))
     print(f"{n} sequences, {rec['at_rest']} target frames at rest left out; wrote {args.out}")
     return 0
 
@@ -184,11 +184,11 @@ def cmd_imagine(args) -> int:
 
     check_writable(args.out, folder=True)
     pred = get(args.model, horizon=1, device=args.device)  # imagination uses t+1 only
-    world = sample_world(args.worlds, args.balls, np.random.default_rng(args.seed))
+    world = sample_world(args.family, args.balls, np.random.default_rng(args.seed))
     rec = write_imagination(
         pred, world, args.frames, args.out, gif=args.gif, progress=True,
-        title=f"{pred.name}: imagined (x) vs true (o), {args.worlds}, seed {args.seed}",
-        config={"model": args.model, "worlds": args.worlds, "balls": args.balls,
+        title=f"{pred.kind}: imagined (x) vs true (o), {args.family}, seed {args.seed}",
+        config={"model": args.model, "family": args.family, "balls": args.balls,
                 "frames": args.frames, "seed": args.seed})
     errors = rec["position_error_px"]
     print("position error (px): " + ", ".join(f"frame {k}: {v:.1f}" for k, v in errors.items()))
@@ -217,7 +217,7 @@ def plan_config(args):
     sets = parse_sets(args.set)
     if set(sets) - {""}:
         raise ValueError("plan's --set takes FIELD=VALUE (PlanConfig has no sections)")
-    flags = {"task": args.task, "family": args.worlds, "horizon": args.horizon,
+    flags = {"task": args.task, "family": args.family, "horizon": args.horizon,
              "balls": args.balls, "population": args.population,
              "generations": args.generations, "time_weight": args.time_weight}
     given = {k: v for k, v in flags.items() if v is not None}
@@ -243,7 +243,7 @@ def cmd_plan(args) -> int:
     cfg = plan_config(args)
     # Imagination uses t+1 only: CV and the Oracle need predict no further.
     pred = None if args.model == "random" else get(args.model, horizon=1, device=args.device)
-    method = "random" if pred is None else pred.name
+    method = "random" if pred is None else pred.kind
     res = run_plan(method, cfg, args.trials, args.seed, pred, progress=True,
                    keep_first=args.figure is not None, workers=args.workers,
                    threads=args.threads, lockstep=args.lockstep)
@@ -258,7 +258,7 @@ def cmd_demo(args) -> int:
     from cueball.demo import DemoConfig, run_demo
 
     check_writable(args.out, folder=True)
-    cfg = DemoConfig(model=args.model, worlds=args.worlds, balls=args.balls, seed=args.seed,
+    cfg = DemoConfig(model=args.model, family=args.family, balls=args.balls, seed=args.seed,
                      frames=args.frames, reach_shots=args.shots, device=args.device)
     run_demo(cfg, args.out)
     return 0

@@ -1,12 +1,12 @@
 """``cueball demo``: the main job on the shipped checkpoints, in a few minutes on a CPU.
 
 It samples unseen worlds, shows a visual imagination beside the truth, plans ``reach`` shots and
-one ``hit`` shot with the object-centric model and, on rectangular tables, one ``pot`` shot with
-the interaction model, whose balls see each other (CMA-ES over imagined rollouts), executes them
-in the simulator and writes a folder::
+one ``intercept`` shot with the object-centric model and, on rectangular tables, one ``pot`` shot
+with the interaction model, whose balls see each other (CMA-ES over imagined rollouts), executes
+them in the simulator and writes a folder::
 
     OUT/imagination/imagination.mp4   imagination | truth (and trajectories.png, imagine.json)
-    OUT/reach.png, hit.png, pot.png   planning figures (last CMA-ES generation, chosen, true)
+    OUT/reach.png, intercept.png, pot.png   planning figures (last CMA-ES generation, chosen, true)
     OUT/reach-0.mp4 ... OUT/pot.mp4   the executed shots, simulated
     OUT/summary.md, OUT/summary.json  what happened, with links
     OUT/index.html                    summary.md as a web page, videos inline
@@ -35,15 +35,15 @@ SEED_BASE = 20_000
 @dataclass(frozen=True)
 class DemoConfig:
     """What the demo shows. Models default to the shipped checkpoints: ``oc-rect-1b`` for
-    reach and hit on rectangular tables (``oc-mixed-1b`` on the other families), the
+    reach and intercept on rectangular tables (``oc-mixed-1b`` on the other families), the
     interaction model ``ioc-rect-3b`` for imagination with several balls on rectangular tables
     and for the pot shot (``oc-rect-3b`` imagines several balls on the other families, where no
-    pot is shot). Hit plans with the 1-ball model: a ball imagined as if alone is imagined best
-    up to the contact (docs/planning.md, "A push after frames at rest")."""
+    pot is shot). Intercept plans with the 1-ball model: a ball imagined as if alone is imagined
+    best up to the contact (docs/planning.md, "A push after frames at rest")."""
 
     model: str | None = None
     """One checkpoint for everything instead of the shipped ones."""
-    worlds: str = "rect"
+    family: str = "rect"
     balls: int = 2
     """Balls of the imagination world."""
     seed: int = 0
@@ -56,7 +56,7 @@ class DemoConfig:
     @property
     def rect(self) -> bool:
         """Rectangular tables, the interaction model's (and the pot shot's here)."""
-        return self.worlds in ("rect", "rect-large")
+        return self.family in ("rect", "rect-large")
 
     def checkpoint(self, balls: int) -> str:
         """The checkpoint spec for worlds of ``balls`` balls."""
@@ -67,8 +67,8 @@ class DemoConfig:
         return f"shipped:{SHIPPED_AS['oc-1b' if self.rect else 'oc-mixed-1b']}"
 
 
-TRAIN_HINT = ("train one: `cueball generate --worlds rect --balls 1 --sequences 10000 --seed 0 "
-              "--out data/rect-1b && cueball train --model oc --data data/rect-1b --preset cpu "
+TRAIN_HINT = ("train one: `cueball generate --family rect --balls 1 --sequences 10000 --seed 0 "
+              "--out data/rect-1b && cueball train --kind oc --data data/rect-1b --preset cpu "
               "--out runs/oc-1b` (10-25 min on a 2-core CPU; README, 'Training'), then pass "
               "--model runs/oc-1b/model.safetensors")
 
@@ -85,8 +85,8 @@ def load_predictor(path: str, device: str = "cpu"):
         pred = get(path, horizon=1, device=device)
     except (ValueError, RuntimeError, KeyError, TypeError) as exc:
         raise ValueError(f"cannot use checkpoint {path}: {exc}; {TRAIN_HINT}") from None
-    if pred.name not in ("oc", "ioc"):
-        raise ValueError(f"{path} is a {pred.name} model; the demo shows the object-centric "
+    if pred.kind not in ("oc", "ioc"):
+        raise ValueError(f"{path} is a {pred.kind} model; the demo shows the object-centric "
                          f"one: {TRAIN_HINT}")
     return pred
 
@@ -110,36 +110,37 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
         raise ValueError(f"--out {out} exists and is not a folder")
     t0 = time.perf_counter()
     seed = SEED_BASE + cfg.seed
-    key = 1 if cfg.balls == 1 else 2  # the imagination's model; reach and hit take the 1-ball
+    key = 1 if cfg.balls == 1 else 2  # the imagination's model; reach and intercept take the 1-ball
     models = {n: cfg.checkpoint(n) for n in sorted({1, key} | ({2} if cfg.rect else set()))}
     preds = {n: load_predictor(m, cfg.device) for n, m in models.items()}
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. Visual imagination
-    log(f"1/3 imagination: {cfg.worlds} world, {cfg.balls} balls, {cfg.frames} frames")
-    world = sample_world(cfg.worlds, cfg.balls, np.random.default_rng(seed))
+    log(f"1/3 imagination: {cfg.family} world, {cfg.balls} balls, {cfg.frames} frames")
+    world = sample_world(cfg.family, cfg.balls, np.random.default_rng(seed))
     im = write_imagination(preds[key], world, cfg.frames, out / "imagination", progress=progress,
-                           title=f"imagined (x) vs true (o), {cfg.worlds}, demo seed {cfg.seed}",
+                           title=f"imagined (x) vs true (o), {cfg.family}, demo seed {cfg.seed}",
                            config={"model": models[key],
-                                   "worlds": cfg.worlds, "balls": cfg.balls, "seed": seed})
+                                   "family": cfg.family, "balls": cfg.balls, "seed": seed})
     err = im["position_error_px"]
     log("   position error (px): " + ", ".join(f"frame {k}: {v:.1f}" for k, v in err.items()))
 
-    # 2. Reach shots, 3. one hit shot, 4. one pot shot (rectangular tables)
+    # 2. Reach shots, 3. one intercept shot, 4. one pot shot (rectangular tables)
     shots = []
-    plans = [("reach", cfg.reach_shots, 1), ("hit", 1, 1)] + ([("pot", 1, 2)] if cfg.rect else [])
+    plans = [("reach", cfg.reach_shots, 1), ("intercept", 1, 1)]
+    plans += [("pot", 1, 2)] if cfg.rect else []
     for step, (task, trials, balls) in enumerate(plans, 2):
         if trials < 1:
             continue
         pred = preds[balls]
         log(f"{step}/{len(plans) + 1} plan {trials} {task} shot(s) with CMA-ES "
-            f"({cfg.population} x {cfg.generations} imagined rollouts each, {pred.name.upper()})")
-        pc = PlanConfig(task=task, family=cfg.worlds, population=cfg.population,
+            f"({cfg.population} x {cfg.generations} imagined rollouts each, {pred.kind.upper()})")
+        pc = PlanConfig(task=task, family=cfg.family, population=cfg.population,
                         generations=cfg.generations)
-        res = run_plan(pred.name, pc, trials, seed, pred, progress=progress, keep_first=True,
+        res = run_plan(pred.kind, pc, trials, seed, pred, progress=progress, keep_first=True,
                        keep_executed=True)
         plan_figure(pc, res["first"], out / f"{task}.png",
-                    title=f"{task}, {pred.name.upper()}, demo shot 0")
+                    title=f"{task}, {pred.kind.upper()}, demo shot 0")
         for i, (rec, (world, traj)) in enumerate(zip(res["trials"], res["executed"],
                                                      strict=True)):
             name = f"{task}-{i}.mp4" if trials > 1 or task == "reach" else f"{task}.mp4"
@@ -160,14 +161,14 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
                 shot["seconds_per_shot"] = s["median_seconds_per_trial"]
     seconds = time.perf_counter() - t0
     summary = {"cueball_version": __version__, "config": asdict(cfg), "seed": seed,
-               "models": {"reach": models[1], "imagination": models[key], "hit": models[1],
+               "models": {"reach": models[1], "imagination": models[key], "intercept": models[1],
                           **({"pot": models[2]} if cfg.rect else {})},
                "imagination_error_px": err, "shots": shots,
                "seconds": round(seconds, 1)}
     write_json(out / "summary.json", summary)
     text = summary_text(summary)
     atomic_write(out / "summary.md", lambda tmp: tmp.write_text(text))
-    write_index(out / "summary.md", f"cueball demo: {cfg.worlds}, seed {cfg.seed}")
+    write_index(out / "summary.md", f"cueball demo: {cfg.family}, seed {cfg.seed}")
     log(f"done in {seconds:.0f} s; wrote {out / 'summary.md'} (and index.html, to open in a "
         "browser)")
     return summary
@@ -180,7 +181,7 @@ def summary_text(s: dict) -> str:
              f"cueball {s['cueball_version']}, {s['seconds']:.0f} s. Models: " + ", ".join(
                  f"{k} `{Path(v).name}`" for k, v in s["models"].items()) + ".", "",
              "## Visual imagination", "",
-             f"A {c['worlds']} world with {c['balls']} balls (seed {s['seed']}), pushed and "
+             f"A {c['family']} world with {c['balls']} balls (seed {s['seed']}), pushed and "
              f"imagined for {c['frames']} frames by `{s['models']['imagination']}`, each frame "
              "rendered from its own predictions: [video (imagination | truth)]"
              "(imagination/imagination.mp4), ![trajectories](imagination/trajectories.png)", "",

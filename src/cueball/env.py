@@ -22,27 +22,28 @@ True
 One episode is one push, a planning task of docs/planning.md (``task``): ``reach`` (the paper's,
 section 6) -- ``reset`` samples a world of ``family`` with ``balls`` balls at rest and a target
 point > 50 px from the pushed ball; ``bank`` -- the same, but only the trajectory after the
-ball's first wall contact counts; ``hit`` -- ball 1 is moving (observed for ``context`` frames
+ball's first wall contact counts; ``intercept`` -- ball 1 is moving (observed for ``context`` frames
 up to the push) and is to be hit; ``pot`` -- ball 0 is to send ball 1 (at rest) to the target
 (any task of :data:`cueball.tasks.TASKS`). The action is the force on ball 0 (the balls of a sampled
 world are exchangeable), a ``Box(-1, 1, (2,))`` read as ``(angle / pi, magnitude)`` with the
 magnitude mapped linearly from [-1, 1] onto the force range [30 000, 80 000] N (the planner's own
 parametrisation); ``step`` simulates ``horizon`` frames (default: the task's, reach 65, bank 65,
-hit 40, pot 80) exactly and ends the episode. The reward is minus the task's score distance (px)
-divided by 100: the closest approach of the ball's true trajectory to the target (bank: after
-its first wall contact; a bank shot that meets no wall scores the table's diagonal; hit: 0 once
-the balls touch; pot: the object ball's, after the cue ball meets it, else the diagonal);
+intercept 40, pot 80) exactly and ends the episode. The reward is minus the task's score distance
+(px) divided by 100: the closest approach of the ball's true trajectory to the target (bank: after
+its first wall contact; a bank shot that meets no wall scores the table's diagonal; intercept: 0
+once the balls touch; pot: the object ball's, after the cue ball meets it, else the diagonal);
 ``info`` has that distance, the 10/25/50 px hit flags, the task's own outcome fields
 (``collided``, ``wall_contact_frame``, ``contact_frame``) and the trajectory.
 
 Observations (``obs``) are dicts. ``"pixels"`` (default): ``frame`` -- the table rendered by the
 one renderer as an ``(image_px, image_px, 3)`` uint8 image, the table's bounding square fitted
 to the image -- and ``target`` -- the target's position in that image, in [0, 1]^2 (x right, y
-down; hit: the target ball's centre); hit adds ``frames_before`` ``(context - 1, image_px,
-image_px, 3)``, the frames observed before the push, oldest first, so the target's motion can be
-seen. ``"state"``, for state-based baselines: ``positions`` and ``velocities`` ``(balls, 2)``
-(world px, px per frame), ``radii`` ``(balls,)``, ``table`` ``(MAX_VERTICES, 2)`` vertices
-(counter-clockwise, y down, padded with zeros) with ``table_mask``, and ``target`` (world px).
+down; intercept: the target ball's centre); intercept adds ``frames_before`` ``(context - 1,
+image_px, image_px, 3)``, the frames observed before the push, oldest first, so the target's
+motion can be seen. ``"state"``, for state-based baselines: ``positions`` and ``velocities``
+``(balls, 2)`` (world px, px per frame), ``radii`` ``(balls,)``, ``table`` ``(MAX_VERTICES, 2)``
+vertices (counter-clockwise, y down, padded with zeros) with ``table_mask``, and ``target`` (world
+px).
 Every random draw comes from the generator ``reset(seed=...)`` seeds, so twin episodes from one
 seed are identical. ``render()`` (``render_mode="rgb_array"``) draws the current state larger,
 with the last push's trail.
@@ -80,7 +81,7 @@ MAX_VERTICES = 16
 """Table vertices a ``"state"`` observation holds (every sampled family has fewer)."""
 
 
-def _windows(batch) -> tuple[np.ndarray, np.ndarray]:
+def _views(batch) -> tuple[np.ndarray, np.ndarray]:
     """Per world of a :class:`cueball.batch.WorldBatch`: the top-left corner ``(B, 2)`` and side
     ``(B,)`` (world px) of the square its table is fitted into."""
     m = batch.vertex_mask[..., None]
@@ -93,13 +94,13 @@ def _windows(batch) -> tuple[np.ndarray, np.ndarray]:
 def _scaled_scene(worlds, positions: np.ndarray | None, px: int):
     """The renderer's scene of B worlds (or their WorldBatch) scaled into ``px``-pixel images
     (tables of any size share one batch), balls at ``positions`` ``(B, N, 2)`` (None: no
-    balls, the table layer), and each world's window ``(origin (B, 2), side (B,))``."""
+    balls, the table layer), and each world's view ``(origin (B, 2), side (B,))``."""
     import dataclasses
 
     from cueball.scene import Scene
 
     batch = worlds if isinstance(worlds, WorldBatch) else WorldBatch.of(worlds)
-    origin, side = _windows(batch)
+    origin, side = _views(batch)
     k = (px / side)[:, None, None]  # world px -> image px, per world
     balls = batch.ball_mask if positions is not None else np.zeros_like(batch.ball_mask)
     pos = np.zeros_like(batch.positions)
@@ -175,7 +176,7 @@ def observe_trials(task: str, trials, positions: np.ndarray, velocities: np.ndar
     out = observe(batch if batch is not None else worlds, positions, targets, px, layer,
                   overwrite_layer and layer is not None)
     k = len(trials[0].past) - 1
-    if k > 0:  # frames observed before the push (hit)
+    if k > 0:  # frames observed before the push (intercept)
         if before:
             past = np.concatenate([t.past[:k] for t in trials])  # (B * k, N, 2)
             frames = observe([w for w in worlds for _ in range(k)], past,
@@ -254,9 +255,9 @@ class BilliardsEnv(gymnasium.Env):
         self._trail: np.ndarray | None = None  # the last push's trajectory (T+1, N, 2)
 
     # -- helpers ----------------------------------------------------------------------------
-    def _window(self) -> tuple[np.ndarray, float]:
+    def _view(self) -> tuple[np.ndarray, float]:
         """Top-left corner and side (world px) of the square the table is fitted into."""
-        origin, side = _windows(WorldBatch.of([self._trial.world]))
+        origin, side = _views(WorldBatch.of([self._trial.world]))
         return origin[0], float(side[0])
 
     def _draw(self, px: int, trail: np.ndarray | None = None) -> np.ndarray:
@@ -265,7 +266,7 @@ class BilliardsEnv(gymnasium.Env):
         from cueball.render import render_frames, to_uint8
         from cueball.scene import Scene
 
-        origin, side = self._window()
+        origin, side = self._view()
         scene = Scene.from_worlds([self._trial.world], positions=self._positions[None])
         kw = {}
         if trail is not None:

@@ -164,7 +164,7 @@ def evaluate(predictor: Predictor, data: BilliardsData, sequences: Iterable[int]
     for (shard, j) in located:
         groups.setdefault(id(shard), []).append(j)
     shards = {id(s): s for s, _ in located}
-    bar = progress_bar(len(seqs), f"evaluate {predictor.name}", "seq", enabled=progress)
+    bar = progress_bar(len(seqs), f"evaluate {predictor.kind}", "seq", enabled=progress)
     for key, js in groups.items():
         shard = shards[key]
         js = sorted(js, key=lambda j: int(shard.lengths[j]))
@@ -271,7 +271,7 @@ def result_record(model: str, data_path: str, scores: dict, predictor: Predictor
         "sequences": sequences,
         "config": {"protocol_version": PROTOCOL_VERSION, "horizon": predictor.horizon,
                    "near_collision_window": NEAR_COLLISION_WINDOW, "scored_from_frame": 1,
-                   "predictor": predictor.name,
+                   "predictor": predictor.kind,
                    "data_family": attrs.get("family"), "data_balls": int(attrs.get("n_balls")),
                    "data_seed": int(attrs.get("generator_seed"))},
         "cueball_version": __version__,

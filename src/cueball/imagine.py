@@ -205,10 +205,10 @@ def write_imagination(predictor: Predictor, world: World, frames: int, out, gif:
 
     out = Path(out)
     true = simulate(world, frames).positions[0]  # (T+1, N, 2)
-    with progress_bar(frames, f"imagine {predictor.name}", "frame", enabled=progress) as bar:
+    with progress_bar(frames, f"imagine {predictor.kind}", "frame", enabled=progress) as bar:
         imagined = imagine(predictor, [world], frames, progress=bar)[0]
     out.mkdir(parents=True, exist_ok=True)
-    label = f"imagined ({predictor.name.upper()})"
+    label = f"imagined ({predictor.kind.upper()})"
     video = out / ("imagination.gif" if gif else "imagination.mp4")
     bar = progress_bar(frames + 1, "render", "frame", enabled=progress)
     paths = [write_side_by_side(video, world, imagined, true, label=label, progress=bar)]

@@ -29,10 +29,11 @@ def check_int(name: str, value, low: int) -> None:
 class WindowConfig:
     """What a training window holds and how its inputs are drawn."""
 
-    model: str = "oc"
-    """``"oc"``: glimpses centred on the ball; ``"fc"``: whole frames plus a ball mask;
-    ``"ioc"``: OC's glimpses of every ball of a world in one item (a *world window*)."""
-    window: int = 20
+    kind: str = "oc"
+    """The model kind the window is drawn for (:data:`cueball.models.KINDS`, the same name as
+    ``ModelConfig.kind``): ``"oc"``: glimpses centred on the ball; ``"fc"``: whole frames plus a
+    ball mask; ``"ioc"``: OC's glimpses of every ball of a world in one item (a *world window*)."""
+    length: int = 20
     """Consecutive frames per window (W)."""
     horizon: int = 20
     """Future displacements per frame (h)."""
@@ -43,7 +44,7 @@ class WindowConfig:
     glimpse_px: int = 64
     """Side of a glimpse in pixels (OC)."""
     frame_world: float = 640.0
-    """Side of the square world window of a whole frame, centred on the table (FC)."""
+    """Side of the square world extent of a whole frame, centred on the table (FC)."""
     frame_px: int = 64
     """Side of a whole frame in pixels (FC)."""
     color: str = "grey"
@@ -70,11 +71,11 @@ class WindowConfig:
     windows (a rectangle's sides in ``hide_share * 15/16``)."""
 
     def __post_init__(self) -> None:
-        if self.model not in MODELS:
-            raise ValueError(f"model must be one of {MODELS}, got {self.model!r}")
+        if self.kind not in MODELS:
+            raise ValueError(f"kind must be one of {MODELS}, got {self.kind!r}")
         if self.color not in COLORS:
             raise ValueError(f"color must be one of {COLORS}, got {self.color!r}")
-        for name in ("window", "horizon", "history", "glimpse_px", "frame_px"):
+        for name in ("length", "horizon", "history", "glimpse_px", "frame_px"):
             check_int(name, getattr(self, name), 1)
         for name in ("first_frame_share", "contact_share", "hide_share"):
             share = getattr(self, name)
@@ -83,9 +84,9 @@ class WindowConfig:
                 raise ValueError(f"{name} must lie in [0, 1], got {share!r}")
         check_int("hide_margin", self.hide_margin, 0)
         if self.hide_share > 0 and not self.object_centric:
-            raise ValueError("hide_share applies to object-centric glimpses only (model 'oc' "
+            raise ValueError("hide_share applies to object-centric glimpses only (kind 'oc' "
                              "or 'ioc')")
-        if self.model == "ioc" and self.history < 2 and self.n_frames > 1:  # 1: one step
+        if self.kind == "ioc" and self.history < 2 and self.n_frames > 1:  # 1: one step
             raise ValueError("an ioc window needs history >= 2 (each ball's displacement since "
                              "the frame before)")
         if self.hide_share > 0 and self.hide_margin < self.horizon:
@@ -101,12 +102,12 @@ class WindowConfig:
     @property
     def object_centric(self) -> bool:
         """Glimpses centred on each ball (``oc``, ``ioc``), not whole frames (``fc``)."""
-        return self.model != "fc"
+        return self.kind != "fc"
 
     @property
     def world_windows(self) -> bool:
         """An item holds every ball of a world (``ioc``), not one ball."""
-        return self.model == "ioc"
+        return self.kind == "ioc"
 
     @property
     def channels(self) -> int:
@@ -115,17 +116,33 @@ class WindowConfig:
 
     @property
     def n_frames(self) -> int:
-        """Distinct frames a window draws: ``window + history - 1``."""
-        return self.window + self.history - 1
+        """Distinct frames a window draws: ``length + history - 1``."""
+        return self.length + self.history - 1
 
     def input_shape(self) -> tuple[int, int, int, int]:
         """Shape of one item's ``inputs``: ``(W, channels, side, side)``."""
         if self.object_centric:
-            return (self.window, self.history * self.channels, self.glimpse_px, self.glimpse_px)
-        return (self.window, self.history * self.channels + 1, self.frame_px, self.frame_px)
+            return (self.length, self.history * self.channels, self.glimpse_px, self.glimpse_px)
+        return (self.length, self.history * self.channels + 1, self.frame_px, self.frame_px)
+
+    RENAMED = {"model": "kind", "window": "length"}
+    """Fields of configs written before the names were made one (cueball 0.1.0 runs and
+    checkpoints): old name -> new."""
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> WindowConfig:
+        """A window config from its dict, older field names (:attr:`RENAMED`) read too."""
+        d = dict(d)
+        for old, new in cls.RENAMED.items():
+            if old in d:
+                if new in d:
+                    raise ValueError(f"a window config names both {old!r} and {new!r} "
+                                     f"(its old name)")
+                d[new] = d.pop(old)
+        return cls(**d)
 
 
 STATE_KEYS = (*SCENE_FIELDS, "ball", "frame_center")
@@ -180,10 +197,10 @@ def render_inputs(batch: dict, config: WindowConfig, device=None,
 
     pos64 = st["positions"].to(dev)
     n_b, n_f, n_n = pos64.shape[:3]
-    n_w, n_k = config.window, config.history
+    n_w, n_k = config.length, config.history
     if n_f != config.n_frames:
         raise ValueError(f"states hold {n_f} frames per window, but the config needs "
-                         f"window + history - 1 = {config.n_frames}")
+                         f"length + history - 1 = {config.n_frames}")
     positions = put(pos64)  # (B, F, N, 2)
     ball = st["ball"].to(dev, torch.long).reshape(n_b)
 
@@ -254,7 +271,7 @@ class StepInputs:
     def __init__(self, states: dict, config: WindowConfig, device=None,
                  renderer: GlimpseRenderer | FrameRenderer | None = None) -> None:
         if config.n_frames != 1:
-            raise ValueError("StepInputs draws one frame: the config needs window = history = 1")
+            raise ValueError("StepInputs draws one frame: the config needs length = history = 1")
         if states["vertices"].dim() != 3:
             raise ValueError("StepInputs needs one table per pair: vertices (M, V, 2)")
         self.states, self.config = states, config

@@ -53,7 +53,7 @@ at rest through the observed frames starts afresh at the push (:meth:`Predictor.
 class Predictor(ABC):
     """What evaluate, imagine and plan need from a forward model (see the module docstring)."""
 
-    name: str = "predictor"
+    kind: str = "predictor"
     horizon: int = 20
     learned: bool = False
     """A trained model, whose imagination error grows with the horizon (the planner's default
@@ -99,7 +99,7 @@ def _check_obs(positions, forces, mask: np.ndarray) -> tuple[np.ndarray, np.ndar
 class ConstantVelocity(Predictor):
     """CV: ``u_{t+k} = u_t`` for every k (plus ``F / m`` of a force applied at t)."""
 
-    name = "cv"
+    kind = "cv"
 
     def __init__(self, horizon: int = 20) -> None:
         self.horizon = int(horizon)
@@ -127,7 +127,7 @@ class Oracle(Predictor):
     """The simulator as a predictor: from the observed positions and the velocities it has
     carried (plus ``F / m``), it simulates the next h frames exactly."""
 
-    name = "oracle"
+    kind = "oracle"
 
     def __init__(self, horizon: int = 20, physics: PhysicsConfig | None = None) -> None:
         self.horizon = int(horizon)
@@ -161,13 +161,13 @@ class ModelPredictor(Predictor):
     def __init__(self, model: DisplacementNet, window: WindowConfig,
                  device: str | torch.device = "cpu", bf16: bool = False,
                  channels_last: bool = False) -> None:
-        if model.config.kind != window.model:
-            raise ValueError(f"a {model.config.kind} model with {window.model} windows")
+        if model.config.kind != window.kind:
+            raise ValueError(f"a {model.config.kind} model with {window.kind} windows")
         self.device = torch.device(device)
         self.model = model.to(self.device).eval()
         self.window = window
-        self.one = dataclasses.replace(window, window=1, history=1)  # the newest image only
-        self.name = model.config.kind
+        self.one = dataclasses.replace(window, length=1, history=1)  # the newest image only
+        self.kind = model.config.kind
         self.horizon = model.config.horizon
         self.bf16 = bool(bf16)
         self.channels_last = bool(channels_last)
@@ -280,7 +280,7 @@ class ModelPredictor(Predictor):
             imgs[:, -1] = frame
             if fresh is not None:
                 imgs[fresh] = frame[fresh, None].expand(-1, k, *frame.shape[1:])
-        if self.window.model == "fc":
+        if self.window.kind == "fc":
             x[:, k * c:] = new[:, c:]  # the queried ball's mask
         force = torch.from_numpy(f[b_idx, n_idx]).to(self.device, torch.float32)
         group = self._group(state, pos)
@@ -334,7 +334,7 @@ class ModelPredictor(Predictor):
         says which rows are balls of one world: needed by IOC, whose chunks hold whole
         worlds."""
         n_m, n_t = forces.shape[:2]
-        cfg = dataclasses.replace(self.window, window=n_t)
+        cfg = dataclasses.replace(self.window, length=n_t)
         out = np.zeros((n_m, n_t, self.horizon, 2))
         per = max(1, chunk // n_t)
         grouped = self.window.world_windows
@@ -375,10 +375,10 @@ def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
 
     >>> from cueball.predictors import get
     >>> oc = get("shipped:oc-rect-1b")  # the 1-ball object-centric model, on CPU
-    >>> oc.name, oc.learned, oc.horizon, oc.window.history  # it sees 4 frames, predicts 20
+    >>> oc.kind, oc.learned, oc.horizon, oc.window.history  # it sees 4 frames, predicts 20
     ('oc', True, 20, 4)
     >>> cv = get("cv", horizon=1)
-    >>> cv.name, cv.learned, cv.horizon
+    >>> cv.kind, cv.learned, cv.horizon
     ('cv', False, 1)
 
     :func:`cueball.imagine.imagine` rolls any of them out."""

@@ -37,9 +37,9 @@ _CHUNK_PIXELS = {"cpu": 1 << 19, "cuda": 1 << 25}
 # ------------------------------------------------------------------------------------------
 # Public rendering functions
 # ------------------------------------------------------------------------------------------
-def frame_window(scene: Scene, pixel_size: float = 1.0,
+def frame_view(scene: Scene, pixel_size: float = 1.0,
                  margin: float = WALL_BAND) -> tuple[np.ndarray, np.ndarray]:
-    """The default frame window ``(origin, size)`` in world px: the union bounding box of the
+    """The default frame view ``(origin, size)`` in world px: the union bounding box of the
     tables grown by ``margin`` plus one pixel (room for the antialiasing ramp)."""
     lo, hi = scene.bounds()
     pad = margin + pixel_size
@@ -53,8 +53,8 @@ def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=No
                   overwrite_background: bool = False) -> torch.Tensor:
     """Render whole frames ``(B, C, H, W)`` (C = 3 for ``"rgb"``, 1 for ``"grey"``).
 
-    The window has top-left corner ``origin`` (``(2,)`` or per item ``(B, 2)``, world px) and
-    extent ``size`` = (width, height) in world px, default :func:`frame_window`; pixel (i, j)
+    The view has top-left corner ``origin`` (``(2,)`` or per item ``(B, 2)``, world px) and
+    extent ``size`` = (width, height) in world px, default :func:`frame_view`; pixel (i, j)
     has centre ``origin + ((j + 0.5), (i + 0.5)) * pixel_size``.
 
     ``trails`` ``(B, L, K, 2)`` are L polylines of K points per item (e.g. each ball's recent
@@ -63,7 +63,7 @@ def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=No
     ``trail_colors`` ``(B, L, 3)`` (default the ball colours, which needs L == N).
 
     ``background`` ``(B, C, H, W)``: the table layer of these very frames (the same tables,
-    wall colours, window and colour mode), e.g. frames rendered earlier with no ball in the
+    wall colours, view and colour mode), e.g. frames rendered earlier with no ball in the
     scene's ``ball_mask``; the walls are then not drawn again: trails and balls go over a copy of
     it, and the frames equal those drawn in full (a test says so). For many frames of one table.
     With ``overwrite_background`` the frames are drawn into ``background`` itself (returned),
@@ -96,13 +96,13 @@ def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=No
 
 def _frame_grid(scene: Scene, pixel_size: float, origin, size
                 ) -> tuple[float, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """A frame window's pixel size, top-left corners ``(B, 2)`` and pixel-centre offsets
-    ``xs`` ``(W,)``, ``ys`` ``(H,)`` (``origin`` / ``size`` None: :func:`frame_window`)."""
+    """A frame view's pixel size, top-left corners ``(B, 2)`` and pixel-centre offsets
+    ``xs`` ``(W,)``, ``ys`` ``(H,)`` (``origin`` / ``size`` None: :func:`frame_view`)."""
     pixel_size = float(pixel_size)
     if not pixel_size > 0:
         raise ValueError(f"pixel_size must be > 0, got {pixel_size}")
     if origin is None or size is None:
-        d_origin, d_size = frame_window(scene, pixel_size)
+        d_origin, d_size = frame_view(scene, pixel_size)
         origin = d_origin if origin is None else origin
         size = d_size if size is None else size
     size = np.asarray(size, dtype=np.float64).reshape(2)
@@ -112,7 +112,7 @@ def _frame_grid(scene: Scene, pixel_size: float, origin, size
 
 
 class FrameRenderer:
-    """Frames of one scene's items, each through its own fixed window, drawn again and again
+    """Frames of one scene's items, each through its own fixed view, drawn again and again
     at new ball positions (as FC imagination draws every (world, ball) pair once per frame).
     The table layer does not move, so it is drawn once; a call copies it and draws the balls
     over it: the same bits as ``render_frames(scene.with_positions(positions), pixel_size,
@@ -134,7 +134,7 @@ class FrameRenderer:
 
     def take(self, index: torch.Tensor) -> FrameRenderer:
         """The renderer of items ``index`` ``(M,)`` (what it keeps, gathered: no redrawing);
-        each item keeps its window (the default one too: that of the whole scene)."""
+        each item keeps its view (the default one too: that of the whole scene)."""
         step, ref, xs, ys, layer, static = self.prepared
         return FrameRenderer(self.scene.take(index), color=self.color,
                              prepared=(step, ref[index], xs, ys, layer[index],

@@ -63,7 +63,7 @@ def report_text(ctx: Context, plans: Sequence, paper_table2: dict, videos: Seque
               "Trials of seed 0 (the same worlds and targets for every method of a row group; "
               "bank's are reach's); % of trials whose true closest approach lies within 10 / "
               "25 / 50 px (bank: after the ball's first wall contact); the paper's reach "
-              "figures in brackets. Reach, bank and hit plan with the 1-ball models (hit too), "
+              "figures in brackets. Reach, bank and intercept plan with the 1-ball models, "
               "pot with the 2-ball ones and the interaction model IOC (pot: the object ball's "
               "closest approach after the cue ball meets it); "
               "reach on polygon tables the mixed-family OC model, on rect-large the 1-ball one "

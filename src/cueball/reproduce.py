@@ -13,7 +13,7 @@ Stages, in order (each writes under the output folder ``DIR``):
   --runs`` reads).
 - ``evaluate``: ``--suite paper`` into ``DIR/suite`` (Table 1, nB-on-mB, Figure 4).
 - ``imagine``: imagination errors at frames 5/20/60 and videos into ``DIR/imagine``.
-- ``plan-{reach,hit,bank}-{oracle,random,cv,fc,oc}``: Table 2 into ``DIR/plan``;
+- ``plan-{reach,intercept,bank,pot}-{oracle,random,cv,fc,oc}``: Table 2 into ``DIR/plan``;
   ``plan-pot-{oracle,random,cv,fc,oc,ioc}``: the pot shot with the 2-ball models; and
   ``plan-reach-{polygon,rect-large}-{oracle,random,cv,oc}``: reach on the other families.
 - ``report``: ``DIR/report.md`` with our tables beside the paper's, and ``DIR/index.html`` (the
@@ -99,9 +99,9 @@ class PlanSpec:
 
 def _learned_run(task: Task, method: str) -> str | None:
     """The run a learned method plans ``task`` with: its ``model_balls``-ball model -- the
-    1-ball one for reach, bank and hit (chosen on seed 1, not the reported seed 0: on its 60 hit
-    trials the shipped 1-ball OC model collided in 93 %, the 3-ball one in 82 %; a ball imagined
-    alone is imagined best up to the contact, which is all that decides a hit;
+    1-ball one for reach, bank and intercept (chosen on seed 1, not the reported seed 0: on its 60
+    intercept trials the shipped 1-ball OC model collided in 93 %, the 3-ball one in 82 %; a ball
+    imagined alone is imagined best up to the contact, which is all that decides a collision;
     docs/planning.md), the 2-ball ones for pot."""
     return f"{method}-{task.model_balls}b" if method in ("fc", "oc", "ioc") else None
 
@@ -116,7 +116,7 @@ PLANS = (*(PlanSpec(task.name, "rect", m, _learned_run(task, m))
            for m in ("oracle", "random", "cv", "oc")),
          *(PlanSpec("reach", "rect-large", m, "oc-1b" if m == "oc" else None)
            for m in ("oracle", "random", "cv", "oc")))
-"""Table 2 (reach, hit and bank on the paper's rect tables, every method) and reach on the
+"""Table 2 (reach, intercept and bank on the paper's rect tables, every method) and reach on the
 other families with the model that generalises to them (polygon: the mixed-family model;
 rect-large: the 1-ball model, trained on small tables only)."""
 PLANNER_VERSION = 2
@@ -299,7 +299,7 @@ def _imagine_stage(ctx: Context) -> list[Path]:
         world = sample_world(family, balls, np.random.default_rng(3))
         rec = write_imagination(pred, world, ctx.preset.video_frames, out / f"{model}-{family}",
                                 title=f"{model}: imagined (x) vs true (o), {family}, seed 3",
-                                config={"model": model, "worlds": family, "balls": balls,
+                                config={"model": model, "family": family, "balls": balls,
                                         "seed": 3}, progress=ctx.progress, preview=True)
         paths.extend(rec["paths"])
     return paths

@@ -11,7 +11,7 @@ page is static (``cueball/web``); everything it shows comes from the JSON API be
     POST /api/simulate      the true rollout of a world under its own forces
     POST /api/imagine       a push: the true rollout and each predictor's imagination
     POST /api/glimpses      the images a learned model sees at one frame
-    POST /api/plan          CMA-ES over imagined pushes for reach / bank / hit, executed, scored
+    POST /api/plan          CMA-ES over imagined pushes (reach / bank / intercept / pot), scored
     POST /api/timing        the page reports what it measured (logged)
     GET  /results/...       the --results folder: its markdown as HTML, its files
 

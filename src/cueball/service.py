@@ -189,14 +189,14 @@ def table_picture(world: World, limits: Limits) -> dict:
 
     import torch
 
-    from cueball.render import frame_window, render_frames, to_uint8
+    from cueball.render import frame_view, render_frames, to_uint8
     from cueball.scene import Scene
 
     scene = Scene.from_worlds([world])
     scene = dataclasses.replace(scene, ball_mask=torch.zeros_like(scene.ball_mask))
     lo, hi = world.table.bounds
     pixel = max(1.0, float(np.max(hi - lo)) / limits.picture_px)
-    origin, size = frame_window(scene, pixel)
+    origin, size = frame_view(scene, pixel)
     img = to_uint8(render_frames(scene, pixel, origin=origin, size=size))[0]  # (H, W, 3)
     return {"png": _data_url(img), "origin": [float(origin[0]), float(origin[1])],
             "pixel_size": pixel, "width": int(img.shape[1]), "height": int(img.shape[0])}
@@ -294,7 +294,7 @@ def glimpses(preds: Predictors, world: World, model: str, positions) -> dict:
     c = pred.window.channels
     images = [[png_url(v[:c].transpose(1, 2, 0) if c == 3 else v[0]) for v in ball]
               for ball in views]
-    return {"model": model, "kind": pred.name, "glimpse_px": int(views.shape[-1]),
+    return {"model": model, "kind": pred.kind, "glimpse_px": int(views.shape[-1]),
             "glimpse_world": float(pred.window.glimpse_world if pred.window.object_centric
                                    else pred.window.frame_world),
             "balls": images}

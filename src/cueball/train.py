@@ -87,7 +87,7 @@ def native_bf16(device: str | torch.device) -> bool:
 PRESETS: dict[str, Preset] = {
     # Seconds, for tests: tiny images, short windows, a few steps.
     "debug": Preset(
-        window=WindowConfig(window=6, horizon=5, glimpse_px=16, frame_px=16),
+        window=WindowConfig(length=6, horizon=5, glimpse_px=16, frame_px=16),
         conv=(ConvLayer(8, 3, 2, 1), ConvLayer(8, 3, 2, 1)),
         encoder=16, lstm=16,
         train=TrainConfig(steps=12, batch=4, warmup=2, val_every=6, val_batches=2, ckpt_every=4,
@@ -151,7 +151,7 @@ def resolve(kind: str, preset: str, data: str | os.PathLike, sets: dict | None =
                   **{k: v for k, v in overrides.items() if k in train_fields and v is not None}}
     run_over = {k: v for k, v in overrides.items() if k not in train_fields}
     # Hiding walls from the view is an object-centric augmentation; FC sees whole frames.
-    window = dataclasses.replace(p.window, model=kind,
+    window = dataclasses.replace(p.window, kind=kind,
                                  **({"hide_share": 0.0} if kind == "fc" else {}),
                                  **p.kind_window.get(kind, {}))
     model = ModelConfig(kind=kind, in_channels=window.input_shape()[1],
@@ -171,7 +171,7 @@ SECTIONS = ("window", "model", "train")
 """The sections of a run config that ``--set SECTION.FIELD=VALUE`` reaches (a bare ``FIELD``
 is a run field: ``data``, ``init``, ``device``, ...)."""
 DERIVED = ("kind", "in_channels", "image_px", "horizon")
-"""Model fields that follow the window (``window.model``, its image size and horizon)."""
+"""Model fields that follow the window (``window.kind``, its image size and horizon)."""
 
 
 def configure(run: RunConfig, sets: dict[str, dict]) -> RunConfig:
@@ -188,10 +188,10 @@ def configure(run: RunConfig, sets: dict[str, dict]) -> RunConfig:
     window = override(run.window, sets.get("window", {}), "window")
     derived = sorted(set(sets.get("model", {})) & set(DERIVED))
     if derived:
-        raise ValueError(f"model.{derived[0]} follows the window; set window.model, "
+        raise ValueError(f"model.{derived[0]} follows the window; set window.kind, "
                          "window.glimpse_px / frame_px, window.history or window.horizon instead")
     shape = window.input_shape()
-    model = dataclasses.replace(run.model, kind=window.model, in_channels=shape[1],
+    model = dataclasses.replace(run.model, kind=window.kind, in_channels=shape[1],
                                 image_px=shape[2], horizon=window.horizon)
     model = override(model, sets.get("model", {}), "model")
     train = override(run.train, sets.get("train", {}), "train")

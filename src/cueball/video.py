@@ -66,7 +66,7 @@ def iter_rollout_frames(world, positions, *, trail: int = 40, pixel_size: float 
     """
     import torch
 
-    from cueball.render import frame_window, render_frames
+    from cueball.render import frame_view, render_frames
     from cueball.scene import Scene
 
     pos = np.asarray(positions, dtype=np.float64)
@@ -74,7 +74,7 @@ def iter_rollout_frames(world, positions, *, trail: int = 40, pixel_size: float 
         raise ValueError(f"positions must be (T+1, {world.n_balls}, 2), got {pos.shape}")
     n_frames, k = len(pos), int(trail) + 1
     weights = 0.6 * (np.arange(k) + 1) / k  # trail opacity, oldest first
-    origin, size = frame_window(Scene.from_worlds([world]), pixel_size)  # one window per video
+    origin, size = frame_view(Scene.from_worlds([world]), pixel_size)  # one view per video
     for start in range(0, n_frames, chunk):
         sl = slice(start, min(start + chunk, n_frames))
         # Trail points for frame t: positions t-trail .. t, before frame 0 hidden (alpha 0).

@@ -54,7 +54,7 @@ Example::
     from cueball.inputs import WindowConfig, render_inputs
     from cueball.windows import WindowDataset
 
-    cfg = WindowConfig(model="oc")
+    cfg = WindowConfig(kind="oc")
     ds = WindowDataset("data/rect-1", cfg, samples=50 * 1000, seed=0, render=False)
     loader = DataLoader(ds, batch_size=50, shuffle=False, num_workers=2)
     for epoch in range(epochs):
@@ -117,7 +117,7 @@ class WindowDataset(torch.utils.data.Dataset):
         shards = self.data.shards
         self.lengths = np.concatenate([s.lengths for s in shards]).astype(np.int64)
         self.n_balls = np.concatenate([np.full(s.n_sequences, s.n_balls) for s in shards])
-        self.starts = np.maximum(self.lengths - config.window + 1, 0)  # valid t0 per sequence
+        self.starts = np.maximum(self.lengths - config.length + 1, 0)  # valid t0 per sequence
         counts = self.starts * self.n_balls
         if sequences is not None:  # draw from these global sequence ids only (e.g. a split)
             keep = np.zeros(len(counts), bool)
@@ -128,7 +128,7 @@ class WindowDataset(torch.utils.data.Dataset):
         self.pair_cumulative = np.concatenate([[0], np.cumsum(pairs)]).astype(np.int64)
         if self.cumulative[-1] == 0:
             raise ValueError(f"no sequence of this dataset is long enough for a window of "
-                             f"{config.window} frames (longest: {int(self.lengths.max())} "
+                             f"{config.length} frames (longest: {int(self.lengths.max())} "
                              "frames); use a shorter window or longer sequences")
         self.contacts = self._contacts(counts > 0)
         self.max_vertices = max(int(np.diff(s.table_offsets).max()) for s in shards)
@@ -171,7 +171,7 @@ class WindowDataset(torch.utils.data.Dataset):
         contact = self.config.contact_share
         if contact > 0 and len(self.contacts) and rng.random() < contact:  # around a contact
             seq, ball, frame = (int(v) for v in self.contacts[rng.integers(len(self.contacts))])
-            t0 = frame - int(rng.integers(self.config.window))  # the contact at a uniform step
+            t0 = frame - int(rng.integers(self.config.length))  # the contact at a uniform step
             return seq, ball, int(np.clip(t0, 0, self.starts[seq] - 1))
         u = int(rng.integers(self.n_windows))
         seq = int(np.searchsorted(self.cumulative, u, side="right") - 1)
@@ -190,7 +190,7 @@ class WindowDataset(torch.utils.data.Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, index, 1])
         on = rng.random() < cfg.hide_share
         picked = rng.random(N_WALL_GROUPS) < 0.5
-        starts = rng.integers(0, cfg.window, N_WALL_GROUPS)
+        starts = rng.integers(0, cfg.length, N_WALL_GROUPS)
         return np.where(on & picked, starts, -1).astype(np.int64)
 
     def __getitem__(self, index: int) -> dict:
@@ -253,8 +253,8 @@ class WindowDataset(torch.utils.data.Dataset):
         (default: the dataset's) chooses ``inputs`` or ``states``; ``length`` overrides the
         config's window length (e.g. a whole sequence, for evaluation); ``hide`` is a
         :meth:`draw_hide` draw (walls that leave the view; None: all stay)."""
-        cfg = self.config if length is None else dataclasses.replace(self.config, window=length)
-        n_w, n_k, n_h = cfg.window, cfg.history, cfg.horizon
+        cfg = self.config if length is None else dataclasses.replace(self.config, length=length)
+        n_w, n_k, n_h = cfg.length, cfg.history, cfg.horizon
         length = int(self.lengths[seq])
         if not (0 <= ball < self.n_balls[seq] and 0 <= t0 <= length - n_w):
             raise IndexError(f"no window (sequence {seq}, ball {ball}, t0 {t0}): the sequence "

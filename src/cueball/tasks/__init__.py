@@ -11,7 +11,7 @@ is one new class here plus its tests (docs/design.md, "How to add a task").
 
 - ``reach``: one ball at rest and a target point; the score is the ball's closest approach to
   the target within the horizon (a hit at p px if it lies within p, p = 10, 25, 50).
-- ``hit``: two balls, the second already moving (``context`` frames of it are observed before
+- ``intercept``: two balls, the second already moving (``context`` frames of it are observed before
   the push); the score is the closest gap between the rims (0 once they collide).
 - ``bank``: reach's worlds and targets, but only what follows the ball's first wall contact
   counts (no contact: no score).
@@ -39,16 +39,17 @@ from cueball.tasks.base import (
     pushed,
     take_goal,
 )
-from cueball.tasks.hit import Hit
+from cueball.tasks.intercept import Intercept
 from cueball.tasks.pot import Pot
 from cueball.tasks.reach import Bank, Reach
 
-__all__ = ["TASKS", "THRESHOLDS", "Bank", "Hit", "Pot", "Reach", "Task", "TaskConfig", "Trial",
+__all__ = ["TASKS", "THRESHOLDS", "Bank", "Intercept", "Pot", "Reach", "Task", "TaskConfig",
+           "Trial",
            "execute", "execute_all", "force_of", "imagined_cost", "make_trial", "push",
            "pushed", "random_push", "sample_trial", "sample_trials", "take_goal",
            "trial_record"]
 
-TASKS.update({t.name: t for t in (Reach(), Hit(), Bank(), Pot())})
+TASKS.update({t.name: t for t in (Reach(), Intercept(), Bank(), Pot())})
 
 
 # -- trials, pushes and execution ------------------------------------------------------------

@@ -28,7 +28,7 @@ class Trial:
     world: World
     ball: int
     target: np.ndarray | None  # reach, bank, pot: (2,) point
-    target_ball: int | None  # hit: the moving ball; pot: the object ball
+    target_ball: int | None  # intercept: the moving ball; pot: the object ball
     past: np.ndarray  # (context, N, 2): positions of the frames up to the push (the last)
     start: World  # the world at the first observed frame (what predictors are reset with)
 
@@ -36,7 +36,7 @@ class Trial:
 @dataclass(frozen=True)
 class TaskConfig:
     """What a task's trials are: the task, the world family, the horizon, the frames observed
-    before the push (hit) and the push's force range. :class:`cueball.plan.PlanConfig` extends
+    before the push (intercept) and the push's force range. :class:`cueball.plan.PlanConfig` extends
     it with the planner's settings; the environment uses it alone."""
 
     task: str = "reach"
@@ -45,7 +45,7 @@ class TaskConfig:
     horizon: int = 0
     """Frames after the push (0: the task's default, :attr:`Task.horizon`)."""
     context: int = 4
-    """hit: frames of the moving ball observed before the push (the push is at the last)."""
+    """intercept: frames of the moving ball observed before the push (the push is at the last)."""
     force_range: tuple[float, float] = FORCE_RANGE
     balls: int = 0
     """Balls per trial (0: the task's least, :attr:`Task.balls`; pot with 3 has an obstacle)."""

@@ -303,7 +303,7 @@ window.addEventListener("mouseup", async () => {
   const d = S.drag;
   S.drag = null;
   if (!d) return;
-  if (!d.to) { // a click on a ball: the target ball (hit) or object ball (pot)
+  if (!d.to) { // a click on a ball: the target ball (intercept) or object ball (pot)
     S.targetBall = d.ball === Number($("push-ball").value) ? null : d.ball; draw(); return;
   }
   S.drag = d; const { force } = dragForce(); S.drag = null;

@@ -1,4 +1,4 @@
-"""Hit a moving ball."""
+"""Intercept: hit a moving ball with the pushed one."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ from cueball.families import sample_positions, sample_world
 from cueball.physics import simulate
 from cueball.tasks.base import THRESHOLDS, Task, Trial, at_rest, contact_frames, rims
 
-__all__ = ["Hit"]
+__all__ = ["Intercept"]
 
 
-class Hit(Task):
+class Intercept(Task):
     """Push the first ball so that it collides with the second, already moving."""
 
-    name, horizon, time_weight = "hit", 40, 1.0
+    name, horizon, time_weight = "intercept", 40, 1.0
     balls, stream = 2, 1
     needs = ("target_ball",)
     outcome_fields = ("collided",)
