@@ -50,11 +50,38 @@ def remove_stale_temps(path: str | Path) -> list[Path]:
     return stale
 
 
-def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary file beside ``path`` (same suffix), then rename.
+def fsync_file(path: str | Path) -> None:
+    """Flush a written file's data to the disk (a full disk surfaces here as ``OSError``)."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
-    An interrupted write leaves no file under the final name; the temporary files of earlier
-    writes of ``path`` that were killed are removed first.
+
+def _fsync_folder(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (skipped where folders cannot be opened)."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some file systems do not sync folders; the file itself is synced
+    finally:
+        os.close(fd)
+
+
+def atomic_write(path: str | Path, write: Callable[[Path], None],
+                 check: Callable[[Path], None] | None = None) -> Path:
+    """Call ``write(tmp)`` on a temporary file beside ``path`` (same suffix), flush it to the
+    disk, let ``check(tmp)`` read it back if given (it raises ``OSError`` on an incomplete file:
+    a writer such as an ffmpeg subprocess may not report a full disk), then rename.
+
+    An interrupted or failed write (a full disk included) leaves no file under the final name
+    and an earlier file there intact; the temporary files of earlier writes of ``path`` that
+    were killed are removed first.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -64,11 +91,20 @@ def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     os.close(fd)
     tmp = Path(tmp)
     try:
-        write(tmp)
+        try:
+            write(tmp)
+        except OSError as exc:
+            if exc.filename is not None or exc.errno is None:
+                raise
+            raise OSError(exc.errno, f"cannot write {path}: {exc.strerror}") from None
+        fsync_file(tmp)
+        if check is not None:
+            check(tmp)
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the usual permissions
         os.replace(tmp, path)
+        _fsync_folder(path.parent)
     finally:
         if tmp.exists():
             tmp.unlink()

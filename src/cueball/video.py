@@ -133,13 +133,14 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray] | np.ndarray,
         return _rgb_uint8(a[None] if a.ndim == 3 else a)
 
     def write(tmp: Path) -> None:
-        if path.suffix.lower() == ".mp4":
-            w = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
-                                   quality=7, pixelformat="yuv420p", macro_block_size=16)
-        else:
-            w = imageio.get_writer(tmp, format="GIF", mode="I", duration=1000.0 / fps, loop=0)
+        if path.suffix.lower() == ".gif":
+            write_gif(tmp)
+            return
+        w = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
+                               quality=7, pixelformat="yuv420p", macro_block_size=16)
         with w:
             shape = None
+            written[0] = 0
             for item in _chain(first, chunks):
                 data = as_chunk(item)
                 if shape is None:
@@ -150,8 +151,45 @@ def write_video(path: str | Path, frames: Iterable[np.ndarray] | np.ndarray,
                     data = _pad_to_multiple(data, 16)
                 for frame in data:
                     w.append_data(frame)
+                written[0] += len(data)
 
-    return atomic_write(path, write)
+    def write_gif(tmp: Path) -> None:
+        """Pillow directly (a GIF is held whole in memory by any writer): a failed write
+        raises once, where imageio's GIF writer retries it when collected."""
+        from PIL import Image
+
+        images = [Image.fromarray(f) for item in _chain(first, chunks) for f in as_chunk(item)]
+        if any(im.size != images[0].size for im in images):
+            raise ValueError("frames change size")
+        written[0] = len(images)
+        images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                       duration=1000.0 / fps, loop=0)
+
+    written = [0]
+    return atomic_write(path, write, check=lambda tmp: check_video(tmp, written[0], path))
+
+
+def check_video(path: str | Path, frames: int, name: str | Path | None = None) -> None:
+    """``OSError`` unless the video file ``path`` reads back whole with ``frames`` frames: an
+    encoder that ran out of disk can leave a truncated file and say nothing (ffmpeg does).
+    ``name``: the file's final name, for the message."""
+    path = Path(path)
+    what = f"{name or path}: the video could not be written completely (is the disk full?)"
+    try:
+        if path.suffix.lower() == ".gif":
+            from PIL import Image
+
+            with Image.open(path) as im:
+                got = im.n_frames
+        else:
+            import imageio.v2 as imageio
+
+            with imageio.get_reader(path, format="FFMPEG") as r:
+                got = r.count_frames()
+    except Exception:  # noqa: BLE001 -- any failure to read back is an incomplete file
+        raise OSError(f"{what}; it does not read back") from None
+    if got != frames:
+        raise OSError(f"{what}: {got} of {frames} frames read back")
 
 
 def _chain(first, rest):
