@@ -97,6 +97,8 @@ CASES = [
                                     "--out", "{r}/im"], "does not match its weights"),
     ("demo-nan-weights", ["demo", "--model", "{r}/nan.safetensors", "--out", "{r}/demo"],
      "non-finite weights"),
+    ("train-into-its-data", ["train", "--kind", "oc", "--data", "{r}/data", "--preset",
+                             "debug", "--out", "{r}/data/run"], "inside the dataset folder"),
     ("train-missing-data", ["train", "--kind", "oc", "--data", "{r}/nodata", "--preset",
                             "debug", "--out", "{r}/never-made"], "no such dataset"),
     # --set and --config
@@ -253,3 +255,60 @@ def test_world_numbers_are_bounded():
         with pytest.raises(ValueError, match="magnitude|non-finite"):
             World.from_dict({**WORLD, "positions": bad})
     assert np.allclose(World.from_dict(WORLD).positions, [[50.0, 50.0]])
+
+
+# -- one writer per output (issue 30, item 2) ---------------------------------------------------
+def test_a_locked_run_folder_refuses_a_second_training(tiny, tmp_path, capsys):
+    from cueball.fileio import locked_folder
+
+    out = tmp_path / "dup"
+    argv = ["train", "--kind", "oc", "--data", str(tiny / "data"), "--preset", "debug",
+            "--steps", "2", "--out", str(out)]
+    with locked_folder(out, "training"):  # as the first training holds it
+        assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is in use: another cueball training" in err[0]
+    assert list(out.iterdir()) == []  # the second wrote nothing
+    assert main(argv) == 0  # released: it runs
+
+
+def test_a_locked_shard_refuses_a_second_generate_but_not_another_shard(tmp_path, capsys):
+    from cueball.dataformat import shard_name
+    from cueball.fileio import locked_output
+
+    argv = ["generate", "--sequences", "4", "--min-frames", "30", "--max-frames", "40",
+            "--workers", "1", "--out", str(tmp_path)]
+    with locked_output(tmp_path / shard_name(0, 2), "generate"):
+        assert main([*argv, "--shard", "0/2"]) == 2
+        assert "is in use: another cueball generate" in capsys.readouterr().err
+        assert main([*argv, "--shard", "1/2"]) == 0  # another shard of the folder: no wait
+    assert sorted(p.name for p in tmp_path.iterdir()) == [shard_name(1, 2)]  # no lock file left
+
+
+def test_a_locked_reproduction_refuses_a_second(tmp_path, capsys):
+    from cueball.fileio import locked_folder
+
+    with locked_folder(tmp_path / "repro", "reproduce"):
+        assert main(["reproduce", "--preset", "debug", "--stages", "data",
+                     "--out", str(tmp_path / "repro")]) == 2
+    assert "is in use: another cueball reproduce" in capsys.readouterr().err
+    assert not (tmp_path / "repro" / "stages.json").exists()
+
+
+def test_two_trainings_started_together_one_wins(tiny, tmp_path):
+    """The race itself: two processes into one folder; one trains, the other gets one line."""
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "cueball", "train", "--kind", "oc", "--data",
+           str(tiny / "data"), "--preset", "debug", "--steps", "3", "--out", str(tmp_path / "d")]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    procs = [subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    done = [(p.wait(120), p.stderr.read()) for p in procs]
+    assert sorted(rc for rc, _ in done) == [0, 2], done
+    err = next(e for rc, e in done if rc == 2).strip().splitlines()[-1]
+    assert "is in use" in err or "already holds a run" in err, err
+    from cueball.checkpoint import load
+
+    load(tmp_path / "d" / "model.safetensors")  # the winner's run is whole

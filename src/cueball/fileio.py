@@ -5,7 +5,8 @@ from __future__ import annotations
 import json
 import os
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 
@@ -123,3 +124,50 @@ def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
     out = atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png"))
     plt.close(fig)
     return out
+
+
+def _lock(fd: int, where: Path, what: str) -> None:
+    import fcntl
+
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        raise FileExistsError(f"{where} is in use: another cueball {what} is writing it "
+                              "now") from None
+
+
+@contextmanager
+def locked_output(path: str | Path, what: str) -> Iterator[Path]:
+    """Hold an exclusive lock on output file ``path`` while the block runs (a lock file
+    ``.NAME.lock`` beside it, removed after): a second writer of the same file gets
+    ``FileExistsError`` at once; writers of other files in the folder (shards of one dataset
+    from several processes) do not wait. Check whether ``path`` exists *inside* the block."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    lock = path.parent / f".{path.name}.lock"
+    fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        _lock(fd, path, what)
+        try:
+            yield path
+        finally:
+            lock.unlink(missing_ok=True)
+    finally:
+        os.close(fd)
+
+
+@contextmanager
+def locked_folder(folder: str | Path, what: str) -> Iterator[Path]:
+    """Hold an exclusive lock on output folder ``folder`` (made if missing) while the block
+    runs: a second writer -- another ``cueball train`` / ``generate`` / ``reproduce`` into the
+    same folder -- gets ``FileExistsError`` at once instead of racing this one. The lock is the
+    folder's own (``flock`` on it, no lock file), released when the block ends or the process
+    dies. Check what the folder holds *inside* the block: a check before it races."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        _lock(fd, folder, what)
+        yield folder
+    finally:
+        os.close(fd)

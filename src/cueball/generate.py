@@ -18,6 +18,7 @@ import numpy as np
 
 from cueball.dataformat import Sequences, shard_name, write_shard
 from cueball.families import FAMILIES, FORCE_RANGE, sample_world
+from cueball.fileio import locked_output
 from cueball.physics import PhysicsConfig, check_force_range, pack, simulate_packed
 from cueball.world import DEFAULT_RADIUS
 
@@ -147,6 +148,16 @@ def generate(cfg: GenerateConfig, out: str | Path, workers: int | None = None,
         raise FileExistsError(f"{path} already exists; pass --overwrite to replace it")
     if stop <= start:
         raise ValueError(f"shard {index} of {count} of {cfg.sequences} sequences is empty")
+    with locked_output(path, "generate"):
+        if path.exists() and not overwrite:  # written beside this one since the check above
+            raise FileExistsError(f"{path} already exists; pass --overwrite to replace it")
+        return _write(cfg, path, (index, count, start, stop), workers, progress, chunk)
+
+
+def _write(cfg: GenerateConfig, path: Path, where: tuple[int, int, int, int],
+           workers: int | None, progress, chunk: int) -> Path:
+    """Simulate shard ``where = (index, count, start, stop)`` and write it to ``path``."""
+    index, count, start, stop = where
     if workers is None:
         workers = os.cpu_count() or 1
     parts = []

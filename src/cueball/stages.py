@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cueball.fileio import write_json
+from cueball.fileio import locked_folder, write_json
 
 __all__ = ["Context", "Stage", "is_fresh", "load_state", "minutes", "run_stages", "select",
            "sha256", "stage_key"]
@@ -135,9 +135,14 @@ def run_stages(ctx: Context, all_stages: list[Stage], chosen: list[Stage],
     ones; ``stages.json`` holds ``header`` and every stage's record (key, seconds, finish time,
     attempts, outputs and their checksums), saved before and after each stage. Returns
     ``{"ran": [...], "skipped": [...], "stages": records}``."""
+    with locked_folder(ctx.out, "reproduce"):
+        return _run(ctx, all_stages, chosen, header)
+
+
+def _run(ctx: Context, all_stages: list[Stage], chosen: list[Stage], header: dict) -> dict:
+    """:func:`run_stages`, inside the output folder's lock."""
     out, log = ctx.out, ctx.log
     by_name = {s.name: s for s in all_stages}
-    out.mkdir(parents=True, exist_ok=True)
     state_path = out / "stages.json"
     state = load_state(state_path)
     records: dict = state.get("stages", {})

@@ -37,8 +37,9 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig: re-expor
     save_state,
     split_sequences,
 )
+from cueball.dataformat import SHARD_GLOB
 from cueball.dataset import BilliardsData
-from cueball.fileio import atomic_write, write_json
+from cueball.fileio import atomic_write, locked_folder, write_json
 from cueball.inputs import WindowConfig, render_inputs, window_group
 from cueball.models import ConvLayer, DisplacementNet, Group, ModelConfig, build, load_alexnet
 from cueball.progress import progress_bar
@@ -422,9 +423,7 @@ def train(run: RunConfig, out: str | os.PathLike, resume: bool = False,
     """
     dist = _Dist.from_env()
     out = Path(out)
-    if (out / STATE_FILE).exists() and not resume:
-        raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
-                              "choose another --out")
+    _check_out(out, resume)
     if dist.world > 1:
         backend = "nccl" if run.device.startswith("cuda") else "gloo"
         torch.distributed.init_process_group(backend)
@@ -435,10 +434,30 @@ def train(run: RunConfig, out: str | os.PathLike, resume: bool = False,
             torch.distributed.destroy_process_group()
 
 
+def _check_out(out: Path, resume: bool) -> None:
+    """A run folder is not a dataset's (nor inside one), and a new run does not start where one
+    is (``FileExistsError``)."""
+    for folder in (out, *out.resolve().parents):
+        if folder.is_dir() and next(folder.glob(SHARD_GLOB), None) is not None:
+            raise ValueError(f"--out {out} is inside the dataset folder {folder}; write the run "
+                             "elsewhere")
+    if (out / STATE_FILE).exists() and not resume:
+        raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
+                              "choose another --out")
+
+
 def _loop(run: RunConfig, out: Path, resume: bool, progress: bool, dist: _Dist) -> Path:
     r = _Run(run, out, resume, dist)  # reads the data and checkpoints first: bad inputs fail
-    if dist.main:  # before the folder is made
-        out.mkdir(parents=True, exist_ok=True)
+    if not dist.main:  # rank 0 alone writes, and holds the folder
+        return _steps(run, out, r, progress, dist)
+    with locked_folder(out, "training"):  # made here, after the inputs were read
+        if not resume and (out / STATE_FILE).exists():  # one that finished beside this one
+            raise FileExistsError(f"{out} already holds a run; choose another --out")
+        return _steps(run, out, r, progress, dist)
+
+
+def _steps(run: RunConfig, out: Path, r: _Run, progress: bool, dist: _Dist) -> Path:
+    """The training loop of :func:`train` (rank 0 inside the folder's lock)."""
     cfg = run.train
     metrics = tb = None
     if dist.main:
