@@ -413,3 +413,56 @@ def test_impossible_values_are_refused_naming_file_and_sequence(tmp_path, change
             for i in range(data.n_sequences):
                 data.shards[0].frames(i, field="positions")
                 data.shards[0].frames(i, field="velocities")
+
+
+# -- edited attributes (issue 30, item 5) -------------------------------------------------------
+def _edited(tmp_path, data_dir, **attrs) -> Path:
+    bad = _copy(data_dir / shard_name(0, 1), tmp_path / f"e-{len(list(tmp_path.iterdir()))}.h5")
+    with h5py.File(bad, "a") as f:
+        for k, v in attrs.items():
+            if v is None:
+                del f.attrs[k]
+            else:
+                f.attrs[k] = v
+    return bad
+
+
+@pytest.mark.parametrize("sums", ["{}", "[]", '"abc"', "5", "null"])
+def test_checksums_cannot_be_switched_off_by_editing_them(tmp_path, data_dir, sums):
+    with pytest.raises(DataFormatError, match="'checksums' must map every field"):
+        Shard(_edited(tmp_path, data_dir, checksums=sums))
+
+
+def test_checksums_must_name_every_field_with_a_digest(tmp_path, data_dir):
+    with h5py.File(data_dir / shard_name(0, 1), "r") as f:
+        sums = json.loads(f.attrs["checksums"])
+    fewer = {k: v for k, v in sums.items() if k != "velocities"}
+    with pytest.raises(DataFormatError, match="must map every field"):
+        Shard(_edited(tmp_path, data_dir, checksums=json.dumps(fewer)))
+    with pytest.raises(DataFormatError, match="must map every field"):
+        Shard(_edited(tmp_path, data_dir, checksums=json.dumps({**sums, "radii": "5"})))
+    negated = _edited(tmp_path, data_dir, checksums=json.dumps(fewer))
+    with h5py.File(negated, "a") as f:  # the attack the edit was for: changed data, scored
+        f["velocities"][...] = -f["velocities"][...]
+    with pytest.raises(DataFormatError):
+        Shard(negated)
+
+
+def test_a_shard_without_checksums_is_read_with_a_warning_naming_it(tmp_path, data_dir):
+    old = _edited(tmp_path, data_dir, checksums=None)
+    with pytest.warns(UserWarning, match=f"{old.name}: no checksums recorded"):
+        shard = Shard(old)
+    assert_same(shard.load(), Shard(data_dir / shard_name(0, 1)).load())
+
+
+@pytest.mark.parametrize(("attrs", "message"), [
+    ({"n_balls": 9}, "n_balls = 9 for this shard, but its arrays hold"),
+    ({"n_sequences": 97}, "n_sequences = 97 for this shard"),
+    ({"n_sequences": "many"}, "are not a shard's counts"),
+    ({"shard_index": 3}, "are not a shard's counts"),
+    ({"physics": "[1, 2]"}, "attribute 'physics' is not a JSON object"),
+    ({"physics": "[" * 100_000}, "attribute 'physics' is not JSON"),
+])
+def test_counts_in_the_attributes_are_cross_checked(tmp_path, data_dir, attrs, message):
+    with pytest.raises(DataFormatError, match=message):
+        Shard(_edited(tmp_path, data_dir, **attrs))

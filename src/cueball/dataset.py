@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -175,8 +176,10 @@ class Shard:
                 continue
             try:
                 out[key] = json.loads(out[key])
-            except (TypeError, ValueError):
+            except (TypeError, ValueError, RecursionError):
                 raise DataFormatError(f"{self.path}: attribute {key!r} is not JSON") from None
+            if key != "checksums" and not isinstance(out[key], dict):
+                raise DataFormatError(f"{self.path}: attribute {key!r} is not a JSON object")
         return out
 
     def _check_offsets(self) -> None:
@@ -190,11 +193,32 @@ class Shard:
             raise DataFormatError(f"{self.path}: events refer to sequences that do not exist")
 
     def _check_checksums(self) -> None:
-        """Every field read so far matches the checksum recorded when it was written (shards
-        written before checksums existed have none to check)."""
-        sums = self.attrs.get("checksums")
-        if sums is None:
+        """Every field read so far matches the checksum recorded when it was written. The
+        ``checksums`` attribute must name every field with a sha256 (an edited one cannot
+        switch the check off); a shard written before checksums existed has none, and a
+        warning says so. The ``n_balls`` / ``n_sequences`` attributes must match the arrays."""
+        whole = {k: self.attrs.get(k) for k in ("n_balls", "n_sequences", "shard_index",
+                                                  "num_shards")}
+        bad = [k for k, v in whole.items() if isinstance(v, bool) or not isinstance(v, int)
+               or v < 0]
+        if bad or not whole["shard_index"] < whole["num_shards"]:
+            raise DataFormatError(f"{self.path}: attributes {whole} are not a shard's counts")
+        i, k, n = whole["shard_index"], whole["num_shards"], whole["n_sequences"]
+        for key, said, have in (("n_balls", whole["n_balls"], self.n_balls),
+                                ("n_sequences", (i + 1) * n // k - i * n // k, self.n_sequences)):
+            if said != have:
+                raise DataFormatError(f"{self.path}: the attributes say {key} = {said} for this "
+                                      f"shard, but its arrays hold {have}")
+        if "checksums" not in self.attrs:
+            warnings.warn(f"{self.path}: no checksums recorded (written by an old cueball?); "
+                          "its fields are not verified", stacklevel=3)
             return
+        sums = self.attrs["checksums"]
+        stored = sorted(self._stored.values())
+        if not isinstance(sums, dict) or sorted(sums) != stored or not all(
+                isinstance(v, str) and re.fullmatch(r"[0-9a-f]{64}", v) for v in sums.values()):
+            raise DataFormatError(f"{self.path}: attribute 'checksums' must map every field "
+                                  f"({', '.join(stored)}) to its sha256; the shard was altered")
         for name, values in self._cache.items():
             stored = self._stored[name]  # a checksum is recorded under the stored name
             if stored in sums and checksum(values) != sums[stored]:
