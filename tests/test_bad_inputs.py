@@ -42,6 +42,8 @@ def tiny(tmp_path_factory):
             p.fill_(float("nan"))
     save_checkpoint(root / "nan.safetensors", model, run, 0)
     (root / "world.json").write_text(json.dumps(WORLD))
+    (root / "inf-config.json").write_text(json.dumps(run.to_dict()).replace(
+        '"lr": 0.001', '"lr": Infinity'))
     (root / "afile").write_text("not a folder")
     big = {**WORLD, "positions": [[1e300, 50.0]]}
     (root / "huge.json").write_text(json.dumps(big))
@@ -112,6 +114,24 @@ CASES = [
                      "--set", "model.image_px=40", "--out", "{r}/t4"], "follows the window"),
     ("set-no-equals", ["train", "--kind", "oc", "--data", "{r}/data", "--set", "train.lr",
                        "--out", "{r}/t5"], "FIELD=VALUE"),
+    ("set-lr-inf", ["train", "--kind", "oc", "--data", "{r}/data", "--preset", "debug",
+                    "--set", "train.lr=1e999", "--out", "{r}/t8"], "train lr must be a finite"),
+    ("set-steps-huge", ["train", "--kind", "oc", "--data", "{r}/data", "--preset", "debug",
+                        "--set", "train.steps=1e30", "--out", "{r}/t9"], "takes an integer"),
+    ("set-steps-int-huge", ["train", "--kind", "oc", "--data", "{r}/data", "--preset", "debug",
+                            "--set", "train.steps=1000000000000", "--out", "{r}/t9"],
+     "in [1, 100000000]"),
+    ("set-history-huge", ["train", "--kind", "oc", "--data", "{r}/data", "--preset", "debug",
+                          "--set", "window.history=1000000", "--out", "{r}/t10"],
+     "history must be an integer in [1, 64]"),
+    ("set-and-flag-twice", ["train", "--kind", "oc", "--data", "{r}/data", "--preset", "debug",
+                            "--set", "train.steps=true", "--steps", "2", "--out", "{r}/t11"],
+     "train.steps is given twice"),
+    ("set-force-scale-nan", ["train", "--kind", "oc", "--data", "{r}/data", "--preset",
+                             "debug", "--set", "model.force_scale=NaN", "--out", "{r}/t12"],
+     "force_scale must be a finite number"),
+    ("config-infinity", ["train", "--config", "{r}/inf-config.json", "--out", "{r}/t13"],
+     "train lr must be a finite"),
     ("config-missing", ["train", "--config", "{r}/none.json", "--out", "{r}/t6"],
      "does not exist"),
     ("config-not-a-run", ["train", "--config", "{r}/world.json", "--out", "{r}/t7"],
@@ -312,3 +332,24 @@ def test_two_trainings_started_together_one_wins(tiny, tmp_path):
     from cueball.checkpoint import load
 
     load(tmp_path / "d" / "model.safetensors")  # the winner's run is whole
+
+
+def test_a_non_finite_loss_stops_training_and_keeps_the_last_checkpoint(tiny, tmp_path, capsys,
+                                                                       monkeypatch):
+    from cueball import train as tr
+    from cueball.checkpoint import read_checkpoint
+
+    real = tr._Run.forward
+
+    def diverging(self, batch):  # the loss blows up at step 7 (debug checkpoints every 5)
+        loss, whole = real(self, batch)
+        return (loss * float("nan"), whole) if self.step == 6 else (loss, whole)
+
+    monkeypatch.setattr(tr._Run, "forward", diverging)
+    out = tmp_path / "nan"
+    assert main(["train", "--kind", "oc", "--data", str(tiny / "data"), "--preset", "debug",
+                 "--steps", "20", "--set", "train.ckpt_every=5", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "the loss is not finite at step 7" in err and "(step 5)" in err
+    assert read_checkpoint(out / "ckpt.pt")["step"] == 5
+    assert not (out / "model.safetensors").exists()

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from cueball import __version__
+from cueball.checks import check_bool, check_int, check_number
 from cueball.fileio import atomic_write
 from cueball.inputs import WindowConfig
 from cueball.models import DisplacementNet, ModelConfig, build
@@ -75,12 +76,21 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch", "val_every", "val_batches", "ckpt_every", "log_every"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"train {name} must be >= 1, got {getattr(self, name)}")
-        if not (self.lr > 0 and 0 <= self.min_lr_ratio <= 1 and self.clip > 0):
-            raise ValueError("need lr > 0, clip > 0 and 0 <= min_lr_ratio <= 1")
-        if not 0 < self.val_fraction < 1:
-            raise ValueError(f"val_fraction must lie in (0, 1), got {self.val_fraction}")
+            check_int(f"train {name}", getattr(self, name), 1, 10**8)
+        check_int("train warmup", self.warmup, 0, 10**8)
+        check_int("train seed", self.seed, 0, 2**63 - 1)
+        check_int("train workers", self.workers, 0, 256)
+        if not (isinstance(self.lr, int | float) and self.lr > 0):  # the historic message
+            raise ValueError(f"need lr > 0, clip > 0 and 0 <= min_lr_ratio <= 1 (lr {self.lr!r})")
+        check_number("train lr", self.lr, 0, 10, low_open=True)
+        check_number("train clip", self.clip, 0, 1e6, low_open=True)
+        check_number("train min_lr_ratio", self.min_lr_ratio, 0, 1)
+        check_number("train weight_decay", self.weight_decay, 0, 10)
+        check_number("train val_fraction", self.val_fraction, 0, 1, low_open=True)
+        if self.val_fraction == 1:
+            raise ValueError("train val_fraction must lie in (0, 1), got 1")
+        check_bool("train bf16", self.bf16)
+        check_bool("train channels_last", self.channels_last)
 
 
 @dataclass(frozen=True)

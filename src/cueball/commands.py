@@ -112,8 +112,13 @@ def cmd_train(args) -> int:
 
     check_writable(args.out, folder=True)
     sets = parse_sets(args.set)
-    flags = {"steps": args.steps, "seed": args.seed, "workers": args.workers}
-    sets.setdefault("train", {}).update({k: v for k, v in flags.items() if v is not None})
+    flags = {k: v for k, v in {"steps": args.steps, "seed": args.seed,
+                               "workers": args.workers}.items() if v is not None}
+    twice = sorted(set(flags) & set(sets.get("train", {})))
+    if twice:
+        raise ValueError(f"train.{twice[0]} is given twice (--{twice[0]} and --set "
+                         f"train.{twice[0]}); give it once")
+    sets.setdefault("train", {}).update(flags)
     run_flags = {"data": None if args.data is None else str(args.data),
                  "device": args.device,
                  "init": resolve_spec(args.init) if args.init else None,

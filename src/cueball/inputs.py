@@ -5,24 +5,17 @@ them, :class:`WindowConfig` (what a window holds and how its inputs are drawn)."
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
-import numpy as np
 import torch
 
+from cueball.checks import check_int, check_number
 from cueball.models import KINDS, Group
 from cueball.render import COLORS, FrameRenderer, GlimpseRenderer, render_frames, render_glimpses
 from cueball.scene import SCENE_FIELDS, Scene
 
 MODELS = KINDS
 """What a window is drawn for: the model kinds, :data:`cueball.models.KINDS`."""
-
-
-def check_int(name: str, value, low: int) -> None:
-    """``ValueError`` unless ``value`` is an integer (not a bool) >= ``low``."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-        raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -75,14 +68,15 @@ class WindowConfig:
             raise ValueError(f"kind must be one of {MODELS}, got {self.kind!r}")
         if self.color not in COLORS:
             raise ValueError(f"color must be one of {COLORS}, got {self.color!r}")
-        for name in ("length", "horizon", "history", "glimpse_px", "frame_px"):
-            check_int(name, getattr(self, name), 1)
+        for name, high in (("length", 1000), ("horizon", 200), ("history", 64),
+                           ("glimpse_px", 1024), ("frame_px", 1024)):
+            check_int(name, getattr(self, name), 1, high)
         for name in ("first_frame_share", "contact_share", "hide_share"):
             share = getattr(self, name)
             if (isinstance(share, bool) or not isinstance(share, int | float)
                     or not 0 <= share <= 1):
                 raise ValueError(f"{name} must lie in [0, 1], got {share!r}")
-        check_int("hide_margin", self.hide_margin, 0)
+        check_int("hide_margin", self.hide_margin, 0, 1000)
         if self.hide_share > 0 and not self.object_centric:
             raise ValueError("hide_share applies to object-centric glimpses only (kind 'oc' "
                              "or 'ioc')")
@@ -94,10 +88,7 @@ class WindowConfig:
                              f"({self.horizon}): a hidden wall must not hide a bounce that the "
                              "targets hold")
         for name in ("glimpse_world", "frame_world"):
-            value = getattr(self, name)
-            if (isinstance(value, bool) or not isinstance(value, int | float | np.number)
-                    or not math.isfinite(value) or value <= 0):
-                raise ValueError(f"{name} must be a finite number of world px > 0, got {value!r}")
+            check_number(name, getattr(self, name), 0, 1e6, low_open=True)  # world px
 
     @property
     def object_centric(self) -> bool:

@@ -26,6 +26,8 @@ from dataclasses import asdict, dataclass, field
 import torch
 from torch import nn
 
+from cueball.checks import check_int, check_number
+
 
 @dataclass(frozen=True)
 class ConvLayer:
@@ -38,6 +40,11 @@ class ConvLayer:
     pool: int = 0
     """Max-pool kernel after the ReLU (stride 2); 0 for none."""
 
+    def __post_init__(self) -> None:
+        check_int("conv out", self.out, 1, 8192)
+        for name, low in (("kernel", 1), ("stride", 1), ("padding", 0), ("pool", 0)):
+            check_int(f"conv {name}", getattr(self, name), low, 64)
+
 
 def _alexnet_layers(conv1: int = 64) -> tuple[ConvLayer, ...]:
     """conv1 adapted to the stack, conv2 and conv3 with AlexNet's shapes, conv4 = 128 3x3."""
@@ -45,6 +52,10 @@ def _alexnet_layers(conv1: int = 64) -> tuple[ConvLayer, ...]:
             ConvLayer(384, 3, 1, 1), ConvLayer(128, 3, 1, 1, pool=3))
 
 
+MODEL_LIMITS = {"in_channels": 256, "image_px": 1024, "encoder": 8192, "lstm": 8192,
+                "lstm_layers": 8, "horizon": 200}
+"""Bounds of the integer model fields: far beyond any model here, short of one that cannot be
+allocated (a header or ``--set`` asking for more is refused, not built)."""
 NORMS = ("none", "group")
 KINDS = ("oc", "fc", "ioc")
 """The learned model kinds: object-centric, frame-centric, interaction object-centric."""
@@ -65,10 +76,8 @@ class RelationConfig:
     """World px per unit of the relative positions and gaps the messages see."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.hidden, bool) or int(self.hidden) < 1:
-            raise ValueError(f"relation hidden must be >= 1, got {self.hidden!r}")
-        if not self.position_scale > 0:
-            raise ValueError(f"relation position_scale must be > 0, got {self.position_scale}")
+        check_int("relation hidden", self.hidden, 1, 8192)
+        check_number("relation position_scale", self.position_scale, 0, 1e6, low_open=True)
 
 
 @dataclass(frozen=True)
@@ -109,13 +118,12 @@ class ModelConfig:
         object.__setattr__(self, "relation", rel)
         conv = tuple(c if isinstance(c, ConvLayer) else ConvLayer(**c) for c in self.conv)
         object.__setattr__(self, "conv", conv)
-        for name in ("in_channels", "image_px", "encoder", "lstm", "lstm_layers", "horizon"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not conv:
-            raise ValueError("the CNN needs at least one conv layer")
-        if self.force_scale <= 0 or self.velocity_scale <= 0:
-            raise ValueError("force_scale and velocity_scale must be > 0")
+        for name, high in MODEL_LIMITS.items():
+            check_int(name, getattr(self, name), 1, high)
+        if not conv or len(conv) > 16:
+            raise ValueError(f"the CNN needs 1 to 16 conv layers, got {len(conv)}")
+        check_number("force_scale", self.force_scale, 0, 1e9, low_open=True)  # N
+        check_number("velocity_scale", self.velocity_scale, 0, 1e4, low_open=True)  # px/frame
         if self.norm not in NORMS:
             raise ValueError(f"norm must be one of {', '.join(NORMS)}, got {self.norm!r}")
 

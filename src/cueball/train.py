@@ -326,6 +326,7 @@ class _Run:
                                      weight_decay=cfg.weight_decay)
         self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, _schedule(cfg))
         self.step = 0
+        self.saved_step: int | None = None  # the step of the last checkpoint written (resume's)
         ckpt_path = out / STATE_FILE
         if resume and ckpt_path.exists():
             ckpt = read_checkpoint(ckpt_path)
@@ -337,6 +338,7 @@ class _Run:
             self.sched.load_state_dict(ckpt["scheduler"])
             torch.set_rng_state(ckpt["rng"]["torch"])
             self.step = int(ckpt["step"])
+            self.saved_step = self.step
         else:
             if run.init:
                 init_from(self.model, run.init)
@@ -388,6 +390,7 @@ class _Run:
         return float(np.mean(losses))
 
     def checkpoint(self) -> Path:
+        self.saved_step = self.step
         return save_checkpoint(self.out / STATE_FILE, self.model, self.run, self.step, self.opt,
                                self.sched)
 
@@ -472,6 +475,12 @@ def _steps(run: RunConfig, out: Path, r: _Run, progress: bool, dist: _Dist) -> P
     t0, n0 = time.perf_counter(), r.step
     for batch in r.batches(r.train_set, r.step, cfg.steps):
         loss, whole = r.forward(batch)
+        if not torch.isfinite(loss.detach()).item():
+            raise ValueError(
+                f"the loss is not finite at step {r.step + 1} ({loss.item()}); training "
+                f"stopped, " + (f"{out / STATE_FILE} keeps the last checkpoint (step "
+                              f"{r.saved_step})" if r.saved_step is not None else
+                              "before its first checkpoint") + ": lower train.lr or check the data")
         r.opt.zero_grad(set_to_none=True)
         loss.backward()
         grad = torch.nn.utils.clip_grad_norm_(r.model.parameters(), cfg.clip)

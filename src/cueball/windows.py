@@ -84,8 +84,9 @@ import os
 import numpy as np
 import torch
 
+from cueball.checks import check_int
 from cueball.dataset import BilliardsData
-from cueball.inputs import WindowConfig, check_int, render_inputs
+from cueball.inputs import WindowConfig, render_inputs
 
 
 class WindowDataset(torch.utils.data.Dataset):
