@@ -278,3 +278,35 @@ def test_a_batch_of_shots_scores_each_as_it_scores_alone(task):
         assert {o["min_distance"] is None for o in together} == {True, False}
     if task == "intercept":
         assert {o["collided"] for o in together} == {True, False}
+
+
+@pytest.mark.parametrize("task", ["reach", "bank", "intercept"])
+def test_the_planner_returns_the_best_push_of_every_generation(monkeypatch, task):
+    """Every cost each search is told is recorded; the chosen push is the one of the lowest
+    over all generations (not the last generation's best), and its reported cost is that cost.
+    Some trial's best comes before its last generation, so keeping the last one fails here."""
+    from cueball import plan as pl
+
+    told: dict[int, list] = {}
+    real = pl._Search.tell
+
+    def recording(self, xs, costs):
+        told.setdefault(id(self), []).append((np.array(xs), np.array(costs)))
+        return real(self, xs, costs)
+
+    monkeypatch.setattr(pl._Search, "tell", recording)
+    pred = Oracle(1)  # (CV never bounces: every bank cost would tie)
+    cfg = PlanConfig(task=task, population=6, generations=5).resolve(pred)
+    trials = [make_trial(cfg, 3, i) for i in range(12)]
+    out = pl.plan_shots(pred, cfg, trials, [(3, i) for i in range(12)])
+    history = list(told.values())
+    assert len(history) == len(trials) and all(len(h) == 5 for h in history)
+    earlier = 0
+    for (force, record), gens in zip(out, history, strict=True):
+        costs = np.concatenate([c for _, c in gens])
+        xs = np.concatenate([x for x, _ in gens])
+        k = int(np.argmin(costs))
+        assert record["imagined_cost"] == costs[k]
+        np.testing.assert_array_equal(force, force_of(xs[k], cfg))
+        earlier += k < 4 * 6 and costs[k] < gens[-1][1].min()
+    assert earlier > 0  # the test can tell the best push from the last generation's
