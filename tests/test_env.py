@@ -80,10 +80,30 @@ def test_bad_actions_and_horizon_are_clear_errors():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="2 finite numbers"):
         env.step(np.array([np.nan, 0.0]))
-    with pytest.raises(ValueError, match="2 finite numbers"):
+    with pytest.raises(ValueError, match="2 real numbers"):
         env.step(np.zeros(3))
     with pytest.raises(ValueError, match="horizon"):
         BilliardsEnv(horizon=0)
+
+
+@pytest.mark.parametrize("action", [[5.0, 0.0], [0.0, -1e9], [1.001, 0.0], [np.inf, 0.0]])
+def test_out_of_range_actions_are_refused_not_clipped(action):
+    env = BilliardsEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"finite numbers in \[-1, 1\]"):
+        env.step(np.array(action))
+    with pytest.raises(ValueError, match="real numbers"):
+        env.step(np.array([0.5 + 1j, 0.0]))
+    with pytest.raises(ValueError, match="real numbers"):
+        env.step(np.array(["a", "b"]))
+    with pytest.raises(ValueError, match="no options"):
+        env.reset(seed=0, options={"target": [1, 2]})
+    env.reset(seed=0, options={})
+    edge = np.array([np.nextafter(np.float32(1), np.float32(2)), -1.0], np.float32)  # rounding
+    _, reward, *_ = env.step(edge)
+    again = BilliardsEnv()
+    again.reset(seed=0)
+    assert again.step(np.array([1.0, -1.0]))[1] == reward  # as the clipped action
 
 
 def test_reach_targets_lie_clear_of_the_other_balls():
@@ -137,6 +157,10 @@ def test_the_vector_env_is_n_single_envs_stepped_together(task, obs):
             assert _same(o, nxt, i)
     with pytest.raises(ValueError, match="actions"):
         vec.step(np.zeros((n, 3), np.float32))
+    with pytest.raises(ValueError, match=r"in \[-1, 1\]"):
+        vec.step(np.full((n, 2), 2.0, np.float32))
+    with pytest.raises(ValueError, match="no options"):
+        vec.reset(options={"x": 1})
     with pytest.raises(ValueError, match="seeds"):
         vec.reset(seed=[1, 2])
 

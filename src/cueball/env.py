@@ -27,13 +27,14 @@ up to the push) and is to be hit; ``pot`` -- ball 0 is to send ball 1 (at rest) 
 (any task of :data:`cueball.tasks.TASKS`). The action is the force on ball 0 (the balls of a sampled
 world are exchangeable), a ``Box(-1, 1, (2,))`` read as ``(angle / pi, magnitude)`` with the
 magnitude mapped linearly from [-1, 1] onto the force range [30 000, 80 000] N (the planner's own
-parametrisation); ``step`` simulates ``horizon`` frames (default: the task's, reach 65, bank 65,
-intercept 40, pot 80) exactly and ends the episode. The reward is minus the task's score distance
-(px) divided by 100: the closest approach of the ball's true trajectory to the target (bank: after
-its first wall contact; a bank shot that meets no wall scores the table's diagonal; intercept: 0
-once the balls touch; pot: the object ball's, after the cue ball meets it, else the diagonal);
-``info`` has that distance, the 10/25/50 px hit flags, the task's own outcome fields
-(``collided``, ``wall_contact_frame``, ``contact_frame``) and the trajectory.
+parametrisation; an action outside the box is a ``ValueError``, not clipped: :func:`check_actions`);
+``step`` simulates ``horizon`` frames (default: the task's, reach 65, bank 65, intercept 40, pot 80)
+exactly and ends the episode. The reward is minus the task's score distance (px) divided by 100: the
+closest approach of the ball's true trajectory to the target (bank: after its first wall contact; a
+bank shot that meets no wall scores the table's diagonal; intercept: 0 once the balls touch; pot:
+the object ball's, after the cue ball meets it, else the diagonal); ``info`` has that distance, the
+10/25/50 px hit flags, the task's own outcome fields (``collided``, ``wall_contact_frame``,
+``contact_frame``) and the trajectory.
 
 Observations (``obs``) are dicts. ``"pixels"`` (default): ``frame`` -- the table rendered by the
 one renderer as an ``(image_px, image_px, 3)`` uint8 image, the table's bounding square fitted
@@ -79,6 +80,30 @@ ENV_ID = "cueball/Billiards-v0"
 OBS_KINDS = ("pixels", "state")
 MAX_VERTICES = 16
 """Table vertices a ``"state"`` observation holds (every sampled family has fewer)."""
+
+
+ACTION_SLACK = 1e-6
+"""How far outside [-1, 1] an action may lie and be taken (float32 rounding), clipped."""
+
+
+def check_actions(actions, shape: tuple[int, ...]) -> np.ndarray:
+    """``actions`` as float64 of ``shape``, each number real, finite and in [-1, 1] (within
+    :data:`ACTION_SLACK`): anything else is a ``ValueError``, never silently clipped (SB3 and
+    Gymnasium's ``ClipAction`` clip a policy's samples before they reach an env)."""
+    raw = np.asarray(actions)
+    what = "an action is 2" if len(shape) == 1 else f"actions are {shape}"
+    if raw.dtype.kind not in "iuf" or raw.shape != shape:
+        raise ValueError(f"{what} real numbers in [-1, 1], got {raw.dtype} of shape {raw.shape}")
+    a = raw.astype(np.float64)
+    if not np.all(np.isfinite(a)) or np.abs(a).max() > 1 + ACTION_SLACK:
+        raise ValueError(f"{what} finite numbers in [-1, 1], got {actions!r}")
+    return np.clip(a, -1.0, 1.0)
+
+
+def check_options(options) -> None:
+    """``reset(options=...)`` takes none yet: ``None`` or ``{}``, else a ``ValueError``."""
+    if options is not None and (not isinstance(options, dict) or options):
+        raise ValueError(f"reset takes no options, got {options!r}")
 
 
 def _views(batch) -> tuple[np.ndarray, np.ndarray]:
@@ -284,14 +309,12 @@ class BilliardsEnv(gymnasium.Env):
 
     def force(self, action) -> np.ndarray:
         """The force (N) an action means: ``(angle / pi, magnitude in [-1, 1])``."""
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (2,) or not np.all(np.isfinite(a)):
-            raise ValueError(f"an action is 2 finite numbers in [-1, 1], got {action!r}")
-        a = np.clip(a, -1.0, 1.0)
+        a = check_actions(action, (2,))
         return force_of(np.array([a[0], (a[1] + 1) / 2]), self.cfg)
 
     # -- the Gymnasium API ------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        check_options(options)
         super().reset(seed=seed)
         self._trial = sample_trial(self.cfg, self.np_random, self.balls)
         self._positions = self._trial.world.positions.copy()
@@ -373,6 +396,7 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         from gymnasium.utils import seeding
 
+        check_options(options)
         if seed is None:
             seeds = [None] * self.num_envs
         elif isinstance(seed, int):
@@ -388,11 +412,7 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
     def step(self, actions):
         if not self._trials:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != (self.num_envs, 2) or not np.all(np.isfinite(a)):
-            raise ValueError(f"actions are ({self.num_envs}, 2) finite numbers in [-1, 1], "
-                             f"got shape {a.shape}")
-        a = np.clip(a, -1.0, 1.0)
+        a = check_actions(actions, (self.num_envs, 2))
         forces = force_of(np.stack([a[:, 0], (a[:, 1] + 1) / 2], -1), self.cfg)
         outcomes = execute_all(self.cfg, self._trials, list(forces), self.physics, self._batch)
         trails = [o.pop("true_trajectory") for o in outcomes]
