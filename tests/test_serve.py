@@ -318,6 +318,35 @@ def test_a_loopback_server_refuses_other_host_names(client):
     assert client.get("/api/info", headers={"host": "localhost:8000"}).status_code == 200
 
 
+@pytest.mark.parametrize("host", ["127.0.0.2", "127.255.0.9", "::1", "localhost"])
+def test_every_loopback_address_is_loopback(preds, host):
+    """By address class, not spelling: 127.0.0.0/8 and ::1 answer loopback names only."""
+    from cueball.service import is_loopback
+
+    assert is_loopback(host)
+    own = f"[{host}]" if ":" in host else host
+    with TestClient(create_app(ServeConfig(host=host, models=(MODEL,)), preds)) as c:
+        assert c.get("/api/info", headers={"host": "attacker.example"}).status_code == 400
+        assert c.get("/api/info", headers={"host": f"{own}:8000"}).status_code == 200
+
+
+@pytest.mark.parametrize(("host", "loopback"), [("0.0.0.0", False), ("10.1.2.3", False),
+                                                ("myhost.example", False), ("::", False)])
+def test_other_addresses_are_not_loopback(host, loopback):
+    from cueball.service import is_loopback
+
+    assert is_loopback(host) is loopback
+
+
+@pytest.mark.parametrize("host", ["999.1.1.1", "1.2.3", "-bad-", "a b", ""])
+def test_a_bad_host_fails_before_a_url_is_printed(capsys, host):
+    from cueball.cli import main
+
+    assert main(["serve", f"--host={host}", "--models", "cv"]) == 2
+    out = capsys.readouterr()
+    assert "http://" not in out.out and "must be an IP address or a host name" in out.err
+
+
 def test_results_index_escapes_file_names(preds, tmp_path):
     (tmp_path / "<b>x.md").write_text("# x\n")
     (tmp_path / "a#b.md").write_text("# y\n")

@@ -46,7 +46,8 @@ log = logging.getLogger("cueball.serve")
 DEFAULT_MODELS = ("shipped:oc-rect-1b", "shipped:oc-rect-3b", "shipped:oc-mixed-1b",
                   "shipped:ioc-rect-3b")
 WEB = Path(__file__).with_name("web")
-LOOPBACK = ("127.0.0.1", "localhost", "::1")
+LOOPBACK_NAMES = ("127.0.0.1", "localhost", "[::1]", "::1")
+"""The Host headers a loopback server answers besides its own address."""
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,7 @@ class ServeConfig:
             raise ValueError(f"port must be in 1..65535, got {self.port}")
         if int(self.workers) < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
+        service.check_host(self.host)
         if self.results is not None and not Path(self.results).is_dir():
             raise ValueError(f"--results {self.results} is not a folder")
 
@@ -132,11 +134,12 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     timings: deque = deque(maxlen=1000)
     app = FastAPI(title="cueball", docs_url=None, redoc_url=None,  # no CDN-served docs UI
                   openapi_url="/api/openapi.json")
-    if cfg.host in LOOPBACK:  # a loopback server answers only loopback names (DNS rebinding)
+    if service.is_loopback(cfg.host):  # it answers only loopback names (DNS rebinding)
         from starlette.middleware.trustedhost import TrustedHostMiddleware
 
-        app.add_middleware(TrustedHostMiddleware, allowed_hosts=[
-            "127.0.0.1", "localhost", "[::1]", "::1", "testserver"])
+        own = f"[{cfg.host}]" if ":" in cfg.host else cfg.host
+        app.add_middleware(TrustedHostMiddleware, allowed_hosts=sorted(
+            {own, cfg.host, *LOOPBACK_NAMES, "testserver"}))
     app.state.predictors, app.state.timings, app.state.config = preds, timings, cfg
 
     def error(status: int, message: str) -> JSONResponse:
@@ -267,7 +270,7 @@ def serve(cfg: ServeConfig, echo=print) -> None:
     host = f"[{cfg.host}]" if ":" in cfg.host else cfg.host
     echo(f"cueball serve: http://{host}:{cfg.port}/  (models: {', '.join(preds.by_name)}"
          + (f"; results: {cfg.results}" if cfg.results else "") + ")")
-    if cfg.host not in LOOPBACK:
+    if not service.is_loopback(cfg.host):
         echo(f"warning: listening on {cfg.host}, reachable from other machines")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     uvicorn.run(app, host=cfg.host, port=cfg.port, log_level="warning")

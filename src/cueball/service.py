@@ -12,6 +12,7 @@ from __future__ import annotations
 import base64
 import io
 import math
+import re
 import threading
 import time
 from dataclasses import asdict, dataclass
@@ -423,3 +424,36 @@ def markdown_page(target: Path, path: str) -> str:
     from cueball.htmlpage import markdown_html
 
     return markdown_html(target.read_text(), f"cueball: {path}")
+
+
+# -- the address a server listens on ------------------------------------------------------------
+_HOSTNAME = re.compile(r"(?=.{1,253}$)([A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?\.?)+")
+
+
+def check_host(host: str) -> str:
+    """``host`` if it is an IP address or a host name (``ValueError`` otherwise: ``999.1.1.1``
+    fails here, before a URL is printed)."""
+    import ipaddress
+
+    try:
+        ipaddress.ip_address(host)
+        return host
+    except ValueError:
+        pass
+    if (not isinstance(host, str) or not _HOSTNAME.fullmatch(host)
+            or re.fullmatch(r"[0-9.]+", host)):
+        raise ValueError(f"--host must be an IP address or a host name, got {host!r}")
+    return host
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is a loopback address -- by address class (all of 127.0.0.0/8, ::1),
+    not by spelling -- or ``localhost``."""
+    import ipaddress
+
+    if host.lower().rstrip(".") == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
