@@ -152,3 +152,95 @@ def test_shipped_checkpoints_are_safetensors():
         path = shipped_checkpoint(name)
         assert path.suffix == ".safetensors"
         assert read_checkpoint(path)["model_config"]["kind"] == "oc"
+
+
+# -- headers checked as strictly as weights (issue 30, items 3, 6 and 9) ------------------------
+def _debug(tmp_path, name="m.safetensors", **model_changes):
+    run = resolve("oc", "debug", "x")
+    torch.manual_seed(0)
+    net = DisplacementNet(run.model)
+    cfg = {**run.model.to_dict(), **model_changes}
+    return save_model(tmp_path / name, net, cfg, run.to_dict(), 0), net, run
+
+
+@pytest.mark.parametrize(("change", "message"), [
+    ({"force_scale": float("nan")}, "force_scale must be a finite number"),
+    ({"velocity_scale": 1e308}, "velocity_scale must be a finite number"),
+    ({"lstm": 7000}, "does not match its weights"),  # refused before a 7000-wide LSTM exists
+    ({"lstm_layers": 10**6}, "lstm_layers must be an integer in"),
+])
+def test_a_header_that_does_not_hold_is_refused(tmp_path, change, message):
+    import time
+
+    path, _, _ = _debug(tmp_path, **change)
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match=message):
+        load(path)
+    assert time.perf_counter() - t0 < 1.0
+
+
+@pytest.mark.parametrize("dtype", [torch.int8, torch.bool, torch.int64])
+def test_weights_of_another_dtype_are_refused_not_cast(tmp_path, dtype):
+    from safetensors.torch import save_file
+
+    path, net, run = _debug(tmp_path)
+    ckpt = read_checkpoint(path)
+    weights = {k: v.to(dtype) for k, v in ckpt["model"].items()}
+    meta = {"cueball": json.dumps({k: v for k, v in ckpt.items() if k != "model"})}
+    save_file(weights, tmp_path / "cast.safetensors", metadata=meta)
+    with pytest.raises(ValueError, match="weights of the wrong dtype"):
+        load(tmp_path / "cast.safetensors")
+    half = {k: v.to(torch.float16) for k, v in ckpt["model"].items()}  # a float: loaded
+    save_file(half, tmp_path / "half.safetensors", metadata=meta)
+    assert load(tmp_path / "half.safetensors") is not None
+
+
+def test_a_huge_sparse_checkpoint_is_refused_from_its_header(tmp_path):
+    """8 GB declared (a sparse file): refused from the header, no tensor read."""
+    import struct
+    import time
+
+    header = json.dumps({"w": {"dtype": "F32", "shape": [2 * 1024**3],
+                               "data_offsets": [0, 8 * 1024**3]},
+                         "__metadata__": {"cueball": "{}"}}).encode()
+    path = tmp_path / "huge.safetensors"
+    with open(path, "wb") as f:
+        f.write(struct.pack("<Q", len(header)) + header)
+        f.truncate(8 + len(header) + 8 * 1024**3)
+    t0 = time.perf_counter()
+    with pytest.raises(ValueError, match="declares 8192 MB of weights"):
+        read_checkpoint(path)
+    assert time.perf_counter() - t0 < 1.0
+
+
+def test_convert_refuses_what_a_loader_refuses_and_keeps_files(tmp_path, capsys):
+    from cueball.checkpoint import _main
+
+    good, _, _ = _debug(tmp_path, "good.safetensors")
+    bad, _, _ = _debug(tmp_path, "bad.safetensors", force_scale=float("nan"))
+    assert _main([str(bad), "--to", str(tmp_path / "out.safetensors")]) == 2
+    assert "force_scale" in capsys.readouterr().err and not (tmp_path / "out.safetensors").exists()
+    assert _main([str(bad)]) == 2  # printing it refuses it too
+    (tmp_path / "dir.safetensors").mkdir()
+    assert _main([str(good), "--to", str(tmp_path / "dir.safetensors")]) == 2
+    assert "not a file" in capsys.readouterr().err
+    target = tmp_path / "t.safetensors"
+    target.write_bytes(b"keep me")
+    assert _main([str(good), "--to", str(target)]) == 2
+    assert "--force" in capsys.readouterr().err and target.read_bytes() == b"keep me"
+    assert _main([str(good), "--to", str(target), "--force"]) == 0 and load(target) is not None
+    link = tmp_path / "l.safetensors"
+    link.symlink_to(target)
+    assert _main([str(good), "--to", str(link), "--force"]) == 2
+    assert "symbolic link" in capsys.readouterr().err and link.is_symlink()
+    assert _main([str(good), "--to", str(tmp_path / "afile" / "x.safetensors")]) == 0
+
+
+def test_printing_a_checkpoint_into_a_closed_pipe_is_no_error(tmp_path):
+    import subprocess
+    import sys
+
+    good, _, _ = _debug(tmp_path)
+    done = subprocess.run(f"{sys.executable} -m cueball.checkpoint {good} | head -3",
+                          shell=True, capture_output=True, text=True)
+    assert len(done.stdout.splitlines()) == 3 and "Traceback" not in done.stderr, done.stderr

@@ -176,23 +176,36 @@ def read_checkpoint(path: str | os.PathLike) -> dict:
     return ckpt
 
 
+MAX_WEIGHT_BYTES = 1 << 30
+"""The most weight data a checkpoint may declare (the largest cueball model holds ~60 MB): a
+header declaring more is refused before any tensor is read."""
+MAX_HEADER_BYTES = 100 << 20  # the safetensors format's own cap
+
+
 def _read_safetensors(path: Path) -> dict:
     from safetensors import SafetensorError
-    from safetensors.torch import load
+    from safetensors.torch import load_file
 
     try:
-        data = path.read_bytes()
-        header = _safetensors_metadata(data)
-        weights = load(data)
-    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        header = _safetensors_header(path)
+        declared = max((int(v["data_offsets"][1]) for k, v in header.items()
+                        if k != "__metadata__"), default=0)
+        if declared > MAX_WEIGHT_BYTES:
+            raise ValueError(f"it declares {declared / 2**20:.0f} MB of weights, more than any "
+                             f"cueball model ({MAX_WEIGHT_BYTES >> 20} MB at most)")
+        if declared > path.stat().st_size:
+            raise ValueError("it declares more weight data than the file holds (truncated?)")
+        weights = load_file(path)  # read lazily, tensor by tensor, never the file whole
+    except (SafetensorError, OSError, ValueError, RuntimeError, KeyError, TypeError,
+            IndexError) as exc:
         raise ValueError(f"{path} is not a readable safetensors file: {exc}") from None
-    text = header.get("cueball")
+    text = header.get("__metadata__", {}).get("cueball")
     if text is None:
         raise ValueError(f"{path} is a safetensors file without cueball's metadata (not a "
                          "cueball checkpoint)")
     try:
         meta = json.loads(text)
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise ValueError(f"{path}: cueball metadata is not JSON ({exc})") from None
     if not isinstance(meta, dict):
         raise ValueError(f"{path}: cueball metadata is not a JSON object")
@@ -202,21 +215,25 @@ def _read_safetensors(path: Path) -> dict:
     return {**meta, "model": weights}
 
 
-def _safetensors_metadata(data: bytes) -> dict:
-    """The ``__metadata__`` of a safetensors file's header (str -> str)."""
-    if len(data) < 8:
-        raise ValueError("too short for a safetensors header")
-    n = int.from_bytes(data[:8], "little")
-    if n > len(data) - 8:
-        raise ValueError("header longer than the file")
+def _safetensors_header(path: Path) -> dict:
+    """A safetensors file's header (its JSON: tensor entries and ``__metadata__``), read from
+    the file's start alone."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        head = f.read(8)
+        if len(head) < 8:
+            raise ValueError("too short for a safetensors header")
+        n = int.from_bytes(head, "little")
+        if n > min(size - 8, MAX_HEADER_BYTES):
+            raise ValueError("header longer than the file or than 100 MB")
+        raw = f.read(n)
     try:
-        header = json.loads(data[8: 8 + n])
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        header = json.loads(raw)
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise ValueError(f"header is not JSON ({exc})") from None
-    meta = header.get("__metadata__", {}) if isinstance(header, dict) else None
-    if not isinstance(meta, dict):
+    if not isinstance(header, dict) or not isinstance(header.get("__metadata__", {}), dict):
         raise ValueError("header metadata is not an object")
-    return meta
+    return header
 
 
 def _read_torch(path: Path) -> dict:
@@ -243,11 +260,11 @@ def model_from_checkpoint(ckpt: dict, device: str | torch.device = "cpu",
     finite."""
     try:
         cfg = ModelConfig.from_dict(ckpt["model_config"])
-        model = build(cfg)
+        with torch.device("meta"):  # shapes only: nothing allocated before they match
+            want = build(cfg).state_dict()
     except (TypeError, ValueError, KeyError) as exc:
         raise ValueError(f"{where}: bad model_config ({exc})") from None
     weights = ckpt["model"]
-    want = model.state_dict()
     missing = sorted(set(want) - set(weights))
     extra = sorted(set(weights) - set(want))
     wrong = sorted(k for k in set(want) & set(weights)
@@ -258,10 +275,16 @@ def model_from_checkpoint(ckpt: dict, device: str | torch.device = "cpu",
                                     ("wrong shape", wrong)) if keys]
         raise ValueError(f"{where}: its model_config does not match its weights "
                          f"({'; '.join(parts)})")
+    cast = sorted(k for k in want if weights[k].dtype != want[k].dtype and not (
+        weights[k].is_floating_point() and want[k].is_floating_point()))
+    if cast:
+        raise ValueError(f"{where}: weights of the wrong dtype ({', '.join(cast[:3])}: "
+                         f"{weights[cast[0]].dtype}, expected {want[cast[0]].dtype})")
     bad = sorted(k for k, v in weights.items() if v.is_floating_point()
                  and not bool(torch.isfinite(v).all()))
     if bad:
         raise ValueError(f"{where}: non-finite weights in {', '.join(bad[:3])}")
+    model = build(cfg)
     model.load_state_dict(weights)
     return model.to(device).eval()
 
@@ -290,12 +313,21 @@ def shipped_checkpoint(name: str = "oc-rect-1b") -> Path:
     return path
 
 
-def convert(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
+def convert(src: str | os.PathLike, dst: str | os.PathLike, force: bool = False) -> Path:
     """Rewrite a checkpoint (an older ``.pt`` model or resume state, read weights-only) as a
-    model checkpoint in safetensors; the weights are checked against their config first."""
+    model checkpoint in safetensors; the weights are checked against their config first, as
+    every loader checks them. An existing ``dst`` is replaced only with ``force``, a symbolic
+    link never."""
+    from cueball.fileio import check_writable
+
     dst = Path(dst)
     if dst.suffix != ".safetensors":
         raise ValueError(f"{dst}: the converted checkpoint must be a .safetensors file")
+    if dst.is_symlink():
+        raise ValueError(f"{dst} is a symbolic link; it is not replaced")
+    check_writable(dst)
+    if dst.exists() and not force:
+        raise FileExistsError(f"{dst} already exists; pass --force to replace it")
     ckpt = read_checkpoint(src)
     model = model_from_checkpoint(ckpt, where=str(src))
     return save_model(dst, model, ckpt["model_config"], ckpt["run_config"],
@@ -311,18 +343,26 @@ def _main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m cueball.checkpoint")
     ap.add_argument("path")
     ap.add_argument("--to", help="write it as this .safetensors model checkpoint")
+    ap.add_argument("--force", action="store_true", help="replace an existing --to file")
     args = ap.parse_args(argv)
     try:
         if args.to:
-            print(f"wrote {convert(args.path, args.to)}")
-            return 0
-        ckpt = read_checkpoint(args.path)
-    except ValueError as exc:
+            text = f"wrote {convert(args.path, args.to, force=args.force)}"
+        else:
+            ckpt = read_checkpoint(args.path)
+            model_from_checkpoint(ckpt, where=args.path)  # what a loader refuses is refused
+            shapes = {k: list(v.shape) for k, v in ckpt["model"].items()}
+            meta = {k: v for k, v in ckpt.items()
+                    if k not in ("model", "optimizer", "scheduler", "rng")}
+            text = json.dumps({**meta, "tensors": shapes}, indent=1)
+    except (ValueError, OSError) as exc:  # FileExistsError among them
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    shapes = {k: list(v.shape) for k, v in ckpt["model"].items()}
-    meta = {k: v for k, v in ckpt.items() if k not in ("model", "optimizer", "scheduler", "rng")}
-    print(json.dumps({**meta, "tensors": shapes}, indent=1))
+    try:
+        print(text)
+        sys.stdout.flush()
+    except BrokenPipeError:  # ``... | head -3``: the reader left, which is no error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
     return 0
 
 
