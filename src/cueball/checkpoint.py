@@ -149,6 +149,20 @@ def save_state(path: str | os.PathLike, state: dict) -> Path:
     return atomic_write(Path(path), lambda tmp: tmp.write_bytes(data))
 
 
+def check_run_folder(out: Path, resume: bool) -> None:
+    """A run folder is not a dataset's (nor inside one), and a new run does not start where one
+    is (``FileExistsError``)."""
+    from cueball.dataformat import SHARD_GLOB
+
+    for folder in (out, *out.resolve().parents):
+        if folder.is_dir() and next(folder.glob(SHARD_GLOB), None) is not None:
+            raise ValueError(f"--out {out} is inside the dataset folder {folder}; write the run "
+                             "elsewhere")
+    if (out / STATE_FILE).exists() and not resume:
+        raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
+                              "choose another --out")
+
+
 def checkpoint_file(path: str | os.PathLike) -> Path:
     """The checkpoint file behind ``path``: itself, or a folder's ``model.safetensors``."""
     path = Path(path)

@@ -31,13 +31,13 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig: re-expor
     STATE_FILE,
     RunConfig,
     TrainConfig,
+    check_run_folder,
     model_from_checkpoint,
     read_checkpoint,
     save_model,
     save_state,
     split_sequences,
 )
-from cueball.dataformat import SHARD_GLOB
 from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, locked_folder, write_json
 from cueball.inputs import WindowConfig, render_inputs, window_group
@@ -389,6 +389,13 @@ class _Run:
         self.model.train()
         return float(np.mean(losses))
 
+    def diverged(self, loss: torch.Tensor) -> None:
+        """Stop: the loss of the next step is not finite (the last checkpoint is kept)."""
+        kept = (f"{self.out / STATE_FILE} keeps the last checkpoint (step {self.saved_step})"
+                if self.saved_step is not None else "before its first checkpoint")
+        raise ValueError(f"the loss is not finite at step {self.step + 1} ({loss.item()}); "
+                         f"training stopped, {kept}: lower train.lr or check the data")
+
     def checkpoint(self) -> Path:
         self.saved_step = self.step
         return save_checkpoint(self.out / STATE_FILE, self.model, self.run, self.step, self.opt,
@@ -426,7 +433,7 @@ def train(run: RunConfig, out: str | os.PathLike, resume: bool = False,
     """
     dist = _Dist.from_env()
     out = Path(out)
-    _check_out(out, resume)
+    check_run_folder(out, resume)
     if dist.world > 1:
         backend = "nccl" if run.device.startswith("cuda") else "gloo"
         torch.distributed.init_process_group(backend)
@@ -435,18 +442,6 @@ def train(run: RunConfig, out: str | os.PathLike, resume: bool = False,
     finally:
         if dist.world > 1:
             torch.distributed.destroy_process_group()
-
-
-def _check_out(out: Path, resume: bool) -> None:
-    """A run folder is not a dataset's (nor inside one), and a new run does not start where one
-    is (``FileExistsError``)."""
-    for folder in (out, *out.resolve().parents):
-        if folder.is_dir() and next(folder.glob(SHARD_GLOB), None) is not None:
-            raise ValueError(f"--out {out} is inside the dataset folder {folder}; write the run "
-                             "elsewhere")
-    if (out / STATE_FILE).exists() and not resume:
-        raise FileExistsError(f"{out} already holds a run; pass --resume to continue it or "
-                              "choose another --out")
 
 
 def _loop(run: RunConfig, out: Path, resume: bool, progress: bool, dist: _Dist) -> Path:
@@ -476,11 +471,7 @@ def _steps(run: RunConfig, out: Path, r: _Run, progress: bool, dist: _Dist) -> P
     for batch in r.batches(r.train_set, r.step, cfg.steps):
         loss, whole = r.forward(batch)
         if not torch.isfinite(loss.detach()).item():
-            raise ValueError(
-                f"the loss is not finite at step {r.step + 1} ({loss.item()}); training "
-                f"stopped, " + (f"{out / STATE_FILE} keeps the last checkpoint (step "
-                              f"{r.saved_step})" if r.saved_step is not None else
-                              "before its first checkpoint") + ": lower train.lr or check the data")
+            r.diverged(loss)
         r.opt.zero_grad(set_to_none=True)
         loss.backward()
         grad = torch.nn.utils.clip_grad_norm_(r.model.parameters(), cfg.clip)
