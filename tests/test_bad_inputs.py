@@ -42,6 +42,12 @@ def tiny(tmp_path_factory):
             p.fill_(float("nan"))
     save_checkpoint(root / "nan.safetensors", model, run, 0)
     (root / "world.json").write_text(json.dumps(WORLD))
+    ring = [[200 + 150 * np.cos(a), 200 + 150 * np.sin(a)]
+            for a in np.linspace(0, 2 * np.pi, 300, endpoint=False)]
+    (root / "many-vertices.json").write_text(json.dumps({**WORLD, "table": {"vertices": ring}}))
+    grid = [[20.0 + 30 * (i % 10), 20.0 + 30 * (i // 10)] for i in range(100)]
+    (root / "many-balls.json").write_text(json.dumps({
+        "table": {"vertices": [[0, 0], [400, 0], [400, 400], [0, 400]]}, "positions": grid}))
     (root / "inf-config.json").write_text(json.dumps(run.to_dict()).replace(
         '"lr": 0.001', '"lr": Infinity'))
     (root / "afile").write_text("not a folder")
@@ -92,6 +98,17 @@ CASES = [
      "magnitude 1e+300"),
     ("world-400-digits", ["simulate", "--world", "{r}/digits.json", "--out", "{r}/d.mp4"],
      "must be numeric, of magnitude"),
+    # caps on world size (issue 30, item 4)
+    ("simulate-10000-balls", ["simulate", "--balls", "10000", "--out", "{r}/b.mp4"],
+     "n_balls must be an integer in [1, 64]"),
+    ("world-300-vertices", ["simulate", "--world", "{r}/many-vertices.json", "--out",
+                            "{r}/v.mp4"], "3 to 256 vertices"),
+    ("world-100-balls", ["simulate", "--world", "{r}/many-balls.json", "--out", "{r}/mb.mp4"],
+     "1 to 64 balls"),
+    ("simulate-frames-huge", ["simulate", "--frames", "10000000", "--out", "{r}/f.mp4"],
+     "in [0, 100000]"),
+    ("generate-balls-huge", ["generate", "--balls", "65", "--sequences", "2", "--out",
+                             "{r}/g65"], "[1, 64]"),
     # checkpoints that are not what they claim
     ("checkpoint-no-run-config", ["evaluate", "--model", "{r}/noconfig.pt", "--data",
                                   "{r}/data", "--out", "{r}/e.json"], "no run_config"),
@@ -286,9 +303,10 @@ def test_a_locked_run_folder_refuses_a_second_training(tiny, tmp_path, capsys):
             "--steps", "2", "--out", str(out)]
     with locked_folder(out, "training"):  # as the first training holds it
         assert main(argv) == 2
+        assert list(out.iterdir()) == []  # the second wrote nothing
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "is in use: another cueball training" in err[0]
-    assert list(out.iterdir()) == []  # the second wrote nothing
+    assert not out.exists()  # the empty folder the lock made is gone with it
     assert main(argv) == 0  # released: it runs
 
 
@@ -353,3 +371,19 @@ def test_a_non_finite_loss_stops_training_and_keeps_the_last_checkpoint(tiny, tm
     assert "the loss is not finite at step 7" in err and "(step 5)" in err
     assert read_checkpoint(out / "ckpt.pt")["step"] == 5
     assert not (out / "model.safetensors").exists()
+
+
+def test_the_env_and_the_renderer_bound_image_sizes():
+    from cueball.env import BilliardsEnv
+    from cueball.render import render_frames
+    from cueball.scene import Scene
+    from cueball.world import Table, World
+
+    with pytest.raises(ValueError, match=r"image_px must be an integer in \[8, 1024\]"):
+        BilliardsEnv(image_px=5000)
+    with pytest.raises(ValueError, match="balls must be an integer in"):
+        BilliardsEnv(balls=65)
+    w = World(Table(np.array([[0, 0], [300, 0], [300, 200], [0, 200]], float)),
+              np.array([[50.0, 50.0]]))
+    with pytest.raises(ValueError, match="at most 8192 px a side"):
+        render_frames(Scene.from_worlds([w]), pixel_size=0.01)

@@ -65,7 +65,7 @@ def test_simulate_bad_world_file(tmp_path, capsys):
     path = tmp_path / "bad.json"
     path.write_text(json.dumps({"table": {"vertices": [[0, 0], [1, 0]]}, "positions": [[0, 0]]}))
     assert main(["simulate", "--world", str(path), "--out", str(tmp_path / "o.mp4")]) == 2
-    assert "at least 3 vertices" in capsys.readouterr().err
+    assert "3 to 256 vertices" in capsys.readouterr().err
 
 
 def test_argparse_rejects_bad_numbers(capsys):

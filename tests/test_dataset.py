@@ -96,7 +96,7 @@ def test_shards_read_as_one_dataset(tmp_path, data_dir):
 def test_missing_shards_are_reported(tmp_path):
     generate(CFG, tmp_path, workers=1, shard=(0, 3))
     generate(CFG, tmp_path, workers=1, shard=(2, 3))
-    with pytest.raises(DataFormatError, match=r"shards \[1\] of 3 are missing"):
+    with pytest.raises(DataFormatError, match=r"1 of 3 shards are missing \(\[1\]"):
         BilliardsData(tmp_path)
     assert BilliardsData(tmp_path, allow_partial=True).n_sequences == 20
 
@@ -466,3 +466,34 @@ def test_a_shard_without_checksums_is_read_with_a_warning_naming_it(tmp_path, da
 def test_counts_in_the_attributes_are_cross_checked(tmp_path, data_dir, attrs, message):
     with pytest.raises(DataFormatError, match=message):
         Shard(_edited(tmp_path, data_dir, **attrs))
+
+
+def test_a_shard_name_announcing_a_huge_split_is_cheap_to_refuse(tmp_path, data_dir):
+    """``-of-300000000`` once built a set of 3e8 indices (4.8 GB); now it counts."""
+    import time
+
+    _copy(data_dir / shard_name(0, 1), tmp_path / "shard-00000-of-300000000.h5")
+    t0 = time.perf_counter()
+    with pytest.raises(DataFormatError, match=r"299999999 of 300000000 shards are missing "
+                                              r"\(\[1, 2, 3, 4, 5\] \.\.\."):
+        BilliardsData(tmp_path)
+    assert time.perf_counter() - t0 < 1.0
+    _copy(data_dir / shard_name(0, 1), tmp_path / "shard-00007-of-300000000.h5")
+    (tmp_path / "shard-00000-of-300000000.h5").rename(tmp_path / "shard-00009-of-00003.h5")
+    with pytest.raises(DataFormatError, match="mixed"):
+        BilliardsData(tmp_path)
+
+
+@pytest.mark.parametrize("shape", [(200_000_000, 1, 2), (10**12, 1, 2)])
+def test_a_field_declaring_more_than_the_file_holds_is_refused(tmp_path, data_dir, shape):
+    import time
+
+    bad = _copy(data_dir / shard_name(0, 1), tmp_path / "big.h5")
+    with h5py.File(bad, "a") as f:
+        n = f["positions"].shape[1]
+        del f["positions"]
+        f.create_dataset("positions", shape=(shape[0], n, 2), dtype="f8", chunks=(1024, n, 2))
+    t0 = time.perf_counter()
+    with pytest.raises(DataFormatError, match="field 'positions' declares shape"):
+        Shard(bad)
+    assert time.perf_counter() - t0 < 1.0

@@ -14,7 +14,7 @@ from cueball.world import Table, World, mass_for_radius
 @pytest.mark.parametrize(
     "vertices, message",
     [
-        ([[0, 0], [400, 0]], "at least 3 vertices"),
+        ([[0, 0], [400, 0]], "3 to 256 vertices"),
         ([[0, 0], [400, 0], [0, 400], [400, 400]], "self-intersecting"),
         ([[0, 0], [400, 0], [400, 300], [400, 0], [0, 300]], "repeated vertices"),
         ([[0, 0], [400, 0], [400, 300], [0, 300], [0, 20]], "too short"),
@@ -61,7 +61,7 @@ def test_reflex_vertices_of_an_l():
         ({"positions": [[100, 100]], "radii": [-3.0]}, "radii must be > 0"),
         ({"positions": [[100, 100]], "masses": [0.0]}, "masses must be > 0"),
         ({"positions": [[100, np.nan]]}, "non-finite"),
-        ({"positions": []}, "shape|at least one ball"),
+        ({"positions": []}, "shape|1 to 64 balls"),
         ({"positions": [[100, 100]], "radii": [25, 25]}, "shape|entries"),
         ({"positions": [[100, 100]], "radii": [120.0]}, "overlaps a wall"),
         ({"positions": [[100, 100]], "ball_colors": [[2, 0, 0]]}, r"\[0, 1\]"),
@@ -207,8 +207,10 @@ def test_bad_family_arguments():
     rng = np.random.default_rng(0)
     with pytest.raises(ValueError, match="unknown world family"):
         sample_world("hexagon", 1, rng)
-    with pytest.raises(ValueError, match="positive integer"):
+    with pytest.raises(ValueError, match=r"an integer in \[1, 64\]"):
         sample_world("rect", 0, rng)
+    with pytest.raises(ValueError, match=r"an integer in \[1, 64\]"):
+        sample_world("rect", 65, rng)
     with pytest.raises(ValueError, match="unknown polygon shape"):
         sample_table("polygon", rng, shape="star")
 

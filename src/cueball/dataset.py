@@ -59,6 +59,20 @@ def _check_shapes(path: Path, shapes: dict[str, tuple], kinds: dict[str, str]) -
                                       f"with the other fields (expected {spec}, with {dims})")
 
 
+def _check_holds(path: Path, name: str, ds) -> None:
+    """A field's declared size is what the file holds (compressed at most 100x): a dataset
+    declaring 10^12 frames over unwritten chunks is refused before anything is allocated."""
+    declared = int(ds.size) * ds.dtype.itemsize
+    try:
+        held = int(ds.id.get_storage_size())
+    except (OSError, RuntimeError, ValueError):
+        held = 0
+    if declared > max(1 << 20, 100 * held):
+        raise DataFormatError(f"{path}: field {name!r} declares shape {ds.shape} "
+                              f"({declared / 2**20:.0f} MB) but the file holds "
+                              f"{held / 2**20:.1f} MB of it")
+
+
 class _Field:
     """A per-sequence shard array, read once when the shard opens (small)."""
 
@@ -106,6 +120,7 @@ class Shard:
                         f"{self.path}: missing field {stored!r}; not a complete cueball dataset "
                         f"(format version {self.attrs['format_version']})")
                 shapes[name], kinds[name] = f[stored].shape, f[stored].dtype.kind
+                _check_holds(self.path, stored, f[stored])
             _check_shapes(self.path, shapes, kinds)
             self.n_sequences = shapes["frame_offsets"][0] - 1
             self.n_balls = shapes["positions"][1]
@@ -446,7 +461,17 @@ def _check_complete(folder: Path, files: list[Path]) -> None:
         raise DataFormatError(f"{folder}: shards of different splits {sorted(announced)} mixed")
     if announced:
         k = announced.pop()
-        missing = sorted(set(range(k)) - present)
-        if missing:
-            raise DataFormatError(f"{folder}: shards {missing} of {k} are missing (still being "
-                                  "generated?); pass allow_partial=True to read the others")
+        beyond = sorted(i for i in present if i >= k)
+        if beyond:
+            raise DataFormatError(f"{folder}: shard {beyond[0]} of {k} cannot exist")
+        if len(present) < k:  # which ones: the first few, never a set of all k (k may be huge)
+            missing = []
+            for i in range(k):
+                if i not in present:
+                    missing.append(i)
+                    if len(missing) == 5:
+                        break
+            more = " ..." if k - len(present) > len(missing) else ""
+            raise DataFormatError(
+                f"{folder}: {k - len(present)} of {k} shards are missing ({missing}{more}; still "
+                "being generated?); pass allow_partial=True to read the others")

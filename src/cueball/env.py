@@ -62,8 +62,9 @@ except ModuleNotFoundError as exc:  # an optional extra
                               "pip install gymnasium)") from exc
 
 from cueball.batch import WorldBatch
+from cueball.checks import check_int
 from cueball.families import FORCE_RANGE, SIDE_RANGES
-from cueball.physics import PhysicsConfig
+from cueball.physics import MAX_FRAMES, PhysicsConfig
 from cueball.tasks import (
     TASKS,
     TaskConfig,
@@ -74,7 +75,7 @@ from cueball.tasks import (
     sample_trial,
     sample_trials,
 )
-from cueball.world import DEFAULT_RADIUS, mass_for_radius
+from cueball.world import DEFAULT_RADIUS, MAX_BALLS, mass_for_radius
 
 ENV_ID = "cueball/Billiards-v0"
 OBS_KINDS = ("pixels", "state")
@@ -260,10 +261,11 @@ class BilliardsEnv(gymnasium.Env):
         balls = least if balls is None else balls
         if int(balls) < least:
             raise ValueError(f"need balls >= {least} for {task}, got {balls}")
-        if horizon is not None and int(horizon) < 1:
-            raise ValueError(f"horizon must be >= 1 frame, got {horizon}")
-        if int(image_px) < 8 or int(render_px) < 8:
-            raise ValueError("image_px and render_px must be >= 8")
+        check_int("balls", balls, least, MAX_BALLS)
+        if horizon is not None:
+            check_int("horizon (frames)", horizon, 1, MAX_FRAMES)
+        check_int("image_px", image_px, 8, 1024)
+        check_int("render_px", render_px, 8, 4096)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.family, self.balls, self.task, self.obs = family, int(balls), task, obs

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from cueball.world import DEFAULT_RADIUS, Table, World
+from cueball.world import DEFAULT_RADIUS, MAX_BALLS, Table, World
 
 FORCE_RANGE = (30_000.0, 80_000.0)
 """Force magnitude range in newtons (paper)."""
@@ -195,8 +195,8 @@ def sample_world(family: str, n_balls: int, rng: np.random.Generator,
     >>> bool(np.array_equal(again.positions, world.positions))
     True
     """
-    if not isinstance(n_balls, int | np.integer) or n_balls < 1:
-        raise ValueError(f"n_balls must be a positive integer, got {n_balls!r}")
+    if not isinstance(n_balls, int | np.integer) or not 1 <= n_balls <= MAX_BALLS:
+        raise ValueError(f"n_balls must be an integer in [1, {MAX_BALLS}], got {n_balls!r}")
     if not radius > 0:
         raise ValueError(f"ball radius must be > 0, got {radius}")
     table = sample_table(family, rng, shape)

@@ -143,7 +143,7 @@ def locked_output(path: str | Path, what: str) -> Iterator[Path]:
     ``FileExistsError`` at once; writers of other files in the folder (shards of one dataset
     from several processes) do not wait. Check whether ``path`` exists *inside* the block."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    made = _make_folder(path.parent)
     lock = path.parent / f".{path.name}.lock"
     fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
     try:
@@ -154,6 +154,7 @@ def locked_output(path: str | Path, what: str) -> Iterator[Path]:
             lock.unlink(missing_ok=True)
     finally:
         os.close(fd)
+        _remove_if_empty(made)
 
 
 @contextmanager
@@ -164,10 +165,31 @@ def locked_folder(folder: str | Path, what: str) -> Iterator[Path]:
     folder's own (``flock`` on it, no lock file), released when the block ends or the process
     dies. Check what the folder holds *inside* the block: a check before it races."""
     folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    made = _make_folder(folder)
     fd = os.open(folder, os.O_RDONLY)
     try:
         _lock(fd, folder, what)
         yield folder
     finally:
         os.close(fd)
+        _remove_if_empty(made)
+
+
+def _make_folder(folder: Path) -> list[Path]:
+    """Make ``folder`` and its missing parents; the ones made, deepest first."""
+    made = []
+    probe = folder
+    while not probe.exists():
+        made.append(probe)
+        probe = probe.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    return made
+
+
+def _remove_if_empty(made: list[Path]) -> None:
+    """Remove the folders a lock made if the work under it left them empty (it failed)."""
+    for folder in made:
+        try:
+            folder.rmdir()
+        except OSError:
+            return

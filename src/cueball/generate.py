@@ -16,11 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
+from cueball.checks import check_int
 from cueball.dataformat import Sequences, shard_name, write_shard
 from cueball.families import FAMILIES, FORCE_RANGE, sample_world
 from cueball.fileio import locked_output
-from cueball.physics import PhysicsConfig, check_force_range, pack, simulate_packed
-from cueball.world import DEFAULT_RADIUS
+from cueball.physics import MAX_FRAMES, PhysicsConfig, check_force_range, pack, simulate_packed
+from cueball.world import DEFAULT_RADIUS, MAX_BALLS
 
 CHUNK = 200
 """Sequences per simulation batch (and per unit of work for a process)."""
@@ -46,10 +47,11 @@ class GenerateConfig:
         if self.family not in FAMILIES:
             raise ValueError(f"unknown world family {self.family!r}; choose from "
                              f"{', '.join(FAMILIES)}")
-        if self.balls < 1 or self.sequences < 1:
-            raise ValueError("balls and sequences must be >= 1")
+        check_int("balls", self.balls, 1, MAX_BALLS)
+        check_int("sequences", self.sequences, 1, 10**9)
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
+        check_int("max_frames", self.max_frames, 2, MAX_FRAMES)
         if not 2 <= self.min_frames <= self.max_frames:
             raise ValueError(f"need 2 <= min_frames <= max_frames, got {self.min_frames}, "
                              f"{self.max_frames}")

@@ -31,6 +31,8 @@ TOUCH_TOL = 1e-6
 """px. A contact this close and approaching counts as happening now (absorbs rounding)."""
 NEAR_COLLISION_WINDOW = 4
 """Frames either side of a collision that count as "near" it (the paper's [t-4, t+4])."""
+MAX_FRAMES = 100_000
+"""Frames one simulation may run (55 minutes at 30 fps; sequences here are 60-300)."""
 APPROACH_EPS = 1e-12
 """Relative normal speed below which a contact is grazing and exchanges nothing."""
 
@@ -229,8 +231,8 @@ def simulate_packed(packed: PackedWorlds, frames: int,
                     config: PhysicsConfig | None = None) -> Rollout:
     """Simulate ``packed`` worlds for ``frames`` frames; see the module docstring."""
     config = config or PhysicsConfig()
-    if int(frames) != frames or frames < 0:
-        raise ValueError(f"frames must be a non-negative integer, got {frames!r}")
+    if int(frames) != frames or not 0 <= frames <= MAX_FRAMES:
+        raise ValueError(f"frames must be an integer in [0, {MAX_FRAMES}], got {frames!r}")
     frames = int(frames)
     B, N = packed.n_worlds, packed.n_balls
     s_grid = config.warped_time(np.arange(frames + 1))  # (T+1,)

@@ -30,13 +30,12 @@ from cueball.world import WALL_BAND
 LUMA = (0.299, 0.587, 0.114)
 """Greyscale weights (ITU-R BT.601 luma) applied to RGB colours."""
 COLORS = ("rgb", "grey")
+MAX_FRAME_PX = 8192
 _CHUNK_PIXELS = {"cpu": 1 << 19, "cuda": 1 << 25}
 """Pixels rendered per chunk (bounds memory; the CPU value keeps temporaries near cache size)."""
 
 
-# ------------------------------------------------------------------------------------------
-# Public rendering functions
-# ------------------------------------------------------------------------------------------
+# -- public rendering functions -------------------------------------------------------------------
 def frame_view(scene: Scene, pixel_size: float = 1.0,
                  margin: float = WALL_BAND) -> tuple[np.ndarray, np.ndarray]:
     """The default frame view ``(origin, size)`` in world px: the union bounding box of the
@@ -107,6 +106,8 @@ def _frame_grid(scene: Scene, pixel_size: float, origin, size
         size = d_size if size is None else size
     size = np.asarray(size, dtype=np.float64).reshape(2)
     n_w, n_h = (max(1, math.ceil(s / pixel_size - 1e-9)) for s in size)
+    if max(n_w, n_h) > MAX_FRAME_PX:
+        raise ValueError(f"a {n_w} x {n_h}-px frame; at most {MAX_FRAME_PX} px a side")
     ref = scene.per_item(origin, "origin")  # (B, 2)
     return pixel_size, ref, _grid(n_w, 0.5, pixel_size, scene), _grid(n_h, 0.5, pixel_size, scene)
 
@@ -245,9 +246,7 @@ def to_uint8(images: torch.Tensor, overwrite: bool = False) -> np.ndarray:
     return x.permute(0, 2, 3, 1).cpu().numpy()
 
 
-# ------------------------------------------------------------------------------------------
-# Core: one chunk of images at a time
-# ------------------------------------------------------------------------------------------
+# -- core: one chunk of images at a time ----------------------------------------------------------
 def _check_color(color: str) -> None:
     if color not in COLORS:
         raise ValueError(f"color must be one of {COLORS}, got {color!r}")
@@ -457,9 +456,7 @@ def _draw_balls(img: torch.Tensor, pos: torch.Tensor, radii: torch.Tensor, mask:
         flat.scatter_(2, idx, patch.lerp_(cols[:, n, :, None], alpha))
 
 
-# ------------------------------------------------------------------------------------------
-# Trails: thin fading polylines, drawn on small patches around each segment
-# ------------------------------------------------------------------------------------------
+# -- trails: thin fading polylines, drawn on small patches around each segment --------------------
 @dataclass(frozen=True, eq=False)
 class _Trails:
     """Trails in pixel coordinates of the output grid (pixel (i, j) has centre (j, i))."""

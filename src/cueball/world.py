@@ -36,6 +36,11 @@ def mass_for_radius(radius) -> np.ndarray:
 
 
 MAX_MAGNITUDE = 1e9
+MAX_BALLS = 64
+"""Balls a world may hold: the simulator's work grows with events x balls (10 000 balls did
+not finish in 120 s); billiards has 16."""
+MAX_VERTICES = 256
+"""Vertices a table may have (the sampled families have at most 12)."""
 """The largest magnitude any world number may have (px, px/frame, N, kg): far beyond any real
 table, and small enough that the simulator's squares and products stay exact enough."""
 
@@ -80,8 +85,8 @@ class Table:
 
     def __post_init__(self) -> None:
         v = _as_float_array(self.vertices, (2,), "table vertices")
-        if len(v) < 3:
-            raise ValueError(f"a table needs at least 3 vertices, got {len(v)}")
+        if not 3 <= len(v) <= MAX_VERTICES:
+            raise ValueError(f"a table needs 3 to {MAX_VERTICES} vertices, got {len(v)}")
         if not np.isfinite(self.clearance) or self.clearance < 0:
             raise ValueError(f"table clearance must be a finite number >= 0, got {self.clearance}")
         n = len(v)
@@ -251,8 +256,8 @@ class World:
             raise ValueError(f"world table must be a Table, got {type(self.table).__name__}")
         pos = _as_float_array(self.positions, (2,), "ball positions")
         n = len(pos)
-        if n == 0:
-            raise ValueError("a world needs at least one ball")
+        if not 1 <= n <= MAX_BALLS:
+            raise ValueError(f"a world needs 1 to {MAX_BALLS} balls, got {n}")
 
         def per_ball(value, default, tail, name):
             if value is not None and not tail and np.ndim(value) == 0:  # one value for all
