@@ -42,6 +42,7 @@ def tiny(tmp_path_factory):
             p.fill_(float("nan"))
     save_checkpoint(root / "nan.safetensors", model, run, 0)
     (root / "world.json").write_text(json.dumps(WORLD))
+    (root / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
     ring = [[200 + 150 * np.cos(a), 200 + 150 * np.sin(a)]
             for a in np.linspace(0, 2 * np.pi, 300, endpoint=False)]
     (root / "many-vertices.json").write_text(json.dumps({**WORLD, "table": {"vertices": ring}}))
@@ -149,6 +150,12 @@ CASES = [
      "force_scale must be a finite number"),
     ("config-infinity", ["train", "--config", "{r}/inf-config.json", "--out", "{r}/t13"],
      "train lr must be a finite"),
+    ("config-dev-zero", ["train", "--config", "/dev/zero", "--out", "{r}/t14"],
+     "is not a regular file"),
+    ("config-deep", ["train", "--config", "{r}/deep.json", "--out", "{r}/t15"],
+     "nests deeper than 64 levels"),
+    ("world-deep", ["simulate", "--world", "{r}/deep.json", "--out", "{r}/deepw.mp4"],
+     "nests deeper than 64 levels"),
     ("config-missing", ["train", "--config", "{r}/none.json", "--out", "{r}/t6"],
      "does not exist"),
     ("config-not-a-run", ["train", "--config", "{r}/world.json", "--out", "{r}/t7"],
@@ -387,3 +394,15 @@ def test_the_env_and_the_renderer_bound_image_sizes():
               np.array([[50.0, 50.0]]))
     with pytest.raises(ValueError, match="at most 8192 px a side"):
         render_frames(Scene.from_worlds([w]), pixel_size=0.01)
+
+
+def test_deeply_nested_json_is_one_line_everywhere():
+    from cueball.fileio import parse_json
+    from cueball.world import World
+
+    for text in ("[" * 10**6, '{"a":' * 10**5 + "1" + "}" * 10**5):
+        with pytest.raises(ValueError, match="nests deeper"):
+            World.from_json(text)
+    assert parse_json('{"s": "[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[[["}')
+    with pytest.raises(ValueError, match="not valid JSON"):
+        parse_json("{nope")

@@ -6,7 +6,6 @@ The heavy modules are imported inside each command, so that ``cueball --help`` s
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from cueball import __version__
@@ -28,10 +27,11 @@ def physics_config(args):
 def read_config(path: Path, what: str, from_dict):
     """``from_dict`` of the JSON in ``--config`` ``path`` (``what`` it should be, for the
     one-line error of a file that is missing or is not one)."""
+    from cueball.fileio import read_json
+
+    data = read_json(path, "--config")  # its own one-line errors: missing, a device, too deep
     try:
-        return from_dict(json.loads(Path(path).read_text()))
-    except FileNotFoundError:
-        raise ValueError(f"--config {path} does not exist") from None
+        return from_dict(data)
     except (OSError, ValueError, TypeError, KeyError, AttributeError) as exc:
         raise ValueError(f"--config {path} is not {what} ({exc})") from None
 

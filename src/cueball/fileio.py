@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -193,3 +194,51 @@ def _remove_if_empty(made: list[Path]) -> None:
             folder.rmdir()
         except OSError:
             return
+
+
+MAX_JSON_BYTES = 64 << 20
+"""The largest JSON input file read (a world, a config): far above any real one."""
+MAX_JSON_DEPTH = 64
+"""The deepest nesting of a JSON input (a world is 3 deep): deeper is refused before parsing,
+never a ``RecursionError``."""
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+
+
+def parse_json(text: str | bytes, what: str = "JSON"):
+    """``json.loads(text)`` with its nesting bounded first (:data:`MAX_JSON_DEPTH`): a
+    ``ValueError`` naming ``what`` for bad or too deep JSON."""
+    import numpy as np
+
+    if isinstance(text, bytes):
+        try:
+            text = text.decode()
+        except UnicodeDecodeError:
+            raise ValueError(f"{what} is not UTF-8 text") from None
+    bare = _JSON_STRING.sub('""', text)
+    steps = np.frombuffer(bare.encode(), dtype=np.uint8)
+    depth = np.cumsum(np.isin(steps, (91, 123)).astype(np.int64)
+                      - np.isin(steps, (93, 125)).astype(np.int64))
+    if len(depth) and depth.max() > MAX_JSON_DEPTH:
+        raise ValueError(f"{what} nests deeper than {MAX_JSON_DEPTH} levels")
+    try:
+        return json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise ValueError(f"{what} is not valid JSON: {exc}") from None
+
+
+def read_json(path: str | Path, what: str = "JSON file"):
+    """The JSON in a regular file of at most :data:`MAX_JSON_BYTES` (not a device such as
+    ``/dev/zero``, which never ends), nesting bounded (:func:`parse_json`); one-line
+    ``ValueError``s otherwise."""
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"{what} {path} does not exist")
+    if not path.is_file():
+        raise ValueError(f"{what} {path} is not a regular file")
+    size = path.stat().st_size
+    if size > MAX_JSON_BYTES:
+        raise ValueError(f"{what} {path} is {size / 2**20:.0f} MB; at most "
+                         f"{MAX_JSON_BYTES >> 20} MB")
+    with open(path, "rb") as f:
+        data = f.read(MAX_JSON_BYTES + 1)
+    return parse_json(data, f"{what} {path}")

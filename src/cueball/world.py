@@ -393,18 +393,16 @@ class World:
 
     @classmethod
     def from_json(cls, text: str) -> World:
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"not valid JSON: {exc}") from exc
-        return cls.from_dict(data)
+        from cueball.fileio import parse_json
+
+        return cls.from_dict(parse_json(text, "the world"))
 
     @classmethod
     def load(cls, path: str | Path) -> World:
         path = Path(path)
-        if not path.is_file():
-            raise ValueError(f"world file {path} does not exist")
-        return cls.from_json(path.read_text())
+        from cueball.fileio import read_json
+
+        return cls.from_dict(read_json(path, "world file"))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, World):
