@@ -355,3 +355,28 @@ def test_results_index_escapes_file_names(preds, tmp_path):
         assert "<b>x.md" not in page and "&lt;b&gt;x.md" in page
         assert 'href="/results/a%23b.md"' in page
         assert c.get("/results/a%23b.md").status_code == 200
+
+
+def test_results_markdown_is_sanitised_and_files_carry_a_no_script_policy(preds, tmp_path):
+    (tmp_path / "x.md").write_text("# T\n\n<script>alert(1)</script>\n\n"
+                                   "<img src=a onerror=alert(2)>\n\n[l](javascript:alert(3))\n")
+    (tmp_path / "p.html").write_text("<script>alert(4)</script>")
+    with TestClient(create_app(ServeConfig(models=(MODEL,), results=str(tmp_path)), preds)) as c:
+        page = c.get("/results/x.md")
+        assert page.status_code == 200 and "<h1>T</h1>" in page.text
+        for bad in ("<script", "onerror", "javascript:"):
+            assert bad not in page.text.lower()
+        for path in ("/results/x.md", "/results/p.html", "/results/"):
+            r = c.get(path)
+            assert "script-src" not in r.headers["content-security-policy"]  # default: none
+            assert r.headers["content-security-policy"].startswith("default-src 'none'")
+            assert r.headers["x-content-type-options"] == "nosniff"
+
+
+def test_odd_results_paths_are_404_without_the_absolute_path(preds, tmp_path):
+    (tmp_path / "loop").symlink_to(tmp_path / "loop")
+    with TestClient(create_app(ServeConfig(models=(MODEL,), results=str(tmp_path)), preds)) as c:
+        for path in ("loop", "a%00b.md", "x" * 5000, "loop/y"):
+            r = c.get(f"/results/{path}")
+            assert r.status_code == 404, path
+            assert str(tmp_path) not in r.text and len(r.text) < 400

@@ -29,13 +29,24 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+PAYLOAD = "document.title = 'pwned'"
+"""What a hostile results file tries to run (test_results_pages_run_no_script)."""
+
+
 @pytest.fixture(scope="module")
-def server():
+def server(tmp_path_factory):
     import uvicorn
 
     from cueball.serve import ServeConfig, create_app
 
-    cfg = ServeConfig(port=_free_port(), models=("shipped:oc-rect-1b",))
+    results = tmp_path_factory.mktemp("results")
+    (results / "evil.md").write_text(
+        f"# Results\n\n<script>{PAYLOAD}</script>\n\n<img src=x onerror=\"{PAYLOAD}\">\n\n"
+        f"[a link](javascript:{PAYLOAD})\n\n<a href=\"javascript:{PAYLOAD}\" id=\"bad\">x</a>\n")
+    (results / "evil.html").write_text(f"<html><head><title>t</title><script>{PAYLOAD}"
+                                       "</script></head><body onload=\"" + PAYLOAD + "\">"
+                                       "<p>hi</p></body></html>")
+    cfg = ServeConfig(port=_free_port(), models=("shipped:oc-rect-1b",), results=str(results))
     srv = uvicorn.Server(uvicorn.Config(create_app(cfg), host=cfg.host, port=cfg.port,
                                         log_level="warning"))
     thread = threading.Thread(target=srv.run, daemon=True)
@@ -161,3 +172,17 @@ def test_fifty_concurrent_imagine_requests_are_all_answered(server):
     assert [code for code, _ in results] == [200] * 50
     first = results[0][1]["imagined"]["oc-rect-1b"]
     assert len(first) == 61 and all(r["imagined"]["oc-rect-1b"] == first for _, r in results)
+
+
+def test_results_pages_run_no_script(server, browser):
+    """A results folder is someone else's: its markdown's raw HTML is sanitised and its .html
+    files are served under a policy that forbids script -- no payload runs on the API's
+    origin, in a real browser."""
+    for page in ("evil.md", "evil.html"):
+        browser.get(f"{server}/results/{page}")
+        time.sleep(0.3)
+        assert browser.title != "pwned", page
+        assert browser.execute_script("return document.title") != "pwned", page
+    browser.get(f"{server}/results/evil.md")
+    for link in browser.find_elements("tag name", "a"):
+        assert not (link.get_attribute("href") or "").lower().startswith("javascript:")

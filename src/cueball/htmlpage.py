@@ -31,11 +31,17 @@ video { display: block; margin: 0.4em 0; }
 """
 
 
-def markdown_html(text: str, title: str) -> str:
-    """A whole HTML page of the markdown ``text`` (tables and fenced code understood)."""
+def markdown_html(text: str, title: str, sanitise: bool = False) -> str:
+    """A whole HTML page of the markdown ``text`` (tables and fenced code understood).
+    ``sanitise``: the text is someone else's (a results folder ``cueball serve`` shows): raw
+    HTML in it is cleaned by nh3 -- no script, no event handler, no ``javascript:`` link."""
     import markdown
 
     body = markdown.markdown(text, extensions=["tables", "fenced_code"], output_format="html")
+    if sanitise:
+        import nh3
+
+        body = nh3.clean(body, link_rel=None)  # (links stay as the markdown wrote them)
     body = VIDEO_LINK.sub(lambda m: (f'<video controls preload="metadata" src="{m.group(1)}">'
                                      f'{m.group(2)}</video>'), body)
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"

@@ -46,6 +46,9 @@ log = logging.getLogger("cueball.serve")
 DEFAULT_MODELS = ("shipped:oc-rect-1b", "shipped:oc-rect-3b", "shipped:oc-mixed-1b",
                   "shipped:ioc-rect-3b")
 WEB = Path(__file__).with_name("web")
+SAFE_HEADERS = {"Content-Security-Policy": service.RESULTS_CSP,
+                "X-Content-Type-Options": "nosniff"}
+"""Headers of every results response (files from a folder, not from cueball)."""
 LOOPBACK_NAMES = ("127.0.0.1", "localhost", "[::1]", "::1")
 """The Host headers a loopback server answers besides its own address."""
 
@@ -249,14 +252,15 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     @app.get("/results", response_class=HTMLResponse)
     @app.get("/results/", response_class=HTMLResponse)
     async def results_index():
-        return HTMLResponse(service.results_index(service.results_root(cfg.results)))
+        return HTMLResponse(service.results_index(service.results_root(cfg.results)),
+                            headers=SAFE_HEADERS)
 
     @app.get("/results/{path:path}")
     async def results_file(path: str):
         target = service.results_file(service.results_root(cfg.results), path)
         if target.suffix == ".md":
-            return HTMLResponse(service.markdown_page(target, path))
-        return FileResponse(target)
+            return HTMLResponse(service.markdown_page(target, path), headers=SAFE_HEADERS)
+        return FileResponse(target, headers=SAFE_HEADERS)
 
     return app
 

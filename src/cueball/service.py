@@ -413,9 +413,13 @@ def results_index(root: Path) -> str:
 def results_file(root: Path, path: str) -> Path:
     """The file ``path`` names inside ``root``; 404 for anything else (``..``, absolute paths,
     folders, missing files)."""
-    target = (root / path).resolve()
-    if not target.is_relative_to(root) or not target.is_file():
-        raise BadRequest(f"not found: {path}", 404)
+    shown = path if len(path) <= 200 else path[:200] + "..."
+    try:
+        target = (root / path).resolve()
+        if not target.is_relative_to(root) or not target.is_file():
+            raise BadRequest(f"not found: {shown}", 404)
+    except (OSError, RuntimeError, ValueError):  # a symlink loop, a NUL byte, too long a name
+        raise BadRequest(f"not found: {shown}", 404) from None
     return target
 
 
@@ -423,7 +427,13 @@ def markdown_page(target: Path, path: str) -> str:
     """A markdown file of the results folder as a self-contained HTML page."""
     from cueball.htmlpage import markdown_html
 
-    return markdown_html(target.read_text(), f"cueball: {path}")
+    return markdown_html(target.read_text(errors="replace"), f"cueball: {path}", sanitise=True)
+
+
+RESULTS_CSP = ("default-src 'none'; img-src 'self'; media-src 'self'; style-src 'unsafe-inline'; "
+               "frame-ancestors 'none'; base-uri 'none'; form-action 'none'")
+"""The Content-Security-Policy of every results response: no script runs on the API's origin,
+whatever a results file holds (an ``.html`` file is served as it is, under this policy)."""
 
 
 # -- the address a server listens on ------------------------------------------------------------
