@@ -380,3 +380,37 @@ def test_odd_results_paths_are_404_without_the_absolute_path(preds, tmp_path):
             r = c.get(f"/results/{path}")
             assert r.status_code == 404, path
             assert str(tmp_path) not in r.text and len(r.text) < 400
+
+
+def test_a_body_over_the_limit_is_refused_before_it_is_parsed(client):
+    big = b'{"world": "' + b"x" * (3 << 20) + b'"}'
+    r = client.post("/api/simulate", content=big, headers={"content-type": "application/json"})
+    assert r.status_code == 413 and "over 2 MB" in r.json()["error"]
+
+    def chunks():
+        yield b'{"family": "rect"}'
+
+    r = client.post("/api/world", content=chunks(), headers={"content-type": "application/json"})
+    assert r.status_code == 411
+    assert client.get("/api/info").status_code == 200
+
+
+@pytest.mark.parametrize(("path", "body"), [
+    ("/api/world", {"balls": True}), ("/api/world", {"balls": "2"}),
+    ("/api/world", {"seed": "100"}), ("/api/plan", {"world": "W", "seed": True}),
+    ("/api/imagine", {"world": "W", "force": ["30000", 0]}),
+    ("/api/simulate", {"world": "W", "frames": "10"}),
+])
+def test_true_and_strings_are_not_numbers(client, path, body):
+    if body.get("world") == "W":
+        body = {**body, "world": world_of(client)["world"]}
+    r = client.post(path, json=body)
+    assert r.status_code == 400, r.text
+
+
+def test_a_world_with_true_or_strings_for_numbers_is_refused(client):
+    w = world_of(client)["world"]
+    for bad in (True, "100"):
+        w2 = {**w, "positions": [[bad, w["positions"][0][1]]]}
+        r = client.post("/api/simulate", json={"world": w2, "frames": 5})
+        assert r.status_code == 400 and "must be numeric" in r.json()["error"], r.text

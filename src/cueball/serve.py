@@ -27,6 +27,7 @@ uvicorn. The predictors, the validation and the work behind each endpoint are
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
 import time
 from collections import deque
@@ -78,7 +79,9 @@ class ServeConfig:
 
 # -- request bodies (JSON; unknown fields are refused) -------------------------------------------
 class Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """Strict: ``true`` or ``"100"`` is not a number (nor an index, a seed, a frame count)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class WorldIn(Body):
@@ -121,6 +124,38 @@ class TimingIn(Body):
     push_shown_ms: float | None = None
 
 
+MAX_BODY_BYTES = 2 << 20
+"""The largest request body taken (a 64-ball world on a 256-vertex table is ~30 KB)."""
+
+
+class BodyLimit:
+    """ASGI middleware: a body declared over :data:`MAX_BODY_BYTES`, or sent without a
+    ``Content-Length``, is answered 413 / 411 before a byte of it is read or parsed."""
+
+    def __init__(self, app, limit: int = MAX_BODY_BYTES) -> None:
+        self.app, self.limit = app, limit
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] == "http" and scope["method"] in ("POST", "PUT", "PATCH"):
+            headers = dict(scope["headers"])
+            length = headers.get(b"content-length")
+            status, message = None, ""
+            if length is None:
+                if headers.get(b"transfer-encoding"):
+                    status, message = 411, "a request body needs a Content-Length"
+            elif not length.isdigit() or int(length) > self.limit:
+                status = 413
+                message = f"request body over {self.limit >> 20} MB"
+            if status is not None:
+                body = json.dumps({"error": message}).encode()
+                await send({"type": "http.response.start", "status": status,
+                            "headers": [(b"content-type", b"application/json"),
+                                        (b"content-length", str(len(body)).encode())]})
+                await send({"type": "http.response.body", "body": body})
+                return
+        await self.app(scope, receive, send)
+
+
 # -- the app -------------------------------------------------------------------------------------
 def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     """The ASGI app (FastAPI) of ``cfg``; ``preds`` reuses loaded predictors (tests)."""
@@ -143,6 +178,7 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
         own = f"[{cfg.host}]" if ":" in cfg.host else cfg.host
         app.add_middleware(TrustedHostMiddleware, allowed_hosts=sorted(
             {own, cfg.host, *LOOPBACK_NAMES, "testserver"}))
+    app.add_middleware(BodyLimit)
     app.state.predictors, app.state.timings, app.state.config = preds, timings, cfg
 
     def error(status: int, message: str) -> JSONResponse:

@@ -45,10 +45,22 @@ MAX_VERTICES = 256
 table, and small enough that the simulator's squares and products stay exact enough."""
 
 
+def _has_non_number(value) -> bool:
+    """A bool or a string anywhere in nested lists (JSON's ``true`` and ``"100"`` are not
+    numbers, though numpy would cast them)."""
+    if isinstance(value, list | tuple):
+        return any(_has_non_number(v) for v in value)
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind not in "iuf"
+    return isinstance(value, bool | np.bool_ | str | bytes)
+
+
 def _as_float_array(value, shape_tail: tuple[int, ...], name: str) -> np.ndarray:
     try:
+        if _has_non_number(value):
+            raise TypeError("not a number")
         arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError, OverflowError) as exc:
+    except (TypeError, ValueError, OverflowError, RecursionError) as exc:
         text = repr(value)
         text = text if len(text) <= 60 else text[:57] + "..."
         raise ValueError(f"{name} must be numeric, of magnitude <= {MAX_MAGNITUDE:g}, got "
