@@ -99,3 +99,47 @@ def test_a_pot_request_names_the_object_ball_and_the_target():
     assert shot["score"]["contact_frame"] is not None and shot["score"]["hit_10"]
     assert shot["outcome"].startswith("object ball closest")
     assert set(TASKS["pot"].needs) == {"target", "target_ball"}
+
+
+def test_a_cancelled_plan_stops_before_it_starts_and_between_generations():
+    """Issue 30, item 11: the planner polls the cancel flag once per CMA-ES generation."""
+    from cueball.service import Cancel, Cancelled
+
+    world = World.from_dict(sample("rect", 1, 3, Limits())["world"])
+    target = list(np.mean(world.table.bounds, axis=0))
+    gone = Cancel()
+    gone.set()
+    with pytest.raises(Cancelled):
+        plan_push(Predictors([]), world, "reach", 0, target, None, "cv", 0, cancel=gone)
+
+    class AfterThree(Cancel):
+        polls = 0
+
+        def update(self, n=1):
+            self.polls += 1
+            if self.polls == 3:
+                self.set()
+            super().update(n)
+
+    late = AfterThree()
+    with pytest.raises(Cancelled):
+        plan_push(Predictors([]), world, "reach", 0, target, None, "cv", 0, cancel=late)
+    assert late.polls == 3  # stopped at the third generation of ten
+    whole = plan_push(Predictors([]), world, "reach", 0, target, None, "cv", 0, cancel=Cancel())
+    assert whole == plan_push(Predictors([]), world, "reach", 0, target, None, "cv", 0) | {
+        "seconds": whole["seconds"]}
+
+
+def test_a_plan_too_costly_for_the_server_is_refused():
+    from cueball.service import check_plan
+
+    ring = [[600 + 540 * np.cos(a), 600 + 540 * np.sin(a)]
+            for a in np.linspace(0, 2 * np.pi, 64, endpoint=False)]
+    spots = [[600 + 250 * np.cos(a), 600 + 250 * np.sin(a)] for a in np.linspace(0, 6, 6)]
+    world = World.from_dict({"table": {"vertices": ring}, "positions": spots})
+    with pytest.raises(BadRequest, match="too costly to plan: 6 balls x 64 table vertices"):
+        check_plan(world, 0, 0, Limits())
+    check_plan(world.replace(positions=world.positions[:1], radii=world.radii[:1],
+                             masses=world.masses[:1], velocities=world.velocities[:1],
+                             forces=world.forces[:1], ball_colors=world.ball_colors[:1]),
+               0, 0, Limits())  # one ball: 64 <= 96

@@ -341,8 +341,9 @@ def _add_serve(sub) -> None:
         help="a local web page: push a ball, watch imagination beside the truth, ask the planner",
         description="Start a local web server and print its URL. The page draws a world, lets you "
         "drag a push from a ball and plays the true rollout beside the chosen predictors' "
-        "imagination (with the OC glimpses and the error per frame), plans reach / bank / hit "
-        "shots, and with --results shows a reproduce or demo folder. JSON API: docs/serve.md.",
+        "imagination (with the OC glimpses and the error per frame), plans reach / bank / "
+        "intercept / pot shots, and with --results shows a reproduce or demo folder. JSON API: "
+        "docs/serve.md.",
     )
     p.add_argument("--host", default="127.0.0.1",
                    help="address to bind (default loopback: only this machine can connect)")

@@ -266,7 +266,7 @@ def plan_shots(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial],
 
 
 def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, index: int,
-              keep_last: bool = False) -> tuple[np.ndarray, dict]:
+              keep_last: bool = False, progress=None) -> tuple[np.ndarray, dict]:
     """CMA-ES over the push of one trial (:func:`plan_shots` of one): the chosen force ``(2,)``
     and a record (cost, frames imagined, last generation).
 
@@ -288,7 +288,7 @@ def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, in
     >>> bool(np.array_equal(again, force))
     True
     """
-    return plan_shots(predictor, cfg, [trial], [(seed, index)], [keep_last])[0]
+    return plan_shots(predictor, cfg, [trial], [(seed, index)], [keep_last], progress)[0]
 
 
 def _shots(method: str, cfg: PlanConfig, seed: int, predictor: Predictor | None,

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+from fastapi import Request
 from pydantic import BaseModel, ConfigDict
 
 from cueball import service
@@ -159,7 +160,7 @@ class BodyLimit:
 # -- the app -------------------------------------------------------------------------------------
 def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     """The ASGI app (FastAPI) of ``cfg``; ``preds`` reuses loaded predictors (tests)."""
-    from fastapi import FastAPI, Request
+    from fastapi import FastAPI
     from fastapi.exceptions import RequestValidationError
     from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
     from fastapi.staticfiles import StaticFiles
@@ -206,22 +207,59 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
         log.exception("request failed")
         return error(500, f"internal error: {type(exc).__name__}: {exc}")
 
-    async def heavy(what: str, fn, *args):
-        """Run ``fn(*args)`` on the heavy pool (bounded queue), logging its time."""
+    live: set[service.Cancel] = set()  # the cancel flags of the work queued or running
+
+    def stop() -> None:
+        """Shutting down: drop the queued work, stop the running work between generations."""
+        for c in list(live):
+            c.set()
+        pool.shutdown(wait=False, cancel_futures=True)
+
+    async def watch(request: Request, cancel: service.Cancel) -> None:
+        """Set ``cancel`` when the client disconnects (polled while its work waits or runs)."""
+        while not cancel.event.is_set():
+            if await request.is_disconnected():
+                cancel.set()
+                return
+            await asyncio.sleep(0.2)
+
+    async def heavy(what: str, fn, *args, request: Request | None = None,
+                    cancellable: bool = False):
+        """Run ``fn(*args)`` on the heavy pool (bounded queue), logging its time. The work is
+        dropped before it starts if its client has left (or the server is stopping), and a
+        ``cancellable`` one (it takes ``cancel=``) is stopped as it runs."""
         if pending["n"] >= limits.max_queue:
             raise BadRequest(f"server busy: {pending['n']} requests queued", 503)
         from cueball.physics import SimulationError
 
+        cancel = service.Cancel()
+
+        def run():
+            cancel.check()
+            return fn(*args, cancel=cancel) if cancellable else fn(*args)
+
         pending["n"] += 1
+        live.add(cancel)
+        watcher = asyncio.create_task(watch(request, cancel)) if request is not None else None
         t0 = time.perf_counter()
         try:
-            result = await asyncio.get_running_loop().run_in_executor(pool, fn, *args)
+            result = await asyncio.get_running_loop().run_in_executor(pool, run)
         except SimulationError as exc:
             raise BadRequest(f"the simulation failed: {exc}", 422) from None
+        except service.Cancelled:
+            log.info("%s: cancelled after %.3f s", what, time.perf_counter() - t0)
+            raise
+        except RuntimeError as exc:  # the pool is shut down: the server is stopping
+            raise service.Cancelled() from exc
         finally:
             pending["n"] -= 1
+            live.discard(cancel)
+            if watcher is not None:
+                watcher.cancel()
         log.info("%s: %.3f s", what, time.perf_counter() - t0)
         return result
+
+    app.state.stop = stop
 
     @app.get("/", response_class=HTMLResponse)
     async def index():
@@ -265,13 +303,14 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
         return await heavy("glimpses", service.glimpses, preds, w, req.model, req.positions)
 
     @app.post("/api/plan")
-    async def plan(req: PlanIn):
+    async def plan(req: PlanIn, request: Request):
         w = service.parse_world(req.world, limits)
         ball = service.check_ball(w, req.ball)
         preds[req.model]  # noqa: B018
         service.check_plan(w, ball, req.seed, limits)
         return await heavy(f"plan {req.task} {req.model}", service.plan_push, preds, w,
-                           req.task, ball, req.target, req.target_ball, req.model, req.seed)
+                           req.task, ball, req.target, req.target_ball, req.model, req.seed,
+                           request=request, cancellable=True)
 
     @app.post("/api/timing")
     async def timing(req: TimingIn):
@@ -313,4 +352,11 @@ def serve(cfg: ServeConfig, echo=print) -> None:
     if not service.is_loopback(cfg.host):
         echo(f"warning: listening on {cfg.host}, reachable from other machines")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    uvicorn.run(app, host=cfg.host, port=cfg.port, log_level="warning")
+
+    class Server(uvicorn.Server):
+        def handle_exit(self, sig, frame) -> None:  # SIGINT / SIGTERM: drop the work first
+            app.state.stop()
+            super().handle_exit(sig, frame)
+
+    Server(uvicorn.Config(app, host=cfg.host, port=cfg.port, log_level="warning",
+                          timeout_graceful_shutdown=3)).run()

@@ -51,6 +51,9 @@ class Limits:
     """Heavy requests waiting beyond this get 503."""
     picture_px: int = 800
     """The table picture's longer side at most (pixels)."""
+    max_plan_work: int = 96
+    """A plan's balls x table vertices at most: the planner's cost grows with both (6 balls on
+    a 64-vertex table took 47 s a shot); every sampled world is within it (6 x 12 = 72)."""
 
 
 class BadRequest(ValueError):
@@ -59,6 +62,31 @@ class BadRequest(ValueError):
     def __init__(self, message: str, status: int = 400) -> None:
         super().__init__(message)
         self.status = status
+
+
+class Cancelled(BadRequest):
+    """Work dropped: its client left, or the server is shutting down (nobody reads it)."""
+
+    def __init__(self) -> None:
+        super().__init__("cancelled: the client left or the server is stopping", 499)
+
+
+class Cancel:
+    """A cancel flag that the planner polls between CMA-ES generations (it is handed in as the
+    planner's ``progress``, whose ``update`` it checks)."""
+
+    def __init__(self) -> None:
+        self.event = threading.Event()
+
+    def set(self) -> None:
+        self.event.set()
+
+    def check(self) -> None:
+        if self.event.is_set():
+            raise Cancelled
+
+    def update(self, _n: float = 1) -> None:
+        self.check()
 
 
 def model_name(spec: str) -> str:
@@ -302,9 +330,10 @@ def glimpses(preds: Predictors, world: World, model: str, positions) -> dict:
 
 
 def plan_push(preds: Predictors, world: World, task: str, ball: int, target, target_ball,
-              model: str, seed: int) -> dict:
+              model: str, seed: int, cancel: Cancel | None = None) -> dict:
     """One planned shot: CMA-ES over imagined pushes of ``ball`` (the same planner as
-    ``cueball plan``, one trial), executed in the simulator and scored."""
+    ``cueball plan``, one trial), executed in the simulator and scored; ``cancel`` is polled
+    between generations (:class:`Cancelled`)."""
     from cueball.plan import PlanConfig, plan_shot
     from cueball.tasks import THRESHOLDS, Trial, execute
 
@@ -336,7 +365,9 @@ def plan_push(preds: Predictors, world: World, task: str, ball: int, target, tar
     trial = Trial(rest, ball, point, other, rest.positions[None], rest)
     t0 = time.perf_counter()
     with _PLAN_LOCK:  # pycma draws from numpy's global generator, swapped in per search
-        force, rec = plan_shot(pred, cfg, trial, seed, 0, keep_last=True)
+        if cancel is not None:
+            cancel.check()  # it may have waited for the lock
+        force, rec = plan_shot(pred, cfg, trial, seed, 0, keep_last=True, progress=cancel)
     planned = time.perf_counter() - t0
     outcome = execute(cfg, trial, force)
     last = rec["last_generation"]
@@ -376,6 +407,11 @@ def check_plan(world: World, ball: int, seed: int, limits: Limits) -> None:
                          f"{limits.max_speed:g} px/frame")
     if not 0 <= seed < 2**31:
         raise BadRequest(f"seed must be in 0..{2**31 - 1}, got {seed}")
+    work = world.n_balls * len(world.table.vertices)
+    if work > limits.max_plan_work:
+        raise BadRequest(f"too costly to plan: {world.n_balls} balls x "
+                         f"{len(world.table.vertices)} table vertices = {work}, more than "
+                         f"{limits.max_plan_work}")
 
 
 def check_timing(record: dict) -> dict:
