@@ -310,3 +310,109 @@ def test_the_planner_returns_the_best_push_of_every_generation(monkeypatch, task
         np.testing.assert_array_equal(force, force_of(xs[k], cfg))
         earlier += k < 4 * 6 and costs[k] < gens[-1][1].min()
     assert earlier > 0  # the test can tell the best push from the last generation's
+
+
+# -- the first guess and early stopping (issue 31) ----------------------------------------------
+def test_reach_aims_straight_at_the_target_and_the_search_starts_there(monkeypatch):
+    from cueball import plan as pl
+
+    cfg = PlanConfig(task="reach", start="aim")
+    trial = make_trial(cfg, 5, 0)
+    d = cfg.spec.aim(trial, 5.0)
+    to = trial.target - trial.world.positions[0]
+    assert abs(d[0] * to[1] - d[1] * to[0]) < 1e-9 * np.linalg.norm(to) ** 2 and d @ to > 0
+    seen = {}
+    real = pl._Search.__init__
+
+    def spy(self, cfg, seed, index, aim=None):
+        real(self, cfg, seed, index, aim)
+        seen["x0"], seen["sigma"] = self.es.mean.copy(), self.es.sigma
+
+    monkeypatch.setattr(pl._Search, "__init__", spy)
+    pl.plan_shots(Oracle(1), replace_generations(cfg, 1), [trial], [(5, 0)])
+    assert np.isclose(seen["x0"][0], np.arctan2(to[1], to[0]) / np.pi)
+    assert seen["sigma"] == cfg.aim_sigma
+
+
+def replace_generations(cfg, n):
+    import dataclasses
+
+    return dataclasses.replace(cfg, generations=n, population=4)
+
+
+def test_bank_aims_at_a_mirror_image_whose_bounce_passes_the_target():
+    """Followed as a straight line that turns on the wall (moved in by the radius), the aim
+    reaches the target: the mirror image's defining property."""
+    from cueball.physics import pack
+
+    cfg = PlanConfig(task="bank")
+    checked = 0
+    for i in range(20):
+        trial = make_trial(cfg, 2, i)
+        d = cfg.spec.aim(trial, 5.0)
+        if d is None:
+            continue
+        g = pack([trial.world])
+        p, r = trial.world.positions[0], trial.world.radii[0]
+        hits = []
+        for a, n in zip(g.edge_start[0], g.edge_normal[0], strict=True):
+            across = d @ n
+            if across < 0:
+                s = (r - (p - a) @ n) / across
+                hits.append((s, a, n))
+        s, a, n = min(hits, key=lambda h: h[0] if h[0] > 0 else np.inf)
+        q = p + s * d  # where the centre meets the (moved-in) wall
+        out = d - 2 * (d @ n) * n  # the bounce
+        to = trial.target - q
+        assert abs(out[0] * to[1] - out[1] * to[0]) < 1e-6 * np.linalg.norm(to) * np.linalg.norm(
+            out) and out @ to > 0, i
+        checked += 1
+    assert checked >= 15
+
+
+def test_intercept_aims_where_the_balls_meet_and_pot_at_the_ghost_ball():
+    cfg = PlanConfig(task="intercept")
+    trial = make_trial(cfg, 0, 1)
+    w, speed = trial.world, 6.0
+    d = cfg.spec.aim(trial, speed)
+    t = np.linalg.norm(d) / speed  # the pushed ball reaches the aim point at t ...
+    assert np.allclose(w.positions[0] + d, w.positions[1] + w.velocities[1] * t)  # ... so does 1
+    pot = PlanConfig(task="pot")
+    trial = make_trial(pot, 0, 0)
+    w = trial.world
+    ghost = w.positions[0] + pot.spec.aim(trial, speed)
+    assert np.isclose(np.linalg.norm(ghost - w.positions[1]), w.radii[0] + w.radii[1])
+    line = trial.target - w.positions[1]  # the object ball leaves along ghost -> ball 1
+    away = w.positions[1] - ghost
+    assert abs(line[0] * away[1] - line[1] * away[0]) < 1e-6 * np.linalg.norm(line) ** 2
+
+
+@pytest.mark.parametrize(("costs", "generations_run"), [
+    (lambda g: 100.0, 3),  # no improvement after the first: patience 2 ends it at the third
+    (lambda g: 100.0 - 10 * g, 8),  # improving every generation: the whole budget
+])
+def test_a_search_ends_when_its_best_stops_improving(monkeypatch, costs, generations_run):
+    from cueball import plan as pl
+
+    gens = {"n": 0}
+
+    def fake_cost(cfg, trial, traj, w, forces=None):
+        return np.full(len(traj), costs(gens["n"]))
+
+    told = []
+    real = pl._Search.tell
+    monkeypatch.setattr(pl._Search, "tell", lambda self, x, c: (told.append(1), real(self, x, c),
+                                                                gens.__setitem__("n", len(told))))
+    monkeypatch.setattr(pl, "imagined_cost", fake_cost)
+    cfg = PlanConfig(task="reach", population=4, generations=8, patience=2)
+    pl.plan_shots(ConstantVelocity(1), cfg, [make_trial(cfg, 0, 0)], [(0, 0)])
+    assert len(told) == generations_run
+    gens["n"], told[:] = 0, []
+    pl.plan_shots(ConstantVelocity(1), replace_patience(cfg), [make_trial(cfg, 0, 0)], [(0, 0)])
+    assert len(told) == 8  # patience 0: never stops early
+
+
+def replace_patience(cfg):
+    import dataclasses
+
+    return dataclasses.replace(cfg, patience=0)

@@ -269,6 +269,12 @@ def _add_plan(sub) -> None:
                    help=f"CMA-ES population (default {PlanConfig.population})")
     p.add_argument("--generations", type=_positive_int,
                    help=f"CMA-ES generations (default {PlanConfig.generations})")
+    p.add_argument("--start", choices=("broad", "aim"),
+                   help=f"where each search starts: broad, or the task's first guess (default "
+                        f"{PlanConfig.start})")
+    p.add_argument("--patience", type=_nonneg_int,
+                   help="stop a search after this many generations without improvement (0: "
+                        f"never; default {PlanConfig.patience})")
     p.add_argument("--config", type=Path, metavar="PLAN.json",
                    help="start from the config of an earlier plan's JSON (the flags and --set "
                         "override it)")

@@ -224,7 +224,8 @@ def plan_config(args):
         raise ValueError("plan's --set takes FIELD=VALUE (PlanConfig has no sections)")
     flags = {"task": args.task, "family": args.family, "horizon": args.horizon,
              "balls": args.balls, "population": args.population,
-             "generations": args.generations, "time_weight": args.time_weight}
+             "generations": args.generations, "time_weight": args.time_weight,
+             "start": args.start, "patience": args.patience}
     given = {k: v for k, v in flags.items() if v is not None}
     for name in ("horizon", "balls"):  # a new task: its own default horizon and balls
         if "task" in given and name not in given and name not in sets.get("", {}):

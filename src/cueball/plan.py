@@ -22,6 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from cueball.checks import check_int, check_number
 from cueball.imagine import imagine
 from cueball.predictors import Predictor
 from cueball.progress import progress_bar
@@ -43,6 +44,10 @@ __all__ = ["PlanConfig", "imagine_pushes", "imagine_trials", "lockstep_trials", 
            "plan_shot", "plan_shots", "run_plan", "summary_line", "torch_threads"]
 
 
+STARTS = ("broad", "aim")
+"""Where a CMA-ES search starts (:attr:`PlanConfig.start`)."""
+
+
 @dataclass(frozen=True)
 class PlanConfig(TaskConfig):
     """One planning experiment (the task's trials, :class:`cueball.tasks.TaskConfig`, and the
@@ -53,6 +58,17 @@ class PlanConfig(TaskConfig):
     """CMA-ES generations. 10 rather than 8, chosen on seed 1 (not the reported seed 0): with the
     1-ball OC checkpoint, 60 reach trials hit 38 / 73 / 93 % against 32 / 68 / 92 % with 8."""
     sigma0: float = 0.5
+    """CMA-ES's first step size (x: angle / pi, magnitude in [0, 1]) from a broad start."""
+    start: str = "broad"
+    """Where each search starts: ``"broad"`` -- a random direction, half the force range,
+    ``sigma0``; ``"aim"`` -- the task's first guess (:meth:`cueball.tasks.Task.aim`: straight
+    at the target, its mirror image in a wall, the moving ball's meeting point, the ghost ball)
+    at half the force range, with the small step ``aim_sigma``."""
+    aim_sigma: float = 0.1
+    """The first step size from an ``"aim"`` start (0.1: an 18-degree spread of directions)."""
+    patience: int = 0
+    """Stop a trial's search when its best cost has not fallen by more than 0.5 for this many
+    generations in a row (0: never; every search runs its ``generations``)."""
     time_weight: float | None = None
     """Planner's cost: closest distance + ``time_weight`` (px per frame) x the frame it happens,
     so that of two pushes imagined equally close the earlier wins. ``None`` (auto): for a learned
@@ -74,6 +90,11 @@ class PlanConfig(TaskConfig):
             object.__setattr__(self, "time_weight", float(w))
         if self.population < 2:
             raise ValueError("CMA-ES needs a population of at least 2")
+        if self.start not in STARTS:
+            raise ValueError(f"start must be one of {', '.join(STARTS)}, got {self.start!r}")
+        for name in ("sigma0", "aim_sigma"):
+            check_number(name, getattr(self, name), 0, 10, low_open=True)
+        check_int("patience", self.patience, 0, 10**6)
 
     def resolve(self, predictor: Predictor | None) -> PlanConfig:
         """This config with an auto ``time_weight`` made concrete for ``predictor`` (None:
@@ -195,15 +216,19 @@ class _Search:
     swapped in for each call and out after it; searches run interleaved then draw exactly what
     each would alone, and the caller's global state is left as it was."""
 
-    def __init__(self, cfg: PlanConfig, seed: int, index: int) -> None:
+    def __init__(self, cfg: PlanConfig, seed: int, index: int,
+                 aim: np.ndarray | None = None) -> None:
         import cma
 
         rng = np.random.default_rng([seed, index, 2])
         x0 = [rng.uniform(-1, 1), 0.5]
+        sigma = cfg.sigma0
+        if aim is not None:  # the task's first guess (the draw above keeps the stream)
+            x0, sigma = [float(np.arctan2(aim[1], aim[0]) / np.pi), 0.5], cfg.aim_sigma
         outer = np.random.get_state()  # noqa: NPY002 (pycma seeds the global generator)
         try:
             self.es = cma.CMAEvolutionStrategy(
-                x0, cfg.sigma0, {"popsize": cfg.population,
+                x0, sigma, {"popsize": cfg.population,
                                  "seed": int(rng.integers(1, 2**31 - 1)),
                                  "bounds": [[-np.inf, 0.0], [np.inf, 1.0]], "verbose": -9,
                                  "maxiter": cfg.generations, "tolfun": 0, "tolx": 0})
@@ -237,32 +262,50 @@ def plan_shots(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial],
     cfg = cfg.resolve(predictor)
     trials = list(trials)
     keep = [False] * len(trials) if keep_last is None else [bool(k) for k in keep_last]
-    searches = [_Search(cfg, seed, index) for seed, index in keys]
+    searches = [_Search(cfg, seed, index, _aim(cfg, t))
+                for (seed, index), t in zip(keys, trials, strict=False)]
     if len(searches) != len(trials) or len(keep) != len(trials):
         raise ValueError("plan_shots needs one key and one keep_last flag per trial")
     best_x, best_c = [None] * len(trials), np.full(len(trials), np.inf)
     best_traj, last, frames = [None] * len(trials), [None] * len(trials), [0] * len(trials)
+    active, stale, done = list(range(len(trials))), [0] * len(trials), 0.0
     for _ in range(cfg.generations):
-        xs = [s.ask() for s in searches]
+        xs = [searches[i].ask() for i in active]
         forces = [force_of(x, cfg) for x in xs]
-        trajs, used = imagine_trials(predictor, cfg, trials, forces, [not k for k in keep])
-        for i, (trial, traj) in enumerate(zip(trials, trajs, strict=True)):
-            frames[i] += used[i]
-            cost = np.nan_to_num(imagined_cost(cfg, trial, traj, cfg.time_weight,
-                                               forces=forces[i]),
+        trajs, used = imagine_trials(predictor, cfg, [trials[i] for i in active], forces,
+                                     [not keep[i] for i in active])
+        for i, x, f, traj, u in zip(active, xs, forces, trajs, used, strict=True):
+            frames[i] += u
+            cost = np.nan_to_num(imagined_cost(cfg, trials[i], traj, cfg.time_weight, forces=f),
                                  nan=1e9, posinf=1e9, neginf=-1e9)
-            searches[i].tell(xs[i], cost)
+            searches[i].tell(x, cost)
             j = int(np.argmin(cost))
+            stale[i] = 0 if cost[j] < best_c[i] - 0.5 else stale[i] + 1
             if cost[j] < best_c[i]:
-                best_x[i], best_c[i], best_traj[i] = xs[i][j], float(cost[j]), traj[j]
+                best_x[i], best_c[i], best_traj[i] = x[j], float(cost[j]), traj[j]
             if keep[i]:
-                last[i] = {"forces": forces[i], "trajectories": traj, "costs": cost}
+                last[i] = {"forces": f, "trajectories": traj, "costs": cost}
         if progress is not None:
             progress.update(len(trials) / cfg.generations)
+            done += len(trials) / cfg.generations
+        if cfg.patience:  # searches that stopped improving end here
+            active = [i for i in active if stale[i] < cfg.patience]
+            if not active:
+                break
+    if progress is not None and done < len(trials):
+        progress.update(len(trials) - done)  # the generations that early stops saved
     return [(force_of(best_x[i], cfg),
              {"imagined_cost": float(best_c[i]), "imagined_frames": frames[i],
               "last_generation": last[i], "chosen_imagined": best_traj[i] if keep[i] else None})
             for i in range(len(trials))]
+
+
+def _aim(cfg: PlanConfig, trial: Trial) -> np.ndarray | None:
+    """The task's first guess for ``trial`` (None for a broad start, or where it has none)."""
+    if cfg.start != "aim":
+        return None
+    speed = float(np.mean(cfg.force_range)) / trial.world.masses[trial.ball]
+    return cfg.spec.aim(trial, speed)
 
 
 def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, index: int,

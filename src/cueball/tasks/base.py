@@ -120,6 +120,12 @@ class Task:
         task can)."""
         return [self.sample(cfg, rng, balls) for rng in rngs]
 
+    def aim(self, trial: Trial, speed: float) -> np.ndarray | None:
+        """A first guess for the planner (``PlanConfig.start = "aim"``): the direction ``(2,)``
+        to push ``trial.ball`` in, from the geometry alone (straight lines, no friction; the
+        pushed ball leaving at ``speed`` px/frame), or None (no guess: a broad start)."""
+        return None
+
     # the cost's geometry
     def goal(self, trials: Sequence[Trial], counts: Sequence[int],
              forces: np.ndarray | None = None) -> dict:

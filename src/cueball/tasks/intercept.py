@@ -38,6 +38,17 @@ class Intercept(Task):
         start = w.replace(positions=past[0], velocities=-back.velocities[0, -1])
         return Trial(w.replace(velocities=vel), 0, None, 1, past, start)
 
+    def aim(self, trial, speed):
+        """Where the moving ball will be when the pushed one, at ``speed`` on a straight line,
+        can meet it (friction and walls aside); at the ball itself if it never can."""
+        w = trial.world
+        d = w.positions[trial.target_ball] - w.positions[trial.ball]
+        v = w.velocities[trial.target_ball]
+        a, b, c = v @ v - speed**2, 2 * d @ v, d @ d  # |d + v t| = speed t
+        roots = np.roots([a, b, c]) if abs(a) > 1e-12 else np.array([-c / b if b else -1.0])
+        times = [x.real for x in np.atleast_1d(roots) if abs(x.imag) < 1e-9 and x.real > 0]
+        return d + v * min(times) if times else d
+
     def goal(self, trials, counts, forces=None):
         goal = super().goal(trials, counts)
         goal["offset"] = goal["gap"]

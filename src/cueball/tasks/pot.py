@@ -69,6 +69,15 @@ class Pot(Task):
             return None
         return aim / dist * magnitude
 
+    def aim(self, trial, speed):
+        """At the ghost ball: where the cue ball's centre must be at contact to send the object
+        ball straight at the target (whatever the cut)."""
+        w, one = trial.world, trial.target_ball
+        line = trial.target - w.positions[one]
+        ghost = w.positions[one] - line / np.linalg.norm(line) * (w.radii[trial.ball]
+                                                                  + w.radii[one])
+        return ghost - w.positions[trial.ball]
+
     def goal(self, trials, counts, forces=None):
         goal = super().goal(trials, counts)
         idx = np.repeat(np.arange(len(trials)), counts)

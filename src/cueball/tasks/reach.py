@@ -21,6 +21,10 @@ class Reach(Task):
         w = at_rest(sample_world(cfg.family, balls, rng))
         return Trial(w, 0, far_target(w, 0, rng), None, w.positions[None], w)
 
+    def aim(self, trial, speed):
+        """Straight at the target."""
+        return trial.target - trial.world.positions[trial.ball]
+
     def sample_many(self, cfg, rngs, balls):
         """One ball on an axis-aligned rectangle family (the vector environment's default) is
         drawn without :func:`sample_world`'s general machinery -- every candidate of such a
@@ -60,6 +64,29 @@ class Bank(Reach):
     name, horizon, time_weight = "bank", 65, 2.0
     outcome_fields = ("wall_contact_frame",)
     summary_words = {"wall_contact": "met a wall"}
+
+    def aim(self, trial, speed):
+        """At the target's mirror image in the wall whose bank is the shortest: the wall's line
+        moved in by the ball's radius (where its centre turns), the image's straight line from
+        the ball crossing that wall within its ends (None if no wall gives one)."""
+        from cueball.physics import pack
+
+        g = pack([trial.world])
+        p, r, t = trial.world.positions[trial.ball], trial.world.radii[trial.ball], trial.target
+        best, aim = np.inf, None
+        for a, d, length, n in zip(g.edge_start[0], g.edge_dir[0], g.edge_len[0],
+                                   g.edge_normal[0], strict=True):
+            if length == 0:
+                continue
+            image = t - 2 * ((t - a) @ n - r) * n  # mirrored in the line (x - a).n = r
+            step = image - p
+            across = step @ n
+            if across >= 0:  # the image must lie beyond the wall, seen from the ball
+                continue
+            hit = p + step * (r - (p - a) @ n) / across  # where the centre meets the line
+            if r <= (hit - a) @ d <= length - r and np.linalg.norm(step) < best:
+                best, aim = float(np.linalg.norm(step)), step
+        return aim
 
     def goal(self, trials, counts, forces=None):
         goal = super().goal(trials, counts)
