@@ -372,3 +372,18 @@ def test_shipped_checkpoint_predicts_the_push_at_frame_0(name):
     rel = np.abs(np.linalg.norm(got, axis=1) / np.linalg.norm(true, axis=1) - 1)
     assert np.median(rel) < 0.15, rel
     assert np.median(angle_error_deg(got, true)) < 10
+
+
+def test_a_run_saved_with_the_old_field_names_resumes(tmp_path, data):
+    """A 0.1.0 run wrote ``window.model`` and ``window.window``; resuming it is not 'another
+    configuration'."""
+    out = tmp_path / "old"
+    argv = ["train", "--kind", "oc", "--data", str(data / "1b"), "--preset", "debug",
+            "--steps", "4", "--set", "train.ckpt_every=2", "--out", str(out)]
+    assert main(argv) == 0
+    state = torch.load(out / "ckpt.pt", weights_only=True)
+    win = state["run_config"]["window"]
+    win["model"], win["window"] = win.pop("kind"), win.pop("length")
+    torch.save(state, out / "ckpt.pt")
+    assert main([*argv, "--resume"]) == 0  # the same arguments: it resumes (at its end)
+    assert read_checkpoint(out / "ckpt.pt")["step"] == 4

@@ -330,7 +330,7 @@ class _Run:
         ckpt_path = out / STATE_FILE
         if resume and ckpt_path.exists():
             ckpt = read_checkpoint(ckpt_path)
-            if ckpt["run_config"] != run.to_dict():
+            if _as_run(ckpt["run_config"]) != run:  # (read: a 0.1.0 run's names are older)
                 raise ValueError(f"{ckpt_path} was made by another configuration; resume with "
                                  "the same arguments or use a new --out")
             self.model.load_state_dict(ckpt["model"])
@@ -400,6 +400,13 @@ class _Run:
         self.saved_step = self.step
         return save_checkpoint(self.out / STATE_FILE, self.model, self.run, self.step, self.opt,
                                self.sched)
+
+
+def _as_run(d: dict) -> RunConfig | None:
+    try:
+        return RunConfig.from_dict(d)
+    except (TypeError, ValueError, KeyError):
+        return None
 
 
 def flatten_worlds(batch: dict, history: int, device) -> tuple[dict, Group]:
