@@ -1,0 +1,77 @@
+"""Planning budgets (issue 31): the default budget against the old one (a broad start, 16 x 10),
+for the shipped 1-ball OC model, with the Oracle at the old budget as the reference measured in
+the same run.
+
+Figures, each printed as a ratio to the Oracle's in the same mode:
+
+- **alone**: ``--alone`` reach trials of seed 0 planned one by one (``lockstep=1``), median
+  seconds per shot (target: the default <= 4x the Oracle's shot);
+- **lockstep**: ``--trials`` trials of seed 0 side by side, per task (target: <= 6x the
+  Oracle's lockstep time), with the hit rates of both budgets.
+
+    python benchmarks/plan_budget.py                      # reach and bank, 100 trials, 20 alone
+    python benchmarks/plan_budget.py --tasks reach --trials 20 --alone 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import torch
+
+from cueball.checkpoint import shipped_checkpoint
+from cueball.plan import PlanConfig, run_plan
+from cueball.predictors import ModelPredictor, Oracle
+
+OLD = {"start": "broad", "population": 16, "generations": 10, "patience": 0}
+"""The budget before issue 31 (still reachable: ``cueball plan --start broad --population 16
+--generations 10 --patience 0``)."""
+
+
+def _budget(cfg: PlanConfig) -> str:
+    return (f"{cfg.start} {cfg.population} x {cfg.generations}"
+            + (f", patience {cfg.patience}" if cfg.patience else ""))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--tasks", default="reach,bank")
+    ap.add_argument("--trials", type=int, default=100)
+    ap.add_argument("--alone", type=int, default=20)
+    args = ap.parse_args()
+    oc = ModelPredictor.load(shipped_checkpoint())
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; shipped oc-rect-1b")
+    for task in args.tasks.split(","):
+        new = PlanConfig(task=task)
+        old = dataclasses.replace(new, **OLD)
+        print(f"{task}: default budget {_budget(new)}; old {_budget(old)}")
+        if task == "reach":
+            times = {}
+            for name, pred, cfg in (("oracle", Oracle(1), old), ("oc-old", oc, old),
+                                    ("oc-new", oc, new)):
+                res = run_plan(name, cfg, args.alone, seed=0, predictor=pred, lockstep=1)
+                times[name] = res["summary"]["median_seconds_per_trial"]
+            o = times["oracle"]
+            print(f"  one shot alone (median of {args.alone}): oracle {o:.2f} s; oc old budget "
+                  f"{times['oc-old']:.2f} s ({times['oc-old'] / o:.2f}x the oracle); oc default "
+                  f"{times['oc-new']:.2f} s ({times['oc-new'] / o:.2f}x; "
+                  f"{times['oc-old'] / times['oc-new']:.1f}x faster than the old budget)")
+        walls, hits = {}, {}
+        for name, pred, cfg in (("oracle", Oracle(1), old), ("oc-old", oc, old),
+                                ("oc-new", oc, new)):
+            t = time.perf_counter()
+            res = run_plan(name, cfg, args.trials, seed=0, predictor=pred)
+            walls[name] = time.perf_counter() - t
+            s = res["summary"]
+            hits[name] = " / ".join(f"{100 * s[f'hit_{p}']:.0f}" for p in (10, 25, 50))
+        o = walls["oracle"]
+        print(f"  {args.trials} trials in lockstep: oracle {o:.1f} s; oc old budget "
+              f"{walls['oc-old']:.1f} s ({walls['oc-old'] / o:.2f}x), hits {hits['oc-old']} %; "
+              f"oc default {walls['oc-new']:.1f} s ({walls['oc-new'] / o:.2f}x), hits "
+              f"{hits['oc-new']} %")
+
+
+if __name__ == "__main__":
+    main()
