@@ -314,7 +314,9 @@ def test_plans_are_the_same_under_concurrent_requests(client):
 
 
 def test_a_loopback_server_refuses_other_host_names(client):
-    assert client.get("/api/info", headers={"host": "evil.example"}).status_code == 400
+    bad = client.get("/api/info", headers={"host": "evil.example"})
+    assert bad.status_code == 400 and "unknown Host header" in bad.json()["error"]  # JSON
+    assert client.get("/api/info", headers={"host": "[::1]:8000"}).status_code == 200
     assert client.get("/api/info", headers={"host": "localhost:8000"}).status_code == 200
 
 

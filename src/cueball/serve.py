@@ -129,6 +129,36 @@ MAX_BODY_BYTES = 2 << 20
 """The largest request body taken (a 64-ball world on a 256-vertex table is ~30 KB)."""
 
 
+async def _json_error(send, status: int, message: str) -> None:
+    body = json.dumps({"error": message}).encode()
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", b"application/json"),
+                            (b"content-length", str(len(body)).encode())]})
+    await send({"type": "http.response.body", "body": body})
+
+
+class HostCheck:
+    """ASGI middleware of a loopback server: a request whose ``Host`` header (its port aside)
+    is not one of ``allowed`` gets the documented JSON 400 (DNS rebinding)."""
+
+    def __init__(self, app, allowed: set[str]) -> None:
+        self.app, self.allowed = app, {h.lower() for h in allowed}
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] in ("http", "websocket"):
+            host = dict(scope["headers"]).get(b"host", b"").decode("latin-1").lower()
+            if host.startswith("["):  # [::1]:8000
+                name = host[: host.find("]") + 1] if "]" in host else host
+            else:  # localhost:8000, or a bare IPv6 address
+                name = host.split(":", 1)[0] if host.count(":") == 1 else host
+            if name not in self.allowed:
+                if scope["type"] == "http":
+                    await _json_error(send, 400, "unknown Host header: this server answers "
+                                                 "loopback names only")
+                return
+        await self.app(scope, receive, send)
+
+
 class BodyLimit:
     """ASGI middleware: a body declared over :data:`MAX_BODY_BYTES`, or sent without a
     ``Content-Length``, is answered 413 / 411 before a byte of it is read or parsed."""
@@ -148,11 +178,7 @@ class BodyLimit:
                 status = 413
                 message = f"request body over {self.limit >> 20} MB"
             if status is not None:
-                body = json.dumps({"error": message}).encode()
-                await send({"type": "http.response.start", "status": status,
-                            "headers": [(b"content-type", b"application/json"),
-                                        (b"content-length", str(len(body)).encode())]})
-                await send({"type": "http.response.body", "body": body})
+                await _json_error(send, status, message)
                 return
         await self.app(scope, receive, send)
 
@@ -174,11 +200,8 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     app = FastAPI(title="cueball", docs_url=None, redoc_url=None,  # no CDN-served docs UI
                   openapi_url="/api/openapi.json")
     if service.is_loopback(cfg.host):  # it answers only loopback names (DNS rebinding)
-        from starlette.middleware.trustedhost import TrustedHostMiddleware
-
         own = f"[{cfg.host}]" if ":" in cfg.host else cfg.host
-        app.add_middleware(TrustedHostMiddleware, allowed_hosts=sorted(
-            {own, cfg.host, *LOOPBACK_NAMES, "testserver"}))
+        app.add_middleware(HostCheck, allowed={own, cfg.host, *LOOPBACK_NAMES, "testserver"})
     app.add_middleware(BodyLimit)
     app.state.predictors, app.state.timings, app.state.config = preds, timings, cfg
 
