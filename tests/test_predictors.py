@@ -158,14 +158,20 @@ def test_get_and_bad_specs(tmp_path):
 
 
 def test_shipped_spec_names_a_shipped_checkpoint():
-    from cueball.checkpoint import shipped_checkpoint
-    from cueball.predictors import ModelPredictor, get, resolve_spec
+    from cueball.checkpoint import load, read_checkpoint, resolve_spec, shipped_checkpoint
+    from cueball.predictors import ModelPredictor, get
 
     assert resolve_spec("shipped:oc-rect-1b") == str(shipped_checkpoint("oc-rect-1b"))
     assert resolve_spec("runs/x/model.safetensors") == "runs/x/model.safetensors"
     assert isinstance(get("shipped:oc-rect-1b"), ModelPredictor)
     with pytest.raises(ValueError, match="no shipped checkpoint 'nope'"):
         get("shipped:nope")
+    # every name the command line takes loads from Python too (issue 32)
+    net = load("shipped:oc-rect-3b")
+    assert net.config.kind == "oc"
+    assert read_checkpoint("shipped:ioc-rect-3b")["model_config"]["kind"] == "ioc"
+    with pytest.raises(ValueError, match="no shipped checkpoint 'nope'"):
+        load("shipped:nope")
 
 
 def test_a_shipped_checkpoint_predicts_in_float32_on_cpu_and_agrees_with_bf16():

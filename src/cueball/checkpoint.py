@@ -163,9 +163,17 @@ def check_run_folder(out: Path, resume: bool) -> None:
                               "choose another --out")
 
 
+def resolve_spec(spec: str) -> str:
+    """The file behind a checkpoint spec: ``shipped:NAME`` -> the shipped file; else ``spec``."""
+    if spec.startswith("shipped:"):
+        return str(shipped_checkpoint(spec.split(":", 1)[1]))
+    return spec
+
+
 def checkpoint_file(path: str | os.PathLike) -> Path:
-    """The checkpoint file behind ``path``: itself, or a folder's ``model.safetensors``."""
-    path = Path(path)
+    """The checkpoint file behind ``path``: itself, a folder's ``model.safetensors``, or the
+    shipped file of ``shipped:NAME`` (every name the command line takes)."""
+    path = Path(resolve_spec(path) if isinstance(path, str) else path)
     if path.is_dir():
         path = path / MODEL_FILE
     if not path.is_file():

@@ -104,10 +104,9 @@ def cmd_generate(args) -> int:
 
 
 def cmd_train(args) -> int:
-    from cueball.checkpoint import RunConfig
+    from cueball.checkpoint import RunConfig, resolve_spec
     from cueball.devices import check_device
     from cueball.overrides import parse_sets
-    from cueball.predictors import resolve_spec
     from cueball.train import configure, resolve, train
 
     check_writable(args.out, folder=True)
@@ -142,10 +141,11 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
+    from cueball.checkpoint import resolve_spec
     from cueball.dataset import BilliardsData
     from cueball.evaluate import check_disjoint, evaluate, physics_of, result_record, table_rows
     from cueball.fileio import write_json
-    from cueball.predictors import get, resolve_spec
+    from cueball.predictors import get
     from cueball.suite import run_suite
 
     if args.suite:

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 
 from cueball.batch import WorldBatch, world_list
-from cueball.checkpoint import RunConfig, model_from_checkpoint, read_checkpoint, shipped_checkpoint
+from cueball.checkpoint import RunConfig, model_from_checkpoint, read_checkpoint
 from cueball.devices import check_device
 from cueball.inputs import StepInputs, WindowConfig, render_inputs, window_group
 from cueball.models import DisplacementNet, Group
@@ -387,11 +387,6 @@ def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
         return ConstantVelocity(horizon)
     if spec == "oracle":
         return Oracle(horizon, physics)
-    return ModelPredictor.load(resolve_spec(spec), device)
+    return ModelPredictor.load(spec, device)  # (shipped:NAME read by checkpoint_file)
 
 
-def resolve_spec(spec: str) -> str:
-    """The file behind a checkpoint spec: ``shipped:NAME`` -> the shipped file; else ``spec``."""
-    if spec.startswith("shipped:"):
-        return str(shipped_checkpoint(spec.split(":", 1)[1]))
-    return spec
