@@ -99,3 +99,14 @@ def test_demo_refuses_a_frame_centric_model(tmp_path, capsys):
     path = save_checkpoint(tmp_path / "fc.safetensors", DisplacementNet(run.model), run, 0)
     assert main(["demo", "--model", str(path), "--out", str(tmp_path / "d")]) == 2
     assert "is a fc model" in capsys.readouterr().err
+
+
+def test_the_missing_checkpoint_hint_names_a_readme_section_that_exists():
+    import re
+    from pathlib import Path
+
+    from cueball.demo import TRAIN_HINT
+
+    section = re.search(r"README, section '(.+?)'", TRAIN_HINT).group(1)
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert f"## {section}" in readme

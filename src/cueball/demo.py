@@ -69,8 +69,8 @@ class DemoConfig:
 
 TRAIN_HINT = ("train one: `cueball generate --family rect --balls 1 --sequences 10000 --seed 0 "
               "--out data/rect-1b && cueball train --kind oc --data data/rect-1b --preset cpu "
-              "--out runs/oc-1b` (10-25 min on a 2-core CPU; README, 'Training'), then pass "
-              "--model runs/oc-1b/model.safetensors")
+              "--out runs/oc-1b` (10-25 min on a 2-core CPU; README, section '`cueball "
+              "train`'), then pass --model runs/oc-1b/model.safetensors")
 
 
 def load_predictor(path: str, device: str = "cpu"):
