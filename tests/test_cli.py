@@ -110,3 +110,24 @@ def test_the_old_task_name_hit_plans_intercept(capsys):
     args = build_parser().parse_args(["plan", "--task", "hit", "--model", "cv", "--out", "x"])
     assert args.task == "intercept"
     assert "now called 'intercept'" in capsys.readouterr().err
+
+
+def test_every_option_with_a_default_says_it_in_help():
+    """Issue 32: ``--help`` shows every default (an option without one, a flag, or a hidden old
+    name aside)."""
+    import argparse
+
+    from cueball.cli import build_parser
+
+    missing = []
+    for name, sub in build_parser()._subparsers._group_actions[0].choices.items():
+        formatter = sub.formatter_class(prog=name)
+        for a in sub._actions:
+            if (not a.option_strings or a.help == argparse.SUPPRESS or a.nargs == 0
+                    or a.default in (None, argparse.SUPPRESS)):
+                continue
+            if not a.help or "default" not in formatter._get_help_string(a):
+                missing.append(f"{name} {a.option_strings[0]}")
+        assert "(default: 8000)" in sub.format_help() or name != "serve" or \
+            "port (default 8000)" in sub.format_help()
+    assert not missing, missing

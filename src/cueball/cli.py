@@ -85,7 +85,7 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _add_world_options(p, balls: int) -> None:
+def _add_world_options(p, balls: int, seed_help: str = "random seed (default 0)") -> None:
     """``--family``, ``--balls`` and ``--seed``: which worlds to sample."""
     from cueball.families import FAMILIES
 
@@ -93,7 +93,7 @@ def _add_world_options(p, balls: int) -> None:
     _renamed(p, "--worlds", "--family", choices=FAMILIES)
     p.add_argument("--balls", type=_positive_int, default=balls,
                    help=f"balls per world (default {balls})")
-    p.add_argument("--seed", type=_nonneg_int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help=seed_help)
 
 
 def _add_simulate(sub) -> None:
@@ -109,7 +109,7 @@ def _add_simulate(sub) -> None:
     p.add_argument("--world", type=Path, metavar="FILE.json",
                    help="simulate this world (World.to_dict JSON, forces included) instead")
     p.add_argument("--out", type=Path, default=Path("sim.mp4"), help="output .mp4 or .gif")
-    p.add_argument("--fps", type=_positive_float, default=30.0)
+    p.add_argument("--fps", type=_positive_float, default=30.0, help="frames per second")
     p.add_argument("--scale", type=_positive_float, default=1.0,
                    help="output pixels per world pixel (default 1)")
     p.add_argument("--trail", type=_nonneg_int, default=40, help="trail length in frames")
@@ -148,8 +148,10 @@ def _add_generate(sub) -> None:
                    help="write only shard I of K (for job arrays); default 0/1")
     p.add_argument("--workers", type=_positive_int, default=None,
                    help="processes (default: the core count)")
-    p.add_argument("--min-frames", type=_int_at_least(2), default=20)
-    p.add_argument("--max-frames", type=_int_at_least(2), default=200)
+    p.add_argument("--min-frames", type=_int_at_least(2), default=20,
+                   help="shortest sequence, frames")
+    p.add_argument("--max-frames", type=_int_at_least(2), default=200,
+                   help="longest sequence, frames")
     p.add_argument("--overwrite", action="store_true", help="replace an existing shard")
     _add_physics_options(p)
     p.set_defaults(func=cmd_generate)
@@ -171,7 +173,8 @@ def _add_train(sub) -> None:
     _renamed(p, "--model", "--kind", choices=kinds)
     p.add_argument("--data", type=Path,
                    help="dataset folder or shard file (with --config: default its data)")
-    p.add_argument("--preset", choices=tuple(PRESETS), default="cpu")
+    p.add_argument("--preset", choices=tuple(PRESETS), default="cpu",
+                   help="debug (seconds), cpu (this 2-core CPU), paper (a GPU)")
     p.add_argument("--config", type=Path, metavar="RUN/config.json",
                    help="start from another run's resolved config instead of a preset")
     p.add_argument("--set", action="append", metavar="SECTION.FIELD=VALUE",
@@ -228,10 +231,10 @@ def _add_imagine(sub) -> None:
     p.add_argument("--model", required=True,
                    help="checkpoint (.safetensors, a run folder, shipped:NAME), oracle or cv")
     _add_world_options(p, balls=2)
-    p.add_argument("--frames", type=_positive_int, default=60)
+    p.add_argument("--frames", type=_positive_int, default=60, help="frames to imagine")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--gif", action="store_true", help="write a GIF instead of an MP4")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
     p.set_defaults(func=cmd_imagine)
 
 
@@ -260,8 +263,8 @@ def _add_plan(sub) -> None:
     p.add_argument("--model", required=True,
                    help="checkpoint (.safetensors, a run folder, shipped:NAME), oracle, cv or "
                         "random")
-    p.add_argument("--trials", type=_positive_int, default=100)
-    p.add_argument("--seed", type=_nonneg_int, default=0)
+    p.add_argument("--trials", type=_positive_int, default=100, help="trials to plan")
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="the trials' seed")
     p.add_argument("--horizon", type=_positive_int, help="frames after the push (task default)")
     p.add_argument("--balls", type=_positive_int,
                    help="balls per trial (default: the task's least; pot with 3: an obstacle)")
@@ -286,7 +289,7 @@ def _add_plan(sub) -> None:
     p.add_argument("--out", type=Path, required=True, help="results .json")
     p.add_argument("--figure", type=Path, metavar="PNG",
                    help="draw the first trial: last generation, chosen push, true outcome")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
     p.add_argument("--workers", type=_positive_int, default=1,
                    help="processes planning trials in parallel (the results do not change)")
     p.add_argument("--threads", type=_positive_int,
@@ -309,12 +312,17 @@ def _add_demo(sub) -> None:
         "summary.md. A few minutes on a 2-core CPU.",
     )
     p.add_argument("--model", help="checkpoint to use for everything (default: the shipped "
-                   "oc-rect-1b for reach and intercept, oc-rect-3b for imagination)")
-    _add_world_options(p, balls=2)
-    p.add_argument("--frames", type=_positive_int, default=60, help="imagination frames")
-    p.add_argument("--shots", type=_nonneg_int, default=3, help="reach shots to plan")
+                   "oc-rect-1b for reach and intercept; for imagination and pot ioc-rect-3b "
+                   "on rect tables, oc-rect-3b on others)")
+    _add_world_options(p, balls=2, seed_help="which demo (default 0): its worlds and trials "
+                                             "come from seed 20 000 + SEED, apart from every "
+                                             "test and tuning seed")
+    p.add_argument("--frames", type=_positive_int, default=60,
+                   help="imagination frames (default 60)")
+    p.add_argument("--shots", type=_nonneg_int, default=3,
+                   help="reach shots to plan (default 3)")
     p.add_argument("--out", type=Path, default=Path("demo"), help="output folder (default demo)")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
     p.set_defaults(func=cmd_demo)
 
 
@@ -353,14 +361,14 @@ def _add_serve(sub) -> None:
     )
     p.add_argument("--host", default="127.0.0.1",
                    help="address to bind (default loopback: only this machine can connect)")
-    p.add_argument("--port", type=_int_at_least(1), default=8000)
+    p.add_argument("--port", type=_int_at_least(1), default=8000, help="port (default 8000)")
     p.add_argument("--models", default=",".join(DEFAULT_MODELS),
                    help="comma-separated checkpoints (shipped:NAME or paths); cv and oracle "
                    "are always there")
     p.add_argument("--results", type=Path, help="a reproduce or demo folder to show")
     p.add_argument("--workers", type=_int_at_least(1), default=2,
                    help="threads for the heavy requests (imagine, plan, ...)")
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:1, ...")
     p.set_defaults(func=cmd_serve)
 
 
@@ -380,7 +388,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_reproduce(sub)
     _add_demo(sub)
     _add_serve(sub)
+    for command in sub.choices.values():
+        command.formatter_class = DefaultsFormatter
     return parser
+
+
+class DefaultsFormatter(argparse.HelpFormatter):
+    """Every option's help shows its default, unless the help says it already (or there is
+    none, or the option is a flag)."""
+
+    def _get_help_string(self, action) -> str:
+        text = action.help or ""
+        if (action.option_strings and action.nargs != 0 and "default" not in text
+                and action.default not in (None, argparse.SUPPRESS)
+                and text != argparse.SUPPRESS):
+            text += (" " if text else "") + "(default: %(default)s)"
+        return text
 
 
 def main(argv: list[str] | None = None) -> int:
