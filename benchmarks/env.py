@@ -9,7 +9,7 @@ the native one >= 20x at N = 256.
 
     python benchmarks/env.py              # N = 256, 10 steps, best of 3 runs each
     python benchmarks/env.py --n 64 --steps 20
-    python benchmarks/env.py --task hit --family polygon --obs state
+    python benchmarks/env.py --task intercept --family polygon --obs state
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Planning speed: a whole table of trials in lockstep, and one shot alone, for the shipped OC
 model against the Oracle measured in the same run.
 
-Workload: ``reach`` (and ``bank``, ``hit``) trials of seed 0 with the default CMA-ES budget
+Workload: ``reach`` (and ``bank``, ``intercept``) trials of seed 0 with the default CMA-ES budget
 (population 16, 10 generations). Two figures per method:
 
 - **lockstep**: ``--trials`` trials planned side by side (``run_plan``'s default: every trial's
@@ -17,12 +17,12 @@ A third figure bounds the single shot from below: the **network floor**, the OC 
 forward pass alone (no glimpse drawn, no planner) at one population (16 candidates times the
 balls of a trial's world, one frame, with an LSTM state), times the predictor steps a shot took
 (the alone trials' median ``imagined_frames``, plus the observed frames before the push each
-generation steps through, for hit): what one shot would cost if drawing the glimpses and
+generation steps through, for intercept): what one shot would cost if drawing the glimpses and
 everything else were free. It is an upper estimate of that ideal only in that later steps of
 a generation have fewer live candidates.
 
     python benchmarks/plan.py                  # reach: 100 trials in lockstep, 5 alone
-    python benchmarks/plan.py --tasks reach,bank,hit --trials 20 --alone 3
+    python benchmarks/plan.py --tasks reach,bank,intercept --trials 20 --alone 3
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def main() -> None:
                          many["summary"], alone["trials"])
         (ow, oa, osame, _, _), (cw, ca, csame, csum, ctrials) = row["oracle"], row["oc"]
         # A step runs the network on every (candidate, ball) pair, over the observed frames
-        # before the push too (hit).
+        # before the push too (intercept).
         trial = make_trial(cfg.resolve(oc), 0, 0)
         steps = float(np.median([t["imagined_frames"] for t in ctrials])) + (
             cfg.generations * (len(trial.past) - 1))

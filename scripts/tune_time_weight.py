@@ -2,7 +2,7 @@
 predictor per weight, the trials identical for every weight.
 
     python scripts/tune_time_weight.py reach shipped:oc-rect-1b 60 0 0.25 0.5 1 2 3
-    python scripts/tune_time_weight.py hit repro/runs/oc-2b/model.safetensors 60 0 0.5 1 2
+    python scripts/tune_time_weight.py intercept repro/runs/oc-2b/model.safetensors 60 0 0.5 1 2
 """
 
 from __future__ import annotations
