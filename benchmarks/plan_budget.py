@@ -10,7 +10,8 @@ Figures, each printed as a ratio to the Oracle's in the same mode:
   Oracle's lockstep time), with the hit rates of both budgets.
 
     python benchmarks/plan_budget.py                      # reach and bank, 100 trials, 20 alone
-    python benchmarks/plan_budget.py --tasks reach --trials 20 --alone 5
+    python benchmarks/plan_budget.py --tasks reach --trials 20 --alone 5 \
+        --budget start:aim,population:32,generations:4    # a candidate instead of the default
 """
 
 from __future__ import annotations
@@ -40,13 +41,18 @@ def main() -> None:
     ap.add_argument("--tasks", default="reach,bank")
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--alone", type=int, default=20)
+    ap.add_argument("--budget", default="",
+                    help="FIELD:VALUE,... over PlanConfig: the budget to compare (default: the "
+                         "default)")
     args = ap.parse_args()
+    chosen = {k: (v if k == "start" else int(v)) for k, v in
+              (f.split(":") for f in args.budget.split(",") if f)}
     oc = ModelPredictor.load(shipped_checkpoint())
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; shipped oc-rect-1b")
     for task in args.tasks.split(","):
-        new = PlanConfig(task=task)
+        new = dataclasses.replace(PlanConfig(task=task), **chosen)
         old = dataclasses.replace(new, **OLD)
-        print(f"{task}: default budget {_budget(new)}; old {_budget(old)}")
+        print(f"{task}: budget {_budget(new)}; old {_budget(old)}")
         if task == "reach":
             times = {}
             for name, pred, cfg in (("oracle", Oracle(1), old), ("oc-old", oc, old),
@@ -55,7 +61,7 @@ def main() -> None:
                 times[name] = res["summary"]["median_seconds_per_trial"]
             o = times["oracle"]
             print(f"  one shot alone (median of {args.alone}): oracle {o:.2f} s; oc old budget "
-                  f"{times['oc-old']:.2f} s ({times['oc-old'] / o:.2f}x the oracle); oc default "
+                  f"{times['oc-old']:.2f} s ({times['oc-old'] / o:.2f}x the oracle); oc budget "
                   f"{times['oc-new']:.2f} s ({times['oc-new'] / o:.2f}x; "
                   f"{times['oc-old'] / times['oc-new']:.1f}x faster than the old budget)")
         walls, hits = {}, {}
@@ -69,7 +75,7 @@ def main() -> None:
         o = walls["oracle"]
         print(f"  {args.trials} trials in lockstep: oracle {o:.1f} s; oc old budget "
               f"{walls['oc-old']:.1f} s ({walls['oc-old'] / o:.2f}x), hits {hits['oc-old']} %; "
-              f"oc default {walls['oc-new']:.1f} s ({walls['oc-new'] / o:.2f}x), hits "
+              f"oc budget {walls['oc-new']:.1f} s ({walls['oc-new'] / o:.2f}x), hits "
               f"{hits['oc-new']} %")
 
 
