@@ -131,3 +131,23 @@ def test_every_option_with_a_default_says_it_in_help():
         assert "(default: 8000)" in sub.format_help() or name != "serve" or \
             "port (default 8000)" in sub.format_help()
     assert not missing, missing
+
+
+def test_the_parser_imports_neither_torch_nor_a_web_framework():
+    """``cueball --version`` and ``cueball CMD --help`` stay fast (issue 32): building the
+    parser, and --version, import no torch, fastapi or pydantic."""
+    code = ("import sys; from cueball.cli import build_parser; build_parser(); "
+            "heavy = [m for m in ('torch', 'fastapi', 'pydantic', 'matplotlib') "
+            "if m in sys.modules]; print(heavy); sys.exit(1 if heavy else 0)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_the_parsers_spelled_constants_match_their_modules():
+    from cueball import cli, reproduce, train
+    from cueball.plan import PlanConfig
+
+    assert cli.TRAIN_PRESETS == tuple(train.PRESETS)
+    assert cli.REPRODUCE_PRESETS == tuple(reproduce.PRESETS)
+    assert cli.REPRODUCE_GROUPS == tuple(reproduce.GROUPS)
+    assert cli.PLAN_DEFAULTS == {k: getattr(PlanConfig, k) for k in cli.PLAN_DEFAULTS}

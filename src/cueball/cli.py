@@ -23,6 +23,15 @@ from cueball.commands import (
     cmd_train,
 )
 
+# What the parser shows, spelled here so that building it imports neither torch nor a web
+# framework (`cueball --version` and `cueball CMD --help` stay fast); tests/test_cli.py checks
+# each against the module it mirrors.
+TRAIN_PRESETS = ("debug", "cpu", "paper")  # train.PRESETS
+REPRODUCE_PRESETS = ("debug", "cpu", "paper")  # reproduce.PRESETS
+REPRODUCE_GROUPS = ("data", "train", "evaluate", "imagine", "plan", "report")  # reproduce.GROUPS
+PLAN_DEFAULTS = {"population": 16, "generations": 10, "start": "broad", "patience": 0}
+"""plan.PlanConfig's defaults of the budget flags."""
+
 
 def _int_at_least(lo: int):
     """An argparse type: an integer >= ``lo``, with a clear message otherwise."""
@@ -158,8 +167,6 @@ def _add_generate(sub) -> None:
 
 
 def _add_train(sub) -> None:
-    from cueball.train import PRESETS
-
     p = sub.add_parser(
         "train",
         help="train a model: object-centric (oc), frame-centric (fc) or interacting (ioc)",
@@ -173,7 +180,7 @@ def _add_train(sub) -> None:
     _renamed(p, "--model", "--kind", choices=kinds)
     p.add_argument("--data", type=Path,
                    help="dataset folder or shard file (with --config: default its data)")
-    p.add_argument("--preset", choices=tuple(PRESETS), default="cpu",
+    p.add_argument("--preset", choices=TRAIN_PRESETS, default="cpu",
                    help="debug (seconds), cpu (this 2-core CPU), paper (a GPU)")
     p.add_argument("--config", type=Path, metavar="RUN/config.json",
                    help="start from another run's resolved config instead of a preset")
@@ -239,7 +246,6 @@ def _add_imagine(sub) -> None:
 
 
 def _add_plan(sub) -> None:
-    from cueball.plan import PlanConfig
     from cueball.tasks import TASKS
 
     p = sub.add_parser(
@@ -269,15 +275,15 @@ def _add_plan(sub) -> None:
     p.add_argument("--balls", type=_positive_int,
                    help="balls per trial (default: the task's least; pot with 3: an obstacle)")
     p.add_argument("--population", type=_int_at_least(2),
-                   help=f"CMA-ES population (default {PlanConfig.population})")
+                   help=f"CMA-ES population (default {PLAN_DEFAULTS['population']})")
     p.add_argument("--generations", type=_positive_int,
-                   help=f"CMA-ES generations (default {PlanConfig.generations})")
+                   help=f"CMA-ES generations (default {PLAN_DEFAULTS['generations']})")
     p.add_argument("--start", choices=("broad", "aim"),
                    help=f"where each search starts: broad, or the task's first guess (default "
-                        f"{PlanConfig.start})")
+                        f"{PLAN_DEFAULTS['start']})")
     p.add_argument("--patience", type=_nonneg_int,
                    help="stop a search after this many generations without improvement (0: "
-                        f"never; default {PlanConfig.patience})")
+                        f"never; default {PLAN_DEFAULTS['patience']})")
     p.add_argument("--config", type=Path, metavar="PLAN.json",
                    help="start from the config of an earlier plan's JSON (the flags and --set "
                         "override it)")
@@ -327,8 +333,6 @@ def _add_demo(sub) -> None:
 
 
 def _add_reproduce(sub) -> None:
-    from cueball.reproduce import GROUPS, PRESETS
-
     p = sub.add_parser(
         "reproduce",
         help="the paper end to end: data, training, evaluation, imagination, planning, report",
@@ -337,18 +341,18 @@ def _add_reproduce(sub) -> None:
         "and write OUT/report.md with the paper's numbers beside ours. Resumable: a re-run skips "
         "the stages that finished with the same inputs and configuration (OUT/stages.json).",
     )
-    p.add_argument("--preset", choices=tuple(PRESETS), default="cpu",
+    p.add_argument("--preset", choices=REPRODUCE_PRESETS, default="cpu",
                    help="cpu (a 2-core CPU; sized for 150 min, measured 164 min on one "
                         "without native bf16), paper (a GPU), debug (seconds)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--stages", help="comma-separated stages or groups to run "
-                   f"({', '.join(GROUPS)}, or names such as train-oc-2b); default all")
+                   f"({', '.join(REPRODUCE_GROUPS)}, or names such as train-oc-2b); default all")
     p.add_argument("--device", default="cpu", help="cpu, cuda, ...")
     p.set_defaults(func=cmd_reproduce)
 
 
 def _add_serve(sub) -> None:
-    from cueball.serve import DEFAULT_MODELS
+    from cueball.service import DEFAULT_MODELS
 
     p = sub.add_parser(
         "serve",

@@ -40,13 +40,11 @@ from fastapi import Request
 from pydantic import BaseModel, ConfigDict
 
 from cueball import service
-from cueball.service import BadRequest, Limits, Predictors
+from cueball.service import DEFAULT_MODELS, BadRequest, Limits, Predictors
 from cueball.tasks import TASKS
 
 log = logging.getLogger("cueball.serve")
 
-DEFAULT_MODELS = ("shipped:oc-rect-1b", "shipped:oc-rect-3b", "shipped:oc-mixed-1b",
-                  "shipped:ioc-rect-3b")
 WEB = Path(__file__).with_name("web")
 SAFE_HEADERS = {"Content-Security-Policy": service.RESULTS_CSP,
                 "X-Content-Type-Options": "nosniff"}

@@ -35,6 +35,11 @@ _PLAN_LOCK = threading.Lock()
 which concurrent plans on the heavy pool's threads would interleave (and so change results)."""
 
 
+DEFAULT_MODELS = ("shipped:oc-rect-1b", "shipped:oc-rect-3b", "shipped:oc-mixed-1b",
+                  "shipped:ioc-rect-3b")
+"""The checkpoints ``cueball serve`` offers unless ``--models`` says otherwise."""
+
+
 @dataclass(frozen=True)
 class Limits:
     """What one request may ask for (bounds the work per request)."""
