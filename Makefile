@@ -36,6 +36,13 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/generate.py
 	$(BIN)/python benchmarks/loader.py
 	$(BIN)/python benchmarks/train.py
+	$(BIN)/python benchmarks/evaluate.py
+	$(BIN)/python benchmarks/predict_step.py
+	$(BIN)/python benchmarks/plan.py
+	$(BIN)/python benchmarks/plan_budget.py
+	$(BIN)/python benchmarks/env.py
+	$(BIN)/python benchmarks/serve.py
+	$(BIN)/python benchmarks/cli_startup.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis
