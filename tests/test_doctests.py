@@ -12,6 +12,7 @@ import pytest
 FLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
 
 EXAMPLES = {
+    "cueball": [None],  # the package's public face
     "cueball.families": ["sample_world"],
     "cueball.physics": ["simulate"],
     "cueball.predictors": ["get"],
