@@ -62,7 +62,7 @@ def start_server(port: int) -> subprocess.Popen:
 
 def reference(world: dict, force, frames: int, repeats: int) -> float:
     """Median seconds of the same push simulated and imagined in-process."""
-    from cueball.imagine import imagine
+    from cueball.imagination import imagine
     from cueball.physics import simulate
     from cueball.predictors import get
     from cueball.tasks import push

@@ -16,7 +16,7 @@ EXAMPLES = {
     "cueball.families": ["sample_world"],
     "cueball.physics": ["simulate"],
     "cueball.predictors": ["get"],
-    "cueball.imagine": ["imagine"],
+    "cueball.imagination": ["imagine"],
     "cueball.tasks": ["make_trial"],
     "cueball.plan": ["plan_shot", "run_plan"],
     "cueball.env": [None],  # the module docstring
@@ -35,3 +35,14 @@ def test_the_examples_run_as_written(name):
     failed, attempted = doctest.testmod(module, optionflags=FLAGS, report=True)
     assert attempted >= len(EXAMPLES[name]), f"{name}: {attempted} examples"
     assert failed == 0, f"{name}: {failed} of {attempted} examples failed (output above)"
+
+
+def test_the_public_names_are_what_they_name_whatever_was_imported_before():
+    """A submodule imported under a public name would shadow it (``cueball.imagine`` was one):
+    every name of the public face is its object after all the package's modules are imported."""
+    import cueball
+
+    for module in ("imagination", "plan", "physics", "families", "predictors", "tasks", "world"):
+        importlib.import_module(f"cueball.{module}")
+    for name, (module, attr) in cueball._PUBLIC.items():
+        assert getattr(cueball, name) is getattr(importlib.import_module(module), attr), name

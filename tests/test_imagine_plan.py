@@ -10,7 +10,7 @@ from cueball.dataset import BilliardsData
 from cueball.distances import closest_approach
 from cueball.families import sample_world
 from cueball.generate import GenerateConfig, generate
-from cueball.imagine import imagination_error, imagine, position_error
+from cueball.imagination import imagination_error, imagine, position_error
 from cueball.models import DisplacementNet
 from cueball.physics import simulate
 from cueball.plan import (
@@ -384,7 +384,7 @@ def test_imagine_command_with_a_model(tmp_path):
 
 
 def test_imagination_video_is_labelled_and_keeps_the_rendered_frames():
-    from cueball.imagine import side_by_side
+    from cueball.imagination import side_by_side
     from cueball.physics import simulate
     from cueball.video import CAPTION_PX, iter_rollout_frames
 

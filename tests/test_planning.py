@@ -7,7 +7,7 @@ import pytest
 
 from cueball.distances import after_bounce, bounces, walls_of
 from cueball.families import sample_world
-from cueball.imagine import imagine
+from cueball.imagination import imagine
 from cueball.models import DisplacementNet
 from cueball.physics import simulate
 from cueball.plan import (

@@ -11,7 +11,7 @@ pytest.importorskip("httpx")
 
 from fastapi.testclient import TestClient  # noqa: E402
 
-from cueball.imagine import imagine  # noqa: E402
+from cueball.imagination import imagine  # noqa: E402
 from cueball.physics import simulate  # noqa: E402
 from cueball.predictors import get  # noqa: E402
 from cueball.serve import ServeConfig, create_app  # noqa: E402

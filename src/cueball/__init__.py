@@ -35,7 +35,7 @@ _PUBLIC = {
     "sample_world": ("cueball.families", "sample_world"),
     "World": ("cueball.world", "World"),
     "Table": ("cueball.world", "Table"),
-    "imagine": ("cueball.imagine", "imagine"),
+    "imagine": ("cueball.imagination", "imagine"),
     "PlanConfig": ("cueball.plan", "PlanConfig"),
     "plan_shot": ("cueball.plan", "plan_shot"),
     "make_trial": ("cueball.tasks", "make_trial"),

@@ -184,7 +184,7 @@ def cmd_imagine(args) -> int:
     import numpy as np
 
     from cueball.families import sample_world
-    from cueball.imagine import write_imagination
+    from cueball.imagination import write_imagination
     from cueball.predictors import get
 
     check_writable(args.out, folder=True)

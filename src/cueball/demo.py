@@ -102,7 +102,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True)
     """Run the demo into folder ``out``; returns ``summary.json``'s content."""
     from cueball.families import sample_world
     from cueball.figures import plan_figure
-    from cueball.imagine import write_imagination
+    from cueball.imagination import write_imagination
     from cueball.plan import run_plan
 
     out = Path(out)

@@ -4,7 +4,7 @@ scored by the tasks of :mod:`cueball.tasks` on imagined rollouts, then executed.
 Methods: any predictor (``oracle``, ``cv``, a trained OC/FC checkpoint) planned with CMA-ES (pycma,
 ask/tell), or ``random`` (a uniformly random push). The chosen push is executed in the simulator.
 Planning is *lockstep*: the CMA-ES of many trials run side by side, and each generation the
-populations of all of them are imagined in one batched :func:`cueball.imagine.imagine` call
+populations of all of them are imagined in one batched :func:`cueball.imagination.imagine` call
 (:func:`plan_shots`). A trial keeps its own random streams (its start from ``(seed, trial)``;
 pycma's draws from numpy's global generator are swapped in and out per trial), so its result does
 not depend on the trials beside it: exactly so for the Oracle and CV, up to the floating-point
@@ -23,7 +23,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from cueball.checks import check_int, check_number
-from cueball.imagine import imagine
+from cueball.imagination import imagine
 from cueball.predictors import Predictor
 from cueball.progress import progress_bar
 from cueball.tasks import (

@@ -76,7 +76,7 @@ class Predictor(ABC):
 
     def restart(self, state: Any, balls: np.ndarray) -> Any:
         """The state with the memory of ``balls`` (a ``(B, N)`` boolean mask) cleared, so that
-        their next step is taken as if it were their first. :func:`cueball.imagine.imagine`
+        their next step is taken as if it were their first. :func:`cueball.imagination.imagine`
         restarts the balls that rest through the observed frames, at the push. A predictor
         without per-ball memory (CV: a resting ball's last displacement is zero already; the
         Oracle: its carried velocity is zero) returns the state as it is."""
@@ -381,7 +381,7 @@ def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
     >>> cv.kind, cv.learned, cv.horizon
     ('cv', False, 1)
 
-    :func:`cueball.imagine.imagine` rolls any of them out."""
+    :func:`cueball.imagination.imagine` rolls any of them out."""
     check_device(device)
     if spec == "cv":
         return ConstantVelocity(horizon)

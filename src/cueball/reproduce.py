@@ -274,7 +274,7 @@ def _imagine_stage(ctx: Context) -> list[Path]:
     from cueball.dataset import BilliardsData
     from cueball.evaluate import ensure_test_set
     from cueball.families import sample_world
-    from cueball.imagine import imagination_error, write_imagination
+    from cueball.imagination import imagination_error, write_imagination
     from cueball.predictors import get
 
     out = ctx.out / "imagine"

@@ -283,7 +283,7 @@ def imagine_push(preds: Predictors, world: World, ball: int, force: np.ndarray, 
                  models: list[str], limits: Limits | None = None) -> dict:
     """The push's true rollout and each model's imagination, with the position error (px,
     mean over balls) per frame."""
-    from cueball.imagine import imagine
+    from cueball.imagination import imagine
     from cueball.physics import simulate
     from cueball.tasks import push
 

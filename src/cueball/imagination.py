@@ -47,7 +47,7 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
 
     >>> import numpy as np
     >>> from cueball.families import sample_world
-    >>> from cueball.imagine import imagine
+    >>> from cueball.imagination import imagine
     >>> from cueball.physics import simulate
     >>> from cueball.predictors import get
     >>> world = sample_world("rect", 1, np.random.default_rng(3))
