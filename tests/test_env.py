@@ -231,3 +231,25 @@ def test_the_vector_env_agrees_with_gymnasiums_sync_vector_env():
     act = np.array([[0.1, 0.5], [-0.7, 0.0], [0.9, -0.9]], np.float32)
     a, b = sync.step(act), native.step(act)
     assert np.array_equal(a[1], b[1]) and np.array_equal(a[0]["target"], b[0]["target"])
+
+
+def test_the_vector_env_renders_as_its_sub_environments_do():
+    """``make_vec(..., render_mode="rgb_array")`` (a TypeError before): ``render()`` is a tuple
+    of the sub-environments' frames, each the very image BilliardsEnv reset with that seed
+    renders, after a reset and after a step (whose autoreset began new episodes)."""
+    import gymnasium
+
+    vec = gymnasium.make_vec("cueball/Billiards-v0", num_envs=3, render_mode="rgb_array",
+                             render_px=96, vectorization_mode="vector_entry_point")
+    vec.reset(seed=11)
+    frames = vec.render()
+    assert isinstance(frames, tuple) and len(frames) == 3
+    for i, f in enumerate(frames):
+        single = BilliardsEnv(render_mode="rgb_array", render_px=96)
+        single.reset(seed=11 + i)
+        assert f.shape == (96, 96, 3) and f.dtype == np.uint8
+        assert np.array_equal(f, single.render())
+    vec.step(np.zeros((3, 2), np.float32))
+    assert all(f.shape == (96, 96, 3) for f in vec.render())
+    assert gymnasium.make_vec("cueball/Billiards-v0", num_envs=2,
+                              vectorization_mode="vector_entry_point").render() is None

@@ -107,6 +107,27 @@ def check_options(options) -> None:
         raise ValueError(f"reset takes no options, got {options!r}")
 
 
+def draw_state(world, positions: np.ndarray, px: int, trail: np.ndarray | None = None
+               ) -> np.ndarray:
+    """``world`` with its balls at ``positions`` ``(N, 2)``, its table's bounding square fitted
+    to a ``(px, px, 3)`` uint8 image, with ``trail`` ``(T, N, 2)`` if given (what ``render()``
+    shows)."""
+    import torch
+
+    from cueball.render import render_frames, to_uint8
+    from cueball.scene import Scene
+
+    origin, side = _views(WorldBatch.of([world]))
+    scene = Scene.from_worlds([world], positions=np.asarray(positions)[None])
+    kw = {}
+    if trail is not None:
+        kw = {"trails": torch.as_tensor(np.transpose(trail, (1, 0, 2))[None]),
+              "trail_alpha": torch.full((1, trail.shape[1], trail.shape[0]), 0.6,
+                                        dtype=torch.float64)}
+    img = render_frames(scene, side[0] / px, origin=origin[0], size=(side[0], side[0]), **kw)
+    return to_uint8(img[:, :, :px, :px])[0]
+
+
 def _views(batch) -> tuple[np.ndarray, np.ndarray]:
     """Per world of a :class:`cueball.batch.WorldBatch`: the top-left corner ``(B, 2)`` and side
     ``(B,)`` (world px) of the square its table is fitted into."""
@@ -288,20 +309,7 @@ class BilliardsEnv(gymnasium.Env):
         return origin[0], float(side[0])
 
     def _draw(self, px: int, trail: np.ndarray | None = None) -> np.ndarray:
-        import torch
-
-        from cueball.render import render_frames, to_uint8
-        from cueball.scene import Scene
-
-        origin, side = self._view()
-        scene = Scene.from_worlds([self._trial.world], positions=self._positions[None])
-        kw = {}
-        if trail is not None:
-            kw = {"trails": torch.as_tensor(np.transpose(trail, (1, 0, 2))[None]),
-                  "trail_alpha": torch.full((1, trail.shape[1], trail.shape[0]), 0.6,
-                                            dtype=torch.float64)}
-        img = render_frames(scene, side / px, origin=origin, size=(side, side), **kw)
-        return to_uint8(img[:, :, :px, :px])[0]
+        return draw_state(self._trial.world, self._positions, px, trail)
 
     def _obs(self) -> dict:
         obs = observe_trials(self.task, [self._trial], self._positions[None],
@@ -361,19 +369,22 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
     second step of a one-step environment would be a reset with reward 0.)"""
 
     metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP,
-                "render_modes": []}
+                "render_modes": ["rgb_array"]}
 
     def __init__(self, num_envs: int = 1, family: str = "rect", balls: int | None = None,
                  horizon: int | None = None, image_px: int = 64,
                  physics: PhysicsConfig | None = None, task: str = "reach",
-                 obs: str = "pixels") -> None:
+                 obs: str = "pixels", render_mode: str | None = None,
+                 render_px: int = 256) -> None:
         from gymnasium.vector.utils import batch_space
 
         if isinstance(num_envs, bool) or int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.num_envs = int(num_envs)
         self._proto = BilliardsEnv(family=family, balls=balls, horizon=horizon,
-                                   image_px=image_px, physics=physics, task=task, obs=obs)
+                                   image_px=image_px, physics=physics, task=task, obs=obs,
+                                   render_mode=render_mode, render_px=render_px)
+        self.render_mode, self.render_px = render_mode, self._proto.render_px
         self.cfg, self.physics, self.obs = self._proto.cfg, self._proto.physics, obs
         self.balls, self.image_px = self._proto.balls, self._proto.image_px
         self.single_action_space = self._proto.action_space
@@ -433,6 +444,15 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
                 "_final_info": np.ones(self.num_envs, bool)}
         done = np.ones(self.num_envs, bool)
         return obs, rewards, done, np.zeros(self.num_envs, bool), info
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """Every sub-environment's current state as :meth:`BilliardsEnv.render` draws it (the
+        episodes begun by the last step or reset: no trail yet), a tuple as Gymnasium's
+        ``SyncVectorEnv.render`` gives; None without ``render_mode="rgb_array"``."""
+        if self.render_mode != "rgb_array" or not self._trials:
+            return None
+        return tuple(draw_state(t.world, t.world.positions, self.render_px)
+                     for t in self._trials)
 
 
 gymnasium.register(id=ENV_ID, entry_point="cueball.env:BilliardsEnv",
