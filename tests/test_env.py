@@ -253,3 +253,22 @@ def test_the_vector_env_renders_as_its_sub_environments_do():
     assert all(f.shape == (96, 96, 3) for f in vec.render())
     assert gymnasium.make_vec("cueball/Billiards-v0", num_envs=2,
                               vectorization_mode="vector_entry_point").render() is None
+
+
+def test_get_attr_and_call_answer_as_sync_vector_env_does():
+    import gymnasium
+
+    native = gymnasium.make_vec("cueball/Billiards-v0", num_envs=3, balls=2,
+                                vectorization_mode="vector_entry_point")
+    sync = gymnasium.make_vec("cueball/Billiards-v0", num_envs=3, balls=2,
+                              vectorization_mode="sync")
+    for name in ("balls", "image_px", "render_px", "obs", "action_space",
+                 "observation_space"):
+        assert native.get_attr(name) == sync.get_attr(name), name
+    a = np.array([0.25, -0.5])
+    for x, y in zip(native.call("force", a), sync.call("force", a), strict=True):
+        assert np.array_equal(x, y)
+    with pytest.raises(ValueError, match="steps its episodes together"):
+        native.call("step", a)
+    with pytest.raises(ValueError, match="share one configuration"):
+        native.set_attr("balls", 3)

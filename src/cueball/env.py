@@ -445,6 +445,31 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
         done = np.ones(self.num_envs, bool)
         return obs, rewards, done, np.zeros(self.num_envs, bool), info
 
+    EPISODE_METHODS = ("reset", "step", "render", "close")
+    """What :meth:`call` refuses: the sub-environments' episodes are this env's own."""
+
+    def call(self, name: str, *args, **kwargs) -> tuple:
+        """As ``SyncVectorEnv.call``, for what every sub-environment shares -- its configuration
+        and methods of it (``cfg``, ``balls``, ``obs``, ``image_px``, the spaces, ``force``): one
+        result per sub-environment. Episode methods (:attr:`EPISODE_METHODS`) are refused: the
+        episodes are stepped here, together."""
+        if name in self.EPISODE_METHODS:
+            raise ValueError(f"call({name!r}): the native vector env steps its episodes "
+                             f"together; use its own {name}()")
+        value = getattr(self._proto, name)
+        return tuple(value(*args, **kwargs) if callable(value) else value
+                     for _ in range(self.num_envs))
+
+    def get_attr(self, name: str) -> tuple:
+        """As ``SyncVectorEnv.get_attr``: the attribute of every sub-environment."""
+        return self.call(name)
+
+    def set_attr(self, name: str, values) -> None:
+        """Refused: the sub-environments share one configuration, fixed when the vector env is
+        made (make a new one with other settings)."""
+        raise ValueError(f"set_attr({name!r}): the native vector env's sub-environments share "
+                         "one configuration; make a new vector env with other settings")
+
     def render(self) -> tuple[np.ndarray, ...] | None:
         """Every sub-environment's current state as :meth:`BilliardsEnv.render` draws it (the
         episodes begun by the last step or reset: no trail yet), a tuple as Gymnasium's
