@@ -31,18 +31,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -e ".[bench]"
-	$(BIN)/python benchmarks/physics.py
-	$(BIN)/python benchmarks/render.py
-	$(BIN)/python benchmarks/generate.py
-	$(BIN)/python benchmarks/loader.py
-	$(BIN)/python benchmarks/train.py
-	$(BIN)/python benchmarks/evaluate.py
-	$(BIN)/python benchmarks/predict_step.py
-	$(BIN)/python benchmarks/plan.py
-	$(BIN)/python benchmarks/plan_budget.py
-	$(BIN)/python benchmarks/env.py
-	$(BIN)/python benchmarks/serve.py
-	$(BIN)/python benchmarks/cli_startup.py
+	for b in benchmarks/[a-z]*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache .hypothesis

@@ -10,6 +10,7 @@ error.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import re
@@ -465,12 +466,7 @@ def _check_complete(folder: Path, files: list[Path]) -> None:
         if beyond:
             raise DataFormatError(f"{folder}: shard {beyond[0]} of {k} cannot exist")
         if len(present) < k:  # which ones: the first few, never a set of all k (k may be huge)
-            missing = []
-            for i in range(k):
-                if i not in present:
-                    missing.append(i)
-                    if len(missing) == 5:
-                        break
+            missing = list(itertools.islice((i for i in range(k) if i not in present), 5))
             more = " ..." if k - len(present) > len(missing) else ""
             raise DataFormatError(
                 f"{folder}: {k - len(present)} of {k} shards are missing ({missing}{more}; still "

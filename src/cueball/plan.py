@@ -262,10 +262,10 @@ def plan_shots(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial],
     cfg = cfg.resolve(predictor)
     trials = list(trials)
     keep = [False] * len(trials) if keep_last is None else [bool(k) for k in keep_last]
-    searches = [_Search(cfg, seed, index, _aim(cfg, t))
-                for (seed, index), t in zip(keys, trials, strict=False)]
-    if len(searches) != len(trials) or len(keep) != len(trials):
+    if len(keys) != len(trials) or len(keep) != len(trials):
         raise ValueError("plan_shots needs one key and one keep_last flag per trial")
+    searches = [_Search(cfg, seed, index, _aim(cfg, t))
+                for (seed, index), t in zip(keys, trials, strict=True)]
     best_x, best_c = [None] * len(trials), np.full(len(trials), np.inf)
     best_traj, last, frames = [None] * len(trials), [None] * len(trials), [0] * len(trials)
     active, stale, done = list(range(len(trials))), [0] * len(trials), 0.0

@@ -127,6 +127,11 @@ MAX_BODY_BYTES = 2 << 20
 """The largest request body taken (a 64-ball world on a 256-vertex table is ~30 KB)."""
 
 
+def _url_host(host: str) -> str:
+    """``host`` as a URL and a ``Host`` header spell it (an IPv6 address in brackets)."""
+    return f"[{host}]" if ":" in host else host
+
+
 async def _json_error(send, status: int, message: str) -> None:
     body = json.dumps({"error": message}).encode()
     await send({"type": "http.response.start", "status": status,
@@ -198,8 +203,8 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     app = FastAPI(title="cueball", docs_url=None, redoc_url=None,  # no CDN-served docs UI
                   openapi_url="/api/openapi.json")
     if service.is_loopback(cfg.host):  # it answers only loopback names (DNS rebinding)
-        own = f"[{cfg.host}]" if ":" in cfg.host else cfg.host
-        app.add_middleware(HostCheck, allowed={own, cfg.host, *LOOPBACK_NAMES, "testserver"})
+        app.add_middleware(HostCheck, allowed={_url_host(cfg.host), cfg.host, *LOOPBACK_NAMES,
+                                               "testserver"})
     app.add_middleware(BodyLimit)
     app.state.predictors, app.state.timings, app.state.config = preds, timings, cfg
 
@@ -367,9 +372,9 @@ def serve(cfg: ServeConfig, echo=print) -> None:
 
     preds = Predictors(cfg.models, cfg.device)
     app = create_app(cfg, preds)
-    host = f"[{cfg.host}]" if ":" in cfg.host else cfg.host
-    echo(f"cueball serve: http://{host}:{cfg.port}/  (models: {', '.join(preds.by_name)}"
-         + (f"; results: {cfg.results}" if cfg.results else "") + ")")
+    echo(f"cueball serve: http://{_url_host(cfg.host)}:{cfg.port}/  (models: "
+         f"{', '.join(preds.by_name)}" + (f"; results: {cfg.results}" if cfg.results else "")
+         + ")")
     if not service.is_loopback(cfg.host):
         echo(f"warning: listening on {cfg.host}, reachable from other machines")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")

@@ -456,8 +456,7 @@ def _loop(run: RunConfig, out: Path, resume: bool, progress: bool, dist: _Dist) 
     if not dist.main:  # rank 0 alone writes, and holds the folder
         return _steps(run, out, r, progress, dist)
     with locked_folder(out, "training"):  # made here, after the inputs were read
-        if not resume and (out / STATE_FILE).exists():  # one that finished beside this one
-            raise FileExistsError(f"{out} already holds a run; choose another --out")
+        check_run_folder(out, resume)  # again: a run may have finished beside this one
         return _steps(run, out, r, progress, dist)
 
 
