@@ -151,3 +151,62 @@ def test_the_parsers_spelled_constants_match_their_modules():
     assert cli.REPRODUCE_PRESETS == tuple(reproduce.PRESETS)
     assert cli.REPRODUCE_GROUPS == tuple(reproduce.GROUPS)
     assert cli.PLAN_DEFAULTS == {k: getattr(PlanConfig, k) for k in cli.PLAN_DEFAULTS}
+
+
+@pytest.mark.parametrize(("flags", "wrote", "debug"), [
+    ([], True, False), (["--quiet"], False, False), (["-q"], False, False),
+    (["--verbose"], True, True), (["AFTER", "--verbose"], True, True),
+    (["AFTER", "-q"], False, False)])
+def test_quiet_and_verbose_set_what_the_log_says(tmp_path, capsys, flags, wrote, debug):
+    """``--quiet`` / ``--verbose`` (before or after the command) set the ``cueball`` logger's
+    level: the 'wrote' line (stderr) shows by default and with --verbose, the debug line with
+    --verbose only, and the output is written whatever the level."""
+    out = tmp_path / "a.gif"
+    cmd = ["simulate", "--balls", "1", "--frames", "3", "--out", str(out)]
+    argv = ([*cmd, *flags[1:]] if flags[:1] == ["AFTER"] else [*flags, *cmd])
+    assert main(argv) == 0 and out.is_file()
+    err = capsys.readouterr().err
+    assert ("wrote " in err) == wrote and ("cueball 0." in err) == debug
+    with pytest.raises(SystemExit):
+        main(["--quiet", "--verbose", "simulate"])  # one or the other
+    main(["--quiet", "simulate", "--balls", "1", "--frames", "2", "--out", str(out)])
+    assert "error: " in capsys.readouterr().err  # an error shows even when quiet (it exists)
+
+
+def test_errors_carry_no_ansi_escapes_off_a_terminal(tmp_path, capsys, monkeypatch):
+    """An error whose text a library coloured reaches a log file (stderr not a terminal) as
+    plain text; Python warnings go through the same handler."""
+    import logging
+
+    import cueball.cli as cli
+    from cueball.logs import strip_ansi
+
+    def coloured(args):
+        # what logging.captureWarnings does with a warning (pytest records real ones itself)
+        logging.getLogger("py.warnings").warning("\x1b[33mWARN: a coloured library warning\x1b[0m")
+        raise ValueError("\x1b[31mbad\x1b[0m thing \x1b[1;4mhere\x1b[0m")
+
+    parser = cli.build_parser
+    monkeypatch.setattr(cli, "build_parser", lambda: _with_func(parser(), coloured))
+    assert main(["simulate", "--out", str(tmp_path / "x.mp4")]) == 2
+    err = capsys.readouterr().err
+    assert "\x1b" not in err and "cueball simulate: error: bad thing here" in err
+    assert "WARN: a coloured library warning" in err
+    assert strip_ansi("\x1b[2K\x1b[1;32mdone\x1b[0m \x1b7x") == "done x"
+
+
+def _with_func(parser, func):
+    sub = parser._subparsers._group_actions[0].choices["simulate"]
+    sub.set_defaults(func=func)
+    return parser
+
+
+def test_serve_follows_the_verbosity():
+    from cueball.logs import configure, uvicorn_level
+
+    for v, level in ((-1, "error"), (0, "warning"), (1, "info")):
+        configure(v)
+        assert uvicorn_level() == level
+    configure(0)
+    with pytest.raises(ValueError, match="verbosity"):
+        configure(3)

@@ -287,7 +287,7 @@ def test_generate_command(tmp_path, capsys):
     args = ["generate", "--family", "rect", "--balls", "3", "--sequences", "12", "--seed", "1",
             "--out", str(tmp_path), "--min-frames", "10", "--max-frames", "30", "--workers", "1"]
     assert main(args) == 0
-    assert "sequences 0..11 of 12" in capsys.readouterr().out
+    assert "sequences 0..11 of 12" in capsys.readouterr().err  # a log line (cueball.logs)
     data = BilliardsData(tmp_path)
     assert data.n_sequences == 12 and data.shards[0].n_balls == 3
     assert main(args) == 2

@@ -20,6 +20,7 @@ EXAMPLES = {
     "cueball.tasks": ["make_trial"],
     "cueball.plan": ["plan_shot", "run_plan"],
     "cueball.env": [None],  # the module docstring
+    "cueball.sb3": [None],
 }
 """Module -> the objects whose docstrings must hold an example (None: the module's own)."""
 
@@ -28,6 +29,10 @@ EXAMPLES = {
 def test_the_examples_run_as_written(name):
     if name == "cueball.env":
         pytest.importorskip("gymnasium")
+    if name == "cueball.sb3":
+        from test_rl import require_sb3
+
+        require_sb3()
     module = importlib.import_module(name)
     for attr in EXAMPLES[name]:
         doc = (getattr(module, attr) if attr else module).__doc__ or ""

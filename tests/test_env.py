@@ -115,10 +115,32 @@ def test_reach_targets_lie_clear_of_the_other_balls():
         assert np.all(gaps > 0)
 
 
-def _same(a: dict, b: dict, i: int | None = None) -> bool:
-    """Observation dicts equal key by key (``b`` batched when ``i`` is given)."""
+def _same(a, b, i: int | None = None) -> bool:
+    """Observations (dicts of arrays, or arrays) equal key by key (``b`` batched when ``i`` is
+    given)."""
+    if not isinstance(a, dict):
+        return np.array_equal(a, b if i is None else b[i])
     return set(a) == set(b) and all(
         np.array_equal(a[k], b[k] if i is None else b[k][i]) for k in a)
+
+
+def _identical(a, b, where: str = "info") -> None:
+    """Nested infos the same: keys, types, dtypes, shapes and values (NaN equal to NaN)."""
+    assert type(a) is type(b), (where, type(a), type(b))
+    if isinstance(a, dict):
+        assert set(a) == set(b), (where, sorted(a), sorted(b))
+        for k in a:
+            _identical(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, tuple) or (isinstance(a, np.ndarray) and a.dtype == object):
+        assert len(a) == len(b), where
+        for j, (x, y) in enumerate(zip(a, b, strict=True)):
+            _identical(x, y, f"{where}[{j}]")
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape, (where, a.dtype, b.dtype, a.shape,
+                                                          b.shape)
+        assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), where
+    else:
+        assert a == b, (where, a, b)
 
 
 @pytest.mark.parametrize(("task", "obs"), [("reach", "pixels"), ("intercept", "pixels"),
@@ -140,7 +162,7 @@ def test_the_vector_env_is_n_single_envs_stepped_together(task, obs):
     steps = [vec.step(a) for a in actions]
     for nxt, _, _, _, inf in steps:
         assert vec.observation_space.contains(nxt)
-        assert vec.observation_space.contains(inf["final_obs"])
+        assert all(vec.single_observation_space.contains(o) for o in inf["final_obs"])
     for i in range(n):
         single = BilliardsEnv(**kw)
         o, si = single.reset(seed=11 + i)
@@ -148,11 +170,10 @@ def test_the_vector_env_is_n_single_envs_stepped_together(task, obs):
         for k, (nxt, reward, term, trunc, inf) in enumerate(steps):
             fo, r, t, _, si = single.step(actions[k][i])
             assert t and term[i] and not trunc[i] and r == reward[i]
-            assert _same(fo, inf["final_obs"], i)
+            assert _same(fo, inf["final_obs"][i])
             assert np.allclose(si["force"], inf["final_info"]["force"][i])
             for f in TASKS[task].outcome_fields:  # the task's own outcome fields
-                assert np.array_equal(np.nan if si[f] is None else si[f],
-                                      inf["final_info"][f][i], equal_nan=True)
+                assert np.array_equal(si[f], inf["final_info"][f][i])
             o, _ = single.reset()  # the next episode: the vector env started it already
             assert _same(o, nxt, i)
     with pytest.raises(ValueError, match="actions"):
@@ -210,7 +231,7 @@ def test_a_bank_shot_that_never_meets_a_wall_scores_the_diagonal():
     env.reset(seed=2)
     _, r, _, _, info = env.step(np.array([0.0, -1.0], np.float32))
     lo, hi = env._trial.world.table.bounds
-    assert info["wall_contact_frame"] is None and info["min_distance"] is None
+    assert info["wall_contact_frame"] == -1 and np.isnan(info["min_distance"])
     assert r == pytest.approx(-np.linalg.norm(hi - lo) / 100)
     with pytest.raises(ValueError, match="unknown task"):
         BilliardsEnv(task="fly")
@@ -231,6 +252,28 @@ def test_the_vector_env_agrees_with_gymnasiums_sync_vector_env():
     act = np.array([[0.1, 0.5], [-0.7, 0.0], [0.9, -0.9]], np.float32)
     a, b = sync.step(act), native.step(act)
     assert np.array_equal(a[1], b[1]) and np.array_equal(a[0]["target"], b[0]["target"])
+
+
+@pytest.mark.parametrize(("task", "obs"), [("reach", "pixels"), ("bank", "state"),
+                                           ("intercept", "pixels"), ("pot", "vector"),
+                                           ("intercept", "vector")])
+def test_the_vector_env_answers_as_sync_vector_env_key_for_key(task, obs):
+    """Gymnasium's vector conventions: reset and step give the same observations, rewards,
+    flags and infos as SyncVectorEnv over BilliardsEnv on the same seeds -- the same keys with
+    their "_key" masks, final_obs an object array of per-episode observations, final_info the
+    single infos batched -- compared key by key, dtype and shape included."""
+    kw = {"task": task, "obs": obs, "balls": 3, "horizon": 30, "image_px": 32}
+    sync = gymnasium.make_vec(ENV_ID, num_envs=4, vectorization_mode="sync", vector_kwargs={
+        "autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP}, **kw)
+    native = gymnasium.make_vec(ENV_ID, num_envs=4, vectorization_mode="vector_entry_point", **kw)
+    assert native.single_observation_space == sync.single_observation_space
+    assert native.observation_space == sync.observation_space
+    a, b = sync.reset(seed=9), native.reset(seed=9)
+    _identical(a, b, "reset")
+    rng = np.random.default_rng(3)
+    for k in range(2):
+        act = rng.uniform(-1, 1, (4, 2)).astype(np.float32)
+        _identical(sync.step(act), native.step(act), f"step {k}")
 
 
 def test_the_vector_env_renders_as_its_sub_environments_do():

@@ -161,7 +161,7 @@ def test_cli_runs_a_stage_and_reports_errors(tmp_path, capsys):
     out = tmp_path / "r"
     assert main(["reproduce", "--preset", "debug", "--out", str(out),
                  "--stages", "data-rect-1b"]) == 0
-    assert (out / "data" / "rect-1b").is_dir() and "ran 1 stages" in capsys.readouterr().out
+    assert (out / "data" / "rect-1b").is_dir() and "ran 1 stages" in capsys.readouterr().err
     assert main(["reproduce", "--preset", "cpu", "--out", str(out)]) == 2
     assert "preset 'debug'" in capsys.readouterr().err
     assert main(["reproduce", "--preset", "debug", "--out", str(out), "--stages", "x"]) == 2

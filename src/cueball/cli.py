@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import sys
 from pathlib import Path
 
 from cueball import __version__
@@ -22,6 +21,7 @@ from cueball.commands import (
     cmd_simulate,
     cmd_train,
 )
+from cueball.logs import LOGGER, configure
 
 # What the parser shows, spelled here so that building it imports neither torch nor a web
 # framework (`cueball --version` and `cueball CMD --help` stay fast); tests/test_cli.py checks
@@ -62,7 +62,7 @@ class _Renamed(argparse.Action):
                          default=argparse.SUPPRESS, **kwargs)
 
     def __call__(self, parser, namespace, values, option_string=None) -> None:
-        print(f"cueball: {option_string} is now called {self.new}", file=sys.stderr)
+        LOGGER.warning(f"cueball: {option_string} is now called {self.new}")
         setattr(namespace, self.dest, values)
 
 
@@ -73,7 +73,7 @@ RENAMED_TASKS = {"hit": "intercept"}
 def _task_name(text: str) -> str:
     """A ``--task`` value, an old name (:data:`RENAMED_TASKS`) taken with a note."""
     if text in RENAMED_TASKS:
-        print(f"cueball: task {text!r} is now called {RENAMED_TASKS[text]!r}", file=sys.stderr)
+        LOGGER.warning(f"cueball: task {text!r} is now called {RENAMED_TASKS[text]!r}")
         return RENAMED_TASKS[text]
     return text
 
@@ -382,6 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Visual predictive models of physics for billiards (Fragkiadaki et al. 2016).",
     )
     parser.add_argument("--version", action="version", version=f"cueball {__version__}")
+    _add_verbosity(parser, 0)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     _add_simulate(sub)
     _add_generate(sub)
@@ -394,7 +395,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_serve(sub)
     for command in sub.choices.values():
         command.formatter_class = DefaultsFormatter
+        _add_verbosity(command, argparse.SUPPRESS)  # after the command, too
     return parser
+
+
+def _add_verbosity(parser: argparse.ArgumentParser, default) -> None:
+    """``--quiet`` / ``--verbose`` (:mod:`cueball.logs`), before or after the command."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("-q", "--quiet", dest="verbosity", action="store_const", const=-1,
+                       default=default, help="warnings and errors only: no progress, no "
+                       "'wrote' lines")
+    group.add_argument("-v", "--verbose", dest="verbosity", action="store_const", const=1,
+                       default=default, help="debug lines too (and serve's access log)")
 
 
 class DefaultsFormatter(argparse.HelpFormatter):
@@ -416,25 +428,28 @@ def main(argv: list[str] | None = None) -> int:
     output that exists, ``FileExistsError``) always; a simulation that cannot finish, a full
     disk or a killed worker (``SimulationError``, ``OSError``) unless ``CUEBALL_DEBUG=1`` asks
     for the traceback."""
+    configure(0)  # the renamed-option notes of parsing are warnings already
     parser = build_parser()
     args = parser.parse_args(argv)
+    configure(args.verbosity)
     if args.command is None:
         parser.print_help()
         return 2
     from cueball.physics import SimulationError
 
+    LOGGER.debug(f"cueball {__version__}: {args.command} {vars(args)}")
     try:
         return int(args.func(args) or 0)
     except (ValueError, FileExistsError) as exc:
-        print(f"cueball {args.command}: error: {exc}", file=sys.stderr)
+        LOGGER.error(f"cueball {args.command}: error: {exc}")
         return 2
     except (SimulationError, OSError) as exc:
         if os.environ.get("CUEBALL_DEBUG"):
             raise
-        print(f"cueball {args.command}: error: {exc}", file=sys.stderr)
+        LOGGER.error(f"cueball {args.command}: error: {exc}")
         return 2
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        LOGGER.error("interrupted")
         return 130
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cueball import __version__
 from cueball.fileio import check_writable
+from cueball.logs import LOGGER
 from cueball.progress import progress_bar
 
 MAX_VIDEO_PX = 8192
@@ -78,7 +79,7 @@ def cmd_simulate(args) -> int:
         "events": rollout.events[:, 1:].tolist(),
         "final_positions": rollout.positions[0, -1].tolist(),
     })
-    print(f"wrote {out} ({args.frames + 1} frames, {world.n_balls} balls, "
+    LOGGER.info(f"wrote {out} ({args.frames + 1} frames, {world.n_balls} balls, "
           f"{len(rollout.events)} collisions) and {sidecar}")
     return 0
 
@@ -98,7 +99,7 @@ def cmd_generate(args) -> int:
         path = generate(cfg, args.out, workers=args.workers, shard=args.shard,
                         overwrite=args.overwrite, progress=bar)
     dt = time.perf_counter() - t0
-    print(f"wrote {path}: sequences {start}..{stop - 1} of {cfg.sequences} in {dt:.1f} s "
+    LOGGER.info(f"wrote {path}: sequences {start}..{stop - 1} of {cfg.sequences} in {dt:.1f} s "
           f"({(stop - start) / dt:.0f} seq/s)")
     return 0
 
@@ -136,7 +137,7 @@ def cmd_train(args) -> int:
         run = resolve(args.kind, args.preset, args.data, sets=sets)
     check_device(run.device)
     path = train(run, args.out, resume=args.resume)
-    print(f"wrote {path} ({run.train.steps} steps; metrics in {args.out / 'metrics.jsonl'})")
+    LOGGER.info(f"wrote {path} ({run.train.steps} steps; metrics in {args.out / 'metrics.jsonl'})")
     return 0
 
 
@@ -156,8 +157,8 @@ def cmd_evaluate(args) -> int:
         summary = run_suite(args.out, args.runs, args.data_root, device=args.device)
         print((args.out / "table.md").read_text())
         if summary["missing"]:
-            print(f"skipped (no model): {', '.join(summary['missing'])}")
-        print(f"wrote {args.out}/results.json, table.md and figure4_*.png "
+            LOGGER.warning(f"skipped (no model): {', '.join(summary['missing'])}")
+        LOGGER.info(f"wrote {args.out}/results.json, table.md and figure4_*.png "
               f"in {summary['seconds']:.0f} s")
         return 0
     if not args.model or not args.data:
@@ -176,7 +177,8 @@ def cmd_evaluate(args) -> int:
     rec = result_record(args.model, str(args.data), scores, pred, data, n)
     write_json(args.out, rec)
     print("\n".join(table_rows({pred.kind: rec})))
-    print(f"{n} sequences, {rec['at_rest']} target frames at rest left out; wrote {args.out}")
+    LOGGER.info(f"{n} sequences, {rec['at_rest']} target frames at rest left out; wrote "
+                f"{args.out}")
     return 0
 
 
@@ -197,7 +199,7 @@ def cmd_imagine(args) -> int:
                 "frames": args.frames, "seed": args.seed})
     errors = rec["position_error_px"]
     print("position error (px): " + ", ".join(f"frame {k}: {v:.1f}" for k, v in errors.items()))
-    print("wrote " + ", ".join(str(p) for p in rec["paths"]))
+    LOGGER.info("wrote " + ", ".join(str(p) for p in rec["paths"]))
     return 0
 
 
@@ -266,7 +268,7 @@ def cmd_demo(args) -> int:
     check_writable(args.out, folder=True)
     cfg = DemoConfig(model=args.model, family=args.family, balls=args.balls, seed=args.seed,
                      frames=args.frames, reach_shots=args.shots, device=args.device)
-    run_demo(cfg, args.out)
+    run_demo(cfg, args.out, log=LOGGER.info)
     return 0
 
 
@@ -280,7 +282,7 @@ def cmd_reproduce(args) -> int:
     res = reproduce(args.out, args.preset, only, device=args.device)
     total = sum(res["stages"][n]["seconds"] for n in res["ran"])
     report = args.out / "report.md"
-    print(f"ran {len(res['ran'])} stages ({total / 60:.1f} min), {len(res['skipped'])} up to "
+    LOGGER.info(f"ran {len(res['ran'])} stages ({total / 60:.1f} min), {len(res['skipped'])} up to "
           f"date" + (f"; report: {report}" if report.is_file() else ""))
     return 0
 

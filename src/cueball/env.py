@@ -32,9 +32,12 @@ parametrisation; an action outside the box is a ``ValueError``, not clipped: :fu
 exactly and ends the episode. The reward is minus the task's score distance (px) divided by 100: the
 closest approach of the ball's true trajectory to the target (bank: after its first wall contact; a
 bank shot that meets no wall scores the table's diagonal; intercept: 0 once the balls touch; pot:
-the object ball's, after the cue ball meets it, else the diagonal); ``info`` has that distance, the
-10/25/50 px hit flags, the task's own outcome fields (``collided``, ``wall_contact_frame``,
-``contact_frame``) and the trajectory.
+the object ball's, after the cue ball meets it, else the diagonal); ``info`` has that distance
+(NaN where the task gives none: a bank shot that meets no wall), the 10/25/50 px hit flags, the
+task's own
+outcome fields (``collided``, ``wall_contact_frame``, ``contact_frame``: -1 for a contact that
+never came, so that every key keeps one type and Gymnasium's vector envs can batch it), the force
+and the trajectory.
 
 Observations (``obs``) are dicts. ``"pixels"`` (default): ``frame`` -- the table rendered by the
 one renderer as an ``(image_px, image_px, 3)`` uint8 image, the table's bounding square fitted
@@ -63,7 +66,20 @@ except ModuleNotFoundError as exc:  # an optional extra
 
 from cueball.batch import WorldBatch
 from cueball.checks import check_int
-from cueball.families import FORCE_RANGE, SIDE_RANGES
+from cueball.families import SIDE_RANGES
+from cueball.observations import (
+    FAST,
+    MAX_VERTICES,
+    OBS_KINDS,
+    VECTOR_BOUND,
+    draw_state,
+    observe,
+    observe_trials,
+    table_layers,
+    target_points,
+    vector_size,
+    views,
+)
 from cueball.physics import MAX_FRAMES, PhysicsConfig
 from cueball.tasks import (
     TASKS,
@@ -75,13 +91,11 @@ from cueball.tasks import (
     sample_trial,
     sample_trials,
 )
-from cueball.world import DEFAULT_RADIUS, MAX_BALLS, mass_for_radius
+from cueball.world import MAX_BALLS
 
 ENV_ID = "cueball/Billiards-v0"
-OBS_KINDS = ("pixels", "state")
-MAX_VERTICES = 16
-"""Table vertices a ``"state"`` observation holds (every sampled family has fewer)."""
-
+__all__ = ["ENV_ID", "OBS_KINDS", "BilliardsEnv", "BilliardsVectorEnv", "check_actions",
+           "check_options", "draw_state", "observe", "observe_trials", "table_layers"]
 
 ACTION_SLACK = 1e-6
 """How far outside [-1, 1] an action may lie and be taken (float32 rounding), clipped."""
@@ -107,140 +121,11 @@ def check_options(options) -> None:
         raise ValueError(f"reset takes no options, got {options!r}")
 
 
-def draw_state(world, positions: np.ndarray, px: int, trail: np.ndarray | None = None
-               ) -> np.ndarray:
-    """``world`` with its balls at ``positions`` ``(N, 2)``, its table's bounding square fitted
-    to a ``(px, px, 3)`` uint8 image, with ``trail`` ``(T, N, 2)`` if given (what ``render()``
-    shows)."""
-    import torch
-
-    from cueball.render import render_frames, to_uint8
-    from cueball.scene import Scene
-
-    origin, side = _views(WorldBatch.of([world]))
-    scene = Scene.from_worlds([world], positions=np.asarray(positions)[None])
-    kw = {}
-    if trail is not None:
-        kw = {"trails": torch.as_tensor(np.transpose(trail, (1, 0, 2))[None]),
-              "trail_alpha": torch.full((1, trail.shape[1], trail.shape[0]), 0.6,
-                                        dtype=torch.float64)}
-    img = render_frames(scene, side[0] / px, origin=origin[0], size=(side[0], side[0]), **kw)
-    return to_uint8(img[:, :, :px, :px])[0]
-
-
-def _views(batch) -> tuple[np.ndarray, np.ndarray]:
-    """Per world of a :class:`cueball.batch.WorldBatch`: the top-left corner ``(B, 2)`` and side
-    ``(B,)`` (world px) of the square its table is fitted into."""
-    m = batch.vertex_mask[..., None]
-    lo = np.where(m, batch.vertices, np.inf).min(1)  # (B, 2): the table's bounding box
-    hi = np.where(m, batch.vertices, -np.inf).max(1)
-    side = (hi - lo).max(1) * 1.04 + 8.0  # (B,)
-    return (lo + hi) / 2 - side[:, None] / 2, side
-
-
-def _scaled_scene(worlds, positions: np.ndarray | None, px: int):
-    """The renderer's scene of B worlds (or their WorldBatch) scaled into ``px``-pixel images
-    (tables of any size share one batch), balls at ``positions`` ``(B, N, 2)`` (None: no
-    balls, the table layer), and each world's view ``(origin (B, 2), side (B,))``."""
-    import dataclasses
-
-    from cueball.scene import Scene
-
-    batch = worlds if isinstance(worlds, WorldBatch) else WorldBatch.of(worlds)
-    origin, side = _views(batch)
-    k = (px / side)[:, None, None]  # world px -> image px, per world
-    balls = batch.ball_mask if positions is not None else np.zeros_like(batch.ball_mask)
-    pos = np.zeros_like(batch.positions)
-    if positions is not None:
-        pos[:, : positions.shape[1]] = positions
-    scaled = dataclasses.replace(
-        batch, vertices=np.where(batch.vertex_mask[..., None],
-                                 (batch.vertices - origin[:, None]) * k, 0.0),
-        positions=np.where(balls[..., None], (pos - origin[:, None]) * k, 0.0),
-        radii=np.where(balls, batch.radii * k[..., 0], 1.0), ball_mask=balls)
-    return Scene.from_batch(scaled), origin, side
-
-
-def table_layers(worlds, px: int):
-    """The tables of B worlds (or their WorldBatch) as :func:`observe` draws them, without
-    balls: ``(B, 3, px, px)`` float, for ``observe(..., layer=)`` to draw balls over (a table is
-    drawn once per episode, not once per observation)."""
-    from cueball.render import render_frames
-
-    scene, _, _ = _scaled_scene(worlds, None, px)
-    return render_frames(scene, 1.0, origin=np.zeros(2), size=(px, px))
-
-
-def observe(worlds, positions: np.ndarray, targets: np.ndarray, px: int, layer=None,
-            overwrite_layer: bool = False) -> dict:
-    """Observations of B worlds (or their WorldBatch) with balls at ``positions`` ``(B, N,
-    2)``: ``frame`` ``(B, px, px, 3)`` uint8 -- each table fitted into the image, drawn in one
-    renderer call (over ``layer``, the worlds' :func:`table_layers`, when given: the same
-    image; drawn into ``layer`` itself with ``overwrite_layer``) -- and ``target`` ``(B, 2)``
-    in [0, 1]^2. The single and the vector environment both observe through this."""
-    from cueball.render import render_frames, to_uint8
-
-    scene, origin, side = _scaled_scene(worlds, positions, px)
-    img = render_frames(scene, 1.0, origin=np.zeros(2), size=(px, px), background=layer,
-                        overwrite_background=overwrite_layer)
-    frames = to_uint8(img, overwrite=True)  # img is new, or the layer given up: ours to reuse
-    target = np.clip((targets - origin) / side[:, None], 0.0, 1.0).astype(np.float32)
-    return {"frame": frames, "target": target}
-
-
-def _target_points(task: str, trials, positions: np.ndarray) -> np.ndarray:
-    """Per trial ``(B, 2)``: the point the task marks (:meth:`cueball.tasks.Task.target_point`)
-    with the balls at ``positions``."""
-    spec = TASKS[task]
-    return np.stack([spec.target_point(t, positions[i]) for i, t in enumerate(trials)])
-
-
-def observe_trials(task: str, trials, positions: np.ndarray, velocities: np.ndarray, obs: str,
-                   px: int, before: bool = True, layer=None, batch=None,
-                   overwrite_layer: bool = False) -> dict:
-    """Batched observations of ``task``'s trials with balls at ``positions`` / ``velocities``
-    ``(B, N, 2)`` (see the module docstring). ``frames_before`` (a task that observes frames
-    before the push: hit) are those frames when ``before``, else (an episode's last
-    observation) the current frame repeated.
-    ``layer``: the trials' :func:`table_layers` (pixels only), to draw the balls over;
-    ``batch``: their worlds' :class:`cueball.batch.WorldBatch`, if made already;
-    ``overwrite_layer``: draw into ``layer`` (when it is not needed again)."""
-    targets = _target_points(task, trials, positions)
-    if obs == "state":
-        n = positions.shape[1]
-        table = np.zeros((len(trials), MAX_VERTICES, 2), np.float32)
-        mask = np.zeros((len(trials), MAX_VERTICES), np.int8)
-        for i, t in enumerate(trials):
-            v = t.world.table.vertices
-            if len(v) > MAX_VERTICES:
-                raise ValueError(f"a table of {len(v)} vertices; the state holds {MAX_VERTICES}")
-            table[i, : len(v)], mask[i, : len(v)] = v, 1
-        return {"positions": positions.astype(np.float32),
-                "velocities": velocities.astype(np.float32),
-                "radii": np.stack([t.world.radii[:n] for t in trials]).astype(np.float32),
-                "table": table, "table_mask": mask, "target": targets.astype(np.float32)}
-    worlds = [t.world for t in trials]
-    out = observe(batch if batch is not None else worlds, positions, targets, px, layer,
-                  overwrite_layer and layer is not None)
-    k = len(trials[0].past) - 1
-    if k > 0:  # frames observed before the push (intercept)
-        if before:
-            past = np.concatenate([t.past[:k] for t in trials])  # (B * k, N, 2)
-            frames = observe([w for w in worlds for _ in range(k)], past,
-                             np.repeat(targets, k, axis=0), px,
-                             None if layer is None else layer.repeat_interleave(k, 0))["frame"]
-            out["frames_before"] = frames.reshape(len(trials), k, *frames.shape[1:])
-        else:
-            out["frames_before"] = np.repeat(out["frame"][:, None], k, 1)
-    return out
-
-
-def _spaces(cfg: TaskConfig, obs: str, balls: int, px: int) -> spaces.Dict:
+def _spaces(cfg: TaskConfig, obs: str, balls: int, px: int) -> spaces.Space:
     if obs == "state":
         # Sampled tables lie in [0, largest side]^2; a push gives at most F_max / m px per
         # frame and a collision of equal balls at most sqrt(2) times that.
-        far = 2.0 * max(hi for _, hi in SIDE_RANGES.values())
-        fast = 2.0 * FORCE_RANGE[1] / float(mass_for_radius(DEFAULT_RADIUS))
+        far, fast = 2.0 * max(hi for _, hi in SIDE_RANGES.values()), FAST
         return spaces.Dict({
             "positions": spaces.Box(0.0, far, (balls, 2), dtype=np.float32),
             "velocities": spaces.Box(-fast, fast, (balls, 2), dtype=np.float32),
@@ -248,12 +133,51 @@ def _spaces(cfg: TaskConfig, obs: str, balls: int, px: int) -> spaces.Dict:
             "table": spaces.Box(0.0, far, (MAX_VERTICES, 2), dtype=np.float32),
             "table_mask": spaces.MultiBinary(MAX_VERTICES),
             "target": spaces.Box(0.0, far, (2,), dtype=np.float32)})
+    if obs == "vector":
+        return spaces.Box(-VECTOR_BOUND, VECTOR_BOUND, (vector_size(balls),), dtype=np.float32)
     d = {"frame": spaces.Box(0, 255, (px, px, 3), dtype=np.uint8),
          "target": spaces.Box(0.0, 1.0, (2,), dtype=np.float32)}
     context = cfg.spec.context(cfg)
     if context > 1:
         d["frames_before"] = spaces.Box(0, 255, (context - 1, px, px, 3), dtype=np.uint8)
     return spaces.Dict(d)
+
+
+def aim_action(cfg: TaskConfig, trial: Trial) -> np.ndarray:
+    """The task's geometric first guess (:meth:`cueball.tasks.Task.aim`: reach straight at the
+    target, bank at its mirror image, intercept leading the moving ball, pot at the ghost ball)
+    as an action ``(2,)`` float32 at the middle of the force range -- the planner's aimed start,
+    a baseline for a learned policy."""
+    speed = float(np.mean(cfg.force_range)) / trial.world.masses[trial.ball]
+    d = cfg.spec.aim(trial, speed)
+    if d is None:  # no guess: straight at the task's point
+        d = cfg.spec.target_point(trial, trial.world.positions) - trial.world.positions[trial.ball]
+    return np.array([np.arctan2(d[1], d[0]) / np.pi, 0.0], np.float32)
+
+
+def _index(obs, i: int):
+    """Episode ``i``'s observation of batched observations (a dict of arrays, or one array)."""
+    return obs[i] if isinstance(obs, np.ndarray) else {k: v[i] for k, v in obs.items()}
+
+
+NO_FRAME = -1
+"""An info's frame field (``wall_contact_frame``, ``contact_frame``) when it never happened."""
+
+
+def _info(outcome: dict) -> dict:
+    """A scored push as an env ``info``: one type per key whatever happened, as Gymnasium's
+    vector envs need to batch it -- a frame that never came is :data:`NO_FRAME`, a missing
+    score distance NaN, and ``collided`` only where the task has it."""
+    out = {}
+    for k, v in outcome.items():
+        if v is None and k.endswith("_frame"):
+            v = NO_FRAME
+        elif v is None and k == "min_distance":
+            v = float("nan")
+        elif v is None:
+            continue
+        out[k] = v
+    return out
 
 
 def _reward(trial: Trial, outcome: dict) -> float:
@@ -305,7 +229,7 @@ class BilliardsEnv(gymnasium.Env):
     # -- helpers ----------------------------------------------------------------------------
     def _view(self) -> tuple[np.ndarray, float]:
         """Top-left corner and side (world px) of the square the table is fitted into."""
-        origin, side = _views(WorldBatch.of([self._trial.world]))
+        origin, side = views(WorldBatch.of([self._trial.world]))
         return origin[0], float(side[0])
 
     def _draw(self, px: int, trail: np.ndarray | None = None) -> np.ndarray:
@@ -315,12 +239,18 @@ class BilliardsEnv(gymnasium.Env):
         obs = observe_trials(self.task, [self._trial], self._positions[None],
                              self._velocities[None], self.obs, self.image_px,
                              before=self._trail is None)
-        return {k: v[0] for k, v in obs.items()}
+        return _index(obs, 0)
 
     def force(self, action) -> np.ndarray:
         """The force (N) an action means: ``(angle / pi, magnitude in [-1, 1])``."""
         a = check_actions(action, (2,))
         return force_of(np.array([a[0], (a[1] + 1) / 2]), self.cfg)
+
+    def aim_action(self) -> np.ndarray:
+        """:func:`aim_action` of the current episode."""
+        if self._trial is None:
+            raise RuntimeError("call reset() before aim_action()")
+        return aim_action(self.cfg, self._trial)
 
     # -- the Gymnasium API ------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -330,7 +260,7 @@ class BilliardsEnv(gymnasium.Env):
         self._positions = self._trial.world.positions.copy()
         self._velocities = self._trial.world.velocities.copy()
         self._trail = None
-        target = _target_points(self.task, [self._trial], self._positions[None])[0]
+        target = target_points(self.task, [self._trial], self._positions[None])[0]
         return self._obs(), {"target_px": target}
 
     def step(self, action):
@@ -344,7 +274,7 @@ class BilliardsEnv(gymnasium.Env):
         self._velocities = outcome.pop("true_velocities")
         self._positions = self._trail[-1].copy()
         reward = _reward(self._trial, outcome)
-        info = {**outcome, "force": force, "trajectory": self._trail}
+        info = {**_info(outcome), "force": force, "trajectory": self._trail}
         return self._obs(), reward, True, False, info
 
     def render(self):
@@ -364,8 +294,10 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
 
     Episodes are one push long, so every step ends every episode, and the vector environment
     resets them in the same step (``AutoresetMode.SAME_STEP``): ``step`` returns the first
-    observation of the next episodes, with the last one of the episodes that ended in
-    ``info["final_obs"]`` and their infos in ``info["final_info"]``. (With NEXT_STEP, every
+    observation of the next episodes, and its ``info`` is laid out as Gymnasium's
+    ``SyncVectorEnv`` lays it out: ``info["final_obs"]`` an object array of each ended episode's
+    own last observation, ``info["final_info"]`` their infos batched key by key, every key with
+    its ``"_key"`` mask (``target_px`` too). (With NEXT_STEP, every
     second step of a one-step environment would be a reset with reward 0.)"""
 
     metadata = {"autoreset_mode": gymnasium.vector.AutoresetMode.SAME_STEP,
@@ -404,7 +336,10 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
             self._layer = table_layers(self._batch, self.image_px)
         obs = observe_trials(self.cfg.task, self._trials, pos, vel, self.obs, self.image_px,
                              layer=self._layer, batch=self._batch)
-        return obs, {"target_px": _target_points(self.cfg.task, self._trials, pos)}
+        info: dict = {}
+        for i, target in enumerate(target_points(self.cfg.task, self._trials, pos)):
+            info = self._add_info(info, {"target_px": target}, i)  # as SyncVectorEnv's
+        return obs, info
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
         from gymnasium.utils import seeding
@@ -435,17 +370,22 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
                                    self.image_px, before=False, layer=self._layer,
                                    batch=self._batch, overwrite_layer=True)  # its last use
         rewards = np.array([_reward(t, o) for t, o in zip(self._trials, outcomes, strict=True)])
-        final_info = {k: np.array([np.nan if o[k] is None else o[k] for o in outcomes])
-                      for k in outcomes[0] if any(o[k] is not None for o in outcomes)}
-        final_info["force"] = forces
         obs, info = self._new_episodes()
-        info = {**info, "final_obs": final_obs, "final_info": final_info,
-                "_final_obs": np.ones(self.num_envs, bool),
-                "_final_info": np.ones(self.num_envs, bool)}
+        for i, (o, force, trail) in enumerate(zip(outcomes, forces, trails, strict=True)):
+            # As SyncVectorEnv: final_obs an object array of each episode's own observation,
+            # final_info the single envs' infos batched, each key with its "_key" mask.
+            info = self._add_info(info, {"final_obs": _index(final_obs, i), "final_info": {
+                **_info(o), "force": force, "trajectory": trail}}, i)
         done = np.ones(self.num_envs, bool)
         return obs, rewards, done, np.zeros(self.num_envs, bool), info
 
-    EPISODE_METHODS = ("reset", "step", "render", "close")
+    def aim_actions(self) -> np.ndarray:
+        """:func:`aim_action` of every current episode, ``(num_envs, 2)``."""
+        if not self._trials:
+            raise RuntimeError("call reset() before aim_actions()")
+        return np.stack([aim_action(self.cfg, t) for t in self._trials])
+
+    EPISODE_METHODS = ("reset", "step", "render", "close", "aim_action")
     """What :meth:`call` refuses: the sub-environments' episodes are this env's own."""
 
     def call(self, name: str, *args, **kwargs) -> tuple:

@@ -17,8 +17,11 @@ def progress_bar(total: int | float, desc: str, unit: str = "it", enabled: bool 
                  initial: int | float = 0, stream=None, every: float | None = None, **tqdm_kw):
     """A tqdm bar on a terminal, a :class:`LineProgress` elsewhere, or a silent one when not
     ``enabled``; all three take ``update``, ``set_postfix`` and ``close`` and are context
-    managers."""
+    managers (silent under ``cueball --quiet``)."""
+    from cueball.logs import quiet
+
     stream = sys.stderr if stream is None else stream
+    enabled = enabled and not quiet()  # cueball --quiet
     if enabled and not _isatty(stream):
         if every is None:
             every = float(os.environ.get("CUEBALL_PROGRESS_EVERY", "30"))

@@ -367,8 +367,11 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
 
 
 def serve(cfg: ServeConfig, echo=print) -> None:
-    """Load the models, print the URL and serve until interrupted."""
+    """Load the models, print the URL and serve until interrupted (uvicorn's log level follows
+    ``cueball --quiet / --verbose``: :func:`cueball.logs.uvicorn_level`)."""
     import uvicorn
+
+    from cueball.logs import LOGGER, uvicorn_level
 
     preds = Predictors(cfg.models, cfg.device)
     app = create_app(cfg, preds)
@@ -376,13 +379,14 @@ def serve(cfg: ServeConfig, echo=print) -> None:
          f"{', '.join(preds.by_name)}" + (f"; results: {cfg.results}" if cfg.results else "")
          + ")")
     if not service.is_loopback(cfg.host):
-        echo(f"warning: listening on {cfg.host}, reachable from other machines")
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+        LOGGER.warning(f"warning: listening on {cfg.host}, reachable from other machines")
+    logging.basicConfig(level=logging.getLogger("cueball").getEffectiveLevel(),
+                        format="%(asctime)s %(name)s: %(message)s")
 
     class Server(uvicorn.Server):
         def handle_exit(self, sig, frame) -> None:  # SIGINT / SIGTERM: drop the work first
             app.state.stop()
             super().handle_exit(sig, frame)
 
-    Server(uvicorn.Config(app, host=cfg.host, port=cfg.port, log_level="warning",
+    Server(uvicorn.Config(app, host=cfg.host, port=cfg.port, log_level=uvicorn_level(),
                           timeout_graceful_shutdown=3)).run()
