@@ -11,7 +11,7 @@ TORCH_CPU ?= torch==2.13.0
 TORCH_ARGS ?=
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint bench clean
+.PHONY: install demo test docs lint bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv --system-site-packages $(VENV)
@@ -29,9 +29,13 @@ test: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks scripts
 	$(BIN)/python -m pytest -q
 
+# The API reference (pdoc, from the docstrings) in build/api; any pdoc warning fails it.
+docs: $(STAMP)
+	$(BIN)/python scripts/build_docs.py build/api
+
 bench: $(STAMP)
 	$(BIN)/python -m pip install -e ".[bench]"
 	for b in benchmarks/[a-z]*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache .hypothesis
+	rm -rf $(VENV) runs build .pytest_cache .hypothesis

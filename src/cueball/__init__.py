@@ -25,7 +25,10 @@ extra). The command line (``cueball --help``) does the same work from a shell.
 from __future__ import annotations
 
 import importlib
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import gymnasium
 
 __version__ = "0.1.0"
 
@@ -47,7 +50,7 @@ file or folder, ``shipped:NAME``, ``cv`` or ``oracle`` -> a predictor)."""
 __all__ = ["__version__", "make_env", *_PUBLIC]
 
 
-def make_env(**kwargs):
+def make_env(**kwargs: Any) -> gymnasium.Env:
     """``gymnasium.make("cueball/Billiards-v0", **kwargs)`` (needs the ``gym`` extra): the
     planning tasks as one-push episodes (``cueball.env``)."""
     import gymnasium

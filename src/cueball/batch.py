@@ -6,10 +6,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
+from typing import Any, TypeVar
 
 import numpy as np
 
 from cueball.world import World
+
+__all__ = ["Rows", "WorldBatch", "world_list"]
+
+_RowsT = TypeVar("_RowsT", bound="Rows")
 
 
 def world_list(worlds: Sequence[World], who: str = "") -> list[World]:
@@ -38,7 +43,7 @@ class Rows:
     def n_balls(self) -> int:
         return self.positions.shape[1]
 
-    def take(self, rows):
+    def take(self: _RowsT, rows: Any) -> _RowsT:
         """Worlds ``rows`` (indices or a boolean mask over the B worlds, indexing every field)
         only."""
         return type(self)(**{f.name: getattr(self, f.name)[rows] for f in fields(self)})

@@ -36,6 +36,11 @@ from cueball.fileio import atomic_write
 from cueball.inputs import WindowConfig
 from cueball.models import DisplacementNet, ModelConfig, build
 
+__all__ = ["FORMAT", "MAX_HEADER_BYTES", "MAX_WEIGHT_BYTES", "MODEL_FILE", "SHIPPED", "SHIPPED_AS",
+           "STATE_FILE", "SUFFIXES", "RunConfig", "TrainConfig", "check_run_folder",
+           "checkpoint_file", "convert", "load", "model_from_checkpoint", "read_checkpoint",
+           "resolve_spec", "save_model", "save_state", "shipped_checkpoint", "split_sequences"]
+
 FORMAT = 1
 """The model checkpoint format (the ``"format"`` of its metadata)."""
 MODEL_FILE = "model.safetensors"

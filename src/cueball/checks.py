@@ -10,7 +10,7 @@ import numbers
 __all__ = ["check_bool", "check_int", "check_number"]
 
 
-def check_int(name: str, value, low: int, high: int | None = None) -> None:
+def check_int(name: str, value: object, low: int, high: int | None = None) -> None:
     """``ValueError`` unless ``value`` is an integer (not a bool) in ``[low, high]``."""
     if (isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < low
             or (high is not None and value > high)):
@@ -18,7 +18,8 @@ def check_int(name: str, value, low: int, high: int | None = None) -> None:
         raise ValueError(f"{name} must be an integer {span}, got {value!r}")
 
 
-def check_number(name: str, value, low: float, high: float, *, low_open: bool = False) -> None:
+def check_number(name: str, value: object, low: float, high: float, *,
+                 low_open: bool = False) -> None:
     """``ValueError`` unless ``value`` is a finite real number (not a bool) in ``[low, high]``
     (``(low, high]`` with ``low_open``)."""
     ok = (not isinstance(value, bool) and isinstance(value, numbers.Real)
@@ -29,7 +30,7 @@ def check_number(name: str, value, low: float, high: float, *, low_open: bool = 
         raise ValueError(f"{name} must be a finite number in {span}, got {value!r}")
 
 
-def check_bool(name: str, value) -> None:
+def check_bool(name: str, value: object) -> None:
     """``ValueError`` unless ``value`` is ``True`` or ``False``."""
     if not isinstance(value, bool):
         raise ValueError(f"{name} must be true or false, got {value!r}")

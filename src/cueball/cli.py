@@ -23,6 +23,9 @@ from cueball.commands import (
 )
 from cueball.logs import LOGGER, configure
 
+__all__ = ["build_parser", "DefaultsFormatter", "main", "PLAN_DEFAULTS", "RENAMED_TASKS",
+           "REPRODUCE_GROUPS", "REPRODUCE_PRESETS", "TRAIN_PRESETS"]
+
 # What the parser shows, spelled here so that building it imports neither torch nor a web
 # framework (`cueball --version` and `cueball CMD --help` stay fast); tests/test_cli.py checks
 # each against the module it mirrors.

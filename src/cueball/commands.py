@@ -6,18 +6,32 @@ The heavy modules are imported inside each command, so that ``cueball --help`` s
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from cueball import __version__
 from cueball.fileio import check_writable
 from cueball.logs import LOGGER
 from cueball.progress import progress_bar
 
+if TYPE_CHECKING:
+    from argparse import Namespace
+
+    from cueball.physics import PhysicsConfig
+    from cueball.plan import PlanConfig
+
+__all__ = ["cmd_demo", "cmd_evaluate", "cmd_generate", "cmd_imagine", "cmd_plan", "cmd_reproduce",
+           "cmd_serve", "cmd_simulate", "cmd_train", "MAX_VIDEO_PX", "physics_config",
+           "plan_config", "read_config"]
+
 MAX_VIDEO_PX = 8192
 """The largest video side ``simulate --scale`` may ask for (px)."""
 
+_T = TypeVar("_T")
 
-def physics_config(args):
+
+def physics_config(args: Namespace) -> PhysicsConfig:
     """The ``PhysicsConfig`` of ``--friction`` and ``--restitution``."""
     from cueball.physics import PhysicsConfig
 
@@ -25,7 +39,7 @@ def physics_config(args):
                          friction=args.friction)
 
 
-def read_config(path: Path, what: str, from_dict):
+def read_config(path: Path, what: str, from_dict: Callable[[Any], _T]) -> _T:
     """``from_dict`` of the JSON in ``--config`` ``path`` (``what`` it should be, for the
     one-line error of a file that is missing or is not one)."""
     from cueball.fileio import read_json
@@ -37,7 +51,7 @@ def read_config(path: Path, what: str, from_dict):
         raise ValueError(f"--config {path} is not {what} ({exc})") from None
 
 
-def cmd_simulate(args) -> int:
+def cmd_simulate(args: Namespace) -> int:
     import numpy as np
 
     from cueball.families import sample_world
@@ -84,7 +98,7 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def cmd_generate(args) -> int:
+def cmd_generate(args: Namespace) -> int:
     import time
 
     from cueball.generate import GenerateConfig, generate, shard_range
@@ -104,7 +118,7 @@ def cmd_generate(args) -> int:
     return 0
 
 
-def cmd_train(args) -> int:
+def cmd_train(args: Namespace) -> int:
     from cueball.checkpoint import RunConfig, resolve_spec
     from cueball.devices import check_device
     from cueball.overrides import parse_sets
@@ -141,7 +155,7 @@ def cmd_train(args) -> int:
     return 0
 
 
-def cmd_evaluate(args) -> int:
+def cmd_evaluate(args: Namespace) -> int:
     from cueball.checkpoint import resolve_spec
     from cueball.dataset import BilliardsData
     from cueball.evaluate import check_disjoint, evaluate, physics_of, result_record, table_rows
@@ -182,7 +196,7 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-def cmd_imagine(args) -> int:
+def cmd_imagine(args: Namespace) -> int:
     import numpy as np
 
     from cueball.families import sample_world
@@ -203,7 +217,7 @@ def cmd_imagine(args) -> int:
     return 0
 
 
-def _plan_from_dict(doc):
+def _plan_from_dict(doc: Any) -> PlanConfig:
     """The ``PlanConfig`` of a plan's JSON (its ``config``) or of a bare config dict."""
     from cueball.plan import PlanConfig
 
@@ -212,7 +226,7 @@ def _plan_from_dict(doc):
     return PlanConfig(**d)
 
 
-def plan_config(args):
+def plan_config(args: Namespace) -> PlanConfig:
     """The PlanConfig of ``cueball plan``: defaults or ``--config``'s, then ``--set``, then
     the flags given."""
     from cueball.overrides import override, parse_sets
@@ -235,7 +249,7 @@ def plan_config(args):
     return override(cfg, {**sets.get("", {}), **given}, "plan")
 
 
-def cmd_plan(args) -> int:
+def cmd_plan(args: Namespace) -> int:
     from cueball.figures import plan_figure
     from cueball.fileio import write_json
     from cueball.plan import plan_document, run_plan, summary_line
@@ -262,7 +276,7 @@ def cmd_plan(args) -> int:
     return 0
 
 
-def cmd_demo(args) -> int:
+def cmd_demo(args: Namespace) -> int:
     from cueball.demo import DemoConfig, run_demo
 
     check_writable(args.out, folder=True)
@@ -272,7 +286,7 @@ def cmd_demo(args) -> int:
     return 0
 
 
-def cmd_reproduce(args) -> int:
+def cmd_reproduce(args: Namespace) -> int:
     from cueball.reproduce import reproduce
 
     only = None
@@ -287,7 +301,7 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
-def cmd_serve(args) -> int:
+def cmd_serve(args: Namespace) -> int:
     from cueball.serve import ServeConfig, serve
 
     models = tuple(m.strip() for m in args.models.split(",") if m.strip())

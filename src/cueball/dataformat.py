@@ -20,6 +20,10 @@ import numpy as np
 from cueball import __version__
 from cueball.fileio import atomic_write
 
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "GENERATION_ATTRS", "LEGACY_FIELDS", "REQUIRED_ATTRS",
+           "SCHEMA", "SHARD_GLOB", "Sequences", "checksum", "fingerprint", "shard_name",
+           "write_shard"]
+
 FORMAT_NAME = "cueball-billiards"
 FORMAT_VERSION = 2
 LEGACY_FIELDS: dict[int, dict[str, str]] = {1: {"wall_color": "wall_colors"}}

@@ -34,6 +34,8 @@ from cueball.dataformat import (
 )
 from cueball.world import Table, World
 
+__all__ = ["BilliardsData", "DataFormatError", "Shard"]
+
 
 class DataFormatError(ValueError):
     """A dataset file or folder that cannot be read: truncated, wrong version, missing fields."""

@@ -18,8 +18,10 @@ planning seeds), so what it shows is unseen.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,6 +30,11 @@ from cueball.checkpoint import SHIPPED_AS
 from cueball.fileio import atomic_write, write_json
 from cueball.htmlpage import write_index
 from cueball.plan import PlanConfig
+
+if TYPE_CHECKING:
+    from cueball.predictors import Predictor
+
+__all__ = ["SEED_BASE", "TRAIN_HINT", "DemoConfig", "load_predictor", "run_demo", "summary_text"]
 
 SEED_BASE = 20_000
 
@@ -73,7 +80,7 @@ TRAIN_HINT = ("train one: `cueball generate --family rect --balls 1 --sequences 
               "train`'), then pass --model runs/oc-1b/model.safetensors")
 
 
-def load_predictor(path: str, device: str = "cpu"):
+def load_predictor(path: str, device: str = "cpu") -> Predictor:
     """The object-centric (OC or IOC) predictor of checkpoint ``path``; a ``ValueError`` saying
     how to train one if it is missing, unreadable or not an object-centric model of this
     cueball."""
@@ -98,7 +105,8 @@ def _video(world, positions: np.ndarray, path: Path) -> Path:
     return path
 
 
-def run_demo(cfg: DemoConfig, out: str | Path, log=print, progress: bool = True) -> dict:
+def run_demo(cfg: DemoConfig, out: str | Path, log: Callable[[str], None] = print,
+             progress: bool = True) -> dict:
     """Run the demo into folder ``out``; returns ``summary.json``'s content."""
     from cueball.families import sample_world
     from cueball.figures import plan_figure

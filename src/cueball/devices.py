@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import torch
 
+__all__ = ["check_device"]
+
 
 def check_device(device: str | torch.device) -> torch.device:
     """The torch device named ``device``; a ``ValueError`` for a bad name or an absent GPU."""

@@ -55,6 +55,8 @@ with the last push's trail.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 try:
@@ -93,6 +95,9 @@ from cueball.tasks import (
 )
 from cueball.world import MAX_BALLS
 
+if TYPE_CHECKING:
+    import numpy.typing as npt
+
 ENV_ID = "cueball/Billiards-v0"
 __all__ = ["ENV_ID", "OBS_KINDS", "BilliardsEnv", "BilliardsVectorEnv", "check_actions",
            "check_options", "draw_state", "observe", "observe_trials", "table_layers"]
@@ -101,7 +106,7 @@ ACTION_SLACK = 1e-6
 """How far outside [-1, 1] an action may lie and be taken (float32 rounding), clipped."""
 
 
-def check_actions(actions, shape: tuple[int, ...]) -> np.ndarray:
+def check_actions(actions: npt.ArrayLike, shape: tuple[int, ...]) -> np.ndarray:
     """``actions`` as float64 of ``shape``, each number real, finite and in [-1, 1] (within
     :data:`ACTION_SLACK`): anything else is a ``ValueError``, never silently clipped (SB3 and
     Gymnasium's ``ClipAction`` clip a policy's samples before they reach an env)."""
@@ -115,7 +120,7 @@ def check_actions(actions, shape: tuple[int, ...]) -> np.ndarray:
     return np.clip(a, -1.0, 1.0)
 
 
-def check_options(options) -> None:
+def check_options(options: dict | None) -> None:
     """``reset(options=...)`` takes none yet: ``None`` or ``{}``, else a ``ValueError``."""
     if options is not None and (not isinstance(options, dict) or options):
         raise ValueError(f"reset takes no options, got {options!r}")
@@ -235,13 +240,13 @@ class BilliardsEnv(gymnasium.Env):
     def _draw(self, px: int, trail: np.ndarray | None = None) -> np.ndarray:
         return draw_state(self._trial.world, self._positions, px, trail)
 
-    def _obs(self) -> dict:
+    def _obs(self) -> dict | np.ndarray:
         obs = observe_trials(self.task, [self._trial], self._positions[None],
                              self._velocities[None], self.obs, self.image_px,
                              before=self._trail is None)
         return _index(obs, 0)
 
-    def force(self, action) -> np.ndarray:
+    def force(self, action: npt.ArrayLike) -> np.ndarray:
         """The force (N) an action means: ``(angle / pi, magnitude in [-1, 1])``."""
         a = check_actions(action, (2,))
         return force_of(np.array([a[0], (a[1] + 1) / 2]), self.cfg)
@@ -253,7 +258,8 @@ class BilliardsEnv(gymnasium.Env):
         return aim_action(self.cfg, self._trial)
 
     # -- the Gymnasium API ------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None
+              ) -> tuple[dict | np.ndarray, dict]:
         check_options(options)
         super().reset(seed=seed)
         self._trial = sample_trial(self.cfg, self.np_random, self.balls)
@@ -263,7 +269,7 @@ class BilliardsEnv(gymnasium.Env):
         target = target_points(self.task, [self._trial], self._positions[None])[0]
         return self._obs(), {"target_px": target}
 
-    def step(self, action):
+    def step(self, action: npt.ArrayLike) -> tuple[dict | np.ndarray, float, bool, bool, dict]:
         if self._trial is None:
             raise RuntimeError("call reset() before step()")
         if self._trail is not None:
@@ -277,7 +283,7 @@ class BilliardsEnv(gymnasium.Env):
         info = {**_info(outcome), "force": force, "trajectory": self._trail}
         return self._obs(), reward, True, False, info
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._trial is None:
             return None
         return self._draw(self.render_px, self._trail)
@@ -328,7 +334,7 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
         self._layer = None  # the episodes' tables as drawn (pixels), under every observation
         self._batch = None  # and their worlds' WorldBatch
 
-    def _new_episodes(self) -> tuple[dict, dict]:
+    def _new_episodes(self) -> tuple[dict | np.ndarray, dict]:
         self._trials = sample_trials(self.cfg, self._rngs, self.balls)
         self._batch = WorldBatch.of([t.world for t in self._trials])  # physics and drawing
         pos, vel = self._batch.positions, self._batch.velocities  # one ball count: no padding
@@ -341,7 +347,8 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
             info = self._add_info(info, {"target_px": target}, i)  # as SyncVectorEnv's
         return obs, info
 
-    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None):
+    def reset(self, *, seed: int | list[int] | None = None, options: dict | None = None
+              ) -> tuple[dict | np.ndarray, dict]:
         from gymnasium.utils import seeding
 
         check_options(options)
@@ -357,7 +364,8 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
         return self._new_episodes()
 
-    def step(self, actions):
+    def step(self, actions: npt.ArrayLike
+             ) -> tuple[dict | np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         if not self._trials:
             raise RuntimeError("call reset() before step()")
         a = check_actions(actions, (self.num_envs, 2))
@@ -404,7 +412,7 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
         """As ``SyncVectorEnv.get_attr``: the attribute of every sub-environment."""
         return self.call(name)
 
-    def set_attr(self, name: str, values) -> None:
+    def set_attr(self, name: str, values: object) -> None:
         """Refused: the sub-environments share one configuration, fixed when the vector env is
         made (make a new one with other settings)."""
         raise ValueError(f"set_attr({name!r}): the native vector env's sub-environments share "

@@ -36,6 +36,10 @@ from cueball.physics import NEAR_COLLISION_WINDOW, PhysicsConfig, near_collision
 from cueball.predictors import ConstantVelocity, ModelPredictor, Predictor
 from cueball.progress import progress_bar
 
+__all__ = ["BATCH", "PROTOCOL_VERSION", "TABLE_HORIZONS", "TEST_SETS", "Scores", "TestSet",
+           "angle_error_deg", "check_disjoint", "ensure_test_set", "evaluate", "evaluate_run",
+           "near_collision", "physics_of", "result_record", "table_cell", "table_rows"]
+
 PROTOCOL_VERSION = 1
 TABLE_HORIZONS = (1, 5, 20)
 BATCH = 256
@@ -278,7 +282,8 @@ def result_record(model: str, data_path: str, scores: dict, predictor: Predictor
     }
 
 
-def table_rows(results: dict[str, dict], horizons=TABLE_HORIZONS) -> list[str]:
+def table_rows(results: dict[str, dict],
+               horizons: Iterable[int] = TABLE_HORIZONS) -> list[str]:
     """A Table-1-style markdown table: ``angle°/magnitude`` per predictor, overall and near
     collisions, at the given horizons."""
     names = list(results)
@@ -301,7 +306,7 @@ def table_cell(record: dict, group: str, k: int) -> str:
     return f"{g['angle_deg'][k - 1]:.1f}°/{g['magnitude_rel'][k - 1]:.2f}"
 
 
-def evaluate_run(run_dir, sequences: int | None = None, device: str = "cpu") -> dict:
+def evaluate_run(run_dir: str | Path, sequences: int | None = None, device: str = "cpu") -> dict:
     """Score a training run's final model and CV on the run's held-out validation sequences."""
 
     run_dir = Path(run_dir)

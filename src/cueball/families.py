@@ -12,6 +12,9 @@ import numpy as np
 
 from cueball.world import DEFAULT_RADIUS, MAX_BALLS, Table, World
 
+__all__ = ["FAMILIES", "FORCE_RANGE", "HELD_OUT", "MIXTURES", "POLYGON_SHAPES", "SIDE_RANGES",
+           "sample_forces", "sample_positions", "sample_table", "sample_world", "uniform_box"]
+
 FORCE_RANGE = (30_000.0, 80_000.0)
 """Force magnitude range in newtons (paper)."""
 SIDE_RANGES = {"rect": (300.0, 550.0), "rect-large": (800.0, 1200.0), "polygon": (300.0, 550.0)}

@@ -4,13 +4,22 @@ suite's Figure 4, drawn with matplotlib and written atomically as PNG."""
 from __future__ import annotations
 
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cueball.fileio import save_figure
 
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
 
-def _pyplot():
+    from cueball.world import Table, World
+
+__all__ = ["draw_table", "figure4", "plan_figure", "pyplot", "trajectory_figure"]
+
+
+def pyplot() -> ModuleType:
     """matplotlib's pyplot on the Agg backend (files only, no display needed)."""
     import matplotlib
 
@@ -20,17 +29,17 @@ def _pyplot():
     return plt
 
 
-def draw_table(ax, table) -> None:
+def draw_table(ax: Axes, table: Table) -> None:
     """A table's outline, closed."""
     v = np.vstack([table.vertices, table.vertices[:1]])
     ax.plot(v[:, 0], v[:, 1], color="0.3", lw=2)
 
 
-def trajectory_figure(world, imagined: np.ndarray, true: np.ndarray, path,
+def trajectory_figure(world: World, imagined: np.ndarray, true: np.ndarray, path: str | Path,
                       title: str = "") -> None:
     """Figure-6-style plot: true (dots) and imagined (crosses) centres coloured by time, the
     table, and each pushed ball's force arrow; written atomically as PNG."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 5))
     draw_table(ax, world.table)
     t = np.arange(len(true))
@@ -53,10 +62,12 @@ def trajectory_figure(world, imagined: np.ndarray, true: np.ndarray, path,
     save_figure(fig, path)
 
 
-def plan_figure(cfg, first: dict, path, title: str = "") -> None:
+def plan_figure(cfg: Any, first: dict, path: str | Path, title: str = "") -> None:
     """Figure-8-style plot of one trial: the last CMA-ES generation's imagined trajectories of the
-    pushed ball (thin), the chosen push imagined (dashed) and its true outcome (thick)."""
-    plt = _pyplot()
+    pushed ball (thin), the chosen push imagined (dashed) and its true outcome (thick).
+    ``cfg``: the trial's :class:`cueball.plan.PlanConfig`."""
+    # (cfg is Any: cueball.plan imports this module, through cueball.imagination)
+    plt = pyplot()
     trial = first["trial"]  # a cueball.tasks.Trial
     fig, ax = plt.subplots(figsize=(5.5, 5))
     draw_table(ax, trial.world.table)
@@ -88,7 +99,7 @@ def plan_figure(cfg, first: dict, path, title: str = "") -> None:
 def figure4(results: dict[str, dict], out: Path) -> list[Path]:
     """Angle error near collisions vs horizon: left n-on-n (n = 1, 2, 3), right nB-on-mB;
     OC solid, FC dashed, IOC dotted (paper, figure 4, with the interaction model beside it)."""
-    plt = _pyplot()
+    plt = pyplot()
     kinds = ("oc", "fc", "ioc")
     styles = {"oc": "-", "fc": "--", "ioc": ":"}
     panels = {

@@ -9,6 +9,14 @@ import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["MAX_JSON_BYTES", "MAX_JSON_DEPTH", "atomic_write", "check_writable", "fsync_file",
+           "locked_folder", "locked_output", "parse_json", "read_json", "remove_stale_temps",
+           "save_figure", "write_json"]
 
 
 def check_writable(path: str | Path, folder: bool = False) -> Path:
@@ -113,12 +121,12 @@ def atomic_write(path: str | Path, write: Callable[[Path], None],
     return path
 
 
-def write_json(path: str | Path, data) -> Path:
+def write_json(path: str | Path, data: Any) -> Path:
     """Write ``data`` as indented JSON, atomically."""
     return atomic_write(path, lambda tmp: tmp.write_text(json.dumps(data, indent=2) + "\n"))
 
 
-def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+def save_figure(fig: Figure, path: str | Path, dpi: int = 110) -> Path:
     """Write a matplotlib figure as PNG atomically, then close it."""
     import matplotlib.pyplot as plt
 
@@ -204,7 +212,7 @@ never a ``RecursionError``."""
 _JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
 
 
-def parse_json(text: str | bytes, what: str = "JSON"):
+def parse_json(text: str | bytes, what: str = "JSON") -> Any:
     """``json.loads(text)`` with its nesting bounded first (:data:`MAX_JSON_DEPTH`): a
     ``ValueError`` naming ``what`` for bad or too deep JSON."""
     import numpy as np
@@ -226,7 +234,7 @@ def parse_json(text: str | bytes, what: str = "JSON"):
         raise ValueError(f"{what} is not valid JSON: {exc}") from None
 
 
-def read_json(path: str | Path, what: str = "JSON file"):
+def read_json(path: str | Path, what: str = "JSON file") -> Any:
     """The JSON in a regular file of at most :data:`MAX_JSON_BYTES` (not a device such as
     ``/dev/zero``, which never ends), nesting bounded (:func:`parse_json`); one-line
     ``ValueError``s otherwise."""

@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,6 +23,9 @@ from cueball.families import FAMILIES, FORCE_RANGE, sample_world
 from cueball.fileio import locked_output
 from cueball.physics import MAX_FRAMES, PhysicsConfig, check_force_range, pack, simulate_packed
 from cueball.world import DEFAULT_RADIUS, MAX_BALLS
+
+__all__ = ["CHUNK", "GOLDEN", "SEEDING", "GenerateConfig", "generate", "generate_golden",
+           "generate_sequences", "iter_chunks", "shard_range", "simulate_sequences"]
 
 CHUNK = 200
 """Sequences per simulation batch (and per unit of work for a process)."""
@@ -82,8 +86,8 @@ def generate_sequences(cfg: GenerateConfig, indices: np.ndarray) -> Sequences:
     return simulate_sequences(worlds, lengths, seeds, cfg.physics)
 
 
-def simulate_sequences(worlds: list, lengths, seeds, physics: PhysicsConfig | None = None
-                       ) -> Sequences:
+def simulate_sequences(worlds: list, lengths: Sequence[int] | np.ndarray, seeds: np.ndarray,
+                       physics: PhysicsConfig | None = None) -> Sequences:
     """Simulate ``worlds`` (pushed by their own forces) for ``lengths`` frames each and lay them
     out as :class:`Sequences`, ``seeds`` ``(S, 2)`` their ``(generator seed, index)``."""
     lengths = np.asarray(lengths, dtype=np.int64)
@@ -134,8 +138,8 @@ def iter_chunks(cfg: GenerateConfig, start: int, stop: int, workers: int = 1,
 
 
 def generate(cfg: GenerateConfig, out: str | Path, workers: int | None = None,
-             shard: tuple[int, int] = (0, 1), overwrite: bool = False, progress=None,
-             chunk: int = CHUNK) -> Path:
+             shard: tuple[int, int] = (0, 1), overwrite: bool = False,
+             progress: Any = None, chunk: int = CHUNK) -> Path:
     """Write shard ``shard = (i, k)`` of the dataset ``cfg`` into folder ``out``; its path.
 
     Refuses to replace an existing shard unless ``overwrite``. ``progress`` (a tqdm bar) is

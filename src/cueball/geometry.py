@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
+__all__ = ["cross2", "distance_to_boundary", "dot2", "point_segment_distance", "points_in_polygon",
+           "segment_distances", "segments_intersect", "signed_area"]
+
 
 def cross2(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """z-component of the 2-D cross product, broadcast over leading axes."""
@@ -44,7 +47,8 @@ def _within_box(p, q, r) -> np.ndarray:
     return np.all((lo <= r) & (r <= hi), axis=-1)
 
 
-def segments_intersect(a, b, c, d) -> np.ndarray:
+def segments_intersect(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray
+                       ) -> np.ndarray:
     """Whether closed segments ``a-b`` and ``c-d`` share a point (all ``(..., 2)``, broadcast)."""
     o1, o2 = _orientation(a, b, c), _orientation(a, b, d)
     o3, o4 = _orientation(c, d, a), _orientation(c, d, b)
@@ -57,7 +61,8 @@ def segments_intersect(a, b, c, d) -> np.ndarray:
     )
 
 
-def segment_distances(a, b, c, d) -> np.ndarray:
+def segment_distances(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray
+                      ) -> np.ndarray:
     """Minimum distance between closed segments ``a-b`` and ``c-d`` (broadcast)."""
     gap = np.minimum(
         np.minimum(point_segment_distance(a, c, d), point_segment_distance(b, c, d)),

@@ -15,6 +15,8 @@ from pathlib import Path
 
 from cueball.fileio import atomic_write
 
+__all__ = ["INDEX_NAME", "STYLE", "VIDEO_LINK", "markdown_html", "write_index"]
+
 VIDEO_LINK = re.compile(r'<a href="([^"]+\.(?:mp4|webm))">([^<]*)</a>', re.IGNORECASE)
 """A rendered link to a video file (the markdown ``[text](file.mp4)``)."""
 INDEX_NAME = "index.html"

@@ -10,7 +10,9 @@ observed from the truth before imagination takes over.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,13 +22,20 @@ from cueball.predictors import Predictor
 from cueball.progress import progress_bar
 from cueball.world import World
 
+if TYPE_CHECKING:
+    from cueball.dataset import BilliardsData
+
+__all__ = ["imagination_error", "imagine", "position_error", "PREVIEW_PIXEL_SIZE", "REPORT_FRAMES",
+           "side_by_side", "write_imagination", "write_side_by_side"]
+
 REPORT_FRAMES = (5, 20, 60)
 """Frames at which imagination's position error is reported."""
 
 
 def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
             forces: np.ndarray | None = None, observed: np.ndarray | None = None,
-            progress=None, until=None) -> np.ndarray:
+            progress: Any = None,
+            until: Callable[[np.ndarray], bool | np.ndarray] | None = None) -> np.ndarray:
     """Imagined positions ``(B, frames + 1, N, 2)`` of ``worlds`` (frame 0 = their positions).
 
     ``forces`` ``(B, N, 2)`` newtons replace the worlds' own (so one world can be tried under
@@ -123,7 +132,8 @@ def position_error(imagined: np.ndarray, true: np.ndarray, ball_mask: np.ndarray
     return {int(k): float(err[:, k][mask].mean()) for k in at if k < err.shape[1]}
 
 
-def imagination_error(predictor: Predictor, data, frames: int = max(REPORT_FRAMES),
+def imagination_error(predictor: Predictor, data: BilliardsData,
+                      frames: int = max(REPORT_FRAMES),
                       sequences: Sequence[int] | None = None, batch: int = 128) -> dict:
     """Mean position error (px) at :data:`REPORT_FRAMES` of ``predictor`` imagining the test
     sequences of ``data`` (a :class:`~cueball.dataset.BilliardsData`) from frame 0, over the
@@ -153,7 +163,8 @@ def imagination_error(predictor: Predictor, data, frames: int = max(REPORT_FRAME
 
 
 def side_by_side(world: World, imagined: np.ndarray, true: np.ndarray, trail: int = 30,
-                 progress=None, label: str = "imagined", pixel_size: float = 1.0):
+                 progress: Any = None, label: str = "imagined",
+                 pixel_size: float = 1.0) -> Iterator[np.ndarray]:
     """Video frames, a chunk ``(t, CAPTION_PX + H, 2W + gap, 3)`` at a time (a generator, so a
     long video never sits in memory): the imagination (left) beside the truth (right), drawn by
     the one renderer with fading trails, under a caption band that names each half (``label``
@@ -178,9 +189,9 @@ PREVIEW_PIXEL_SIZE = 2.0
 """World px per image pixel of the small preview GIF (half the video's resolution)."""
 
 
-def write_side_by_side(path, world: World, imagined: np.ndarray, true: np.ndarray,
+def write_side_by_side(path: str | Path, world: World, imagined: np.ndarray, true: np.ndarray,
                        label: str = "imagined", pixel_size: float = 1.0, fps: float = 15,
-                       progress=None):
+                       progress: Any = None) -> Path:
     """Write :func:`side_by_side`'s labelled frames to ``path`` (.mp4 or .gif), atomically."""
     from cueball.video import write_video
 
@@ -188,7 +199,8 @@ def write_side_by_side(path, world: World, imagined: np.ndarray, true: np.ndarra
                                           pixel_size=pixel_size), fps=fps)
 
 
-def write_imagination(predictor: Predictor, world: World, frames: int, out, gif: bool = False,
+def write_imagination(predictor: Predictor, world: World, frames: int, out: str | Path,
+                      gif: bool = False,
                       title: str = "", progress: bool = False, config: dict | None = None,
                       preview: bool = False) -> dict:
     """Imagine ``world`` (pushed by its own forces) for ``frames`` frames beside the simulated
@@ -197,8 +209,6 @@ def write_imagination(predictor: Predictor, world: World, frames: int, out, gif:
     both trajectories, errors at frames 5, 20, 60). ``preview`` also writes
     ``imagination.gif`` at half resolution, small enough to publish beside a report. Returns
     the JSON record plus the written ``paths``."""
-    from pathlib import Path
-
     from cueball import __version__
     from cueball.fileio import write_json
     from cueball.physics import simulate

@@ -14,6 +14,8 @@ from cueball.models import KINDS, Group
 from cueball.render import COLORS, FrameRenderer, GlimpseRenderer, render_frames, render_glimpses
 from cueball.scene import SCENE_FIELDS, Scene
 
+__all__ = ["MODELS", "STATE_KEYS", "StepInputs", "WindowConfig", "render_inputs", "window_group"]
+
 MODELS = KINDS
 """What a window is drawn for: the model kinds, :data:`cueball.models.KINDS`."""
 
@@ -171,7 +173,7 @@ def _joined(a: Scene, b: Scene) -> Scene:
     return Scene(*(torch.cat([getattr(a, f), getattr(b, f)]) for f in SCENE_FIELDS))
 
 
-def render_inputs(batch: dict, config: WindowConfig, device=None,
+def render_inputs(batch: dict, config: WindowConfig, device: str | torch.device | None = None,
                   dtype: torch.dtype = torch.float32) -> torch.Tensor:
     """Draw the inputs ``(B, *config.input_shape())`` of a collated batch of ``render=False``
     items (the batch dict, or its ``"states"``) on ``device`` (default: where the states are),
@@ -259,7 +261,8 @@ class StepInputs:
     (:class:`cueball.render.FrameRenderer`); ``renderer`` is one already prepared for these
     states."""
 
-    def __init__(self, states: dict, config: WindowConfig, device=None,
+    def __init__(self, states: dict, config: WindowConfig,
+                 device: str | torch.device | None = None,
                  renderer: GlimpseRenderer | FrameRenderer | None = None) -> None:
         if config.n_frames != 1:
             raise ValueError("StepInputs draws one frame: the config needs length = history = 1")

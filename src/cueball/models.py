@@ -21,12 +21,18 @@ OC checkpoint predicts exactly what OC does until it learns otherwise.
 from __future__ import annotations
 
 import contextlib
+import os
 from dataclasses import asdict, dataclass, field
 
 import torch
 from torch import nn
 
 from cueball.checks import check_int, check_number
+
+__all__ = ["ALEXNET_KEYS", "Backbone", "build", "CONTACT_FRAMES", "contact_frames", "ConvLayer",
+           "DisplacementNet", "GEOMETRY", "Group", "Interaction", "InteractionNet", "KINDS",
+           "load_alexnet", "MODEL_LIMITS", "ModelConfig", "NORMS", "REACH_FRAMES", "REACH_PX",
+           "RelationConfig"]
 
 
 @dataclass(frozen=True)
@@ -204,7 +210,9 @@ class DisplacementNet(nn.Module):
         self.lstm = nn.LSTM(cfg.encoder, cfg.lstm, cfg.lstm_layers, batch_first=True)
         self.decoder = nn.Linear(cfg.lstm, 2 * cfg.horizon)
 
-    def forward(self, images: torch.Tensor, forces: torch.Tensor, state=None, group=None):
+    def forward(self, images: torch.Tensor, forces: torch.Tensor,
+                state: tuple[torch.Tensor, torch.Tensor] | None = None, group: Group | None = None
+                ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
         """``images`` (B, W, C, P, P), ``forces`` (B, W, 2) newtons, ``state`` the LSTM's
         ``(h, c)`` or None -> (displacements (B, W, h, 2) px/frame, new state). ``group`` (the
         rows' worlds, :class:`Group`) is for :class:`InteractionNet`; OC and FC ignore it."""
@@ -217,7 +225,8 @@ class DisplacementNet(nn.Module):
         f = (forces / self.config.force_scale).to(feats.dtype)  # (B, W, 2)
         return self.encoder(torch.cat([feats, f], dim=-1))  # (B, W, E)
 
-    def _decode(self, z: torch.Tensor, state):
+    def _decode(self, z: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None
+                ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
         """Encoded rows ``(B, W, E)`` -> LSTM -> (displacements (B, W, h, 2), new state)."""
         b, w = z.shape[:2]
         # One frame per call on CPU (imagination, planning): ATen's LSTM kernel takes about half
@@ -372,8 +381,9 @@ class InteractionNet(DisplacementNet):
         super().__init__(cfg)
         self.interaction = Interaction(cfg)
 
-    def forward(self, images: torch.Tensor, forces: torch.Tensor, state=None,
-                group: Group | None = None):
+    def forward(self, images: torch.Tensor, forces: torch.Tensor,
+                state: tuple[torch.Tensor, torch.Tensor] | None = None, group: Group | None = None
+                ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
         """As :meth:`DisplacementNet.forward`, the rows grouped into worlds by ``group``."""
         if group is None:
             raise ValueError("an ioc model needs its rows grouped into worlds (group=...)")
@@ -391,7 +401,7 @@ def build(cfg: ModelConfig) -> DisplacementNet:
 ALEXNET_KEYS = {1: "features.3", 2: "features.6"}
 
 
-def load_alexnet(model: DisplacementNet, path) -> list[str]:
+def load_alexnet(model: DisplacementNet, path: str | os.PathLike) -> list[str]:
     """Initialise conv2 and conv3 from a torchvision-format AlexNet state dict on disk.
 
     Nothing is downloaded: ``path`` is a file saved with ``torch.save(alexnet.state_dict())``.

@@ -24,12 +24,22 @@ Every entry lies in [-2, 2] (:data:`VECTOR_BOUND`) for every sampled family.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from cueball.batch import WorldBatch
 from cueball.families import FORCE_RANGE, SIDE_RANGES
-from cueball.tasks import TASKS
-from cueball.world import DEFAULT_RADIUS, mass_for_radius
+from cueball.tasks import TASKS, Trial
+from cueball.world import DEFAULT_RADIUS, World, mass_for_radius
+
+if TYPE_CHECKING:
+    import torch
+
+__all__ = ["draw_state", "FAST", "MAX_VERTICES", "OBS_KINDS", "observe", "observe_trials",
+           "SIDE_REF", "table_arrays", "table_layers", "target_points", "VECTOR_BOUND",
+           "vector_observation", "vector_size", "views"]
 
 OBS_KINDS = ("pixels", "state", "vector")
 MAX_VERTICES = 16
@@ -49,7 +59,7 @@ def vector_size(balls: int) -> int:
     return 3 + 9 * balls + 3 * MAX_VERTICES
 
 
-def table_arrays(trials) -> tuple[np.ndarray, np.ndarray]:
+def table_arrays(trials: Sequence[Trial]) -> tuple[np.ndarray, np.ndarray]:
     """The trials' table vertices ``(B, MAX_VERTICES, 2)`` float32 (zero-padded) and their mask
     ``(B, MAX_VERTICES)`` bool."""
     table = np.zeros((len(trials), MAX_VERTICES, 2), np.float32)
@@ -63,7 +73,7 @@ def table_arrays(trials) -> tuple[np.ndarray, np.ndarray]:
     return table, mask
 
 
-def vector_observation(trials, positions: np.ndarray, velocities: np.ndarray,
+def vector_observation(trials: Sequence[Trial], positions: np.ndarray, velocities: np.ndarray,
                        targets: np.ndarray) -> np.ndarray:
     """The ``"vector"`` observation (module docstring) of B trials with balls at ``positions``
     / ``velocities`` ``(B, N, 2)`` and task targets ``(B, 2)``: ``(B, 51 + 9 N)`` float32."""
@@ -87,7 +97,7 @@ def vector_observation(trials, positions: np.ndarray, velocities: np.ndarray,
     return out.astype(np.float32)
 
 
-def draw_state(world, positions: np.ndarray, px: int, trail: np.ndarray | None = None
+def draw_state(world: World, positions: np.ndarray, px: int, trail: np.ndarray | None = None
                ) -> np.ndarray:
     """``world`` with its balls at ``positions`` ``(N, 2)``, its table's bounding square fitted
     to a ``(px, px, 3)`` uint8 image, with ``trail`` ``(T, N, 2)`` if given (what ``render()``
@@ -108,7 +118,7 @@ def draw_state(world, positions: np.ndarray, px: int, trail: np.ndarray | None =
     return to_uint8(img[:, :, :px, :px])[0]
 
 
-def views(batch) -> tuple[np.ndarray, np.ndarray]:
+def views(batch: WorldBatch) -> tuple[np.ndarray, np.ndarray]:
     """Per world of a :class:`cueball.batch.WorldBatch`: the top-left corner ``(B, 2)`` and side
     ``(B,)`` (world px) of the square its table is fitted into."""
     m = batch.vertex_mask[..., None]
@@ -141,7 +151,7 @@ def _scaled_scene(worlds, positions: np.ndarray | None, px: int):
     return Scene.from_batch(scaled), origin, side
 
 
-def table_layers(worlds, px: int):
+def table_layers(worlds: Sequence[World] | WorldBatch, px: int) -> torch.Tensor:
     """The tables of B worlds (or their WorldBatch) as :func:`observe` draws them, without
     balls: ``(B, 3, px, px)`` float, for ``observe(..., layer=)`` to draw balls over (a table is
     drawn once per episode, not once per observation)."""
@@ -151,8 +161,8 @@ def table_layers(worlds, px: int):
     return render_frames(scene, 1.0, origin=np.zeros(2), size=(px, px))
 
 
-def observe(worlds, positions: np.ndarray, targets: np.ndarray, px: int, layer=None,
-            overwrite_layer: bool = False) -> dict:
+def observe(worlds: Sequence[World] | WorldBatch, positions: np.ndarray, targets: np.ndarray,
+            px: int, layer: torch.Tensor | None = None, overwrite_layer: bool = False) -> dict:
     """Observations of B worlds (or their WorldBatch) with balls at ``positions`` ``(B, N,
     2)``: ``frame`` ``(B, px, px, 3)`` uint8 -- each table fitted into the image, drawn in one
     renderer call (over ``layer``, the worlds' :func:`table_layers`, when given: the same
@@ -168,15 +178,16 @@ def observe(worlds, positions: np.ndarray, targets: np.ndarray, px: int, layer=N
     return {"frame": frames, "target": target}
 
 
-def target_points(task: str, trials, positions: np.ndarray) -> np.ndarray:
+def target_points(task: str, trials: Sequence[Trial], positions: np.ndarray) -> np.ndarray:
     """Per trial ``(B, 2)``: the point the task marks (:meth:`cueball.tasks.Task.target_point`)
     with the balls at ``positions``."""
     spec = TASKS[task]
     return np.stack([spec.target_point(t, positions[i]) for i, t in enumerate(trials)])
 
 
-def observe_trials(task: str, trials, positions: np.ndarray, velocities: np.ndarray, obs: str,
-                   px: int, before: bool = True, layer=None, batch=None,
+def observe_trials(task: str, trials: Sequence[Trial], positions: np.ndarray,
+                   velocities: np.ndarray, obs: str, px: int, before: bool = True,
+                   layer: torch.Tensor | None = None, batch: WorldBatch | None = None,
                    overwrite_layer: bool = False) -> dict | np.ndarray:
     """Batched observations of ``task``'s trials with balls at ``positions`` / ``velocities``
     ``(B, N, 2)`` (see the module docstring): a dict of arrays, for ``"vector"`` one array.

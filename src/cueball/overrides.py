@@ -11,7 +11,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import numbers
-from typing import Any
+from typing import Any, TypeVar
+
+__all__ = ["override", "parse_sets"]
+
+_Config = TypeVar("_Config")
 
 
 def parse_sets(items: list[str] | None) -> dict[str, dict[str, Any]]:
@@ -31,7 +35,7 @@ def parse_sets(items: list[str] | None) -> dict[str, dict[str, Any]]:
     return out
 
 
-def override(cfg, values: dict[str, Any], where: str = ""):
+def override(cfg: _Config, values: dict[str, Any], where: str = "") -> _Config:
     """``cfg`` (a dataclass) with ``values`` replacing its fields, each checked against the kind
     of the value it replaces."""
     if not values:

@@ -27,6 +27,10 @@ import numpy as np
 from cueball.batch import Rows, WorldBatch
 from cueball.world import World
 
+__all__ = ["APPROACH_EPS", "MAX_FRAMES", "NEAR_COLLISION_WINDOW", "TOUCH_TOL", "PackedWorlds",
+           "PhysicsConfig", "Rollout", "SimulationError", "check_force_range", "kinetic_energy",
+           "momentum", "near_collision_mask", "pack", "simulate", "simulate_packed"]
+
 TOUCH_TOL = 1e-6
 """px. A contact this close and approaching counts as happening now (absorbs rounding)."""
 NEAR_COLLISION_WINDOW = 4
@@ -37,7 +41,7 @@ APPROACH_EPS = 1e-12
 """Relative normal speed below which a contact is grazing and exchanges nothing."""
 
 
-def check_force_range(force_range) -> None:
+def check_force_range(force_range: Sequence[float]) -> None:
     """``ValueError`` unless ``force_range`` is two finite force magnitudes (N) ``low, high``
     with ``0 <= low <= high`` and ``high > 0``: the one rule for every command that pushes
     balls (generation, planning, the environment)."""
@@ -86,13 +90,13 @@ class PhysicsConfig:
         """The drag rate ``k`` (per frame); 0 without friction."""
         return -float(np.log1p(-self.friction))
 
-    def warped_time(self, t) -> np.ndarray:
+    def warped_time(self, t: float | np.ndarray) -> np.ndarray:
         """``s(t)``: time in which trajectories are straight (``s = t`` without friction)."""
         t = np.asarray(t, dtype=np.float64)
         k = self.drag
         return t.copy() if k == 0.0 else -np.expm1(-k * t) / k
 
-    def velocity_scale(self, t) -> np.ndarray:
+    def velocity_scale(self, t: float | np.ndarray) -> np.ndarray:
         """``ds/dt = exp(-k t)``: real velocity = warped velocity times this."""
         t = np.asarray(t, dtype=np.float64)
         return np.exp(-self.drag * t)

@@ -17,8 +17,9 @@ import contextlib
 import functools
 import numbers
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -251,7 +252,7 @@ class _Search:
 
 def plan_shots(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial],
                keys: Sequence[tuple[int, int]], keep_last: Sequence[bool] | None = None,
-               progress=None) -> list[tuple[np.ndarray, dict]]:
+               progress: Any = None) -> list[tuple[np.ndarray, dict]]:
     """CMA-ES over the push of every trial in lockstep: each generation, the populations of all
     trials are imagined in one batched call (:func:`imagine_trials`), then each trial's search
     is told its own costs. ``keys[i]`` = ``(seed, index)`` of trial i, which seeds its search.
@@ -309,7 +310,7 @@ def _aim(cfg: PlanConfig, trial: Trial) -> np.ndarray | None:
 
 
 def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, index: int,
-              keep_last: bool = False, progress=None) -> tuple[np.ndarray, dict]:
+              keep_last: bool = False, progress: Any = None) -> tuple[np.ndarray, dict]:
     """CMA-ES over the push of one trial (:func:`plan_shots` of one): the chosen force ``(2,)``
     and a record (cost, frames imagined, last generation).
 
@@ -335,8 +336,8 @@ def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, in
 
 
 def _shots(method: str, cfg: PlanConfig, seed: int, predictor: Predictor | None,
-           keep_first: bool, keep_executed: bool, indices: Sequence[int], progress=None
-           ) -> list[dict]:
+           keep_first: bool, keep_executed: bool, indices: Sequence[int],
+           progress: Any = None) -> list[dict]:
     """Plan trials ``indices`` in lockstep, time and execute them: per trial its JSON record,
     seconds (the lockstep's planning time, shared out evenly) and what is kept."""
     indices = [int(i) for i in indices]
@@ -381,7 +382,7 @@ def _worker_shots(indices: list[int]) -> list[dict]:
 
 
 @contextlib.contextmanager
-def torch_threads(n: int | None):
+def torch_threads(n: int | None) -> Iterator[None]:
     """torch's intra-op threads set to ``n`` for the block (``None``: left as they are)."""
     import torch
 

@@ -27,6 +27,7 @@ Padded balls (worlds with fewer balls than the batch's largest) predict zeros.
 from __future__ import annotations
 
 import dataclasses
+import os
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import Any
@@ -42,6 +43,8 @@ from cueball.models import DisplacementNet, Group
 from cueball.physics import PhysicsConfig, pack, simulate_packed
 from cueball.scene import Scene
 from cueball.world import World
+
+__all__ = ["ConstantVelocity", "get", "INFERENCE_VERSION", "ModelPredictor", "Oracle", "Predictor"]
 
 INFERENCE_VERSION = 3
 """Bumped when what a learned predictor outputs for the same checkpoint and inputs changes (so
@@ -65,7 +68,7 @@ class Predictor(ABC):
 
     @abstractmethod
     def step(self, state: Any, positions: np.ndarray,
-             forces: np.ndarray) -> tuple[np.ndarray, Any]:
+             forces: np.ndarray | None) -> tuple[np.ndarray, Any]:
         """Observe frame t -> (displacements ``(B, N, h, 2)`` float64, next state)."""
 
     def select(self, state: Any, keep: np.ndarray) -> Any:
@@ -104,11 +107,12 @@ class ConstantVelocity(Predictor):
     def __init__(self, horizon: int = 20) -> None:
         self.horizon = int(horizon)
 
-    def reset(self, worlds):
+    def reset(self, worlds: Sequence[World]) -> Any:
         worlds = _worlds(worlds)
         return {"padded": WorldBatch.of(worlds), "previous": None}
 
-    def step(self, state, positions, forces=None):
+    def step(self, state: Any, positions: np.ndarray,
+             forces: np.ndarray | None = None) -> tuple[np.ndarray, Any]:
         pad = state["padded"]
         pos, f = _check_obs(positions, forces, pad.ball_mask)
         prev = state["previous"]
@@ -117,7 +121,7 @@ class ConstantVelocity(Predictor):
         out = np.repeat(u[:, :, None], self.horizon, axis=2)  # (B, N, h, 2)
         return out, {"padded": pad, "previous": pos}
 
-    def select(self, state, keep):
+    def select(self, state: Any, keep: np.ndarray) -> Any:
         prev = state["previous"]
         return {"padded": state["padded"].take(keep),
                 "previous": None if prev is None else prev[keep]}
@@ -133,13 +137,14 @@ class Oracle(Predictor):
         self.horizon = int(horizon)
         self.physics = physics or PhysicsConfig()
 
-    def reset(self, worlds):
+    def reset(self, worlds: Sequence[World]) -> Any:
         worlds = _worlds(worlds)
         packed = pack([w.replace(forces=np.zeros_like(w.forces)) for w in worlds])
         return {"packed": packed, "padded": WorldBatch.of(worlds),
                 "velocities": packed.initial_velocities}
 
-    def step(self, state, positions, forces=None):
+    def step(self, state: Any, positions: np.ndarray,
+             forces: np.ndarray | None = None) -> tuple[np.ndarray, Any]:
         pad = state["padded"]
         pos, f = _check_obs(positions, forces, pad.ball_mask)
         v = state["velocities"] + np.where(pad.ball_mask[..., None], f / pad.masses[..., None], 0)
@@ -148,7 +153,7 @@ class Oracle(Predictor):
         u = np.diff(roll.positions, axis=1).transpose(0, 2, 1, 3)  # (B, N, h, 2)
         return u, {**state, "velocities": roll.velocities[:, 1]}
 
-    def select(self, state, keep):
+    def select(self, state: Any, keep: np.ndarray) -> Any:
         return {"packed": state["packed"].take(keep), "padded": state["padded"].take(keep),
                 "velocities": state["velocities"][keep]}
 
@@ -177,8 +182,8 @@ class ModelPredictor(Predictor):
             self.model.column_major_()
 
     @classmethod
-    def load(cls, path, device: str | torch.device = "cpu", bf16: bool | None = None
-             ) -> ModelPredictor:
+    def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu",
+             bf16: bool | None = None) -> ModelPredictor:
         """From a checkpoint (``cueball train``'s ``model.safetensors``) alone, in the memory
         layout it was trained with (channels-last or not). ``bf16`` (autocast) defaults to the
         training precision on a GPU and to float32 on CPU, which plans faster there
@@ -195,7 +200,7 @@ class ModelPredictor(Predictor):
                    bf16=bf16,
                    channels_last=run.train.channels_last)
 
-    def reset(self, worlds):
+    def reset(self, worlds: Sequence[World]) -> Any:
         worlds = _worlds(worlds)
         pad = WorldBatch.of(worlds)
         b_idx, n_idx = np.nonzero(pad.ball_mask)  # the (world, ball) pairs, M of them
@@ -242,7 +247,7 @@ class ModelPredictor(Predictor):
         return state["inputs"](torch.from_numpy(pos[b_idx]))
 
     @torch.no_grad()
-    def views(self, world: World, history) -> np.ndarray:
+    def views(self, world: World, history: np.ndarray) -> np.ndarray:
         """What the network sees of ``world`` after the frames ``history`` ``(F, N, 2)``: per
         ball the K most recent images, oldest first, ``(N, K, C, P, P)`` floats in [0, 1] --
         as :meth:`step` stacks them (before frame K - 1, frame 0 repeats). FC: the frame (the
@@ -257,7 +262,8 @@ class ModelPredictor(Predictor):
         return torch.stack(frames, 1).float().cpu().numpy()
 
     @torch.no_grad()
-    def step(self, state, positions, forces=None):
+    def step(self, state: Any, positions: np.ndarray,
+             forces: np.ndarray | None = None) -> tuple[np.ndarray, Any]:
         pad = state["padded"]
         pos, f = _check_obs(positions, forces, pad.ball_mask)
         b_idx, n_idx = state["pairs"]
@@ -291,7 +297,7 @@ class ModelPredictor(Predictor):
         out[b_idx, n_idx] = u[:, 0].float().cpu().numpy()
         return out, {**state, "images": imgs, "lstm": lstm, "fresh": None, "previous": pos}
 
-    def restart(self, state, balls):
+    def restart(self, state: Any, balls: np.ndarray) -> Any:
         """OC and FC keep an LSTM state and an image history per (world, ball) pair: the
         restarted pairs' are zeroed (what :meth:`reset` starts from) and their history begins
         again at the next frame. Every push of the training data met such a fresh state (the
@@ -306,7 +312,7 @@ class ModelPredictor(Predictor):
         fresh = torch.from_numpy(pm).to(state["images"].device)
         return {**state, "lstm": tuple(x * keep for x in state["lstm"]), "fresh": fresh}
 
-    def select(self, state, keep):
+    def select(self, state: Any, keep: np.ndarray) -> Any:
         keep = np.asarray(keep, bool)
         b_idx, n_idx = state["pairs"]
         pk = keep[b_idx]  # the (world, ball) pairs of the kept worlds

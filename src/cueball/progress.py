@@ -11,10 +11,17 @@ from __future__ import annotations
 import os
 import sys
 import time
+from typing import TYPE_CHECKING, Any, TextIO
+
+if TYPE_CHECKING:
+    from tqdm import tqdm
+
+__all__ = ["LineProgress", "progress_bar"]
 
 
 def progress_bar(total: int | float, desc: str, unit: str = "it", enabled: bool = True,
-                 initial: int | float = 0, stream=None, every: float | None = None, **tqdm_kw):
+                 initial: int | float = 0, stream: TextIO | None = None,
+                 every: float | None = None, **tqdm_kw: Any) -> tqdm | LineProgress:
     """A tqdm bar on a terminal, a :class:`LineProgress` elsewhere, or a silent one when not
     ``enabled``; all three take ``update``, ``set_postfix`` and ``close`` and are context
     managers (silent under ``cueball --quiet``)."""
@@ -43,8 +50,8 @@ class LineProgress:
     """Plain progress lines for logs: ``desc: 120/4000 step (3 %), 7.1 step/s, 9 min 06 s
     left; loss=0.41`` every ``every`` seconds of work and once at the end."""
 
-    def __init__(self, total, desc: str, unit: str = "it", initial=0, stream=None,
-                 every: float = 30.0) -> None:
+    def __init__(self, total: int | float, desc: str, unit: str = "it", initial: int | float = 0,
+                 stream: TextIO | None = None, every: float = 30.0) -> None:
         self.total, self.desc, self.unit = total, desc, unit
         self.n = initial
         self.stream = sys.stderr if stream is None else stream
@@ -54,14 +61,14 @@ class LineProgress:
         self._last = self._t0
         self._closed = False
 
-    def update(self, n=1) -> None:
+    def update(self, n: int | float = 1) -> None:
         self.n += n
         now = time.monotonic()
         if now - self._last >= self.every:
             self._last = now
             self._print(now)
 
-    def set_postfix(self, **values) -> None:
+    def set_postfix(self, **values: object) -> None:
         self.postfix = ", ".join(f"{k}={v}" for k, v in values.items())
 
     def close(self) -> None:
@@ -69,10 +76,10 @@ class LineProgress:
             self._closed = True
             self._print(time.monotonic(), done=True)
 
-    def __enter__(self):
+    def __enter__(self) -> LineProgress:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def line(self, now: float, done: bool = False) -> str:

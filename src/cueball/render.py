@@ -24,8 +24,11 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from cueball.scene import Scene, to_tensor
+from cueball.scene import Scene, TensorLike, to_tensor
 from cueball.world import WALL_BAND
+
+__all__ = ["COLORS", "LUMA", "MAX_FRAME_PX", "FrameRenderer", "GlimpseRenderer", "frame_view",
+           "render_ball_glimpses", "render_frames", "render_glimpses", "to_uint8"]
 
 LUMA = (0.299, 0.587, 0.114)
 """Greyscale weights (ITU-R BT.601 luma) applied to RGB colours."""
@@ -45,10 +48,11 @@ def frame_view(scene: Scene, pixel_size: float = 1.0,
     return lo - pad, (hi - lo) + 2 * pad
 
 
-def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin=None, size=None,
-                  color: str = "rgb", trails=None, trail_alpha=None, trail_colors=None,
-                  trail_width: float = 3.0, chunk_pixels: int | None = None,
-                  background: torch.Tensor | None = None,
+def render_frames(scene: Scene, pixel_size: float = 1.0, *, origin: TensorLike | None = None,
+                  size: TensorLike | None = None, color: str = "rgb",
+                  trails: TensorLike | None = None, trail_alpha: TensorLike | None = None,
+                  trail_colors: TensorLike | None = None, trail_width: float = 3.0,
+                  chunk_pixels: int | None = None, background: torch.Tensor | None = None,
                   overwrite_background: bool = False) -> torch.Tensor:
     """Render whole frames ``(B, C, H, W)`` (C = 3 for ``"rgb"``, 1 for ``"grey"``).
 
@@ -120,8 +124,9 @@ class FrameRenderer:
     origin=origin, size=size, color=color)`` (the ``background`` path of
     :func:`render_frames`)."""
 
-    def __init__(self, scene: Scene, pixel_size: float = 1.0, *, origin=None, size=None,
-                 color: str = "rgb", prepared: tuple | None = None) -> None:
+    def __init__(self, scene: Scene, pixel_size: float = 1.0, *, origin: TensorLike | None = None,
+                 size: TensorLike | None = None, color: str = "rgb",
+                 prepared: tuple | None = None) -> None:
         _check_color(color)
         self.scene, self.color = scene, color
         if prepared is None:
@@ -150,8 +155,8 @@ class FrameRenderer:
                        layer.clone(), in_place=True, static=static)
 
 
-def render_glimpses(scene: Scene, centers, glimpse_world: float = 600.0, glimpse_px: int = 64,
-                    *, color: str = "rgb", items=None,
+def render_glimpses(scene: Scene, centers: TensorLike, glimpse_world: float = 600.0,
+                    glimpse_px: int = 64, *, color: str = "rgb", items: TensorLike | None = None,
                     chunk_pixels: int | None = None) -> torch.Tensor:
     """Render square glimpses ``(M, C, G, G)`` of ``glimpse_world`` world px centred exactly on
     ``centers`` ``(M, 2)``, at ``G = glimpse_px`` pixels.
@@ -216,7 +221,7 @@ class GlimpseRenderer:
                        self.c0, self.step, self.color, None, None, static=self.static)
 
 
-def render_ball_glimpses(scene: Scene, ball=None, glimpse_world: float = 600.0,
+def render_ball_glimpses(scene: Scene, ball: TensorLike | None = None, glimpse_world: float = 600.0,
                          glimpse_px: int = 64, *, color: str = "rgb",
                          chunk_pixels: int | None = None) -> torch.Tensor:
     """Glimpses centred on balls: ``ball`` an int or ``(B,)`` ints -> ``(B, C, G, G)``, each
@@ -360,8 +365,7 @@ def _edge_dist2(a: torch.Tensor, b: torch.Tensor, xs: torch.Tensor,
     uy = torch.where(pos, dy / torch.where(pos, length, 1), 0)
     h = (length * 0.5)[..., None]  # (M, V, 1)
     mid = (a + b) * 0.5
-    px = xs - mid[..., 0:1]  # (M, V, W)
-    py = ys - mid[..., 1:2]  # (M, V, H)
+    px, py = xs - mid[..., 0:1], ys - mid[..., 1:2]  # (M, V, W), (M, V, H)
     wx, wy = px * ux[..., None], py * uy[..., None]  # along: (M, V, W), (M, V, H)
     qx, qy = px * uy[..., None], py * ux[..., None]  # across: q = qx - qy
     # Separable terms, valid where the edge is axis-aligned (uy == 0 or ux == 0).
@@ -527,14 +531,12 @@ def _trail_patches(cov: torch.Tensor, a: torch.Tensor, b: torch.Tensor, al: torc
         sl = slice(lo, lo + per)
         sa, sb, sal, sbl, sbase = a[sl], b[sl], al[sl], bl[sl], base[sl]
         corner = torch.floor(torch.minimum(sa, sb) - reach).to(torch.long)  # (S, 2)
-        jj = corner[:, 0:1] + offs  # (S, P) columns
-        ii = corner[:, 1:2] + offs  # (S, P) rows
+        jj, ii = corner[:, 0:1] + offs, corner[:, 1:2] + offs  # (S, P): columns, rows
         x, y = jj.to(a.dtype), ii.to(a.dtype)
         d = sb - sa
         l2 = (d * d).sum(1)
         inv = torch.where(l2 > 0, 1 / torch.where(l2 > 0, l2, 1), 0)  # (S,)
-        rx = x - sa[:, 0:1]  # (S, P)
-        ry = y - sa[:, 1:2]
+        rx, ry = x - sa[:, 0:1], y - sa[:, 1:2]  # (S, P)
         t = ((rx * d[:, 0:1])[:, None, :] + (ry * d[:, 1:2])[:, :, None]) * inv[:, None, None]
         t = t.clamp_(0, 1)  # (S, P, P)
         ex = rx[:, None, :] - t * d[:, 0, None, None]

@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -43,6 +44,10 @@ from cueball.progress import progress_bar
 from cueball.report import report_text
 from cueball.stages import Context, Stage, load_state, run_stages, select
 from cueball.tasks import TASKS, Task
+
+__all__ = ["GROUPS", "IMAGINE_SETS", "IMAGINE_VIDEOS", "METHODS", "PAPER_TABLE2", "PLANNER_VERSION",
+           "PLANS", "PRESETS", "RUNS", "RUN_SPECS", "TRAIN_SETS", "PlanSpec", "ReproducePreset",
+           "RunSpec", "reproduce", "stages"]
 
 TRAIN_SETS = {"rect-1b": ("rect", 1, 0), "rect-2b": ("rect", 2, 1), "rect-3b": ("rect", 3, 2),
               "mixed-1b": ("mixed", 1, 4), "mixed-convex-1b": ("mixed-convex", 1, 5)}
@@ -391,7 +396,8 @@ def _protocol() -> dict:
 
 
 def reproduce(out: str | Path, preset: str = "cpu", only: list[str] | None = None,
-              device: str = "cpu", progress: bool = True, log=print) -> dict:
+              device: str = "cpu", progress: bool = True,
+              log: Callable[[str], None] = print) -> dict:
     """Run (or resume) a reproduction into ``out``. Returns ``{"ran": [...], "skipped":
     [...], "stages": records}`` (the records as in ``stages.json``)."""
     from cueball.devices import check_device

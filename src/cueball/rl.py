@@ -13,14 +13,21 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cueball.checks import check_int, check_number
 from cueball.sb3 import SB3VecEnv
 from cueball.tasks import TASKS
+
+if TYPE_CHECKING:
+    import numpy.typing as npt
+    from matplotlib.figure import Figure
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs
 
 __all__ = ["PPORecipe", "score_actions", "train_ppo"]
 
@@ -61,7 +68,8 @@ class PPORecipe:
         check_int("eval_episodes", self.eval_episodes, 1, 100_000)
 
 
-def score_actions(recipe: PPORecipe, act, venv: SB3VecEnv | None = None) -> dict:
+def score_actions(recipe: PPORecipe, act: Callable[[VecEnvObs, SB3VecEnv], npt.ArrayLike],
+                  venv: SB3VecEnv | None = None) -> dict:
     """The recipe's evaluation episodes played by ``act(obs, venv) -> actions``: the mean score
     distance (px) and the hit rates (%), one push each."""
     venv = venv or SB3VecEnv(recipe.eval_episodes, task=recipe.task, family=recipe.family,
@@ -76,7 +84,8 @@ def score_actions(recipe: PPORecipe, act, venv: SB3VecEnv | None = None) -> dict
     return out
 
 
-def train_ppo(recipe: PPORecipe, out: str | Path, progress=print) -> dict:
+def train_ppo(recipe: PPORecipe, out: str | Path,
+              progress: Callable[[str], None] = print) -> dict:
     """Train PPO on ``recipe`` and write ``out/curve.json`` (the recipe, the learning curve, the
     baselines), ``out/curve.png`` and ``out/policy.safetensors`` (the policy's weights)."""
     import torch
@@ -136,11 +145,11 @@ def train_ppo(recipe: PPORecipe, out: str | Path, progress=print) -> dict:
     return result
 
 
-def curve_figure(result: dict):
+def curve_figure(result: dict) -> Figure:
     """The learning curve (mean score distance against steps) with the baselines as lines."""
-    from cueball.figures import _pyplot
+    from cueball.figures import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 3.4))
     c = result["curve"]
     ax.plot([r["steps"] for r in c], [r["mean_px"] for r in c], "o-", ms=3, label="PPO")

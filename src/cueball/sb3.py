@@ -26,19 +26,28 @@ then :class:`cueball.env.BilliardsEnv` reset with that seed.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 try:
-    from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+    from stable_baselines3.common.vec_env.base_vec_env import (
+        VecEnv,
+        VecEnvIndices,
+        VecEnvObs,
+        VecEnvStepReturn,
+    )
 except ModuleNotFoundError as exc:  # an optional extra
     raise ModuleNotFoundError("cueball.sb3 needs stable-baselines3: pip install 'cueball[rl]' "
                               "(or pip install stable-baselines3)") from exc
 
 from cueball.env import BilliardsVectorEnv
 
+if TYPE_CHECKING:
+    import gymnasium
+
 __all__ = ["SB3VecEnv"]
+
 
 class SB3VecEnv(VecEnv):
     """``num_envs`` planning episodes as an SB3 ``VecEnv``; keyword arguments are
@@ -52,7 +61,7 @@ class SB3VecEnv(VecEnv):
         self._started = False
 
     # -- the VecEnv API ---------------------------------------------------------------------
-    def reset(self):
+    def reset(self) -> VecEnvObs:
         seeds = None if all(s is None for s in self._seeds) else [
             int(np.random.SeedSequence().entropy % 2**32) if s is None else int(s)
             for s in self._seeds]
@@ -68,7 +77,7 @@ class SB3VecEnv(VecEnv):
     def step_async(self, actions: np.ndarray) -> None:
         self._actions = np.asarray(actions)
 
-    def step_wait(self):
+    def step_wait(self) -> VecEnvStepReturn:
         if not self._started:
             raise RuntimeError("call reset() before step()")
         obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
@@ -86,19 +95,20 @@ class SB3VecEnv(VecEnv):
     def close(self) -> None:
         self.venv.close()
 
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         values = self.venv.get_attr(attr_name)
         return [values[i] for i in self._get_indices(indices)]
 
-    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         self.venv.set_attr(attr_name, value)  # refused: one configuration for every env
 
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs
-                   ) -> list[Any]:
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
+                   **method_kwargs: Any) -> list[Any]:
         values = self.venv.call(method_name, *method_args, **method_kwargs)
         return [values[i] for i in self._get_indices(indices)]
 
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+    def env_is_wrapped(self, wrapper_class: type[gymnasium.Wrapper],
+                       indices: VecEnvIndices = None) -> list[bool]:
         return [False for _ in self._get_indices(indices)]  # no Gymnasium wrappers inside
 
     def get_images(self) -> list[np.ndarray | None]:

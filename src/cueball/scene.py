@@ -8,11 +8,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 import torch
 
 from cueball.batch import Rows, WorldBatch
 from cueball.world import World
 
+__all__ = ["SCENE_FIELDS", "Scene", "TensorLike", "to_tensor"]
+
+TensorLike = torch.Tensor | npt.ArrayLike
+"""What :func:`to_tensor` converts: a tensor, a numpy array, or what ``numpy.array`` takes (a
+nested sequence of numbers, a number)."""
 _FAR = 1e18
 """Masked edges are moved this far away (world px), so they are never the nearest."""
 
@@ -36,7 +42,8 @@ class Scene(Rows):
     wall_color: torch.Tensor  # (B, 3) RGB in [0, 1]
 
     @classmethod
-    def from_worlds(cls, worlds: Sequence[World], positions=None, *, device=None,
+    def from_worlds(cls, worlds: Sequence[World], positions: TensorLike | None = None, *,
+                    device: str | torch.device | None = None,
                     dtype: torch.dtype = torch.float32) -> Scene:
         """Pack worlds (which may differ in vertex and ball counts) into one padded batch
         (:class:`cueball.batch.WorldBatch`, then :meth:`from_batch`).
@@ -51,7 +58,8 @@ class Scene(Rows):
         return cls.from_batch(WorldBatch.of(worlds), positions, device=device, dtype=dtype)
 
     @classmethod
-    def from_batch(cls, batch: WorldBatch, positions=None, *, device=None,
+    def from_batch(cls, batch: WorldBatch, positions: TensorLike | None = None, *,
+                   device: str | torch.device | None = None,
                    dtype: torch.dtype | None = None) -> Scene:
         """The scene of a :class:`cueball.batch.WorldBatch` (float32 unless ``dtype``)."""
         dtype = torch.float32 if dtype is None else dtype
@@ -81,7 +89,8 @@ class Scene(Rows):
         return self.vertices.dtype
 
     # -- derived scenes ---------------------------------------------------------------------
-    def to(self, device=None, dtype: torch.dtype | None = None) -> Scene:
+    def to(self, device: str | torch.device | None = None,
+           dtype: torch.dtype | None = None) -> Scene:
         """The same scene on another device and/or float dtype."""
 
         def move(x):
@@ -89,7 +98,7 @@ class Scene(Rows):
 
         return Scene(*(move(getattr(self, f)) for f in SCENE_FIELDS))
 
-    def with_positions(self, positions) -> Scene:
+    def with_positions(self, positions: TensorLike) -> Scene:
         """The same worlds with balls at ``positions`` ``(B, N, 2)`` (e.g. one simulated frame)."""
         p = to_tensor(positions, self.device, self.dtype)
         if p.shape != self.positions.shape:
@@ -98,11 +107,11 @@ class Scene(Rows):
         return Scene(self.vertices, self.vertex_mask, p, self.radii, self.ball_mask,
                      self.ball_colors, self.wall_color)
 
-    def take(self, index) -> Scene:
+    def take(self, index: TensorLike) -> Scene:
         """Select (or repeat) batch items: ``index`` ``(M,)`` of ints -> a scene of M items."""
         return super().take(to_tensor(index, self.device, torch.long))
 
-    def frames(self, positions) -> Scene:
+    def frames(self, positions: TensorLike) -> Scene:
         """Every frame of B trajectories at once: ``positions`` ``(B, T, N, 2)`` -> a scene of
         ``B * T`` items, item ``b * T + t`` being world ``b`` at frame ``t``."""
         p = to_tensor(positions, self.device, self.dtype)
@@ -114,7 +123,7 @@ class Scene(Rows):
         idx = torch.arange(n_b, device=self.device).repeat_interleave(t)
         return self.take(idx).with_positions(p.reshape(n_b * t, n_n, 2))
 
-    def per_item(self, x, name: str) -> torch.Tensor:
+    def per_item(self, x: TensorLike, name: str) -> torch.Tensor:
         """A point ``(2,)`` or per-item points ``(B, 2)`` (``name`` in the error) as a
         ``(B, 2)`` tensor on the scene's device, of its dtype."""
         t = to_tensor(x, self.device, self.dtype)
@@ -183,7 +192,8 @@ def _pad_positions(positions, counts, scene: Scene) -> torch.Tensor:
     return to_tensor(out, scene.device, scene.dtype)
 
 
-def to_tensor(x, device, dtype: torch.dtype) -> torch.Tensor:
+def to_tensor(x: TensorLike, device: str | torch.device | None,
+              dtype: torch.dtype) -> torch.Tensor:
     """``x`` (tensor, array or nested sequence) as a tensor on ``device`` of ``dtype``."""
     if not isinstance(x, torch.Tensor):
         x = torch.from_numpy(np.array(x))  # a copy: world arrays are read-only

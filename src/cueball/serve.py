@@ -31,10 +31,11 @@ import json
 import logging
 import time
 from collections import deque
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from fastapi import Request
 from pydantic import BaseModel, ConfigDict
@@ -42,6 +43,14 @@ from pydantic import BaseModel, ConfigDict
 from cueball import service
 from cueball.service import DEFAULT_MODELS, BadRequest, Limits, Predictors
 from cueball.tasks import TASKS
+
+if TYPE_CHECKING:
+    from fastapi import FastAPI
+    from starlette.types import ASGIApp, Receive, Scope, Send
+
+__all__ = ["Body", "BodyLimit", "create_app", "GlimpsesIn", "HostCheck", "ImagineIn",
+           "LOOPBACK_NAMES", "MAX_BODY_BYTES", "PlanIn", "SAFE_HEADERS", "serve", "ServeConfig",
+           "SimulateIn", "TimingIn", "WEB", "WorldIn"]
 
 log = logging.getLogger("cueball.serve")
 
@@ -132,7 +141,7 @@ def _url_host(host: str) -> str:
     return f"[{host}]" if ":" in host else host
 
 
-async def _json_error(send, status: int, message: str) -> None:
+async def _json_error(send: Send, status: int, message: str) -> None:
     body = json.dumps({"error": message}).encode()
     await send({"type": "http.response.start", "status": status,
                 "headers": [(b"content-type", b"application/json"),
@@ -144,10 +153,10 @@ class HostCheck:
     """ASGI middleware of a loopback server: a request whose ``Host`` header (its port aside)
     is not one of ``allowed`` gets the documented JSON 400 (DNS rebinding)."""
 
-    def __init__(self, app, allowed: set[str]) -> None:
+    def __init__(self, app: ASGIApp, allowed: set[str]) -> None:
         self.app, self.allowed = app, {h.lower() for h in allowed}
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] in ("http", "websocket"):
             host = dict(scope["headers"]).get(b"host", b"").decode("latin-1").lower()
             if host.startswith("["):  # [::1]:8000
@@ -166,10 +175,10 @@ class BodyLimit:
     """ASGI middleware: a body declared over :data:`MAX_BODY_BYTES`, or sent without a
     ``Content-Length``, is answered 413 / 411 before a byte of it is read or parsed."""
 
-    def __init__(self, app, limit: int = MAX_BODY_BYTES) -> None:
+    def __init__(self, app: ASGIApp, limit: int = MAX_BODY_BYTES) -> None:
         self.app, self.limit = app, limit
 
-    async def __call__(self, scope, receive, send):
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] == "http" and scope["method"] in ("POST", "PUT", "PATCH"):
             headers = dict(scope["headers"])
             length = headers.get(b"content-length")
@@ -187,7 +196,7 @@ class BodyLimit:
 
 
 # -- the app -------------------------------------------------------------------------------------
-def create_app(cfg: ServeConfig, preds: Predictors | None = None):
+def create_app(cfg: ServeConfig, preds: Predictors | None = None) -> FastAPI:
     """The ASGI app (FastAPI) of ``cfg``; ``preds`` reuses loaded predictors (tests)."""
     from fastapi import FastAPI
     from fastapi.exceptions import RequestValidationError
@@ -366,7 +375,7 @@ def create_app(cfg: ServeConfig, preds: Predictors | None = None):
     return app
 
 
-def serve(cfg: ServeConfig, echo=print) -> None:
+def serve(cfg: ServeConfig, echo: Callable[[str], None] = print) -> None:
     """Load the models, print the URL and serve until interrupted (uvicorn's log level follows
     ``cueball --quiet / --verbose``: :func:`cueball.logs.uvicorn_level`)."""
     import uvicorn

@@ -15,15 +15,28 @@ import math
 import re
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cueball.families import FAMILIES, FORCE_RANGE
 from cueball.tasks import TASKS
 from cueball.world import World
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from cueball.predictors import ModelPredictor, Predictor
+
+__all__ = ["BadRequest", "Cancel", "Cancelled", "check_ball", "check_force", "check_frames",
+           "check_glimpse_frames", "check_host", "check_plan", "check_speeds", "check_timing",
+           "DEFAULT_MODELS", "EXACT", "glimpses", "imagine_push", "info", "is_loopback", "Limits",
+           "markdown_page", "model_name", "OUTCOME_FIELDS", "parse_world", "plan_push", "png_url",
+           "Predictors", "RESULTS_CSP", "results_file", "results_index", "results_root", "rounded",
+           "sample", "simulate_world", "table_picture", "world_record"]
 
 OUTCOME_FIELDS = ("collided", *dict.fromkeys(f for t in TASKS.values() for f in t.outcome_fields))
 """The outcome fields of a planned shot's score (every task's; None where not the shot's)."""
@@ -105,7 +118,7 @@ def model_name(spec: str) -> str:
 class Predictors:
     """The predictors a server offers, by name: its checkpoints plus CV and the Oracle."""
 
-    def __init__(self, specs, device: str = "cpu") -> None:
+    def __init__(self, specs: Iterable[str], device: str = "cpu") -> None:
         from cueball.predictors import get
 
         self.specs: dict[str, str] = {}
@@ -120,13 +133,13 @@ class Predictors:
             self.by_name[name] = get(name, horizon=1)
             self.specs[name] = name
 
-    def __getitem__(self, name: str):
+    def __getitem__(self, name: str) -> Predictor:
         if name not in self.by_name:
             raise BadRequest(f"unknown model {name!r}; this server has "
                              f"{', '.join(self.by_name)}", 404)
         return self.by_name[name]
 
-    def learned(self, name: str):
+    def learned(self, name: str) -> ModelPredictor:
         pred = self[name]
         if not getattr(pred, "learned", False):
             raise BadRequest(f"{name!r} is not a learned model: it has no glimpses")
@@ -150,7 +163,7 @@ class Predictors:
 
 
 # -- validation and conversion ------------------------------------------------------------------
-def rounded(a, digits: int = 3):
+def rounded(a: ArrayLike, digits: int = 3) -> list:
     """A numpy array as nested lists for JSON, rounded, NaN / inf as null."""
     arr = np.round(np.asarray(a, dtype=np.float64), digits)
     out = arr.astype(object)
@@ -208,7 +221,7 @@ def check_ball(world: World, ball: int, what: str = "ball") -> int:
     return int(ball)
 
 
-def check_force(force) -> np.ndarray:
+def check_force(force: ArrayLike) -> np.ndarray:
     f = np.asarray(force, dtype=np.float64)
     mag = float(np.linalg.norm(f))
     if f.shape != (2,) or not np.isfinite(f).all() or mag > FORCE_RANGE[1] * (1 + 1e-9):
@@ -309,7 +322,7 @@ def imagine_push(preds: Predictors, world: World, ball: int, force: np.ndarray, 
             "seconds": {k: round(v, 4) for k, v in seconds.items()}}
 
 
-def glimpses(preds: Predictors, world: World, model: str, positions) -> dict:
+def glimpses(preds: Predictors, world: World, model: str, positions: ArrayLike) -> dict:
     """What ``model`` sees at the last frame of ``positions`` ``(F, N, 2)``: per ball its image
     stack (the K most recent frames, oldest first) as PNG data URLs."""
     pred = preds.learned(model)
@@ -334,8 +347,9 @@ def glimpses(preds: Predictors, world: World, model: str, positions) -> dict:
             "balls": images}
 
 
-def plan_push(preds: Predictors, world: World, task: str, ball: int, target, target_ball,
-              model: str, seed: int, cancel: Cancel | None = None) -> dict:
+def plan_push(preds: Predictors, world: World, task: str, ball: int, target: ArrayLike | None,
+              target_ball: int | None, model: str, seed: int, cancel: Cancel | None = None
+              ) -> dict:
     """One planned shot: CMA-ES over imagined pushes of ``ball`` (the same planner as
     ``cueball plan``, one trial), executed in the simulator and scored; ``cancel`` is polled
     between generations (:class:`Cancelled`)."""

@@ -31,6 +31,8 @@ from cueball.evaluate import (
 from cueball.figures import figure4
 from cueball.fileio import atomic_write, write_json
 
+__all__ = ["MODELS", "PAPER_TABLE1", "Entry", "find_models", "paper_entries", "run_suite", "tables"]
+
 # The paper's Table 1 (1-ball rect): (angle°, magnitude) at t+1, t+5, t+20.
 PAPER_TABLE1 = {
     "cv": {"overall": [(3.0, 0.00), (11.8, 0.01), (45.3, 0.01)],

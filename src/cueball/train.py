@@ -45,6 +45,10 @@ from cueball.models import ConvLayer, DisplacementNet, Group, ModelConfig, build
 from cueball.progress import progress_bar
 from cueball.windows import WindowDataset
 
+__all__ = ["DERIVED", "PRESETS", "SECTIONS", "Preset", "RunConfig", "TrainConfig", "configure",
+           "flatten_worlds", "horizon_weights", "init_from", "native_bf16", "prediction_error",
+           "prediction_loss", "resolve", "save_checkpoint", "train"]
+
 
 @dataclass(frozen=True)
 class Preset:
@@ -61,8 +65,7 @@ class Preset:
     kind_model: dict = field(default_factory=dict)
     """Per model kind, ``ModelConfig`` fields that differ from the defaults (FC's norm)."""
     kind_window: dict = field(default_factory=dict)
-    """Per model kind, ``WindowConfig`` fields that differ from ``window`` (IOC's contact
-    share)."""
+    """Per model kind, ``WindowConfig`` fields that differ from ``window`` (IOC's contact share)."""
     bf16_if_native: bool = False
     """``train.bf16`` holds only where the device computes bf16 natively (:func:`native_bf16`);
     elsewhere the run resolves to float32, which is faster there. The resolved value is what
@@ -200,8 +203,7 @@ def configure(run: RunConfig, sets: dict[str, dict]) -> RunConfig:
     nested = sorted(set(top) & {*SECTIONS, "cueball_version"})
     if nested:
         raise ValueError(f"{nested[0]} is a section or fixed; set {nested[0]}.FIELD=VALUE")
-    return override(dataclasses.replace(run, window=window, model=model, train=train), top,
-                    "run")
+    return override(dataclasses.replace(run, window=window, model=model, train=train), top, "run")
 
 
 # -- loss ---------------------------------------------------------------------------------------
@@ -232,7 +234,8 @@ def prediction_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
 
 # -- checkpoints --------------------------------------------------------------------------------
 def save_checkpoint(path: Path, model: DisplacementNet, run: RunConfig, step: int,
-                    optimizer=None, scheduler=None) -> Path:
+                    optimizer: torch.optim.Optimizer | None = None,
+                    scheduler: torch.optim.lr_scheduler.LRScheduler | None = None) -> Path:
     """Write a self-describing checkpoint atomically: a model checkpoint (safetensors) for a
     ``.safetensors`` path, else a resume state (torch's format, tensors and plain containers
     only) with the optimizer, scheduler and RNG state."""
@@ -282,10 +285,9 @@ class _Dist:
 
 
 def init_from(model: DisplacementNet, path: str) -> None:
-    """Start ``model`` from the weights of checkpoint ``path`` (``--init``): a model of the
-    same config, or for an ``ioc`` model also an ``oc`` one of the same sizes, whose weights
-    fill all but the interaction module (which starts at zero: the same predictions as the
-    OC model)."""
+    """Start ``model`` from the weights of checkpoint ``path`` (``--init``): a model of the same
+    config, or for an ``ioc`` model also an ``oc`` one of the same sizes, whose weights fill all
+    but the interaction module (which starts at zero: the same predictions as the OC model)."""
     src = read_checkpoint(path)
     model_from_checkpoint(src, where=f"--init {path}")  # checks the weights
     have, want = ModelConfig.from_dict(src["model_config"]), model.config
@@ -409,7 +411,7 @@ def _as_run(d: dict) -> RunConfig | None:
         return None
 
 
-def flatten_worlds(batch: dict, history: int, device) -> tuple[dict, Group]:
+def flatten_worlds(batch: dict, history: int, device: str | torch.device) -> tuple[dict, Group]:
     """A batch of B world windows (every entry ``(B, N, ...)``) as B * N rows (world-major)
     and their :class:`cueball.models.Group`; a padded slot's targets are masked out."""
     if "states" not in batch:
@@ -432,8 +434,7 @@ def _kill_switch() -> int | None:
 
 def train(run: RunConfig, out: str | os.PathLike, resume: bool = False,
           progress: bool = True) -> Path:
-    """Train ``run`` into folder ``out``; returns the final checkpoint
-    ``out/model.safetensors``.
+    """Train ``run`` into folder ``out``; returns the final checkpoint ``out/model.safetensors``.
 
     Under ``torchrun`` (``WORLD_SIZE > 1``) the processes split every minibatch
     (DistributedDataParallel; gloo on CPU, nccl on GPU) and rank 0 alone writes.

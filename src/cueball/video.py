@@ -5,10 +5,17 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from cueball.fileio import atomic_write
+
+if TYPE_CHECKING:
+    from cueball.world import World
+
+__all__ = ["CAPTION_PX", "VIDEO_SUFFIXES", "caption_band", "check_video", "check_video_path",
+           "iter_rollout_frames", "rollout_frames", "write_video"]
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
 
@@ -45,8 +52,9 @@ def _pad_to_multiple(frames: np.ndarray, k: int) -> np.ndarray:
     return np.pad(frames, ((0, 0), (0, ph), (0, pw), (0, 0)), constant_values=255)
 
 
-def rollout_frames(world, positions, *, trail: int = 40, pixel_size: float = 1.0,
-                   color: str = "rgb", chunk: int = 16, progress=None) -> np.ndarray:
+def rollout_frames(world: World, positions: np.ndarray, *, trail: int = 40,
+                   pixel_size: float = 1.0, color: str = "rgb", chunk: int = 16,
+                   progress: Any = None) -> np.ndarray:
     """Render a simulated world at every frame with fading trails: ``(T+1, H, W, C)`` floats
     (:func:`iter_rollout_frames`, all at once)."""
     return np.concatenate(list(iter_rollout_frames(world, positions, trail=trail,
@@ -54,9 +62,9 @@ def rollout_frames(world, positions, *, trail: int = 40, pixel_size: float = 1.0
                                                    chunk=chunk, progress=progress)), axis=0)
 
 
-def iter_rollout_frames(world, positions, *, trail: int = 40, pixel_size: float = 1.0,
-                        color: str = "rgb", chunk: int = 16, progress=None
-                        ) -> Iterator[np.ndarray]:
+def iter_rollout_frames(world: World, positions: np.ndarray, *, trail: int = 40,
+                        pixel_size: float = 1.0, color: str = "rgb", chunk: int = 16,
+                        progress: Any = None) -> Iterator[np.ndarray]:
     """Render a simulated world at every frame with fading trails, ``chunk`` frames at a time:
     ``(t, H, W, C)`` floats per chunk.
 
@@ -96,7 +104,8 @@ CAPTION_PX = 20
 """Height of the caption band drawn above labelled videos (:func:`caption_band`)."""
 
 
-def caption_band(width: int, captions, height: int = CAPTION_PX) -> np.ndarray:
+def caption_band(width: int, captions: Iterable[tuple[float, str]],
+                 height: int = CAPTION_PX) -> np.ndarray:
     """A white band ``(height, width, 3)`` of floats in [0, 1] with black text: ``captions`` are
     ``(x, text)`` pairs, ``x`` the text's left edge in pixels (negative: its right edge, counted
     from the band's right end). Drawn with Pillow's built-in font, so nothing is fetched."""

@@ -80,13 +80,17 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Sequence
 
 import numpy as np
 import torch
 
 from cueball.checks import check_int
-from cueball.dataset import BilliardsData
+from cueball.dataset import BilliardsData, Shard
 from cueball.inputs import WindowConfig, render_inputs
+
+__all__ = ["HIDE_FAR", "HIDE_SCALE", "N_WALL_GROUPS", "WindowDataset", "hidden_walls",
+           "is_rectangle", "view_tables", "wall_contacts", "window_states"]
 
 
 class WindowDataset(torch.utils.data.Dataset):
@@ -103,7 +107,8 @@ class WindowDataset(torch.utils.data.Dataset):
 
     def __init__(self, data: BilliardsData | str | os.PathLike, config: WindowConfig,
                  samples: int, seed: int = 0, render: bool = True,
-                 render_batches: bool = True, sequences=None) -> None:
+                 render_batches: bool = True,
+                 sequences: Sequence[int] | np.ndarray | None = None) -> None:
         if not isinstance(config, WindowConfig):
             raise TypeError(f"config must be a WindowConfig, got {type(config).__name__}")
         check_int("samples", samples, 1)
@@ -299,7 +304,8 @@ class WindowDataset(torch.utils.data.Dataset):
             item["states"] = states
         return item
 
-    def states(self, shard, j: int, ball: int, pos: np.ndarray, tables=None) -> dict:
+    def states(self, shard: Shard, j: int, ball: int, pos: np.ndarray,
+               tables: np.ndarray | None = None) -> dict:
         """:func:`window_states` padded to this dataset's vertex and ball counts."""
         return window_states(shard, j, ball, pos, self.max_vertices, self.max_balls, tables)
 
@@ -378,7 +384,7 @@ def view_tables(table: np.ndarray, hidden: np.ndarray, centers: np.ndarray) -> n
     return np.where(hidden[:, :1, None], scaled, out)
 
 
-def window_states(shard, j: int, ball: int, pos: np.ndarray, n_v: int, n_n: int,
+def window_states(shard: Shard, j: int, ball: int, pos: np.ndarray, n_v: int, n_n: int,
                   tables: np.ndarray | None = None) -> dict:
     """What drawing a window of ball ``ball`` of sequence ``j`` of ``shard`` needs, with the
     frames' positions ``pos`` ``(F, n, 2)``, padded to ``n_v`` vertices and ``n_n`` balls (the

@@ -23,6 +23,9 @@ from cueball.geometry import (
     signed_area,
 )
 
+__all__ = ["DEFAULT_RADIUS", "MAX_BALLS", "MAX_MAGNITUDE", "MAX_VERTICES", "WALL_BAND", "Table",
+           "World", "mass_for_radius"]
+
 DEFAULT_RADIUS = 25.0
 """Ball radius in px (paper)."""
 WALL_BAND = 30.0
@@ -30,7 +33,7 @@ WALL_BAND = 30.0
 _TOL = 1e-9
 
 
-def mass_for_radius(radius) -> np.ndarray:
+def mass_for_radius(radius: float | np.ndarray) -> np.ndarray:
     """The contract's mass: ``8000 * (r / 25)**2`` kg (uniform density)."""
     return 8000.0 * (np.asarray(radius, dtype=np.float64) / DEFAULT_RADIUS) ** 2
 
@@ -196,11 +199,11 @@ class Table:
     def area(self) -> float:
         return signed_area(self.vertices)
 
-    def contains(self, points) -> np.ndarray:
+    def contains(self, points: np.ndarray) -> np.ndarray:
         """Inside test for points ``(..., 2)``."""
         return points_in_polygon(points, self.vertices)
 
-    def distance_to_walls(self, points) -> np.ndarray:
+    def distance_to_walls(self, points: np.ndarray) -> np.ndarray:
         """Distance from points ``(..., 2)`` to the nearest wall."""
         return distance_to_boundary(points, self.vertices)
 

@@ -121,7 +121,8 @@ def execute(cfg: TaskConfig, trial: Trial, force: np.ndarray,
 
 
 def execute_all(cfg: TaskConfig, trials: Sequence[Trial], forces: Sequence[np.ndarray],
-                physics: PhysicsConfig | None = None, batch=None) -> list[dict]:
+                physics: PhysicsConfig | None = None,
+                batch: WorldBatch | None = None) -> list[dict]:
     """:func:`execute` of many trials, simulated in one batch (worlds never interact) and
     scored together (the score of a trial does not depend on the others in its batch).
     ``batch``: the trials' worlds' :class:`cueball.batch.WorldBatch`, if made already."""

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from cueball.families import sample_positions, sample_world
-from cueball.physics import simulate
-from cueball.tasks.base import THRESHOLDS, Task, Trial, at_rest, contact_frames, rims
+from cueball.physics import Rollout, simulate
+from cueball.tasks.base import THRESHOLDS, Task, TaskConfig, Trial, at_rest, contact_frames, rims
 
 __all__ = ["Intercept"]
 
@@ -20,7 +22,7 @@ class Intercept(Task):
     outcome_fields = ("collided",)
     summary_words = {"collided": "collided"}
 
-    def sample(self, cfg, rng, balls):
+    def sample(self, cfg: TaskConfig, rng: np.random.Generator, balls: int) -> Trial:
         w = at_rest(sample_world(cfg.family, balls, rng))
         far = max(THRESHOLDS)  # no free hits: the other rim starts beyond 50 px
         for _ in range(1000):
@@ -38,7 +40,7 @@ class Intercept(Task):
         start = w.replace(positions=past[0], velocities=-back.velocities[0, -1])
         return Trial(w.replace(velocities=vel), 0, None, 1, past, start)
 
-    def aim(self, trial, speed):
+    def aim(self, trial: Trial, speed: float) -> np.ndarray | None:
         """Where the moving ball will be when the pushed one, at ``speed`` on a straight line,
         can meet it (friction and walls aside); at the ball itself if it never can."""
         w = trial.world
@@ -49,23 +51,24 @@ class Intercept(Task):
         times = [x.real for x in np.atleast_1d(roots) if abs(x.imag) < 1e-9 and x.real > 0]
         return d + v * min(times) if times else d
 
-    def goal(self, trials, counts, forces=None):
+    def goal(self, trials: Sequence[Trial], counts: Sequence[int],
+             forces: np.ndarray | None = None) -> dict:
         goal = super().goal(trials, counts)
         goal["offset"] = goal["gap"]
         return goal
 
-    def relative(self, goal, traj):
+    def relative(self, goal: dict, traj: np.ndarray) -> np.ndarray:
         """The pushed ball from the other ball: the distance is the gap between the rims
         (negative while they overlap, which only imagination allows: deeper is a more central
         hit)."""
         rows = np.arange(len(traj))
         return traj[rows, :, goal["ball"]] - traj[rows, :, goal["other"]]
 
-    def floor(self, trials):
+    def floor(self, trials: Sequence[Trial]) -> np.ndarray:
         """The balls overlapping wholly."""
         return -rims(trials)
 
-    def score(self, trials, roll):
+    def score(self, trials: Sequence[Trial], roll: Rollout) -> tuple[list, dict]:
         dist, _ = super().score(trials, roll)
         ball = np.array([t.ball for t in trials])
         other = np.array([t.target_ball for t in trials])
@@ -74,18 +77,18 @@ class Intercept(Task):
         dist = [0.0 if c else d for d, c in zip(dist, collided, strict=True)]
         return dist, {"collided": collided.tolist()}
 
-    def summary(self, records):
+    def summary(self, records: Sequence[dict]) -> dict:
         return {"collided": float(np.mean([r["collided"] for r in records]))}
 
-    def describe(self, outcome):
+    def describe(self, outcome: dict) -> str:
         return (f"closest {outcome['min_distance']:.1f} px, "
                 f"{'collided' if outcome['collided'] else 'no collision'}")
 
-    def target_point(self, trial, positions):
+    def target_point(self, trial: Trial, positions: np.ndarray) -> np.ndarray:
         return positions[trial.target_ball]
 
-    def marks(self, trial):
+    def marks(self, trial: Trial) -> dict:
         return {"target": None, "balls": {trial.target_ball: "moving ball (true)"}}
 
-    def context(self, cfg):
+    def context(self, cfg: TaskConfig) -> int:
         return cfg.context

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import ClassVar
 
 import numpy as np
 
 from cueball.distances import closest_approach
 from cueball.families import sample_world
-from cueball.physics import simulate
-from cueball.tasks.base import Task, Trial, at_rest, contact_frames, far_target, push
+from cueball.physics import Rollout, simulate
+from cueball.tasks.base import Task, TaskConfig, Trial, at_rest, contact_frames, far_target, push
 from cueball.world import World
 
 __all__ = ["Pot"]
@@ -32,7 +33,7 @@ class Pot(Task):
     moved_px: ClassVar[float] = 0.5
     """An imagined object ball farther than this from its start has been hit."""
 
-    def sample(self, cfg, rng, balls):
+    def sample(self, cfg: TaskConfig, rng: np.random.Generator, balls: int) -> Trial:
         """Worlds of ``cfg.family`` at rest and a target for ball 1, redrawn (up to 1000 times)
         until a straight pot exists: the ghost-ball position (where the cue ball's centre must
         be at contact to send ball 1 straight at the target) is reached from ball 0's centre at
@@ -69,7 +70,7 @@ class Pot(Task):
             return None
         return aim / dist * magnitude
 
-    def aim(self, trial, speed):
+    def aim(self, trial: Trial, speed: float) -> np.ndarray | None:
         """At the ghost ball: where the cue ball's centre must be at contact to send the object
         ball straight at the target (whatever the cut)."""
         w, one = trial.world, trial.target_ball
@@ -78,7 +79,8 @@ class Pot(Task):
                                                                   + w.radii[one])
         return ghost - w.positions[trial.ball]
 
-    def goal(self, trials, counts, forces=None):
+    def goal(self, trials: Sequence[Trial], counts: Sequence[int],
+             forces: np.ndarray | None = None) -> dict:
         goal = super().goal(trials, counts)
         idx = np.repeat(np.arange(len(trials)), counts)
         goal["rest"] = np.stack([t.world.positions[t.target_ball] for t in trials])[idx]
@@ -86,7 +88,7 @@ class Pot(Task):
                                      for t in trials])[idx]
         return goal
 
-    def relative(self, goal, traj):
+    def relative(self, goal: dict, traj: np.ndarray) -> np.ndarray:
         """The object ball from the target."""
         return traj[np.arange(len(traj)), :, goal["other"]] - goal["target"][:, None]
 
@@ -99,14 +101,16 @@ class Pot(Task):
         gap = np.linalg.norm(traj[rows, :, goal["ball"]] - obj, axis=-1) - goal["gap"][:, None]
         return moved | (gap <= 0)
 
-    def imagined_first(self, goal, traj, t0=0):
+    def imagined_first(self, goal: dict, traj: np.ndarray, t0: int = 0) -> np.ndarray | int:
         hit = self._contact(goal, traj)
         return t0 + np.where(hit.any(1), hit.argmax(1), traj.shape[1])
 
-    def advance_first(self, goal, so_far, s, first):
+    def advance_first(self, goal: dict, so_far: np.ndarray, s: int,
+                      first: np.ndarray) -> np.ndarray:
         return np.where(self._contact(goal, so_far[:, -1:])[:, 0] & (first > s), s, first)
 
-    def cost(self, goal, traj, time_weight=0.0, t0=0):
+    def cost(self, goal: dict, traj: np.ndarray, time_weight: float = 0.0,
+             t0: int = 0) -> np.ndarray:
         """:meth:`distance` after the imagined contact; with none, the diagonal plus the
         closest gap between the cue ball's and the object ball's rims, so that a search is
         drawn towards the object ball."""
@@ -117,11 +121,11 @@ class Pot(Task):
         miss = goal["diagonal"] + np.maximum(closest_approach(rel) - goal["gap"], 0.0)
         return np.where(first < t0 + traj.shape[1], d, miss)
 
-    def true_first(self, trials, roll):
+    def true_first(self, trials: Sequence[Trial], roll: Rollout) -> np.ndarray:
         ball = np.array([t.ball for t in trials])
         return contact_frames(roll, ball, np.array([t.target_ball for t in trials]))
 
-    def score(self, trials, roll):
+    def score(self, trials: Sequence[Trial], roll: Rollout) -> tuple[list, dict]:
         first = self.true_first(trials, roll)
         met = first <= roll.positions.shape[1] - 1
         goal = self.goal(trials, [1] * len(trials))
@@ -130,13 +134,13 @@ class Pot(Task):
                                                          for f, ok in zip(first, met,
                                                                           strict=True)]}
 
-    def summary(self, records):
+    def summary(self, records: Sequence[dict]) -> dict:
         return {"contact": float(np.mean([r["contact_frame"] is not None for r in records]))}
 
-    def describe(self, outcome):
+    def describe(self, outcome: dict) -> str:
         if outcome["contact_frame"] is None:
             return "missed the object ball"
         return f"object ball closest {outcome['min_distance']:.1f} px"
 
-    def marks(self, trial):
+    def marks(self, trial: Trial) -> dict:
         return {"target": trial.target, "balls": {trial.target_ball: "object ball (true)"}}

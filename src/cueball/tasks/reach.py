@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from cueball.distances import after_bounce, bounces, walls_of
 from cueball.families import FORCE_RANGE, SIDE_RANGES, sample_world, uniform_box
-from cueball.tasks.base import THRESHOLDS, Task, Trial, at_rest, far_target
+from cueball.physics import Rollout
+from cueball.tasks.base import THRESHOLDS, Task, TaskConfig, Trial, at_rest, far_target
 from cueball.world import DEFAULT_RADIUS, Table, World
 
 __all__ = ["Bank", "Reach"]
@@ -17,15 +20,16 @@ class Reach(Task):
 
     name, horizon, time_weight = "reach", 65, 2.0
 
-    def sample(self, cfg, rng, balls):
+    def sample(self, cfg: TaskConfig, rng: np.random.Generator, balls: int) -> Trial:
         w = at_rest(sample_world(cfg.family, balls, rng))
         return Trial(w, 0, far_target(w, 0, rng), None, w.positions[None], w)
 
-    def aim(self, trial, speed):
+    def aim(self, trial: Trial, speed: float) -> np.ndarray | None:
         """Straight at the target."""
         return trial.target - trial.world.positions[trial.ball]
 
-    def sample_many(self, cfg, rngs, balls):
+    def sample_many(self, cfg: TaskConfig, rngs: Sequence[np.random.Generator],
+                    balls: int) -> list[Trial]:
         """One ball on an axis-aligned rectangle family (the vector environment's default) is
         drawn without :func:`sample_world`'s general machinery -- every candidate of such a
         table lies clear of its walls, so the first draw places the ball and only the target may
@@ -65,7 +69,7 @@ class Bank(Reach):
     outcome_fields = ("wall_contact_frame",)
     summary_words = {"wall_contact": "met a wall"}
 
-    def aim(self, trial, speed):
+    def aim(self, trial: Trial, speed: float) -> np.ndarray | None:
         """At the target's mirror image in the wall whose bank is the shortest: the wall's line
         moved in by the ball's radius (where its centre turns), the image's straight line from
         the ball crossing that wall within its ends (None if no wall gives one)."""
@@ -88,7 +92,8 @@ class Bank(Reach):
                 best, aim = float(np.linalg.norm(step)), step
         return aim
 
-    def goal(self, trials, counts, forces=None):
+    def goal(self, trials: Sequence[Trial], counts: Sequence[int],
+             forces: np.ndarray | None = None) -> dict:
         goal = super().goal(trials, counts)
         goal["walls"] = walls_of([t.world for t in trials], counts)
         if forces is not None:  # the push stands in for u_0: a bounce in the first frame
@@ -97,12 +102,13 @@ class Bank(Reach):
             goal["push"] = np.asarray(forces, dtype=np.float64) / mass[:, None]
         return goal
 
-    def imagined_first(self, goal, traj, t0=0):
+    def imagined_first(self, goal: dict, traj: np.ndarray, t0: int = 0) -> np.ndarray | int:
         """The frame after the first imagined bounce (:func:`after_bounce`)."""
         me = traj[np.arange(len(traj)), :, goal["ball"]]
         return t0 + after_bounce(me, goal["walls"], goal["radius"], goal.get("push"))
 
-    def advance_first(self, goal, so_far, s, first):
+    def advance_first(self, goal: dict, so_far: np.ndarray, s: int,
+                      first: np.ndarray) -> np.ndarray:
         """A bounce at frame s - 1 is known at frame s (it needs ``u_s``) and counts from s."""
         rows = np.arange(len(so_far))
         if s >= 2:
@@ -113,7 +119,7 @@ class Bank(Reach):
             turned = bounces(me, goal["walls"], goal["radius"], goal["push"])[:, 0]
         return np.where(turned & (first > s), s, first)
 
-    def true_first(self, trials, roll):
+    def true_first(self, trials: Sequence[Trial], roll: Rollout) -> np.ndarray:
         """The first frame from the pushed ball's first wall contact (in (f - 1, f])."""
         ev = roll.events
         ball = np.array([t.ball for t in trials])
@@ -122,7 +128,7 @@ class Bank(Reach):
         np.minimum.at(first, wall[:, 0], wall[:, 1])
         return first
 
-    def score(self, trials, roll):
+    def score(self, trials: Sequence[Trial], roll: Rollout) -> tuple[list, dict]:
         first = self.true_first(trials, roll)
         touched = first <= roll.positions.shape[1] - 1
         d = self.distance(self.goal(trials, [1] * len(trials)), roll.positions, first)
@@ -130,11 +136,11 @@ class Bank(Reach):
         return dist, {"wall_contact_frame": [int(f) if ok else None
                                              for f, ok in zip(first, touched, strict=True)]}
 
-    def summary(self, records):
+    def summary(self, records: Sequence[dict]) -> dict:
         return {"wall_contact": float(np.mean([r["wall_contact_frame"] is not None
                                                for r in records]))}
 
-    def describe(self, outcome):
+    def describe(self, outcome: dict) -> str:
         if outcome["min_distance"] is None:
             return "no wall contact first"
         return f"after the cushion, closest {outcome['min_distance']:.1f} px"
