@@ -4,8 +4,9 @@ A 2-core machine running one other CPU-bound job leaves training one core. If tr
 runs at much less than half its speed alone, its threads are fighting (OpenMP workers spinning
 while they wait, two pools of 2 threads on 2 cores). This times the real entry point,
 ``cueball train --kind oc --preset cpu`` on a small generated 1-ball dataset, for a few steps:
-alone, and beside a spinning Python process, under each thread setting -- the default, torch
-threads 1, and OpenMP's passive wait policy -- and prints steps/s and the ratio busy / alone.
+alone, and beside a spinning Python process, under each thread setting -- libgomp's default
+(workers spin a while before they sleep), the passive wait policy the CLI sets since
+(``OMP_WAIT_POLICY=PASSIVE``), and one thread -- and prints steps/s and the ratio busy / alone.
 
     python benchmarks/contention.py [--steps 40]
 
@@ -23,8 +24,8 @@ import time
 from pathlib import Path
 
 VARIANTS = {
-    "default": {},
-    "passive wait": {"OMP_WAIT_POLICY": "PASSIVE"},
+    "spin (libgomp)": {"GOMP_SPINCOUNT": "300000"},  # libgomp's default: spin, then sleep
+    "passive": {},  # cueball's default (the CLI sets OMP_WAIT_POLICY=PASSIVE)
     "1 thread": {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},
 }
 """Thread settings tried: name -> environment variables for the training process."""

@@ -26,14 +26,15 @@ from cueball.checkpoint import shipped_checkpoint
 from cueball.plan import PlanConfig, run_plan
 from cueball.predictors import ModelPredictor, Oracle
 
-OLD = {"start": "broad", "population": 16, "generations": 10, "patience": 0}
+OLD = {"start": "broad", "population": 16, "generations": 10, "patience": 0, "chunk": 1}
 """The budget before issue 31 (still reachable: ``cueball plan --start broad --population 16
---generations 10 --patience 0``)."""
+--generations 10 --patience 0 --chunk 1``)."""
 
 
 def _budget(cfg: PlanConfig) -> str:
     return (f"{cfg.start} {cfg.population} x {cfg.generations}"
-            + (f", patience {cfg.patience}" if cfg.patience else ""))
+            + (f", patience {cfg.patience}" if cfg.patience else "")
+            + (f", chunk {cfg.chunk}" if cfg.chunk > 1 else ""))
 
 
 def main() -> None:
@@ -41,6 +42,7 @@ def main() -> None:
     ap.add_argument("--tasks", default="reach,bank")
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--alone", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0, help="the lockstep trials' seed")
     ap.add_argument("--budget", default="",
                     help="FIELD:VALUE,... over PlanConfig: the budget to compare (default: the "
                          "default)")
@@ -68,13 +70,14 @@ def main() -> None:
         for name, pred, cfg in (("oracle", Oracle(1), old), ("oc-old", oc, old),
                                 ("oc-new", oc, new)):
             t = time.perf_counter()
-            res = run_plan(name, cfg, args.trials, seed=0, predictor=pred)
+            res = run_plan(name, cfg, args.trials, seed=args.seed, predictor=pred)
             walls[name] = time.perf_counter() - t
             s = res["summary"]
             hits[name] = " / ".join(f"{100 * s[f'hit_{p}']:.0f}" for p in (10, 25, 50))
         o = walls["oracle"]
-        print(f"  {args.trials} trials in lockstep: oracle {o:.1f} s; oc old budget "
-              f"{walls['oc-old']:.1f} s ({walls['oc-old'] / o:.2f}x), hits {hits['oc-old']} %; "
+        print(f"  {args.trials} trials of seed {args.seed} in lockstep: oracle {o:.1f} s; oc old "
+              f"budget {walls['oc-old']:.1f} s ({walls['oc-old'] / o:.2f}x), hits {hits['oc-old']} "
+              f"%; "
               f"oc budget {walls['oc-new']:.1f} s ({walls['oc-new'] / o:.2f}x), hits "
               f"{hits['oc-new']} %")
 

@@ -85,6 +85,68 @@ def test_a_ball_resting_through_the_observed_frames_is_imagined_as_from_a_fresh_
     assert len(spied) == 1
 
 
+def _frame_by_frame(pred, worlds, frames, observed=None, until=None):
+    """The reference: one predictor step per frame, each frame the last plus the displacement
+    predicted for t+1 (observed frames fed as they are; resting balls restarted at the push)."""
+    from cueball.batch import WorldBatch
+
+    pos = WorldBatch.of(worlds).positions
+    f0 = WorldBatch.of(worlds).forces
+    out = [pos if observed is None else observed[:, 0]]
+    push = 0 if observed is None else observed.shape[1] - 1
+    state = pred.reset(worlds)
+    for t in range(frames):
+        if t == push and observed is not None and push > 0:
+            state = pred.restart(state, (observed == observed[:, :1]).all(axis=(1, 3)))
+        u, state = pred.step(state, out[t], f0 if t == push else None)
+        nxt = out[t] + u[:, :, 0]
+        if observed is not None and t + 1 < observed.shape[1]:
+            nxt = observed[:, t + 1]
+        out.append(nxt)
+        if until is not None and until(np.stack(out, 1)):
+            break
+    return np.stack(out, 1)
+
+
+@pytest.mark.parametrize("name", ["oc-rect-1b", "ioc-rect-3b"])
+def test_chunked_imagination(name):
+    """``chunk=1`` is frame-by-frame imagination bit for bit (with observed frames, a restart
+    and an early end); a learned predictor's one-batch ``step_frames`` equals k of its steps
+    (float rounding); and with an exact predictor, chunks of 8 are still exact."""
+    from cueball.checkpoint import shipped_checkpoint
+    from cueball.imagination import check_chunk
+    from cueball.predictors import Predictor
+
+    pred = ModelPredictor.load(shipped_checkpoint(name))
+    rng = np.random.default_rng(5)
+    n = 3 if "3b" in name else 1
+    worlds = [sample_world("rect", n, rng) for _ in range(3)]
+    assert np.array_equal(imagine(pred, worlds, 25, chunk=1), _frame_by_frame(pred, worlds, 25))
+    obs = np.stack([simulate(w.replace(forces=np.zeros((n, 2))), 3).positions[0]
+                    for w in worlds])
+    obs[0] = obs[0, :1]  # world 0 rests through the observed frames: restarted at the push
+    stop = lambda so_far: so_far.shape[1] > 12  # noqa: E731
+    assert np.array_equal(imagine(pred, worlds, 20, observed=obs, chunk=1, until=stop),
+                          _frame_by_frame(pred, worlds, 20, obs, stop))
+    truth = np.stack([simulate(w, 9).positions[0] for w in worlds])
+    s0 = pred.step(pred.reset(worlds), truth[:, 0], np.stack([w.forces for w in worlds]))[1]
+    fast, s_fast = pred.step_frames(s0, truth[:, 1:6])
+    slow, s_slow = Predictor.step_frames(pred, s0, truth[:, 1:6])  # 5 calls of step
+    np.testing.assert_allclose(fast, slow, atol=1e-4)
+    np.testing.assert_allclose(pred.step(s_fast, truth[:, 6])[0], pred.step(s_slow, truth[:, 6])[0],
+                               atol=1e-4)  # the state carried on is the same
+    chunked = imagine(pred, worlds, 30, chunk=4)
+    assert chunked.shape == (3, 31, n, 2) and np.array_equal(chunked[:, :2], imagine(
+        pred, worlds, 1))  # the first frame comes from the push's step either way
+    assert not np.array_equal(chunked, imagine(pred, worlds, 30))
+    w = sample_world("rect", 2, np.random.default_rng(1))
+    np.testing.assert_allclose(imagine(Oracle(horizon=8), [w], 40, chunk=8),
+                               simulate(w, 40).positions, atol=1e-9)
+    for bad in (0, 21, 2.5, True):
+        with pytest.raises(ValueError, match="chunk must be"):
+            check_chunk(bad, pred)
+
+
 def test_imagination_error_on_a_test_set(tmp_path):
     generate(GenerateConfig(family="rect", balls=2, sequences=4, seed=9, min_frames=30,
                             max_frames=40), tmp_path, workers=1)

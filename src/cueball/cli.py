@@ -32,7 +32,8 @@ __all__ = ["build_parser", "DefaultsFormatter", "main", "PLAN_DEFAULTS", "RENAME
 TRAIN_PRESETS = ("debug", "cpu", "paper")  # train.PRESETS
 REPRODUCE_PRESETS = ("debug", "cpu", "paper")  # reproduce.PRESETS
 REPRODUCE_GROUPS = ("data", "train", "evaluate", "imagine", "plan", "report")  # reproduce.GROUPS
-PLAN_DEFAULTS = {"population": 16, "generations": 10, "start": "broad", "patience": 0}
+PLAN_DEFAULTS = {"population": 16, "generations": 10, "start": "broad", "patience": 0,
+                 "chunk": 1}
 """plan.PlanConfig's defaults of the budget flags."""
 
 
@@ -287,6 +288,9 @@ def _add_plan(sub) -> None:
     p.add_argument("--patience", type=_nonneg_int,
                    help="stop a search after this many generations without improvement (0: "
                         f"never; default {PLAN_DEFAULTS['patience']})")
+    p.add_argument("--chunk", type=_int_at_least(1),
+                   help="frames imagined per network step after the push (chunked imagination;"
+                        f" default {PLAN_DEFAULTS['chunk']}: frame by frame)")
     p.add_argument("--config", type=Path, metavar="PLAN.json",
                    help="start from the config of an earlier plan's JSON (the flags and --set "
                         "override it)")
@@ -431,6 +435,11 @@ def main(argv: list[str] | None = None) -> int:
     output that exists, ``FileExistsError``) always; a simulation that cannot finish, a full
     disk or a killed worker (``SimulationError``, ``OSError``) unless ``CUEBALL_DEBUG=1`` asks
     for the traceback."""
+    # OpenMP workers that spin while they wait take the core another process needs: beside one
+    # busy process on 2 cores training fell to 0.44x its speed alone, to 0.65x with passive
+    # waiting, which costs nothing alone (benchmarks/contention.py). Before torch loads; a
+    # user's own setting wins.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     configure(0)  # the renamed-option notes of parsing are warnings already
     parser = build_parser()
     args = parser.parse_args(argv)

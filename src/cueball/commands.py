@@ -241,7 +241,7 @@ def plan_config(args: Namespace) -> PlanConfig:
     flags = {"task": args.task, "family": args.family, "horizon": args.horizon,
              "balls": args.balls, "population": args.population,
              "generations": args.generations, "time_weight": args.time_weight,
-             "start": args.start, "patience": args.patience}
+             "start": args.start, "patience": args.patience, "chunk": args.chunk}
     given = {k: v for k, v in flags.items() if v is not None}
     for name in ("horizon", "balls"):  # a new task: its own default horizon and balls
         if "task" in given and name not in given and name not in sets.get("", {}):

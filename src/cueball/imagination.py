@@ -35,7 +35,8 @@ REPORT_FRAMES = (5, 20, 60)
 def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
             forces: np.ndarray | None = None, observed: np.ndarray | None = None,
             progress: Any = None,
-            until: Callable[[np.ndarray], bool | np.ndarray] | None = None) -> np.ndarray:
+            until: Callable[[np.ndarray], bool | np.ndarray] | None = None,
+            chunk: int = 1) -> np.ndarray:
     """Imagined positions ``(B, frames + 1, N, 2)`` of ``worlds`` (frame 0 = their positions).
 
     ``forces`` ``(B, N, 2)`` newtons replace the worlds' own (so one world can be tried under
@@ -51,6 +52,14 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
     :meth:`~cueball.predictors.Predictor.select`; their later frames are then NaN); the
     rollout ends once every world is done. Worlds never interact, so stopping some changes
     nothing of the others.
+
+    ``chunk`` (issue 31, chunked imagination): after the push, the next ``chunk`` frames are
+    placed from the ``chunk`` displacements predicted at one frame (the model predicts
+    ``horizon`` of them), and the predictor then sees those frames at once
+    (:meth:`~cueball.predictors.Predictor.step_frames`: a learned one draws and encodes them in
+    one batch; its LSTM still goes frame by frame): ``chunk`` times fewer sequential steps, at
+    the accuracy of its longer-range predictions. ``chunk=1`` (the default) is frame-by-frame
+    imagination, bit for bit.
 
     A world under its own push, imagined by the shipped 1-ball OC model and by the Oracle:
 
@@ -94,34 +103,52 @@ def imagine(predictor: Predictor, worlds: Sequence[World], frames: int,
     state = predictor.reset(worlds)
     rows = np.arange(len(worlds))  # the worlds the predictor steps (its state's, in order)
     done = np.zeros(len(worlds), bool)
-    for t in range(int(frames)):
+    chunk = check_chunk(chunk, predictor)
+    t, k = 0, 1  # the newest frame, and how many frames up to it the predictor has not seen
+    while t < int(frames):
         every = len(rows) == len(worlds)
         if t == push and resting is not None and resting.any():
             state = predictor.restart(state, resting[rows])
-        u, state = predictor.step(state, out[:, t] if every else out[rows, t],
-                                  (f0 if every else f0[rows]) if t == push else None)
-        nxt = out[rows, t] + u[:, :, 0]
-        if obs is not None and t + 1 < obs.shape[1]:
-            nxt = obs[rows, t + 1]
+        if k == 1:
+            u, state = predictor.step(state, out[:, t] if every else out[rows, t],
+                                      (f0 if every else f0[rows]) if t == push else None)
+        else:  # a chunk of frames after the push, drawn and encoded at once
+            u, state = predictor.step_frames(state, out[:, t - k + 1: t + 1] if every else
+                                             out[rows, t - k + 1: t + 1])
+        observing = obs is not None and t + 1 < obs.shape[1]
+        k = 1 if t < push or observing else min(chunk, int(frames) - t)
+        # (B', k, N, 2): frames t + 1 .. t + k from the displacements predicted at frame t
+        nxt = out[rows, t][:, None] + np.cumsum(u[:, :, :k], axis=2).transpose(0, 2, 1, 3)
+        if observing:
+            nxt = obs[rows, t + 1][:, None]
         if not every:
-            out[:, t + 1] = np.nan  # worlds no longer stepped
-        out[rows, t + 1] = nxt
+            out[:, t + 1: t + k + 1] = np.nan  # worlds no longer stepped
+        out[rows, t + 1: t + k + 1] = nxt
+        t += k
         if progress is not None:
-            progress.update(1)
+            progress.update(k)
         if until is None:
             continue
-        finished = until(out[:, : t + 2])
+        finished = until(out[:, : t + 1])
         if np.ndim(finished) == 0:
             finished = np.full(len(worlds), bool(finished))
         done |= np.asarray(finished, bool)
         if done.all():
-            return out[:, : t + 2]
+            return out[:, : t + 1]
         keep = ~done[rows]
         if not keep.all():
             narrowed = predictor.select(state, keep)
             if narrowed is not None:
                 state, rows = narrowed, rows[keep]
     return out
+
+
+def check_chunk(chunk: int, predictor: Predictor) -> int:
+    """``chunk`` (frames imagined per step of the predictor) as an int in [1, its horizon]."""
+    if isinstance(chunk, bool) or int(chunk) != chunk or not 1 <= chunk <= predictor.horizon:
+        raise ValueError(f"chunk must be an integer from 1 to the predictor's horizon "
+                         f"({predictor.horizon}), got {chunk!r}")
+    return int(chunk)
 
 
 def position_error(imagined: np.ndarray, true: np.ndarray, ball_mask: np.ndarray | None = None,

@@ -67,6 +67,10 @@ class PlanConfig(TaskConfig):
     at half the force range, with the small step ``aim_sigma``."""
     aim_sigma: float = 0.1
     """The first step size from an ``"aim"`` start (0.1: an 18-degree spread of directions)."""
+    chunk: int = 1
+    """Frames imagined per sequential step of the predictor after the push (chunked imagination,
+    :func:`cueball.imagination.imagine`; at most the predictor's horizon: CV and the Oracle,
+    made with horizon 1 for planning, imagine frame by frame). 1: frame by frame."""
     patience: int = 0
     """Stop a trial's search when its best cost has not fallen by more than 0.5 for this many
     generations in a row (0: never; every search runs its ``generations``)."""
@@ -96,6 +100,7 @@ class PlanConfig(TaskConfig):
         for name in ("sigma0", "aim_sigma"):
             check_number(name, getattr(self, name), 0, 10, low_open=True)
         check_int("patience", self.patience, 0, 10**6)
+        check_int("chunk", self.chunk, 1, 64)
 
     def resolve(self, predictor: Predictor | None) -> PlanConfig:
         """This config with an auto ``time_weight`` made concrete for ``predictor`` (None:
@@ -187,7 +192,8 @@ def imagine_trials(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial
         r += c
     stop = (_Settled(cfg, trials, counts, flags, np.concatenate(forces))
             if cfg.time_weight > 0 and any(flags) else None)
-    traj = imagine(predictor, worlds, k - 1 + cfg.horizon, forces=f, observed=obs, until=stop)
+    traj = imagine(predictor, worlds, k - 1 + cfg.horizon, forces=f, observed=obs, until=stop,
+                   chunk=min(cfg.chunk, predictor.horizon))
     out, used = [], []
     for i, (t, a) in enumerate(zip(trials, np.cumsum([0, *counts[:-1]]), strict=True)):
         frames = traj.shape[1] - k if stop is None or stop.frames[i] < 0 else stop.frames[i]

@@ -71,6 +71,17 @@ class Predictor(ABC):
              forces: np.ndarray | None) -> tuple[np.ndarray, Any]:
         """Observe frame t -> (displacements ``(B, N, h, 2)`` float64, next state)."""
 
+    def step_frames(self, state: Any, positions: np.ndarray) -> tuple[np.ndarray, Any]:
+        """Observe frames t .. t + k - 1 at once, ``positions`` ``(B, k, N, 2)``, with no push
+        among them -> (the displacements predicted at the last, ``(B, N, h, 2)``, next state):
+        what ``k`` calls of :meth:`step` give, which is this default. Chunked imagination
+        (:func:`cueball.imagination.imagine` with ``chunk``) calls it; a learned predictor
+        draws and encodes the k frames in one batch."""
+        u = None
+        for j in range(positions.shape[1]):
+            u, state = self.step(state, positions[:, j], None)
+        return u, state
+
     def select(self, state: Any, keep: np.ndarray) -> Any:
         """The state of the worlds ``keep`` (a boolean mask over the B) only, so that a rollout
         can stop stepping worlds it no longer needs (the planner's early stop). ``None``: not
@@ -223,16 +234,23 @@ class ModelPredictor(Predictor):
         if not self.window.world_windows:
             return None
         b_idx, n_idx = state["pairs"]
-        n_w, n_n = state["padded"].ball_mask.shape
         prev = state["previous"]
         u = np.zeros_like(pos) if prev is None else pos - prev
         if state["fresh"] is not None:
             fresh = state["fresh"].cpu().numpy()
             u[b_idx[fresh], n_idx[fresh]] = 0
+        return self._group_frames(state, pos[:, None], u[:, None])
+
+    def _group_frames(self, state, pos: np.ndarray, u: np.ndarray) -> Group:
+        """IOC's :class:`Group` of the pairs over k frames: centres ``pos`` and displacements
+        ``u`` ``(B, k, N, 2)``."""
+        b_idx, n_idx = state["pairs"]
+        n_w, n_n = state["padded"].ball_mask.shape
         dev = self.device
 
-        def rows(x):  # (B, N, 2) -> (M, 1, 2) on the device
-            return torch.from_numpy(x[b_idx, n_idx][:, None]).to(dev, torch.float32)
+        def rows(x):  # (B, k, N, 2) -> (M, k, 2) on the device
+            return torch.from_numpy(np.ascontiguousarray(x[b_idx, :, n_idx])).to(
+                dev, torch.float32)
 
         static = state["static"]
         radii = static["radii"][torch.arange(len(n_idx)), static["ball"]]
@@ -296,6 +314,45 @@ class ModelPredictor(Predictor):
         out = np.zeros((*pad.ball_mask.shape, self.horizon, 2))
         out[b_idx, n_idx] = u[:, 0].float().cpu().numpy()
         return out, {**state, "images": imgs, "lstm": lstm, "fresh": None, "previous": pos}
+
+    @torch.no_grad()
+    def step_frames(self, state: Any, positions: np.ndarray) -> tuple[np.ndarray, Any]:
+        """:meth:`Predictor.step_frames` in one batch: the k frames' inputs drawn in one
+        renderer call, their images stacked into k histories, the network run on a k-frame
+        window (the LSTM carried over from ``state``) -- k steps' work in one call (equal to k
+        :meth:`step` calls up to float rounding; a test says so)."""
+        pos = np.asarray(positions, dtype=np.float64)
+        pad = state["padded"]
+        if pos.ndim != 4 or pos.shape[::2] != pad.ball_mask.shape or pos.shape[3] != 2:
+            raise ValueError(f"positions must be (B, k, N, 2) for {pad.ball_mask.shape}, got "
+                             f"{pos.shape}")
+        n_k = pos.shape[1]
+        if n_k == 1 or state["images"] is None or state["fresh"] is not None:
+            return super().step_frames(state, pos)  # a first or restarted frame: one by one
+        b_idx, n_idx = state["pairs"]
+        n_m, c, k = len(b_idx), self.window.channels, self.window.history
+        key = ("inputs", n_k)  # the pairs' tables, prepared for k frames at once
+        if key not in state:
+            state = {**state, key: state["inputs"].take(torch.arange(n_m).repeat(n_k))}
+        flat = torch.from_numpy(pos[b_idx].transpose(1, 0, 2, 3).reshape(-1, *pos.shape[2:]))
+        new = state[key](flat).unflatten(0, (n_k, n_m)).transpose(0, 1)  # (M, k, C (+1), P, P)
+        seq = torch.cat([state["images"][:, 1:], new[:, :, :c]], 1)  # (M, K - 1 + k, C, P, P)
+        x = seq.unfold(1, k, 1).permute(0, 1, 5, 2, 3, 4)  # (M, k, K, C, P, P)
+        x = x.flatten(2, 3)  # (M, k, K * C, P, P)
+        if self.window.kind == "fc":
+            x = torch.cat([x, new[:, :, c:]], 2)  # the queried ball's mask
+        if self.channels_last:
+            x = x.flatten(0, 1).contiguous(memory_format=torch.channels_last).view(x.shape)
+        group = None
+        if self.window.world_windows:
+            prev = np.concatenate([state["previous"][:, None], pos[:, :-1]], 1)
+            group = self._group_frames(state, pos, pos - prev)
+        force = torch.zeros((n_m, n_k, 2), device=self.device)
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            u, lstm = self.model(x, force, state["lstm"], group=group)  # (M, k, h, 2)
+        out = np.zeros((*pad.ball_mask.shape, self.horizon, 2))
+        out[b_idx, n_idx] = u[:, -1].float().cpu().numpy()
+        return out, {**state, "images": seq[:, -k:], "lstm": lstm, "previous": pos[:, -1]}
 
     def restart(self, state: Any, balls: np.ndarray) -> Any:
         """OC and FC keep an LSTM state and an image history per (world, ball) pair: the

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -145,20 +145,26 @@ def train_ppo(recipe: PPORecipe, out: str | Path,
     return result
 
 
-def curve_figure(result: dict) -> Figure:
-    """The learning curve (mean score distance against steps) with the baselines as lines."""
+def curve_figure(results: dict | Sequence[dict], goal: float | None = None) -> Figure:
+    """The learning curves (mean score distance against steps) of one run or several (seeds of
+    one recipe), with the first run's baselines as lines and an optional ``goal`` (px)."""
     from cueball.figures import pyplot
 
+    runs = [results] if isinstance(results, dict) else list(results)
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(5.5, 3.4))
-    c = result["curve"]
-    ax.plot([r["steps"] for r in c], [r["mean_px"] for r in c], "o-", ms=3, label="PPO")
+    for res in runs:
+        c = res["curve"]
+        ax.plot([r["steps"] for r in c], [r["mean_px"] for r in c], "o-", ms=3,
+                label=f"PPO, seed {res['recipe']['seed']}")
     for name, style in (("aim", "--"), ("random", ":")):
-        ax.axhline(result["baselines"][name]["mean_px"], ls=style, color="gray",
+        ax.axhline(runs[0]["baselines"][name]["mean_px"], ls=style, color="gray",
                    label=f"{name} baseline")
-    r = result["recipe"]
+    if goal is not None:
+        ax.axhline(goal, color="tab:red", lw=0.8, label=f"{goal:g} px")
+    r = runs[0]["recipe"]
     ax.set(xlabel="environment steps (pushes)", ylabel="mean score distance (px)",
-           title=f"PPO on {r['task']} ({r['family']}), seed {r['seed']}")
-    ax.legend(fontsize=8)
+           title=f"PPO on {r['task']} ({r['family']})")
+    ax.legend(fontsize=7)
     fig.tight_layout()
     return fig
