@@ -1,4 +1,5 @@
-"""Planning budgets (issue 31): the default budget against the old one (a broad start, 16 x 10),
+"""Planning budgets (issue 31): each task's default budget (``PlanConfig.for_task``) against the
+old one (a broad start, 16 x 10, frame by frame),
 for the shipped 1-ball OC model, with the Oracle at the old budget as the reference measured in
 the same run.
 
@@ -52,7 +53,7 @@ def main() -> None:
     oc = ModelPredictor.load(shipped_checkpoint())
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; shipped oc-rect-1b")
     for task in args.tasks.split(","):
-        new = dataclasses.replace(PlanConfig(task=task), **chosen)
+        new = dataclasses.replace(PlanConfig.for_task(task), **chosen)  # the task's default
         old = dataclasses.replace(new, **OLD)
         print(f"{task}: budget {_budget(new)}; old {_budget(old)}")
         if task == "reach":

@@ -7,6 +7,8 @@ here (httpx, one thread per concurrent request). Measured in one run:
   60 frames) a push with the library's functions;
 - push: one `/api/imagine` (OC + truth, 1 ball, 60 frames), median of ``--repeats``, as a ratio
   of the reference (target, issue 18: shown <= 0.5 s after release);
+- plan: one `/api/plan` (reach, its default budget), median of ``--repeats`` (target, issue
+  31: <= 1.5 s);
 - first picture: what the page loads before it draws (`/`, app.js, style.css, `/api/info`,
   `/api/world`), sequentially, median of ``--repeats`` (target <= 1 s; the page itself reports
   its own figure to `/api/timing`, which the server logs);
@@ -150,6 +152,16 @@ def main() -> None:
                 c.post("/api/world", json={"family": "rect", "balls": 1, "seed": i}
                        ).raise_for_status()
                 first.append(time.perf_counter() - t)
+            table = np.array(world["world"]["table"]["vertices"], dtype=float)
+            plan = {"world": world["world"], "task": "reach", "ball": 0,
+                    "target": (table.mean(0) + [40.0, 30.0]).tolist(),
+                    "model": world["suggested"][0]}
+            c.post("/api/plan", json=plan).raise_for_status()  # warm-up
+            plans = []
+            for i in range(args.repeats):
+                t = time.perf_counter()
+                c.post("/api/plan", json={**plan, "seed": i}).raise_for_status()
+                plans.append(time.perf_counter() - t)
 
         def one(_):
             t = time.perf_counter()
@@ -173,6 +185,9 @@ def main() -> None:
           f"{ref * 1000:.0f} ms")
     print(f"push over HTTP: median {med_push * 1000:.0f} ms = {med_push / ref:.2f}x the "
           f"reference (target <= 500 ms)")
+    print(f"plan over HTTP (reach, the task's default budget, 1 ball): median "
+          f"{statistics.median(plans) * 1000:.0f} ms = {statistics.median(plans) / ref:.1f}x the "
+          f"reference (target <= 1500 ms)")
     print(f"first picture (page, script, style, info, world): median "
           f"{statistics.median(first) * 1000:.0f} ms (target <= 1000 ms)")
     print(f"load: {args.concurrent} concurrent imagine requests, {ok} answered 200 in "

@@ -403,6 +403,37 @@ def test_plan_command_writes_the_documented_json(tmp_path):
     assert (tmp_path / "f.png").stat().st_size > 0
 
 
+def test_each_task_plans_at_its_own_default_budget_and_the_old_one_is_a_flag_away(tmp_path):
+    """``PlanConfig.for_task`` (what plan, serve and demo use) takes the task's budget;
+    ``PlanConfig()`` keeps the budget of before; ``cueball plan`` records the budget it used,
+    and the old budget's flags give the old config exactly (whose records are those of before:
+    docs/planning.md, "Budgets")."""
+    from dataclasses import asdict
+
+    from cueball.tasks import TASKS
+
+    old = {"start": "broad", "population": 16, "generations": 10, "chunk": 1, "patience": 0}
+    assert {k: getattr(PlanConfig(), k) for k in old} == old
+    reach = PlanConfig.for_task("reach")
+    assert (reach.start, reach.population, reach.generations, reach.chunk) == ("aim", 16, 5, 4)
+    for task in ("bank", "intercept", "pot"):  # no faster budget held, or not tuned (pot)
+        assert PlanConfig.for_task(task) == PlanConfig(task=task)
+    for name, spec in TASKS.items():
+        assert set(spec.budget) <= set(old), name
+        assert PlanConfig.for_task(name, generations=3).generations == 3  # fields override
+    with pytest.raises(ValueError, match="unknown task"):
+        PlanConfig.for_task("fly")
+    base = ["plan", "--model", "cv", "--trials", "1", "--population", "4", "--seed", "3"]
+    assert main([*base, "--task", "reach", "--out", str(tmp_path / "a.json")]) == 0
+    cfg = json.loads((tmp_path / "a.json").read_text())["config"]
+    assert (cfg["start"], cfg["generations"], cfg["chunk"], cfg["population"]) == ("aim", 5, 4, 4)
+    flags = ["--start", "broad", "--generations", "10", "--chunk", "1"]
+    assert main([*base, "--task", "bank", *flags, "--out", str(tmp_path / "b.json")]) == 0
+    cfg = json.loads((tmp_path / "b.json").read_text())["config"]
+    assert cfg == {**asdict(PlanConfig(task="bank", population=4, time_weight=0.0)),
+                   "force_range": [30000.0, 80000.0]}
+
+
 def test_plan_takes_an_earlier_plans_config_and_set_overrides(tmp_path):
     first = tmp_path / "a.json"
     assert main(["plan", "--task", "intercept", "--model", "cv", "--trials", "1", "--population",

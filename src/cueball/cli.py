@@ -249,6 +249,13 @@ def _add_imagine(sub) -> None:
     p.set_defaults(func=cmd_imagine)
 
 
+def _budget_words(budget: dict) -> str:
+    """A task's default planning budget in words, e.g. ``aim 16 x 5, chunks of 4``."""
+    b = {**PLAN_DEFAULTS, **budget}
+    return (f"{b['start']} {b['population']} x {b['generations']}, "
+            + (f"chunks of {b['chunk']}" if b["chunk"] > 1 else "frame by frame"))
+
+
 def _add_plan(sub) -> None:
     from cueball.tasks import TASKS
 
@@ -262,7 +269,10 @@ def _add_plan(sub) -> None:
         "counting only what follows the ball's first wall contact; pot -- the object ball "
         "(ball 1) within 10/25/50 px of the target after the cue ball meets it. Writes JSON "
         "with every trial (docs/planning.md). The same --seed gives the same trials for every "
-        "method.",
+        "method. Each task has its default budget (docs/planning.md, 'Budgets'): "
+        + "; ".join(f"{name} {_budget_words(spec.budget)}" for name, spec in TASKS.items())
+        + ". The flags override it; --start broad --population 16 --generations 10 --chunk 1 "
+        "is the budget of before.",
     )
     from cueball.families import FAMILIES
 
@@ -279,18 +289,18 @@ def _add_plan(sub) -> None:
     p.add_argument("--balls", type=_positive_int,
                    help="balls per trial (default: the task's least; pot with 3: an obstacle)")
     p.add_argument("--population", type=_int_at_least(2),
-                   help=f"CMA-ES population (default {PLAN_DEFAULTS['population']})")
+                   help="CMA-ES population (default: the task's budget, above)")
     p.add_argument("--generations", type=_positive_int,
-                   help=f"CMA-ES generations (default {PLAN_DEFAULTS['generations']})")
+                   help="CMA-ES generations (default: the task's budget)")
     p.add_argument("--start", choices=("broad", "aim"),
-                   help=f"where each search starts: broad, or the task's first guess (default "
-                        f"{PLAN_DEFAULTS['start']})")
+                   help="where each search starts: broad, or the task's first guess (default: "
+                        "the task's budget)")
     p.add_argument("--patience", type=_nonneg_int,
                    help="stop a search after this many generations without improvement (0: "
                         f"never; default {PLAN_DEFAULTS['patience']})")
     p.add_argument("--chunk", type=_int_at_least(1),
                    help="frames imagined per network step after the push (chunked imagination;"
-                        f" default {PLAN_DEFAULTS['chunk']}: frame by frame)")
+                        " 1: frame by frame; default: the task's budget)")
     p.add_argument("--config", type=Path, metavar="PLAN.json",
                    help="start from the config of an earlier plan's JSON (the flags and --set "
                         "override it)")

@@ -227,12 +227,13 @@ def _plan_from_dict(doc: Any) -> PlanConfig:
 
 
 def plan_config(args: Namespace) -> PlanConfig:
-    """The PlanConfig of ``cueball plan``: defaults or ``--config``'s, then ``--set``, then
-    the flags given."""
+    """The PlanConfig of ``cueball plan``: the task's default budget
+    (:meth:`~cueball.plan.PlanConfig.for_task`) or ``--config``'s, then ``--set``, then the
+    flags given."""
     from cueball.overrides import override, parse_sets
     from cueball.plan import PlanConfig
 
-    cfg = PlanConfig()
+    cfg = PlanConfig.for_task(args.task or "reach")
     if args.config is not None:
         cfg = read_config(args.config, "a plan's JSON", _plan_from_dict)
     sets = parse_sets(args.set)

@@ -56,8 +56,9 @@ class DemoConfig:
     seed: int = 0
     frames: int = 60
     reach_shots: int = 3
-    population: int = PlanConfig.population
-    generations: int = PlanConfig.generations
+    population: int | None = None
+    generations: int | None = None
+    """The planner's budget (None: each task's default, ``PlanConfig.for_task``)."""
     device: str = "cpu"
 
     @property
@@ -141,10 +142,11 @@ def run_demo(cfg: DemoConfig, out: str | Path, log: Callable[[str], None] = prin
         if trials < 1:
             continue
         pred = preds[balls]
+        budget = {k: v for k, v in (("population", cfg.population),
+                                    ("generations", cfg.generations)) if v is not None}
+        pc = PlanConfig.for_task(task, family=cfg.family, **budget)
         log(f"{step}/{len(plans) + 1} plan {trials} {task} shot(s) with CMA-ES "
-            f"({cfg.population} x {cfg.generations} imagined rollouts each, {pred.kind.upper()})")
-        pc = PlanConfig(task=task, family=cfg.family, population=cfg.population,
-                        generations=cfg.generations)
+            f"({pc.population} x {pc.generations} imagined rollouts each, {pred.kind.upper()})")
         res = run_plan(pred.kind, pc, trials, seed, pred, progress=progress, keep_first=True,
                        keep_executed=True)
         plan_figure(pc, res["first"], out / f"{task}.png",

@@ -28,6 +28,7 @@ from cueball.imagination import imagine
 from cueball.predictors import Predictor
 from cueball.progress import progress_bar
 from cueball.tasks import (
+    TASKS,
     THRESHOLDS,
     TaskConfig,
     Trial,
@@ -101,6 +102,16 @@ class PlanConfig(TaskConfig):
             check_number(name, getattr(self, name), 0, 10, low_open=True)
         check_int("patience", self.patience, 0, 10**6)
         check_int("chunk", self.chunk, 1, 64)
+
+    @classmethod
+    def for_task(cls, task: str = "reach", **fields: Any) -> PlanConfig:
+        """The config of ``task`` at its default budget (:attr:`cueball.tasks.Task.budget`,
+        e.g. reach: an aimed start, 16 x 5, chunks of 4 frames), ``fields`` overriding; what
+        ``cueball plan``, ``serve`` and ``demo`` plan with. ``PlanConfig(...)`` itself keeps
+        the budget of before (broad, 16 x 10, frame by frame)."""
+        if task not in TASKS:
+            raise ValueError(f"unknown task {task!r}; choose from {', '.join(TASKS)}")
+        return cls(task=task, **{**TASKS[task].budget, **fields})
 
     def resolve(self, predictor: Predictor | None) -> PlanConfig:
         """This config with an auto ``time_weight`` made concrete for ``predictor`` (None:

@@ -357,7 +357,7 @@ def plan_push(preds: Predictors, world: World, task: str, ball: int, target: Arr
     from cueball.tasks import THRESHOLDS, Trial, execute
 
     try:
-        cfg = PlanConfig(task=task)
+        cfg = PlanConfig.for_task(task)  # the task's default budget, as cueball plan's
     except ValueError as exc:
         raise BadRequest(str(exc)) from None
     spec = cfg.spec

@@ -105,6 +105,11 @@ class Task:
     model_balls: ClassVar[int] = 1
     """The ball count of the training worlds of the learned models a reproduction plans the
     task with (``cueball reproduce``: its ``{fc,oc,ioc}-{n}b`` runs)."""
+    budget: ClassVar[dict[str, object]] = {}
+    """The planner's default budget for the task where it differs from ``PlanConfig``'s fields
+    (``start``, ``population``, ``generations``, ``chunk``): what ``cueball plan``, ``serve``
+    and ``demo`` plan it with (:meth:`cueball.plan.PlanConfig.for_task`; chosen on seed 1,
+    docs/planning.md "Budgets")."""
     needs: ClassVar[tuple[str, ...]] = ("target",)
     """What a trial set by hand (``cueball serve``) must name beside the pushed ball:
     ``target`` (a point) and / or ``target_ball`` (another ball)."""

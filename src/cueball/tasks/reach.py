@@ -19,6 +19,7 @@ class Reach(Task):
     """Bring the pushed ball as close as possible to a target point (the paper's task)."""
 
     name, horizon, time_weight = "reach", 65, 2.0
+    budget = {"start": "aim", "generations": 5, "chunk": 4}
 
     def sample(self, cfg: TaskConfig, rng: np.random.Generator, balls: int) -> Trial:
         w = at_rest(sample_world(cfg.family, balls, rng))
@@ -66,6 +67,7 @@ class Bank(Reach):
     """Reach's worlds and targets, counting only what follows the first wall contact."""
 
     name, horizon, time_weight = "bank", 65, 2.0
+    budget = {}  # the old one: every faster budget tried lost banks (docs/planning.md)
     outcome_fields = ("wall_contact_frame",)
     summary_words = {"wall_contact": "met a wall"}
 
