@@ -315,3 +315,16 @@ def test_get_attr_and_call_answer_as_sync_vector_env_does():
         native.call("step", a)
     with pytest.raises(ValueError, match="share one configuration"):
         native.set_attr("balls", 3)
+    with pytest.raises(ValueError, match="different values"):
+        native.set_attr("render_px", [64, 96, 64])
+    # what may change, changes as SyncVectorEnv's does: the frames render() draws
+    kw = {"num_envs": 3, "balls": 2, "render_mode": "rgb_array"}
+    a = gymnasium.make_vec("cueball/Billiards-v0", vectorization_mode="vector_entry_point", **kw)
+    b = gymnasium.make_vec("cueball/Billiards-v0", vectorization_mode="sync", **kw)
+    a.reset(seed=2)
+    b.reset(seed=2)
+    a.set_attr("render_px", 72)
+    b.set_attr("render_px", [72, 72, 72])
+    assert a.get_attr("render_px") == b.get_attr("render_px") == (72, 72, 72)
+    for x, y in zip(a.render(), b.render(), strict=True):
+        assert x.shape == (72, 72, 3) and np.array_equal(x, y)

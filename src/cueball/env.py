@@ -412,11 +412,29 @@ class BilliardsVectorEnv(gymnasium.vector.VectorEnv):
         """As ``SyncVectorEnv.get_attr``: the attribute of every sub-environment."""
         return self.call(name)
 
+    SETTABLE = ("render_px",)
+    """What :meth:`set_attr` may change: settings that change neither the spaces nor the
+    episodes (the rest are fixed when the vector env is made)."""
+
     def set_attr(self, name: str, values: object) -> None:
-        """Refused: the sub-environments share one configuration, fixed when the vector env is
-        made (make a new one with other settings)."""
-        raise ValueError(f"set_attr({name!r}): the native vector env's sub-environments share "
-                         "one configuration; make a new vector env with other settings")
+        """As ``SyncVectorEnv.set_attr`` (one value for every sub-environment, or a list of
+        ``num_envs``), for :attr:`SETTABLE`; the sub-environments share one configuration, so a
+        list must hold one value. Anything else is refused with one line (make a new vector
+        env with other settings)."""
+        if name not in self.SETTABLE:
+            raise ValueError(f"set_attr({name!r}): the native vector env's sub-environments share "
+                             "one configuration, fixed when it is made; make a new vector env "
+                             f"with other settings (settable: {', '.join(self.SETTABLE)})")
+        if isinstance(values, list | tuple):
+            if len(values) != self.num_envs:
+                raise ValueError(f"set_attr({name!r}) needs {self.num_envs} values, got "
+                                 f"{len(values)}")
+            if any(v != values[0] for v in values):
+                raise ValueError(f"set_attr({name!r}): the sub-environments share one "
+                                 f"configuration; got different values {list(values)!r}")
+            values = values[0]
+        check_int(name, values, 8, 4096)
+        self._proto.render_px = self.render_px = int(values)
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """Every sub-environment's current state as :meth:`BilliardsEnv.render` draws it (the
