@@ -416,7 +416,8 @@ def test_each_task_plans_at_its_own_default_budget_and_the_old_one_is_a_flag_awa
     assert {k: getattr(PlanConfig(), k) for k in old} == old
     reach = PlanConfig.for_task("reach")
     assert (reach.start, reach.population, reach.generations, reach.chunk) == ("aim", 16, 5, 4)
-    for task in ("bank", "intercept", "pot"):  # no faster budget held, or not tuned (pot)
+    assert PlanConfig.for_task("pot").chunk == 4 and PlanConfig.for_task("pot").start == "aim"
+    for task in ("bank", "intercept"):  # no faster budget held their quality
         assert PlanConfig.for_task(task) == PlanConfig(task=task)
     for name, spec in TASKS.items():
         assert set(spec.budget) <= set(old), name

@@ -21,6 +21,7 @@ class Pot(Task):
     a target point; a third ball, at rest, is an obstacle."""
 
     name, horizon, time_weight = "pot", 80, 1.0
+    budget = {"start": "aim", "generations": 5, "chunk": 4}  # the ghost ball
     balls, stream = 2, 4
     needs = ("target", "target_ball")
     model_balls = 2
