@@ -34,10 +34,9 @@ closest approach of the ball's true trajectory to the target (bank: after its fi
 bank shot that meets no wall scores the table's diagonal; intercept: 0 once the balls touch; pot:
 the object ball's, after the cue ball meets it, else the diagonal); ``info`` has that distance
 (NaN where the task gives none: a bank shot that meets no wall), the 10/25/50 px hit flags, the
-task's own
-outcome fields (``collided``, ``wall_contact_frame``, ``contact_frame``: -1 for a contact that
-never came, so that every key keeps one type and Gymnasium's vector envs can batch it), the force
-and the trajectory.
+task's own outcome fields (``collided``, ``wall_contact_frame``, ``contact_frame``: -1 for a
+contact that never came, so that every key keeps one type and Gymnasium's vector envs can batch
+it), the force and the trajectory.
 
 Observations (``obs``) are dicts. ``"pixels"`` (default): ``frame`` -- the table rendered by the
 one renderer as an ``(image_px, image_px, 3)`` uint8 image, the table's bounding square fitted
@@ -87,6 +86,7 @@ from cueball.tasks import (
     TASKS,
     TaskConfig,
     Trial,
+    aim_direction,
     execute,
     execute_all,
     force_of,
@@ -153,8 +153,7 @@ def aim_action(cfg: TaskConfig, trial: Trial) -> np.ndarray:
     target, bank at its mirror image, intercept leading the moving ball, pot at the ghost ball)
     as an action ``(2,)`` float32 at the middle of the force range -- the planner's aimed start,
     a baseline for a learned policy."""
-    speed = float(np.mean(cfg.force_range)) / trial.world.masses[trial.ball]
-    d = cfg.spec.aim(trial, speed)
+    d = aim_direction(cfg, trial)
     if d is None:  # no guess: straight at the task's point
         d = cfg.spec.target_point(trial, trial.world.positions) - trial.world.positions[trial.ball]
     return np.array([np.arctan2(d[1], d[0]) / np.pi, 0.0], np.float32)

@@ -37,9 +37,9 @@ from cueball.world import DEFAULT_RADIUS, World, mass_for_radius
 if TYPE_CHECKING:
     import torch
 
-__all__ = ["draw_state", "FAST", "MAX_VERTICES", "OBS_KINDS", "observe", "observe_trials",
-           "SIDE_REF", "table_arrays", "table_layers", "target_points", "VECTOR_BOUND",
-           "vector_observation", "vector_size", "views"]
+__all__ = ["bounding_boxes", "draw_state", "FAST", "MAX_VERTICES", "OBS_KINDS", "observe",
+           "observe_trials", "SIDE_REF", "table_arrays", "table_layers", "target_points",
+           "VECTOR_BOUND", "vector_observation", "vector_size", "views"]
 
 OBS_KINDS = ("pixels", "state", "vector")
 MAX_VERTICES = 16
@@ -79,8 +79,7 @@ def vector_observation(trials: Sequence[Trial], positions: np.ndarray, velocitie
     / ``velocities`` ``(B, N, 2)`` and task targets ``(B, 2)``: ``(B, 51 + 9 N)`` float32."""
     table, mask = table_arrays(trials)
     table, m = table.astype(np.float64), mask[..., None]
-    lo = np.where(m, table, np.inf).min(1)  # (B, 2): the bounding box
-    hi = np.where(m, table, -np.inf).max(1)
+    lo, hi = bounding_boxes(table, mask)  # (B, 2) each
     c = (lo + hi) / 2  # (B, 2)
     s = (hi - lo).max(1)[:, None] / 2  # (B, 1)
     n = positions.shape[1]
@@ -118,12 +117,17 @@ def draw_state(world: World, positions: np.ndarray, px: int, trail: np.ndarray |
     return to_uint8(img[:, :, :px, :px])[0]
 
 
+def bounding_boxes(vertices: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The low and high corners ``(B, 2)`` of B tables' padded ``vertices`` ``(B, V, 2)``
+    (``mask`` ``(B, V)``: the real ones)."""
+    m = mask[..., None]
+    return np.where(m, vertices, np.inf).min(1), np.where(m, vertices, -np.inf).max(1)
+
+
 def views(batch: WorldBatch) -> tuple[np.ndarray, np.ndarray]:
     """Per world of a :class:`cueball.batch.WorldBatch`: the top-left corner ``(B, 2)`` and side
     ``(B,)`` (world px) of the square its table is fitted into."""
-    m = batch.vertex_mask[..., None]
-    lo = np.where(m, batch.vertices, np.inf).min(1)  # (B, 2): the table's bounding box
-    hi = np.where(m, batch.vertices, -np.inf).max(1)
+    lo, hi = bounding_boxes(batch.vertices, batch.vertex_mask)
     side = (hi - lo).max(1) * 1.04 + 8.0  # (B,)
     return (lo + hi) / 2 - side[:, None] / 2, side
 

@@ -32,6 +32,7 @@ from cueball.tasks import (
     THRESHOLDS,
     TaskConfig,
     Trial,
+    aim_direction,
     execute_all,
     force_of,
     imagined_cost,
@@ -320,10 +321,7 @@ def plan_shots(predictor: Predictor, cfg: PlanConfig, trials: Sequence[Trial],
 
 def _aim(cfg: PlanConfig, trial: Trial) -> np.ndarray | None:
     """The task's first guess for ``trial`` (None for a broad start, or where it has none)."""
-    if cfg.start != "aim":
-        return None
-    speed = float(np.mean(cfg.force_range)) / trial.world.masses[trial.ball]
-    return cfg.spec.aim(trial, speed)
+    return aim_direction(cfg, trial) if cfg.start == "aim" else None
 
 
 def plan_shot(predictor: Predictor, cfg: PlanConfig, trial: Trial, seed: int, index: int,

@@ -72,8 +72,9 @@ def score_actions(recipe: PPORecipe, act: Callable[[VecEnvObs, SB3VecEnv], npt.A
                   venv: SB3VecEnv | None = None) -> dict:
     """The recipe's evaluation episodes played by ``act(obs, venv) -> actions``: the mean score
     distance (px) and the hit rates (%), one push each."""
-    venv = venv or SB3VecEnv(recipe.eval_episodes, task=recipe.task, family=recipe.family,
-                             obs="vector")
+    if venv is None:
+        venv = SB3VecEnv(recipe.eval_episodes, task=recipe.task, family=recipe.family,
+                         obs="vector")
     venv.seed(recipe.seed + EVAL_SEED_OFFSET)
     obs = venv.reset()
     _, rewards, _, infos = venv.step(np.asarray(act(obs, venv), np.float32))

@@ -84,8 +84,7 @@ class SB3VecEnv(VecEnv):
         final = info["final_info"]
         infos = []
         for i in range(self.num_envs):
-            one = {k: v[i] for k, v in final.items()
-                   if not k.startswith("_") and final[f"_{k}"][i]}
+            one = self._one_info(final, i)
             one["terminal_observation"] = info["final_obs"][i]
             one["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
             infos.append(one)
@@ -100,7 +99,7 @@ class SB3VecEnv(VecEnv):
         return [values[i] for i in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        self.venv.set_attr(attr_name, value)  # refused: one configuration for every env
+        self.venv.set_attr(attr_name, value)  # one configuration for every env: render_px only
 
     def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None,
                    **method_kwargs: Any) -> list[Any]:
@@ -123,7 +122,8 @@ class SB3VecEnv(VecEnv):
     # -- helpers ----------------------------------------------------------------------------
     @staticmethod
     def _one_info(info: dict, i: int) -> dict:
-        """Env ``i``'s reset info of the native env's batched one (its ``target_px``)."""
+        """Env ``i``'s own info of a batched one laid out as Gymnasium's (a reset's
+        ``target_px``, or a step's ``final_info``): the keys env ``i`` has, unbatched."""
         return {k: v[i] for k, v in info.items()
                 if not k.startswith("_") and k not in ("final_obs", "final_info")
                 and info[f"_{k}"][i]}

@@ -44,7 +44,7 @@ from cueball.tasks.pot import Pot
 from cueball.tasks.reach import Bank, Reach
 
 __all__ = ["TASKS", "THRESHOLDS", "Bank", "Intercept", "Pot", "Reach", "Task", "TaskConfig",
-           "Trial",
+           "Trial", "aim_direction",
            "execute", "execute_all", "force_of", "imagined_cost", "make_trial", "push",
            "pushed", "random_push", "sample_trial", "sample_trials", "take_goal",
            "trial_record"]
@@ -105,6 +105,13 @@ def force_of(x: np.ndarray, cfg: TaskConfig) -> np.ndarray:
     mag = lo + (hi - lo) * np.clip(x[..., 1], 0.0, 1.0)
     ang = np.pi * x[..., 0]
     return np.stack([np.cos(ang), np.sin(ang)], -1) * mag[..., None]
+
+
+def aim_direction(cfg: TaskConfig, trial: Trial) -> np.ndarray | None:
+    """The task's geometric first guess for ``trial`` (:meth:`Task.aim`), the pushed ball leaving
+    at the middle of the force range's speed: the direction ``(2,)`` to push in, or None."""
+    speed = float(np.mean(cfg.force_range)) / trial.world.masses[trial.ball]
+    return cfg.spec.aim(trial, speed)
 
 
 def random_push(cfg: TaskConfig, seed: int, index: int) -> np.ndarray:
