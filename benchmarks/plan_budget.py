@@ -13,6 +13,8 @@ Figures, each printed as a ratio to the Oracle's in the same mode:
     python benchmarks/plan_budget.py                      # reach and bank, 100 trials, 20 alone
     python benchmarks/plan_budget.py --tasks reach --trials 20 --alone 5 \
         --budget start:aim,population:32,generations:4    # a candidate instead of the default
+    python benchmarks/plan_budget.py --model runs/small   # another 1-ball model at the new
+                                                          # budget (the old one stays shipped's)
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import torch
 
 from cueball.checkpoint import shipped_checkpoint
 from cueball.plan import PlanConfig, run_plan
-from cueball.predictors import ModelPredictor, Oracle
+from cueball.predictors import ModelPredictor, Oracle, get
 
 OLD = {"start": "broad", "population": 16, "generations": 10, "patience": 0, "chunk": 1}
 """The budget before issue 31 (still reachable: ``cueball plan --start broad --population 16
@@ -47,11 +49,16 @@ def main() -> None:
     ap.add_argument("--budget", default="",
                     help="FIELD:VALUE,... over PlanConfig: the budget to compare (default: the "
                          "default)")
+    ap.add_argument("--model", default=None,
+                    help="the model planned at the new budget (default: the shipped 1-ball OC; "
+                         "the old budget always plans with that)")
     args = ap.parse_args()
     chosen = {k: (v if k == "start" else int(v)) for k, v in
               (f.split(":") for f in args.budget.split(",") if f)}
     oc = ModelPredictor.load(shipped_checkpoint())
-    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; shipped oc-rect-1b")
+    new_model = oc if args.model is None else get(args.model, horizon=1)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; shipped oc-rect-1b"
+          + ("" if args.model is None else f"; new budget with {args.model}"))
     for task in args.tasks.split(","):
         new = dataclasses.replace(PlanConfig.for_task(task), **chosen)  # the task's default
         old = dataclasses.replace(new, **OLD)
@@ -59,7 +66,7 @@ def main() -> None:
         if task == "reach":
             times = {}
             for name, pred, cfg in (("oracle", Oracle(1), old), ("oc-old", oc, old),
-                                    ("oc-new", oc, new)):
+                                    ("oc-new", new_model, new)):
                 res = run_plan(name, cfg, args.alone, seed=0, predictor=pred, lockstep=1)
                 times[name] = res["summary"]["median_seconds_per_trial"]
             o = times["oracle"]
@@ -69,7 +76,7 @@ def main() -> None:
                   f"{times['oc-old'] / times['oc-new']:.1f}x faster than the old budget)")
         walls, hits = {}, {}
         for name, pred, cfg in (("oracle", Oracle(1), old), ("oc-old", oc, old),
-                                ("oc-new", oc, new)):
+                                ("oc-new", new_model, new)):
             t = time.perf_counter()
             res = run_plan(name, cfg, args.trials, seed=args.seed, predictor=pred)
             walls[name] = time.perf_counter() - t
