@@ -412,13 +412,11 @@ def test_each_task_plans_at_its_own_default_budget_and_the_old_one_is_a_flag_awa
 
     from cueball.tasks import TASKS
 
-    old = {"start": "broad", "population": 16, "generations": 10, "chunk": 1, "patience": 0,
-           "aim_sigma": 0.1}
+    old = {"start": "broad", "population": 16, "generations": 10, "chunk": 1, "patience": 0}
     assert {k: getattr(PlanConfig(), k) for k in old} == old
     reach = PlanConfig.for_task("reach")
     assert (reach.start, reach.population, reach.generations, reach.chunk) == ("aim", 16, 5, 4)
-    pot = PlanConfig.for_task("pot")
-    assert (pot.start, pot.generations, pot.chunk, pot.aim_sigma) == ("aim", 5, 4, 0.05)
+    assert PlanConfig.for_task("pot").chunk == 4 and PlanConfig.for_task("pot").start == "aim"
     for task in ("bank", "intercept"):  # no faster budget held their quality
         assert PlanConfig.for_task(task) == PlanConfig(task=task)
     for name, spec in TASKS.items():

@@ -168,20 +168,10 @@ def test_cli_runs_a_stage_and_reports_errors(tmp_path, capsys):
     assert "unknown stage x" in capsys.readouterr().err
 
 
-def test_pot_plans_at_its_task_budget_and_table_2_at_the_fixed_one():
-    from cueball.plan import PlanConfig
-    from cueball.tasks import TASKS
-
-    by_name = {s.name: s for s in rp.stages(rp.PRESETS["cpu"])}
-    pot = by_name["plan-pot-ioc"].config
-    for field, value in TASKS["pot"].budget.items():
-        assert pot[field] == value
-    assert pot["start"] == "aim" and pot["generations"] < PlanConfig.generations
-    for name in ("plan-reach-oc", "plan-bank-oc", "plan-intercept-cv"):
-        cfg = by_name[name].config
-        assert (cfg["start"], cfg["population"], cfg["generations"], cfg["chunk"]) == (
-            "broad", 16, 10, 1)
-    # the debug preset keeps its tiny fixed budget everywhere, pot included
-    debug = {s.name: s for s in rp.stages(rp.PRESETS["debug"])}
-    assert (debug["plan-pot-ioc"].config["population"],
-            debug["plan-pot-ioc"].config["generations"]) == (4, 2)
+def test_every_method_is_compared_from_a_broad_start():
+    """The reproduction compares imaginations, so no plan stage starts at a task's geometric
+    aim: executed alone, that aim hits 96-99 % within 10 px on reach, bank and pot (seed 0,
+    docs/planning.md), and every method planned from it would inherit that."""
+    for preset in ("cpu", "paper"):
+        plans = [s for s in rp.stages(rp.PRESETS[preset]) if s.group == "plan"]
+        assert plans and all(s.config["start"] == "broad" for s in plans), preset

@@ -33,7 +33,7 @@ TRAIN_PRESETS = ("debug", "cpu", "paper")  # train.PRESETS
 REPRODUCE_PRESETS = ("debug", "cpu", "paper")  # reproduce.PRESETS
 REPRODUCE_GROUPS = ("data", "train", "evaluate", "imagine", "plan", "report")  # reproduce.GROUPS
 PLAN_DEFAULTS = {"population": 16, "generations": 10, "start": "broad", "patience": 0,
-                 "chunk": 1, "aim_sigma": 0.1}
+                 "chunk": 1}
 """plan.PlanConfig's defaults of the budget flags."""
 
 
@@ -252,9 +252,7 @@ def _add_imagine(sub) -> None:
 def _budget_words(budget: dict) -> str:
     """A task's default planning budget in words, e.g. ``aim 16 x 5, chunks of 4``."""
     b = {**PLAN_DEFAULTS, **budget}
-    step = (f" (first step {b['aim_sigma']:g})"
-            if b["start"] == "aim" and b["aim_sigma"] != PLAN_DEFAULTS["aim_sigma"] else "")
-    return (f"{b['start']}{step} {b['population']} x {b['generations']}, "
+    return (f"{b['start']} {b['population']} x {b['generations']}, "
             + (f"chunks of {b['chunk']}" if b["chunk"] > 1 else "frame by frame"))
 
 

@@ -142,11 +142,6 @@ class ReproducePreset:
     trials: int = 100
     population: int = PlanConfig.population
     generations: int = PlanConfig.generations
-    task_budget: tuple[str, ...] = ()
-    """Tasks planned at their own default budget (:attr:`cueball.tasks.Task.budget`, what
-    ``cueball plan`` uses) instead of ``population`` x ``generations`` from a broad start: pot,
-    a task the paper has not, whose default beat the fixed budget on both seeds measured at half
-    the time (docs/planning.md, "Budgets"). Table 2's tasks keep the fixed budget."""
     suite_sequences: int | None = None
     """Score only the first N sequences of each test set (None: the whole protocol)."""
     imagine_sequences: int = 200
@@ -168,15 +163,13 @@ PRESETS = {
                            steps={"oc-1b": 4000, "oc-2b": 1500, "oc-3b": 6000, "fc-1b": 5000,
                                   "fc-2b": 800, "fc-3b": 800, "oc-mixed-1b": 6000,
                                   "oc-mixed-convex-1b": 6000, "ioc-2b": 3000,
-                                  "ioc-3b": 4000},
-                           task_budget=("pot",)),
+                                  "ioc-3b": 4000}),
     # A GPU, the paper's network and image size.
     "paper": ReproducePreset("paper", sequences=10_000,
                              steps={"oc-1b": 60_000, "oc-2b": 20_000, "oc-3b": 20_000,
                                     "fc-1b": 60_000, "fc-2b": 20_000, "fc-3b": 20_000,
                                     "oc-mixed-1b": 20_000, "oc-mixed-convex-1b": 20_000,
-                                    "ioc-2b": 20_000, "ioc-3b": 20_000},
-                             task_budget=("pot",)),
+                                    "ioc-2b": 20_000, "ioc-3b": 20_000}),
 }
 
 
@@ -320,8 +313,6 @@ def _imagine_stage(ctx: Context) -> list[Path]:
 def _plan_config(preset: ReproducePreset, task: str, family: str = "rect"):
     from cueball.plan import PlanConfig
 
-    if task in preset.task_budget:
-        return PlanConfig.for_task(task, family=family)
     return PlanConfig(task=task, family=family, population=preset.population,
                       generations=preset.generations)
 

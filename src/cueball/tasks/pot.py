@@ -21,9 +21,7 @@ class Pot(Task):
     a target point; a third ball, at rest, is an obstacle."""
 
     name, horizon, time_weight = "pot", 80, 1.0
-    # At the ghost ball, with half reach's first step: a cut's aim needs a finer search (seeds
-    # 1 and 2, 100 trials: 33 / 58 / 82 % against 29 / 55 / 77 % with reach's 0.1).
-    budget = {"start": "aim", "generations": 5, "chunk": 4, "aim_sigma": 0.05}
+    budget = {"start": "aim", "generations": 5, "chunk": 4}  # the ghost ball
     balls, stream = 2, 4
     needs = ("target", "target_ball")
     model_balls = 2
