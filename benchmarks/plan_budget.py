@@ -12,7 +12,8 @@ Figures, each printed as a ratio to the Oracle's in the same mode:
 
     python benchmarks/plan_budget.py                      # reach and bank, 100 trials, 20 alone
     python benchmarks/plan_budget.py --tasks reach --trials 20 --alone 5 \
-        --budget start:aim,population:32,generations:4    # a candidate instead of the default
+        --budget start:aim,population:32,generations:4 --budget chunk:1
+                                                          # candidates instead of the default
     python benchmarks/plan_budget.py --model runs/small   # another 1-ball model at the new
                                                           # budget (the old one stays shipped's)
 """
@@ -46,37 +47,40 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=100)
     ap.add_argument("--alone", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0, help="the lockstep trials' seed")
-    ap.add_argument("--budget", default="",
-                    help="FIELD:VALUE,... over PlanConfig: the budget to compare (default: the "
-                         "default)")
+    ap.add_argument("--budget", action="append", default=None,
+                    help="FIELD:VALUE,... over PlanConfig: a budget to compare, over the task's "
+                         "default (repeatable: each is measured in the same run; default: the "
+                         "default itself)")
     ap.add_argument("--model", default=None,
                     help="the model planned at the new budget (default: the shipped 1-ball OC; "
                          "the old budget always plans with that)")
     args = ap.parse_args()
-    chosen = {k: (v if k == "start" else int(v)) for k, v in
-              (f.split(":") for f in args.budget.split(",") if f)}
+    candidates = [{k: (v if k == "start" else int(v)) for k, v in
+                   (f.split(":") for f in text.split(",") if f)} for text in args.budget or [""]]
     oc = ModelPredictor.load(shipped_checkpoint())
     new_model = oc if args.model is None else get(args.model, horizon=1)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads; shipped oc-rect-1b"
           + ("" if args.model is None else f"; new budget with {args.model}"))
     for task in args.tasks.split(","):
-        new = dataclasses.replace(PlanConfig.for_task(task), **chosen)  # the task's default
-        old = dataclasses.replace(new, **OLD)
-        print(f"{task}: budget {_budget(new)}; old {_budget(old)}")
+        news = [dataclasses.replace(PlanConfig.for_task(task), **c) for c in candidates]
+        old = dataclasses.replace(news[0], **OLD)
+        print(f"{task}: old budget {_budget(old)}; "
+              + "; ".join(f"budget {i}: {_budget(c)}" for i, c in enumerate(news)))
+        runs = [("oracle", Oracle(1), old), ("oc-old", oc, old)]
+        runs += [(f"budget {i}", new_model, c) for i, c in enumerate(news)]
         if task == "reach":
             times = {}
-            for name, pred, cfg in (("oracle", Oracle(1), old), ("oc-old", oc, old),
-                                    ("oc-new", new_model, new)):
+            for name, pred, cfg in runs:
                 res = run_plan(name, cfg, args.alone, seed=0, predictor=pred, lockstep=1)
                 times[name] = res["summary"]["median_seconds_per_trial"]
             o = times["oracle"]
             print(f"  one shot alone (median of {args.alone}): oracle {o:.2f} s; oc old budget "
-                  f"{times['oc-old']:.2f} s ({times['oc-old'] / o:.2f}x the oracle); oc budget "
-                  f"{times['oc-new']:.2f} s ({times['oc-new'] / o:.2f}x; "
-                  f"{times['oc-old'] / times['oc-new']:.1f}x faster than the old budget)")
+                  f"{times['oc-old']:.2f} s ({times['oc-old'] / o:.2f}x the oracle)")
+            for name, _, _ in runs[2:]:
+                print(f"    {name}: {times[name]:.2f} s ({times[name] / o:.2f}x the oracle; "
+                      f"{times['oc-old'] / times[name]:.1f}x faster than the old budget)")
         walls, hits = {}, {}
-        for name, pred, cfg in (("oracle", Oracle(1), old), ("oc-old", oc, old),
-                                ("oc-new", new_model, new)):
+        for name, pred, cfg in runs:
             t = time.perf_counter()
             res = run_plan(name, cfg, args.trials, seed=args.seed, predictor=pred)
             walls[name] = time.perf_counter() - t
@@ -84,11 +88,11 @@ def main() -> None:
             hits[name] = " / ".join(f"{100 * s[f'hit_{p}']:.0f}" for p in (10, 25, 50))
         o = walls["oracle"]
         print(f"  {args.trials} trials of seed {args.seed} in lockstep: oracle {o:.1f} s; oc old "
-              f"budget {walls['oc-old']:.1f} s ({walls['oc-old'] / o:.2f}x), hits {hits['oc-old']} "
-              f"%; "
-              f"oc budget {walls['oc-new']:.1f} s ({walls['oc-new'] / o:.2f}x), hits "
-              f"{hits['oc-new']} %")
-
+              f"budget {walls['oc-old']:.1f} s ({walls['oc-old'] / o:.2f}x), "
+              f"hits {hits['oc-old']} %")
+        for name, _, _ in runs[2:]:
+            print(f"    {name}: {walls[name]:.1f} s ({walls[name] / o:.2f}x the oracle), hits "
+                  f"{hits[name]} %")
 
 if __name__ == "__main__":
     main()

@@ -1,7 +1,7 @@
 """Latency of `cueball serve` on loopback: the first picture, one push, and a bounded load.
 
-The server runs as its own process (`cueball serve --models shipped:oc-rect-1b`), the client
-here (httpx, one thread per concurrent request). Measured in one run:
+The server runs as its own process (`cueball serve --models shipped:oc-rect-1b`, or
+``--models``), the client here (httpx, one thread per concurrent request). Measured in one run:
 
 - reference: the same work in-process, without HTTP -- simulating and imagining (OC, 1 ball,
   60 frames) a push with the library's functions;
@@ -44,9 +44,9 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(port: int) -> subprocess.Popen:
+def start_server(port: int, models: str = MODEL) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, "-m", "cueball", "serve", "--port", str(port),
-                             "--models", MODEL], stdout=subprocess.PIPE,
+                             "--models", models], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     url = f"http://127.0.0.1:{port}"
     for _ in range(600):
@@ -129,10 +129,13 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--pushes", type=int, default=5, help="browser page loads and pushes")
+    ap.add_argument("--models", default=MODEL,
+                    help="the server's checkpoints; the page's suggestion for a 1-ball world "
+                         "pushes and plans (e.g. shipped:oc-rect-1b,shipped:oc-small-rect-1b)")
     args = ap.parse_args()
     port = free_port()
     url = f"http://127.0.0.1:{port}"
-    proc = start_server(port)
+    proc = start_server(port, args.models)
     try:
         with httpx.Client(base_url=url, timeout=600) as c:
             world = c.post("/api/world", json={"family": "rect", "balls": 1, "seed": 0}).json()

@@ -148,7 +148,7 @@ def test_an_older_pt_checkpoint_loads_safely_and_converts(tmp_path):
 
 
 def test_shipped_checkpoints_are_safetensors():
-    for name in ("oc-rect-1b", "oc-rect-3b", "oc-mixed-1b"):
+    for name in ("oc-rect-1b", "oc-rect-3b", "oc-mixed-1b", "oc-small-rect-1b"):
         path = shipped_checkpoint(name)
         assert path.suffix == ".safetensors"
         assert read_checkpoint(path)["model_config"]["kind"] == "oc"

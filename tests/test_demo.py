@@ -28,10 +28,12 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monk
     monkeypatch.setattr(cueball.plan, "run_plan", spy_plan)
     cfg = DemoConfig(frames=6, reach_shots=2, population=4, generations=2)
     s = run_demo(cfg, tmp_path, log=lambda _: None, progress=False)
-    one = loaded["shipped:oc-rect-1b"]  # reach and hit plan with the 1-ball model
+    small = loaded["shipped:oc-small-rect-1b"]  # reach plans with the small 1-ball network
+    one = loaded["shipped:oc-rect-1b"]  # intercept with the paper's 1-ball OC
     two = loaded["shipped:ioc-rect-3b"]  # pot with the interaction model
-    assert [(task, pred is one, pred is two) for task, pred in planned] == [
-        ("reach", True, False), ("intercept", True, False), ("pot", False, True)]
+    assert [(task, pred is small, pred is one, pred is two) for task, pred in planned] == [
+        ("reach", True, False, False), ("intercept", False, True, False),
+        ("pot", False, False, True)]
     assert [sh["task"] for sh in s["shots"]] == ["reach", "reach", "intercept", "pot"]
     for sh in s["shots"]:
         assert (tmp_path / sh["video"]).stat().st_size > 0
@@ -45,7 +47,8 @@ def test_demo_writes_videos_figures_and_a_summary_that_links_them(tmp_path, monk
     assert 'src="imagination/trajectories.png"' in page and "<script" not in page
     assert json.loads((tmp_path / "summary.json").read_text())["seed"] == 20_000
     assert set(s["imagination_error_px"]) == {"5"}  # frames 5, 20, 60 that exist
-    assert s["models"] == {"reach": "shipped:oc-rect-1b", "imagination": "shipped:ioc-rect-3b",
+    assert s["models"] == {"reach": "shipped:oc-small-rect-1b",
+                           "imagination": "shipped:ioc-rect-3b",
                            "intercept": "shipped:oc-rect-1b", "pot": "shipped:ioc-rect-3b"}
     # Each shot's outcome is its push executed in the simulator: re-checked from the record
     import numpy as np

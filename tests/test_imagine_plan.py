@@ -417,8 +417,9 @@ def test_each_task_plans_at_its_own_default_budget_and_the_old_one_is_a_flag_awa
     reach = PlanConfig.for_task("reach")
     assert (reach.start, reach.population, reach.generations, reach.chunk) == ("aim", 16, 5, 4)
     assert PlanConfig.for_task("pot").chunk == 4 and PlanConfig.for_task("pot").start == "aim"
-    for task in ("bank", "intercept"):  # no faster budget held their quality
-        assert PlanConfig.for_task(task) == PlanConfig(task=task)
+    bank = PlanConfig.for_task("bank")
+    assert (bank.start, bank.population, bank.generations, bank.chunk) == ("aim", 16, 5, 1)
+    assert PlanConfig.for_task("intercept") == PlanConfig(task="intercept")  # none held it
     for name, spec in TASKS.items():
         assert set(spec.budget) <= set(old), name
         assert PlanConfig.for_task(name, generations=3).generations == 3  # fields override

@@ -15,7 +15,7 @@ from cueball.imagination import imagine  # noqa: E402
 from cueball.physics import simulate  # noqa: E402
 from cueball.predictors import get  # noqa: E402
 from cueball.serve import ServeConfig, create_app  # noqa: E402
-from cueball.service import Limits, Predictors, model_name  # noqa: E402
+from cueball.service import DEFAULT_MODELS, Limits, Predictors, model_name  # noqa: E402
 from cueball.world import World  # noqa: E402
 
 MODEL = "shipped:oc-rect-1b"
@@ -64,6 +64,17 @@ def test_info_lists_models_families_and_limits(client):
     assert info["models"][0]["learned"] and not info["models"][1]["learned"]
     assert "polygon" in info["families"] and info["limits"]["max_balls"] == 4
     assert info["results"] is True and info["force_range"] == [30000.0, 80000.0]
+
+
+def test_the_default_models_suggest_the_model_meant_for_each_world():
+    """1-ball rect worlds (reach, bank) get the small planning network, big tables the paper's
+    1-ball OC, several balls on rectangles the interaction model, other tables the mixed one."""
+    preds = Predictors(DEFAULT_MODELS)
+    assert preds.suggest("rect", 1) == ["oc-small-rect-1b", "cv"]
+    assert preds.suggest("rect-large", 1) == ["oc-rect-1b", "cv"]
+    assert preds.suggest("rect", 2) == ["ioc-rect-3b", "cv"]
+    assert preds.suggest("polygon", 1) == ["oc-mixed-1b", "cv"]
+    assert preds.suggest("polygon", 3) == ["oc-rect-3b", "cv"]
 
 
 def test_world_is_seeded_and_drawn(client):

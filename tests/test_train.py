@@ -326,6 +326,7 @@ def test_native_bf16_reads_the_cpu_features(monkeypatch):
 @pytest.mark.parametrize("name,family,balls", [
     ("oc-rect-1b", "rect", 1), ("oc-rect-3b", "rect", 3),
     ("oc-rect-1b", "rect-large", 1),  # tables twice the training size: memory, not the view
+    ("oc-small-rect-1b", "rect", 1), ("oc-small-rect-1b", "rect-large", 1),
     ("oc-mixed-1b", "polygon", 1)])
 def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path, name, family, balls):
     """The shipped OC models, on freshly sampled worlds (seed disjoint from training), beat
@@ -352,7 +353,7 @@ def test_shipped_checkpoint_beats_cv_on_unseen_worlds(tmp_path, name, family, ba
         shipped_checkpoint("nope")
 
 
-@pytest.mark.parametrize("name", ["oc-rect-1b", "oc-rect-3b", "oc-mixed-1b"])
+@pytest.mark.parametrize("name", ["oc-rect-1b", "oc-rect-3b", "oc-mixed-1b", "oc-small-rect-1b"])
 def test_shipped_checkpoint_predicts_the_push_at_frame_0(name):
     """At the push (frame 0, balls at rest) the shipped models predict the push's velocity F / m
     (training windows start at the push a quarter of the time; with uniform starts the model

@@ -36,7 +36,8 @@ from cueball.fileio import atomic_write
 from cueball.inputs import WindowConfig
 from cueball.models import DisplacementNet, ModelConfig, build
 
-__all__ = ["FORMAT", "MAX_HEADER_BYTES", "MAX_WEIGHT_BYTES", "MODEL_FILE", "SHIPPED", "SHIPPED_AS",
+__all__ = ["FORMAT", "MAX_HEADER_BYTES", "MAX_WEIGHT_BYTES", "MODEL_FILE", "PLANNER_1B",
+           "PLANNER_TASKS", "SHIPPED", "SHIPPED_AS",
            "STATE_FILE", "SUFFIXES", "RunConfig", "TrainConfig", "check_run_folder",
            "checkpoint_file", "convert", "load", "model_from_checkpoint", "read_checkpoint",
            "resolve_spec", "save_model", "save_state", "shipped_checkpoint", "split_sequences"]
@@ -328,6 +329,16 @@ SHIPPED = Path(__file__).resolve().parent / "checkpoints"
 SHIPPED_AS = {"oc-1b": "oc-rect-1b", "oc-3b": "oc-rect-3b", "oc-mixed-1b": "oc-mixed-1b",
               "ioc-3b": "ioc-rect-3b"}
 """Which ``cueball reproduce`` run each shipped checkpoint is (run name -> shipped name)."""
+
+PLANNER_1B = "oc-small-rect-1b"
+"""The shipped 1-ball OC model that ``cueball demo`` and the ``cueball serve`` page plan 1-ball
+shots of :data:`PLANNER_TASKS` on rectangles with: the paper's OC with a smaller network (a
+16-32-48-64 CNN, 128-wide encoder and LSTM layers; a quarter of ``oc-rect-1b``'s weights), as
+accurate as ``oc-rect-1b`` on ``rect-1b`` and a few times cheaper a planning step
+(docs/planning.md, "A smaller network for planning")."""
+PLANNER_TASKS = ("reach", "bank")
+"""The tasks :data:`PLANNER_1B` plans as well as ``oc-rect-1b`` (intercept, a push after frames at
+rest, it plans worse: 78 % of collisions against 89 %, so intercept keeps ``oc-rect-1b``)."""
 
 
 def shipped_checkpoint(name: str = "oc-rect-1b") -> Path:

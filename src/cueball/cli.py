@@ -335,8 +335,9 @@ def _add_demo(sub) -> None:
         "summary.md. A few minutes on a 2-core CPU.",
     )
     p.add_argument("--model", help="checkpoint to use for everything (default: the shipped "
-                   "oc-rect-1b for reach and intercept; for imagination and pot ioc-rect-3b "
-                   "on rect tables, oc-rect-3b on others)")
+                   "oc-small-rect-1b for reach and oc-rect-1b for intercept on rect tables, "
+                   "oc-mixed-1b on others; for imagination and pot ioc-rect-3b on rect tables, "
+                   "oc-rect-3b on others)")
     _add_world_options(p, balls=2, seed_help="which demo (default 0): its worlds and trials "
                                              "come from seed 20 000 + SEED, apart from every "
                                              "test and tuning seed")

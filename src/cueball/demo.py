@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from cueball import __version__
-from cueball.checkpoint import SHIPPED_AS
+from cueball.checkpoint import PLANNER_1B, PLANNER_TASKS, SHIPPED_AS
 from cueball.fileio import atomic_write, write_json
 from cueball.htmlpage import write_index
 from cueball.plan import PlanConfig
@@ -41,8 +41,10 @@ SEED_BASE = 20_000
 
 @dataclass(frozen=True)
 class DemoConfig:
-    """What the demo shows. Models default to the shipped checkpoints: ``oc-rect-1b`` for
-    reach and intercept on rectangular tables (``oc-mixed-1b`` on the other families), the
+    """What the demo shows. Models default to the shipped checkpoints: ``oc-small-rect-1b``
+    (:data:`~cueball.checkpoint.PLANNER_1B`, the 1-ball OC model with a smaller network) for
+    reach shots on the ``rect`` family, ``oc-rect-1b`` for intercept there, for a 1-ball
+    imagination and on ``rect-large`` (``oc-mixed-1b`` on the other families), the
     interaction model ``ioc-rect-3b`` for imagination with several balls on rectangular tables
     and for the pot shot (``oc-rect-3b`` imagines several balls on the other families, where no
     pot is shot). Intercept plans with the 1-ball model: a ball imagined as if alone is imagined
@@ -66,12 +68,17 @@ class DemoConfig:
         """Rectangular tables, the interaction model's (and the pot shot's here)."""
         return self.family in ("rect", "rect-large")
 
-    def checkpoint(self, balls: int) -> str:
-        """The checkpoint spec for worlds of ``balls`` balls."""
+    def checkpoint(self, balls: int, task: str | None = None) -> str:
+        """The checkpoint spec for worlds of ``balls`` balls; for planning ``task`` (None:
+        imagination) on the paper's rectangles, the small planning network where it plans as
+        well (:data:`~cueball.checkpoint.PLANNER_TASKS`; on ``rect-large`` tables it is less
+        accurate than ``oc-rect-1b``)."""
         if self.model is not None:
             return self.model
         if balls > 1:
             return f"shipped:{SHIPPED_AS['ioc-3b' if self.rect else 'oc-3b']}"
+        if self.family == "rect" and task in PLANNER_TASKS:
+            return f"shipped:{PLANNER_1B}"
         return f"shipped:{SHIPPED_AS['oc-1b' if self.rect else 'oc-mixed-1b']}"
 
 
@@ -119,29 +126,32 @@ def run_demo(cfg: DemoConfig, out: str | Path, log: Callable[[str], None] = prin
         raise ValueError(f"--out {out} exists and is not a folder")
     t0 = time.perf_counter()
     seed = SEED_BASE + cfg.seed
-    key = 1 if cfg.balls == 1 else 2  # the imagination's model; reach and intercept take the 1-ball
-    models = {n: cfg.checkpoint(n) for n in sorted({1, key} | ({2} if cfg.rect else set()))}
-    preds = {n: load_predictor(m, cfg.device) for n, m in models.items()}
+    plans = [("reach", cfg.reach_shots, 1), ("intercept", 1, 1)]
+    plans += [("pot", 1, 2)] if cfg.rect else []
+    # The model of each part: the imagination's for its ball count (2 stands for several),
+    # each shot's for its task and balls; every distinct checkpoint loaded once.
+    models = {"imagination": cfg.checkpoint(1 if cfg.balls == 1 else 2)}
+    models |= {task: cfg.checkpoint(balls, task) for task, _, balls in plans}
+    preds = {spec: load_predictor(spec, cfg.device) for spec in dict.fromkeys(models.values())}
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. Visual imagination
     log(f"1/3 imagination: {cfg.family} world, {cfg.balls} balls, {cfg.frames} frames")
     world = sample_world(cfg.family, cfg.balls, np.random.default_rng(seed))
-    im = write_imagination(preds[key], world, cfg.frames, out / "imagination", progress=progress,
+    im = write_imagination(preds[models["imagination"]], world, cfg.frames, out / "imagination",
+                           progress=progress,
                            title=f"imagined (x) vs true (o), {cfg.family}, demo seed {cfg.seed}",
-                           config={"model": models[key],
+                           config={"model": models["imagination"],
                                    "family": cfg.family, "balls": cfg.balls, "seed": seed})
     err = im["position_error_px"]
     log("   position error (px): " + ", ".join(f"frame {k}: {v:.1f}" for k, v in err.items()))
 
     # 2. Reach shots, 3. one intercept shot, 4. one pot shot (rectangular tables)
     shots = []
-    plans = [("reach", cfg.reach_shots, 1), ("intercept", 1, 1)]
-    plans += [("pot", 1, 2)] if cfg.rect else []
-    for step, (task, trials, balls) in enumerate(plans, 2):
+    for step, (task, trials, _) in enumerate(plans, 2):
         if trials < 1:
             continue
-        pred = preds[balls]
+        pred = preds[models[task]]
         budget = {k: v for k, v in (("population", cfg.population),
                                     ("generations", cfg.generations)) if v is not None}
         pc = PlanConfig.for_task(task, family=cfg.family, **budget)
@@ -171,8 +181,7 @@ def run_demo(cfg: DemoConfig, out: str | Path, log: Callable[[str], None] = prin
                 shot["seconds_per_shot"] = s["median_seconds_per_trial"]
     seconds = time.perf_counter() - t0
     summary = {"cueball_version": __version__, "config": asdict(cfg), "seed": seed,
-               "models": {"reach": models[1], "imagination": models[key], "intercept": models[1],
-                          **({"pot": models[2]} if cfg.rect else {})},
+               "models": models,
                "imagination_error_px": err, "shots": shots,
                "seconds": round(seconds, 1)}
     write_json(out / "summary.json", summary)

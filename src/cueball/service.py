@@ -48,8 +48,8 @@ _PLAN_LOCK = threading.Lock()
 which concurrent plans on the heavy pool's threads would interleave (and so change results)."""
 
 
-DEFAULT_MODELS = ("shipped:oc-rect-1b", "shipped:oc-rect-3b", "shipped:oc-mixed-1b",
-                  "shipped:ioc-rect-3b")
+DEFAULT_MODELS = ("shipped:oc-rect-1b", "shipped:oc-small-rect-1b", "shipped:oc-rect-3b",
+                  "shipped:oc-mixed-1b", "shipped:ioc-rect-3b")
 """The checkpoints ``cueball serve`` offers unless ``--models`` says otherwise."""
 
 
@@ -151,12 +151,15 @@ class Predictors:
 
     def suggest(self, family: str, balls: int) -> list[str]:
         """What the page ticks for a new world: the learned model meant for it (as the demo
-        picks: the interaction model for several balls on rectangles, the 3-ball OC model for
-        several balls elsewhere, the mixed one off rectangles), and CV."""
+        picks: the small 1-ball OC network for one ball on the ``rect`` family, whose 1-ball
+        shots, reach and bank, it plans as well; the 1-ball OC model on ``rect-large``; the
+        interaction model for several balls on rectangles, the 3-ball OC model for several
+        balls elsewhere, the mixed one off rectangles), and CV."""
         learned = [n for n, p in self.by_name.items() if p.learned and p.window.object_centric]
         rect = family.startswith("rect")
         wants = (("ioc-rect-3b", "3b") if rect else ("oc-rect-3b", "3b")) if balls > 1 else (
-            ("rect-1b",) if rect else ("mixed",))
+            (("small-rect-1b", "oc-rect-1b", "rect-1b") if family == "rect"
+             else ("oc-rect-1b", "rect-1b")) if rect else ("mixed",))
         pick = next((n for w in wants for n in learned if w in n),
                     learned[0] if learned else None)
         return ([pick] if pick else []) + ["cv"]

@@ -67,7 +67,10 @@ class Bank(Reach):
     """Reach's worlds and targets, counting only what follows the first wall contact."""
 
     name, horizon, time_weight = "bank", 65, 2.0
-    budget = {}  # the old one: every faster budget tried lost banks (docs/planning.md)
+    # Aimed at the mirror image, 16 x 5, frame by frame: with the small planning network
+    # (oc-small-rect-1b) as good as the old budget; oc-rect-1b loses banks there and plans
+    # them best at the old one, --start broad --generations 10 (docs/planning.md).
+    budget = {"start": "aim", "generations": 5}
     outcome_fields = ("wall_contact_frame",)
     summary_words = {"wall_contact": "met a wall"}
 
