@@ -136,7 +136,8 @@ def run_demo(cfg: DemoConfig, out: str | Path, log: Callable[[str], None] = prin
     out.mkdir(parents=True, exist_ok=True)
 
     # 1. Visual imagination
-    log(f"1/3 imagination: {cfg.family} world, {cfg.balls} balls, {cfg.frames} frames")
+    log(f"1/{len(plans) + 1} imagination: {cfg.family} world, {cfg.balls} balls, "
+        f"{cfg.frames} frames")
     world = sample_world(cfg.family, cfg.balls, np.random.default_rng(seed))
     im = write_imagination(preds[models["imagination"]], world, cfg.frames, out / "imagination",
                            progress=progress,
