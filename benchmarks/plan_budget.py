@@ -8,7 +8,7 @@ Figures, each printed as a ratio to the Oracle's in the same mode:
 - **alone**: ``--alone`` reach trials of seed 0 planned one by one (``lockstep=1``), median
   seconds per shot (target: the default <= 4x the Oracle's shot);
 - **lockstep**: ``--trials`` trials of seed 0 side by side, per task (target: <= 6x the
-  Oracle's lockstep time), with the hit rates of both budgets.
+  Oracle's lockstep time), with the hit rates of every budget.
 
     python benchmarks/plan_budget.py                      # reach and bank, 100 trials, 20 alone
     python benchmarks/plan_budget.py --tasks reach --trials 20 --alone 5 \
@@ -93,6 +93,7 @@ def main() -> None:
         for name, _, _ in runs[2:]:
             print(f"    {name}: {walls[name]:.1f} s ({walls[name] / o:.2f}x the oracle), hits "
                   f"{hits[name]} %")
+
 
 if __name__ == "__main__":
     main()

@@ -155,11 +155,16 @@ class Predictors:
         shots, reach and bank, it plans as well; the 1-ball OC model on ``rect-large``; the
         interaction model for several balls on rectangles, the 3-ball OC model for several
         balls elsewhere, the mixed one off rectangles), and CV."""
+        from cueball.checkpoint import PLANNER_1B
+
         learned = [n for n, p in self.by_name.items() if p.learned and p.window.object_centric]
         rect = family.startswith("rect")
-        wants = (("ioc-rect-3b", "3b") if rect else ("oc-rect-3b", "3b")) if balls > 1 else (
-            (("small-rect-1b", "oc-rect-1b", "rect-1b") if family == "rect"
-             else ("oc-rect-1b", "rect-1b")) if rect else ("mixed",))
+        if balls > 1:
+            wants: tuple[str, ...] = ("ioc-rect-3b", "3b") if rect else ("oc-rect-3b", "3b")
+        elif family == "rect":
+            wants = (PLANNER_1B, "oc-rect-1b", "rect-1b")
+        else:
+            wants = ("oc-rect-1b", "rect-1b") if rect else ("mixed",)
         pick = next((n for w in wants for n in learned if w in n),
                     learned[0] if learned else None)
         return ([pick] if pick else []) + ["cv"]
