@@ -8,14 +8,30 @@ import numpy as np
 import pytest
 import torch
 
+from cueball import checkpoint
 from cueball.checkpoint import read_checkpoint
 from cueball.dataset import BilliardsData
 from cueball.evaluate import evaluate
 from cueball.generate import GenerateConfig, generate
 from cueball.inputs import render_inputs, window_group
-from cueball.models import Group, InteractionNet, ModelConfig, build, contact_frames
+from cueball.models import (
+    Group,
+    InteractionNet,
+    ModelConfig,
+    RelationConfig,
+    build,
+    contact_frames,
+    impact,
+)
 from cueball.predictors import ModelPredictor
-from cueball.train import flatten_worlds, init_from, resolve, save_checkpoint, train
+from cueball.train import (
+    configure,
+    flatten_worlds,
+    init_from,
+    resolve,
+    save_checkpoint,
+    train,
+)
 from cueball.windows import WindowDataset
 
 
@@ -82,10 +98,12 @@ def _group(pos, disp, radii, real):
                  torch.as_tensor(radii).reshape(-1).float(), torch.as_tensor(real).reshape(-1))
 
 
-def test_the_interaction_is_equivariant_and_ignores_padded_balls():
+@pytest.mark.parametrize("sees_impact", [False, True])
+def test_the_interaction_is_equivariant_and_ignores_padded_balls(sees_impact):
     torch.manual_seed(0)
     cfg = ModelConfig(kind="ioc", encoder=16, lstm=16, image_px=16, in_channels=4,
-                      conv=({"out": 8, "kernel": 3, "stride": 2, "padding": 1},))
+                      conv=({"out": 8, "kernel": 3, "stride": 2, "padding": 1},),
+                      relation=RelationConfig(impact=sees_impact))
     net = _stir(build(cfg))
     inter = net.interaction
     rng = np.random.default_rng(1)
@@ -200,3 +218,54 @@ def test_frames_to_contact_of_straight_courses():
     t = contact_frames(d, du, torch.full((4, 1), 50.0))[:, 0]
     assert t[0] == pytest.approx(5.0) and t[2] == 0
     assert t[1] == t[3] == 40.0  # never (clipped)
+
+
+def test_the_predicted_impact_of_straight_courses():
+    """The other ball 100 px ahead, coming at 10 px/frame, radii 25 + 25: head on it meets in 5
+    frames along (1, 0) and hands all its motion over (equal masses); 30 px off the line it
+    meets in 6 frames at (40, 30), normal (0.8, 0.6), and hands over the normal part of the
+    motion, -8 px/frame along it; a disc of twice the radius (4x the mass) hands over 1.6x; a
+    pair that never meets, or touches while parting, gets no change."""
+    d = torch.tensor([[100.0, 0.0], [100.0, 30.0], [100.0, 0.0], [100.0, 60.0], [50.0, 0.0]])
+    du = torch.tensor([[-10.0, 0.0], [-10.0, 0.0], [-10.0, 0.0], [-10.0, 0.0], [3.0, 0.0]])
+    r_self = torch.tensor([25.0, 25.0, 25.0 / 3, 25.0, 25.0])
+    r_other = torch.tensor([25.0, 25.0, 50.0 - 25.0 / 3, 25.0, 25.0])
+    # the shapes of Interaction.geometry: radii (B, N) broadcast over (B, N, N, W, 1)
+    d, du = d[:, None, None, None], du[:, None, None, None]
+    reach = (r_self + r_other)[:, None, None, None, None]
+    frames = contact_frames(d, du, reach)
+    got = impact(d, du, reach, frames, r_other[:, None, None], r_self[:, None, None],
+                 velocity_scale=2.0).reshape(5, 4)
+    assert frames.flatten()[:3].tolist() == pytest.approx([5.0, 6.0, 5.0])
+    np.testing.assert_allclose(got[0].numpy(), [1, 0, -5, 0], atol=1e-6)
+    np.testing.assert_allclose(got[1].numpy(), [0.8, 0.6, -6.4 / 2, -4.8 / 2], atol=1e-6)
+    m_self, m_other = (25.0 / 3) ** 2, (50.0 - 25.0 / 3) ** 2
+    factor = 2 * m_other / (m_self + m_other)
+    np.testing.assert_allclose(got[2].numpy(), [1, 0, -10 * factor / 2, 0], atol=1e-5)
+    np.testing.assert_allclose(got[3].numpy(), 0, atol=0)  # never meets
+    np.testing.assert_allclose(got[4].numpy(), [1, 0, 0, 0], atol=1e-6)  # touching, parting
+
+
+def test_an_ioc_checkpoint_starts_one_that_sees_the_impact_exactly(data, tmp_path):
+    """The impact features enter with zero weights: the same predictions, and training goes on
+    from there; a checkpoint saved before the field existed reads as impact False."""
+    run = resolve("ioc", "debug", data / "3b")
+    path = save_checkpoint(tmp_path / "ioc.safetensors", _stir(build(run.model)), run, 0)
+    seeing = configure(run, {"model": {"relation": {"impact": True}}})
+    assert seeing.model.relation.impact and not run.model.relation.impact
+    net = build(seeing.model)
+    init_from(net, str(path))
+    d = BilliardsData(data / "3b")
+    a = evaluate(ModelPredictor.load(path), d, sequences=range(4), fast=False)
+    b = evaluate(ModelPredictor(net, seeing.window), d, sequences=range(4), fast=False)
+    np.testing.assert_allclose(a["overall"]["angle_deg"], b["overall"]["angle_deg"], atol=1e-5)
+    out = train(dataclasses.replace(seeing, init=str(path), train=dataclasses.replace(
+        seeing.train, steps=3)), tmp_path / "seeing", progress=False)
+    assert read_checkpoint(out)["model_config"]["relation"]["impact"] is True
+    assert ModelPredictor.load(out).model.config.relation.impact
+    # The reverse is refused: the impact columns have nowhere to go.
+    with pytest.raises(ValueError, match="does not match"):
+        init_from(build(run.model), str(out))
+    shipped = read_checkpoint(checkpoint.shipped_checkpoint("ioc-rect-3b"))["model_config"]
+    assert "impact" not in shipped["relation"]
+    assert ModelConfig.from_dict(shipped).relation.impact is False

@@ -30,9 +30,9 @@ from torch import nn
 from cueball.checks import check_int, check_number
 
 __all__ = ["ALEXNET_KEYS", "Backbone", "build", "CONTACT_FRAMES", "contact_frames", "ConvLayer",
-           "DisplacementNet", "GEOMETRY", "Group", "Interaction", "InteractionNet", "KINDS",
-           "load_alexnet", "MODEL_LIMITS", "ModelConfig", "NORMS", "REACH_FRAMES", "REACH_PX",
-           "RelationConfig"]
+           "DisplacementNet", "GEOMETRY", "Group", "IMPACT_GEOMETRY", "impact", "Interaction",
+           "InteractionNet", "KINDS", "load_alexnet", "MODEL_LIMITS", "ModelConfig", "NORMS",
+           "REACH_FRAMES", "REACH_PX", "RelationConfig"]
 
 
 @dataclass(frozen=True)
@@ -80,9 +80,15 @@ class RelationConfig:
     """Width of the pairwise message network."""
     position_scale: float = 100.0
     """World px per unit of the relative positions and gaps the messages see."""
+    impact: bool = False
+    """The messages also see the predicted impact (:data:`IMPACT_GEOMETRY`): where two balls on
+    straight courses would meet, and the velocity change an elastic contact there would give the
+    receiving ball. False in every checkpoint saved before the field existed."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
+        if not isinstance(self.impact, bool):
+            raise ValueError(f"relation impact must be true or false, got {self.impact!r}")
         check_number("relation position_scale", self.position_scale, 0, 1e6, low_open=True)
 
 
@@ -287,6 +293,14 @@ GEOMETRY = 12
 scales (2), the other ball's push (2), the unit vector from one centre to the other (2), the
 closing speed (1) and the frames to contact (1). No absolute motion of the receiving ball: what a
 contact changes depends on the relative motion only."""
+IMPACT_GEOMETRY = 4
+"""Pair features of the predicted impact (``RelationConfig.impact``): the unit normal from the
+receiving ball's centre to the other's at the moment they would meet on straight courses (2),
+and the receiving ball's velocity change of an elastic contact there, ``2 m_j / (m_i + m_j)
+((u_j - u_i) . n) n`` with masses as the area of the disc (2); both zero for a pair not on
+course to meet within :data:`CONTACT_FRAMES`, the change zero for a touching pair already
+parting. The other features hold all
+this, but only through a quadratic's root and a projection that a small MLP learns poorly."""
 CONTACT_FRAMES = 40.0
 """Frames to contact are clipped to this (a pair not on course to meet gets it) and divided."""
 REACH_FRAMES = 20.0
@@ -310,6 +324,23 @@ def contact_frames(d: torch.Tensor, du: torch.Tensor, reach: torch.Tensor) -> to
     return torch.where(c <= 0, torch.zeros_like(t), t).clamp_max(CONTACT_FRAMES)
 
 
+def impact(d: torch.Tensor, du: torch.Tensor, reach: torch.Tensor, frames: torch.Tensor,
+           r_other: torch.Tensor, r_self: torch.Tensor, velocity_scale: float) -> torch.Tensor:
+    """:data:`IMPACT_GEOMETRY` features ``(..., 4)`` of a pair: ``d``, ``du`` as for
+    :func:`contact_frames` (the other ball from the receiving one), ``frames`` its result,
+    ``r_other`` / ``r_self`` the radii (broadcastable to ``frames`` once given two trailing
+    dims), the velocity change divided by ``velocity_scale``."""
+    meet = frames < CONTACT_FRAMES  # (..., 1)
+    at = d + du * frames  # the other's centre at the meeting, from this one
+    normal = at / at.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+    towards = (du * normal).sum(-1, keepdim=True).clamp_max(0)  # < 0 while closing
+    m_other = r_other[..., None, None] ** 2
+    m_self = r_self[..., None, None] ** 2
+    change = 2 * m_other / (m_other + m_self) * towards * normal  # px/frame
+    keep = meet.to(d.dtype)
+    return torch.cat([normal * keep, change * keep / velocity_scale], -1)
+
+
 class Interaction(nn.Module):
     """Pairwise messages between the balls of each world (an interaction network's relation
     step): ball i receives ``sum_j k_ij g_ij phi([z_i, z_j, geometry_ij])`` over the other real
@@ -325,7 +356,8 @@ class Interaction(nn.Module):
         super().__init__()
         rel = cfg.relation  # set for every ioc config
         self.config = cfg
-        self.message = nn.Sequential(nn.Linear(2 * cfg.encoder + GEOMETRY, rel.hidden),
+        features = GEOMETRY + (IMPACT_GEOMETRY if rel.impact else 0)
+        self.message = nn.Sequential(nn.Linear(2 * cfg.encoder + features, rel.hidden),
                                      nn.ReLU(inplace=True), nn.Linear(rel.hidden, rel.hidden),
                                      nn.ReLU(inplace=True))
         self.gate = nn.Linear(rel.hidden, 1)
@@ -333,8 +365,9 @@ class Interaction(nn.Module):
         nn.init.zeros_(self.effect.weight)
 
     def geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(B, N, N, W, GEOMETRY)``: what ball i (dim 1) sees of ball j (dim 2) per step,
-        and the locality weights ``k`` ``(B, N, N, W, 1)``."""
+        """``(B, N, N, W, G)``: what ball i (dim 1) sees of ball j (dim 2) per step (``G`` is
+        :data:`GEOMETRY`, plus :data:`IMPACT_GEOMETRY` with ``impact``), and the locality weights
+        ``k`` ``(B, N, N, W, 1)``."""
         cfg, scale = self.config, self.config.relation.position_scale
         p = group.grid(group.centers.float())  # (B, N, W, 2)
         u = group.grid(group.displacements.float())  # px/frame
@@ -354,6 +387,9 @@ class Interaction(nn.Module):
         geo = torch.cat([d / scale, du / cfg.velocity_scale, gap / scale,
                          (gap / 10).clamp(-1, 5), f[:, None].expand(-1, n, -1, -1, -1), normal,
                          closing / cfg.velocity_scale, frames / CONTACT_FRAMES], -1)
+        if cfg.relation.impact:
+            geo = torch.cat([geo, impact(d, du, reach, frames, r[:, None], r[:, :, None],
+                                         cfg.velocity_scale)], -1)
         return geo, k
 
     def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group) -> torch.Tensor:

@@ -41,7 +41,15 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig: re-expor
 from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, locked_folder, write_json
 from cueball.inputs import WindowConfig, render_inputs, window_group
-from cueball.models import ConvLayer, DisplacementNet, Group, ModelConfig, build, load_alexnet
+from cueball.models import (
+    IMPACT_GEOMETRY,
+    ConvLayer,
+    DisplacementNet,
+    Group,
+    ModelConfig,
+    build,
+    load_alexnet,
+)
 from cueball.progress import progress_bar
 from cueball.windows import WindowDataset
 
@@ -287,7 +295,9 @@ class _Dist:
 def init_from(model: DisplacementNet, path: str) -> None:
     """Start ``model`` from the weights of checkpoint ``path`` (``--init``): a model of the same
     config, or for an ``ioc`` model also an ``oc`` one of the same sizes, whose weights fill all
-    but the interaction module (which starts at zero: the same predictions as the OC model)."""
+    but the interaction module (which starts at zero: the same predictions as the OC model), or
+    for an ``ioc`` model that sees the predicted impact also an ``ioc`` one that does not, whose
+    messages' first layer gets zero weights for the new features (the same predictions)."""
     src = read_checkpoint(path)
     model_from_checkpoint(src, where=f"--init {path}")  # checks the weights
     have, want = ModelConfig.from_dict(src["model_config"]), model.config
@@ -297,6 +307,15 @@ def init_from(model: DisplacementNet, path: str) -> None:
     if want.kind == "ioc" and have == dataclasses.replace(want, kind="oc", relation=None):
         missing, extra = model.load_state_dict(src["model"], strict=False)
         assert not extra and all(k.startswith("interaction.") for k in missing), (missing, extra)
+        return
+    if (want.kind == "ioc" and want.relation.impact and have.relation is not None
+            and have == dataclasses.replace(want, relation=dataclasses.replace(want.relation,
+                                                                               impact=False))):
+        state = dict(src["model"])
+        key = "interaction.message.0.weight"
+        old = state[key]  # (H, 2E + GEOMETRY): the impact columns come last
+        state[key] = torch.cat([old, old.new_zeros(old.shape[0], IMPACT_GEOMETRY)], 1)
+        model.load_state_dict(state)
         return
     raise ValueError(f"--init {path}: its model does not match this one (same --model and "
                      "--preset needed; an ioc model also starts from an oc one)")
