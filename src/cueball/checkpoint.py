@@ -21,6 +21,7 @@ every weight must be finite; a bad file gets a one-line ``ValueError`` naming it
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import os
@@ -34,13 +35,14 @@ from cueball import __version__
 from cueball.checks import check_bool, check_int, check_number
 from cueball.fileio import atomic_write
 from cueball.inputs import WindowConfig
-from cueball.models import DisplacementNet, ModelConfig, build
+from cueball.models import IMPACT_GEOMETRY, DisplacementNet, ModelConfig, build
 
 __all__ = ["FORMAT", "MAX_HEADER_BYTES", "MAX_WEIGHT_BYTES", "MODEL_FILE", "PLANNER_1B",
            "PLANNER_TASKS", "SHIPPED", "SHIPPED_AS",
            "STATE_FILE", "SUFFIXES", "RunConfig", "TrainConfig", "check_run_folder",
-           "checkpoint_file", "convert", "load", "model_from_checkpoint", "read_checkpoint",
-           "resolve_spec", "save_model", "save_state", "shipped_checkpoint", "split_sequences"]
+           "checkpoint_file", "convert", "init_from", "load", "model_from_checkpoint",
+           "read_checkpoint", "resolve_spec", "save_model", "save_state", "shipped_checkpoint",
+           "split_sequences"]
 
 FORMAT = 1
 """The model checkpoint format (the ``"format"`` of its metadata)."""
@@ -370,6 +372,35 @@ def convert(src: str | os.PathLike, dst: str | os.PathLike, force: bool = False)
     model = model_from_checkpoint(ckpt, where=str(src))
     return save_model(dst, model, ckpt["model_config"], ckpt["run_config"],
                       int(ckpt.get("step", 0)))
+
+
+def init_from(model: DisplacementNet, path: str) -> None:
+    """Start ``model`` from the weights of checkpoint ``path`` (``--init``): a model of the same
+    config, or for an ``ioc`` model also an ``oc`` one of the same sizes, whose weights fill all
+    but the interaction module (which starts at zero: the same predictions as the OC model), or
+    for an ``ioc`` model that sees the predicted impact also an ``ioc`` one that does not, whose
+    messages' first layer gets zero weights for the new features (the same predictions)."""
+    src = read_checkpoint(path)
+    model_from_checkpoint(src, where=f"--init {path}")  # checks the weights
+    have, want = ModelConfig.from_dict(src["model_config"]), model.config
+    if have == want:
+        model.load_state_dict(src["model"])
+        return
+    if want.kind == "ioc" and have == dataclasses.replace(want, kind="oc", relation=None):
+        missing, extra = model.load_state_dict(src["model"], strict=False)
+        assert not extra and all(k.startswith("interaction.") for k in missing), (missing, extra)
+        return
+    if (want.kind == "ioc" and want.relation.impact and have.relation is not None
+            and have == dataclasses.replace(want, relation=dataclasses.replace(want.relation,
+                                                                               impact=False))):
+        state = dict(src["model"])
+        key = "interaction.message.0.weight"
+        old = state[key]  # (H, 2E + GEOMETRY): the impact columns come last
+        state[key] = torch.cat([old, old.new_zeros(old.shape[0], IMPACT_GEOMETRY)], 1)
+        model.load_state_dict(state)
+        return
+    raise ValueError(f"--init {path}: its model does not match this one (same --model and "
+                     "--preset needed; an ioc model also starts from an oc one)")
 
 
 def _main(argv: list[str] | None = None) -> int:

@@ -26,12 +26,13 @@ import numpy as np
 import torch
 
 from cueball import __version__
-from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig: re-exported)
+from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig, init_from: re-exported)
     MODEL_FILE,
     STATE_FILE,
     RunConfig,
     TrainConfig,
     check_run_folder,
+    init_from,
     model_from_checkpoint,
     read_checkpoint,
     save_model,
@@ -42,7 +43,6 @@ from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, locked_folder, write_json
 from cueball.inputs import WindowConfig, render_inputs, window_group
 from cueball.models import (
-    IMPACT_GEOMETRY,
     ConvLayer,
     DisplacementNet,
     Group,
@@ -290,35 +290,6 @@ class _Dist:
         if self.world > 1:
             torch.distributed.all_reduce(t)
         return t
-
-
-def init_from(model: DisplacementNet, path: str) -> None:
-    """Start ``model`` from the weights of checkpoint ``path`` (``--init``): a model of the same
-    config, or for an ``ioc`` model also an ``oc`` one of the same sizes, whose weights fill all
-    but the interaction module (which starts at zero: the same predictions as the OC model), or
-    for an ``ioc`` model that sees the predicted impact also an ``ioc`` one that does not, whose
-    messages' first layer gets zero weights for the new features (the same predictions)."""
-    src = read_checkpoint(path)
-    model_from_checkpoint(src, where=f"--init {path}")  # checks the weights
-    have, want = ModelConfig.from_dict(src["model_config"]), model.config
-    if have == want:
-        model.load_state_dict(src["model"])
-        return
-    if want.kind == "ioc" and have == dataclasses.replace(want, kind="oc", relation=None):
-        missing, extra = model.load_state_dict(src["model"], strict=False)
-        assert not extra and all(k.startswith("interaction.") for k in missing), (missing, extra)
-        return
-    if (want.kind == "ioc" and want.relation.impact and have.relation is not None
-            and have == dataclasses.replace(want, relation=dataclasses.replace(want.relation,
-                                                                               impact=False))):
-        state = dict(src["model"])
-        key = "interaction.message.0.weight"
-        old = state[key]  # (H, 2E + GEOMETRY): the impact columns come last
-        state[key] = torch.cat([old, old.new_zeros(old.shape[0], IMPACT_GEOMETRY)], 1)
-        model.load_state_dict(state)
-        return
-    raise ValueError(f"--init {path}: its model does not match this one (same --model and "
-                     "--preset needed; an ioc model also starts from an oc one)")
 
 
 class _Run:
