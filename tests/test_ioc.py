@@ -230,12 +230,11 @@ def test_the_predicted_impact_of_straight_courses():
     du = torch.tensor([[-10.0, 0.0], [-10.0, 0.0], [-10.0, 0.0], [-10.0, 0.0], [3.0, 0.0]])
     r_self = torch.tensor([25.0, 25.0, 25.0 / 3, 25.0, 25.0])
     r_other = torch.tensor([25.0, 25.0, 50.0 - 25.0 / 3, 25.0, 25.0])
-    # the shapes of Interaction.geometry: radii (B, N) broadcast over (B, N, N, W, 1)
+    # the shapes of Interaction.geometry: pairs (B, N, N, W, 2), radii (B, N, N, 1, 1)
     d, du = d[:, None, None, None], du[:, None, None, None]
-    reach = (r_self + r_other)[:, None, None, None, None]
-    frames = contact_frames(d, du, reach)
-    got = impact(d, du, reach, frames, r_other[:, None, None], r_self[:, None, None],
-                 velocity_scale=2.0).reshape(5, 4)
+    r_self, r_other = r_self[:, None, None, None, None], r_other[:, None, None, None, None]
+    frames = contact_frames(d, du, r_self + r_other)
+    got = impact(d, du, frames, r_other, r_self, velocity_scale=2.0).reshape(5, 4)
     assert frames.flatten()[:3].tolist() == pytest.approx([5.0, 6.0, 5.0])
     np.testing.assert_allclose(got[0].numpy(), [1, 0, -5, 0], atol=1e-6)
     np.testing.assert_allclose(got[1].numpy(), [0.8, 0.6, -6.4 / 2, -4.8 / 2], atol=1e-6)

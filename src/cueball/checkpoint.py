@@ -390,7 +390,7 @@ def init_from(model: DisplacementNet, path: str) -> None:
         missing, extra = model.load_state_dict(src["model"], strict=False)
         assert not extra and all(k.startswith("interaction.") for k in missing), (missing, extra)
         return
-    if (want.kind == "ioc" and want.relation.impact and have.relation is not None
+    if (want.kind == "ioc" and want.relation.impact
             and have == dataclasses.replace(want, relation=dataclasses.replace(want.relation,
                                                                                impact=False))):
         state = dict(src["model"])

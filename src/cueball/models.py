@@ -324,18 +324,17 @@ def contact_frames(d: torch.Tensor, du: torch.Tensor, reach: torch.Tensor) -> to
     return torch.where(c <= 0, torch.zeros_like(t), t).clamp_max(CONTACT_FRAMES)
 
 
-def impact(d: torch.Tensor, du: torch.Tensor, reach: torch.Tensor, frames: torch.Tensor,
-           r_other: torch.Tensor, r_self: torch.Tensor, velocity_scale: float) -> torch.Tensor:
+def impact(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor, r_other: torch.Tensor,
+           r_self: torch.Tensor, velocity_scale: float) -> torch.Tensor:
     """:data:`IMPACT_GEOMETRY` features ``(..., 4)`` of a pair: ``d``, ``du`` as for
     :func:`contact_frames` (the other ball from the receiving one), ``frames`` its result,
-    ``r_other`` / ``r_self`` the radii (broadcastable to ``frames`` once given two trailing
-    dims), the velocity change divided by ``velocity_scale``."""
+    ``r_other`` / ``r_self`` the radii (broadcastable to ``frames``), the velocity change
+    divided by ``velocity_scale``."""
     meet = frames < CONTACT_FRAMES  # (..., 1)
     at = d + du * frames  # the other's centre at the meeting, from this one
     normal = at / at.norm(dim=-1, keepdim=True).clamp_min(1e-6)
     towards = (du * normal).sum(-1, keepdim=True).clamp_max(0)  # < 0 while closing
-    m_other = r_other[..., None, None] ** 2
-    m_self = r_self[..., None, None] ** 2
+    m_other, m_self = r_other**2, r_self**2
     change = 2 * m_other / (m_other + m_self) * towards * normal  # px/frame
     keep = meet.to(d.dtype)
     return torch.cat([normal * keep, change * keep / velocity_scale], -1)
@@ -375,7 +374,8 @@ class Interaction(nn.Module):
         f = group.grid(forces.float()) / cfg.force_scale  # (B, N, W, 2)
         d = p[:, None] - p[:, :, None]  # (B, N, N, W, 2): p_j - p_i
         dist = d.norm(dim=-1, keepdim=True)  # (B, N, N, W, 1)
-        reach = (r[:, None] + r[:, :, None])[..., None, None].expand_as(dist)
+        r_other, r_self = r[:, None, :, None, None], r[:, :, None, None, None]  # (B, N, N, 1, 1)
+        reach = (r_other + r_self).expand_as(dist)
         gap = dist - reach
         n = p.shape[1]
         du = u[:, None] - u[:, :, None]  # (B, N, N, W, 2): u_j - u_i, px/frame
@@ -388,8 +388,7 @@ class Interaction(nn.Module):
                          (gap / 10).clamp(-1, 5), f[:, None].expand(-1, n, -1, -1, -1), normal,
                          closing / cfg.velocity_scale, frames / CONTACT_FRAMES], -1)
         if cfg.relation.impact:
-            geo = torch.cat([geo, impact(d, du, reach, frames, r[:, None], r[:, :, None],
-                                         cfg.velocity_scale)], -1)
+            geo = torch.cat([geo, impact(d, du, frames, r_other, r_self, cfg.velocity_scale)], -1)
         return geo, k
 
     def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group) -> torch.Tensor:

@@ -33,7 +33,6 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig, init_fro
     TrainConfig,
     check_run_folder,
     init_from,
-    model_from_checkpoint,
     read_checkpoint,
     save_model,
     save_state,
@@ -42,14 +41,7 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig, init_fro
 from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, locked_folder, write_json
 from cueball.inputs import WindowConfig, render_inputs, window_group
-from cueball.models import (
-    ConvLayer,
-    DisplacementNet,
-    Group,
-    ModelConfig,
-    build,
-    load_alexnet,
-)
+from cueball.models import ConvLayer, DisplacementNet, Group, ModelConfig, build, load_alexnet
 from cueball.progress import progress_bar
 from cueball.windows import WindowDataset
 
