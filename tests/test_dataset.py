@@ -356,6 +356,31 @@ def test_the_leak_guard_reads_every_shard(tmp_path):
     train = next((tmp_path / "train").glob("*.h5"))
     with pytest.raises(ValueError, match="same family, ball count and seed"):
         check_disjoint(model, BilliardsData([test, train]))
+    # A model trained on several datasets: testing on any of them is refused.
+    generate(dataclasses.replace(SMALL, seed=77), tmp_path / "more", workers=1)
+    joined = resolve("oc", "debug", [tmp_path / "train", tmp_path / "more"])
+    model2 = save_checkpoint(tmp_path / "m2.safetensors", DisplacementNet(joined.model),
+                             joined, 0)
+    check_disjoint(model2, BilliardsData(test))
+    with pytest.raises(ValueError, match="same family, ball count and seed"):
+        check_disjoint(model2, BilliardsData(tmp_path / "more"))
+
+
+def test_a_list_may_join_folders(tmp_path):
+    """A list names files or folders; each folder is still one complete generation."""
+    import dataclasses
+
+    generate(SMALL, tmp_path / "a", workers=1)
+    generate(dataclasses.replace(SMALL, seed=78, balls=3), tmp_path / "b", workers=1)
+    d = BilliardsData([tmp_path / "a", next((tmp_path / "b").glob("*.h5"))])
+    one, two = BilliardsData(tmp_path / "a"), BilliardsData(tmp_path / "b")
+    assert d.n_sequences == one.n_sequences + two.n_sequences
+    assert [s.n_balls for s in d.shards] == [s.n_balls for s in one.shards + two.shards]
+    np.testing.assert_array_equal(d.world(one.n_sequences).positions, two.world(0).positions)
+    with pytest.raises(DataFormatError, match="no dataset files"):
+        BilliardsData([])
+    with pytest.raises(DataFormatError, match="no such dataset"):
+        BilliardsData([tmp_path / "a", tmp_path / "nowhere"])
 
 
 def _flip_byte(path: Path, field: str, at: int = 100) -> None:

@@ -3,6 +3,7 @@ interaction module is equivariant under a permutation of a world's balls and ign
 balls; stepping equals the teacher-forced pass; an OC checkpoint starts it exactly."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -10,6 +11,7 @@ import torch
 
 from cueball import checkpoint
 from cueball.checkpoint import read_checkpoint
+from cueball.cli import main
 from cueball.dataset import BilliardsData
 from cueball.evaluate import evaluate
 from cueball.generate import GenerateConfig, generate
@@ -25,6 +27,7 @@ from cueball.models import (
 )
 from cueball.predictors import ModelPredictor
 from cueball.train import (
+    _Run,
     configure,
     flatten_worlds,
     init_from,
@@ -76,18 +79,57 @@ def test_a_world_window_is_its_balls_windows(data):
 
 def test_a_smaller_world_is_padded_and_its_padding_is_never_scored(data):
     """A 2-ball world among bigger ones (here: the dataset told it holds 3 balls at most): its
-    third slot is drawn and carried, but has no targets, no force, and is not a real ball."""
+    third slot has no targets, no force, and is not a real ball; a training batch drops it,
+    and its rows are those of the same worlds unpadded."""
     run = resolve("ioc", "debug", "x")
     ds = WindowDataset(BilliardsData(data / "2b"), run.window, 4, render=False)
+    plain = [ds.world_window(0, 0), ds.world_window(1, 3)]
     ds.max_balls = 3
     item = ds.world_window(0, 0)
     assert item["ball_mask"].tolist() == [True, True, False]
     assert not item["target_mask"][2].any() and not item["forces"][2].any()
     assert int(item["states"]["ball"][2]) == 2
-    batch = torch.utils.data.default_collate([item, ds.world_window(1, 0)])
+    batch = torch.utils.data.default_collate([item, ds.world_window(1, 3)])
     rows, group = flatten_worlds(batch, run.window.history, "cpu")
-    assert group.real.tolist() == [True, True, False] * 2
-    assert not rows["target_mask"][2::3].any()
+    assert group.real.all() and group.index.tolist() == [0, 1, 3, 4] and group.n_balls == 3
+    ref, ref_group = flatten_worlds(torch.utils.data.default_collate(plain),
+                                    run.window.history, "cpu")
+    for k in ("forces", "targets", "target_mask", "index"):
+        assert torch.equal(rows[k], ref[k]), k
+    assert torch.equal(group.centers, ref_group.centers)
+    assert torch.equal(render_inputs(rows, run.window), render_inputs(ref, run.window))
+    # The interaction sees the same worlds: a stirred network predicts the same.
+    torch.manual_seed(0)
+    net = _stir(build(run.model))
+    x, y = render_inputs(rows, run.window), render_inputs(ref, run.window)
+    with torch.no_grad():
+        a, _ = net(x, rows["forces"], group=group)
+        b, _ = net(y, ref["forces"], group=ref_group)
+    torch.testing.assert_close(a, b)
+
+
+def test_training_joins_datasets_of_several_ball_counts(data, tmp_path):
+    """``--data`` may name several datasets (here 2- and 3-ball worlds): their world windows
+    share batches, the run's config saves the list, and the run resumes under it."""
+    both = [str(data / "2b"), str(data / "3b")]
+    out = tmp_path / "mixed"
+    assert main(["train", "--kind", "ioc", "--data", *both, "--preset", "debug", "--steps",
+                 "4", "--out", str(out), "-q"]) == 0
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["data"] == both
+    assert read_checkpoint(out / "model.safetensors")["run_config"]["data"] == both
+    run = checkpoint.RunConfig.from_dict(saved)
+    assert run.data == tuple(both) and run == resolve("ioc", "debug", both, steps=4)
+    assert _Run(run, out, resume=True).step == 4  # the saved config is this run's
+    ds = WindowDataset(BilliardsData(run.data), run.window, 40, render=False)
+    drawn = {int(ds.n_balls[ds.draw(i)[0]]) for i in range(40)}
+    assert drawn == {2, 3} and ds.max_balls == 3
+    one = resolve("ioc", "debug", [both[0]])
+    assert one.data == both[0] and one.to_dict()["data"] == both[0]  # one stays a string
+    with pytest.raises(ValueError, match="twice"):
+        resolve("ioc", "debug", [both[0], both[0]])
+    with pytest.raises(ValueError, match="list of them"):
+        resolve("ioc", "debug", [])
 
 
 def _group(pos, disp, radii, real):

@@ -9,8 +9,15 @@ import numpy as np
 import pytest
 import torch
 
-from cueball.checkpoint import load, read_checkpoint, shipped_checkpoint
+from cueball.checkpoint import (
+    load,
+    read_checkpoint,
+    shipped_checkpoint,
+    split_data,
+    split_sequences,
+)
 from cueball.cli import main
+from cueball.dataset import BilliardsData
 from cueball.generate import GenerateConfig, generate
 from cueball.models import DisplacementNet, ModelConfig, load_alexnet
 from cueball.train import (
@@ -19,7 +26,6 @@ from cueball.train import (
     horizon_weights,
     prediction_loss,
     resolve,
-    split_sequences,
     train,
 )
 
@@ -141,6 +147,21 @@ def test_split_holds_out_the_last_sequences():
     tr, va = split_sequences(100, 0.05)
     assert tr.tolist() == list(range(95)) and va.tolist() == list(range(95, 100))
     assert len(split_sequences(3, 0.05)[1]) == 1
+
+
+def test_joined_datasets_each_hold_out_their_last_sequences(data):
+    """Joined datasets keep each its own tail for validation; one dataset's split is the
+    whole's (so runs on one folder hold out what they always did)."""
+    one = BilliardsData(data / "2b")
+    tr, va = split_data(one, 0.25)
+    ref = split_sequences(one.n_sequences, 0.25)
+    assert tr.tolist() == ref[0].tolist() and va.tolist() == ref[1].tolist()
+    joined = BilliardsData([data / "1b", data / "2b"])
+    n1 = BilliardsData(data / "1b").n_sequences
+    tr, va = split_data(joined, 0.25)
+    v1, v2 = split_sequences(n1, 0.25)[1], n1 + ref[1]
+    assert va.tolist() == [*v1.tolist(), *v2.tolist()]
+    assert sorted([*tr.tolist(), *va.tolist()]) == list(range(joined.n_sequences))
 
 
 # -- training -----------------------------------------------------------------------------------

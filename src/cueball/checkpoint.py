@@ -25,8 +25,10 @@ import dataclasses
 import io
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -37,12 +39,15 @@ from cueball.fileio import atomic_write
 from cueball.inputs import WindowConfig
 from cueball.models import IMPACT_GEOMETRY, DisplacementNet, ModelConfig, build
 
+if TYPE_CHECKING:
+    from cueball.dataset import BilliardsData
+
 __all__ = ["FORMAT", "MAX_HEADER_BYTES", "MAX_WEIGHT_BYTES", "MODEL_FILE", "PLANNER_1B",
            "PLANNER_TASKS", "SHIPPED", "SHIPPED_AS",
            "STATE_FILE", "SUFFIXES", "RunConfig", "TrainConfig", "check_run_folder",
            "checkpoint_file", "convert", "init_from", "load", "model_from_checkpoint",
            "read_checkpoint", "resolve_spec", "save_model", "save_state", "shipped_checkpoint",
-           "split_sequences"]
+           "split_data", "split_sequences"]
 
 FORMAT = 1
 """The model checkpoint format (the ``"format"`` of its metadata)."""
@@ -109,20 +114,42 @@ class RunConfig:
     window: WindowConfig
     train: TrainConfig
     preset: str
-    data: str
+    data: str | tuple[str, ...]
+    """The training data: one dataset folder or shard file, or several joined into one
+    training set (:class:`cueball.dataset.BilliardsData`; saved as a JSON list)."""
     init: str | None = None
     alexnet_weights: str | None = None
     device: str = "cpu"
     cueball_version: str = field(default=__version__)
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "data", data_spec(self.data))
+
     def to_dict(self) -> dict:
-        return {**asdict(self), "model": self.model.to_dict()}
+        d = {**asdict(self), "model": self.model.to_dict()}
+        if isinstance(self.data, tuple):
+            d["data"] = list(self.data)
+        return d
 
     @classmethod
     def from_dict(cls, d: dict) -> RunConfig:
         return cls(model=ModelConfig.from_dict(d["model"]),
                    window=WindowConfig.from_dict(d["window"]), train=TrainConfig(**d["train"]),
                    **{k: v for k, v in d.items() if k not in ("model", "window", "train")})
+
+
+def data_spec(data: str | os.PathLike | Sequence[str | os.PathLike]
+              ) -> str | tuple[str, ...]:
+    """A run's ``data`` in its saved form: one path as a string (as every run before several
+    were allowed), several as a tuple of strings; ``ValueError`` for none or a non-path."""
+    many = isinstance(data, list | tuple)
+    items = list(data) if many else [data]
+    if not items or not all(isinstance(x, str | os.PathLike) and str(x) for x in items):
+        raise ValueError(f"data takes a dataset path or a list of them, got {data!r}")
+    paths = tuple(str(x) for x in items)
+    if len(set(paths)) < len(paths):
+        raise ValueError(f"data names a dataset twice: {list(paths)}")
+    return paths[0] if len(paths) == 1 else paths
 
 
 def split_sequences(n: int, val_fraction: float) -> tuple[np.ndarray, np.ndarray]:
@@ -132,6 +159,26 @@ def split_sequences(n: int, val_fraction: float) -> tuple[np.ndarray, np.ndarray
     n_val = min(n - 1, max(1, round(n * val_fraction)))
     ids = np.arange(n)
     return ids[: n - n_val], ids[n - n_val:]
+
+
+def split_data(data: BilliardsData, val_fraction: float) -> tuple[np.ndarray, np.ndarray]:
+    """Train and validation global sequence ids of a :class:`cueball.dataset.BilliardsData`:
+    :func:`split_sequences` within each generation it joins (shards agreeing on
+    :data:`cueball.dataformat.GENERATION_ATTRS`), so that joined datasets each keep their own
+    held-out tail; one generation's split is :func:`split_sequences` of the whole."""
+    from cueball.dataformat import GENERATION_ATTRS
+
+    groups: dict[str, list[np.ndarray]] = {}
+    for shard, start in zip(data.shards, data.offsets[:-1], strict=True):
+        key = json.dumps([str(shard.attrs.get(k)) for k in GENERATION_ATTRS])
+        groups.setdefault(key, []).append(start + np.arange(shard.n_sequences))
+    train, val = [], []
+    for parts in groups.values():
+        ids = np.concatenate(parts)
+        tr, va = split_sequences(len(ids), val_fraction)
+        train.append(ids[tr])
+        val.append(ids[va])
+    return np.sort(np.concatenate(train)), np.sort(np.concatenate(val))
 
 
 # -- files -----------------------------------------------------------------------------------

@@ -182,8 +182,9 @@ def _add_train(sub) -> None:
     kinds = ("oc", "fc", "ioc")  # models.KINDS, torch-free here (tests/test_cli.py checks)
     p.add_argument("--kind", choices=kinds, help="the model kind (not with --config)")
     _renamed(p, "--model", "--kind", choices=kinds)
-    p.add_argument("--data", type=Path,
-                   help="dataset folder or shard file (with --config: default its data)")
+    p.add_argument("--data", type=Path, nargs="+", metavar="DATA",
+                   help="dataset folder or shard file; several join into one training set, "
+                        "e.g. 1-, 2- and 3-ball worlds (with --config: default its data)")
     p.add_argument("--preset", choices=TRAIN_PRESETS, default="cpu",
                    help="debug (seconds), cpu (this 2-core CPU), paper (a GPU)")
     p.add_argument("--config", type=Path, metavar="RUN/config.json",

@@ -119,6 +119,8 @@ def cmd_generate(args: Namespace) -> int:
 
 
 def cmd_train(args: Namespace) -> int:
+    import dataclasses
+
     from cueball.checkpoint import RunConfig, resolve_spec
     from cueball.devices import check_device
     from cueball.overrides import parse_sets
@@ -133,8 +135,7 @@ def cmd_train(args: Namespace) -> int:
         raise ValueError(f"train.{twice[0]} is given twice (--{twice[0]} and --set "
                          f"train.{twice[0]}); give it once")
     sets.setdefault("train", {}).update(flags)
-    run_flags = {"data": None if args.data is None else str(args.data),
-                 "device": args.device,
+    run_flags = {"device": args.device,
                  "init": resolve_spec(args.init) if args.init else None,
                  "alexnet_weights": str(args.alexnet_weights) if args.alexnet_weights
                  else None}
@@ -145,6 +146,8 @@ def cmd_train(args: Namespace) -> int:
                              "window.kind=oc|fc|ioc)")
         run = configure(read_config(args.config, "a run's config.json", RunConfig.from_dict),
                         sets)
+        if args.data is not None:
+            run = dataclasses.replace(run, data=args.data)
     else:
         if args.kind is None or args.data is None:
             raise ValueError("need --kind and --data (or --config RUN/config.json)")

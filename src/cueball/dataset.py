@@ -365,17 +365,23 @@ class BilliardsData:
     """A dataset: one shard file, a folder of shards, or a list of files, as one sequence list.
 
     A folder is one generation: its shards must agree on :data:`GENERATION_ATTRS` and hold every
-    shard their names announce (``shard-i-of-k``, unless ``allow_partial``). A list of files may
-    join several generations (and ball counts), but no sequence -- ``(generator seed, index)``
-    -- may appear twice, whatever the files are called.
+    shard their names announce (``shard-i-of-k``, unless ``allow_partial``). A list of files and
+    folders may join several generations (and ball counts: e.g. training on 1-, 2- and 3-ball
+    worlds at once), each folder still one generation, but no sequence -- ``(generator seed,
+    index)`` -- may appear twice, whatever the files are called.
     """
 
     def __init__(self, path: str | os.PathLike | Sequence[str | os.PathLike],
                  in_memory: bool = True, allow_partial: bool = False) -> None:
-        files = _resolve(path, allow_partial)
-        self.shards = [Shard(p, in_memory=in_memory) for p in files]
-        if isinstance(path, str | os.PathLike) and Path(path).is_dir():
-            _check_one_generation(Path(path), self.shards)
+        entries = [path] if isinstance(path, str | os.PathLike) else list(path)
+        if not entries:
+            raise DataFormatError("no dataset files given")
+        self.shards = []
+        for entry in entries:
+            shards = [Shard(p, in_memory=in_memory) for p in _resolve(entry, allow_partial)]
+            if Path(entry).is_dir():
+                _check_one_generation(Path(entry), shards)
+            self.shards += shards
         _check_no_repeats(self.shards)
         counts = [s.n_sequences for s in self.shards]
         self.offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -401,23 +407,19 @@ class BilliardsData:
         return shard.world(i)
 
 
-def _resolve(path, allow_partial: bool) -> list[Path]:
-    if isinstance(path, str | os.PathLike):
-        p = Path(path)
-        if p.is_file():
-            return [p]
-        if not p.is_dir():
-            raise DataFormatError(f"{p}: no such dataset file or folder")
-        files = sorted(f for f in p.glob(SHARD_GLOB) if not f.name.startswith("."))
-        if not files:
-            raise DataFormatError(f"{p}: no dataset shards ({SHARD_GLOB}) in this folder; make "
-                                  "one with `cueball generate`")
-        if not allow_partial:
-            _check_complete(p, files)
-        return files
-    files = [Path(x) for x in path]
+def _resolve(path: str | os.PathLike, allow_partial: bool) -> list[Path]:
+    """The shard files of one dataset file or folder."""
+    p = Path(path)
+    if p.is_file():
+        return [p]
+    if not p.is_dir():
+        raise DataFormatError(f"{p}: no such dataset file or folder")
+    files = sorted(f for f in p.glob(SHARD_GLOB) if not f.name.startswith("."))
     if not files:
-        raise DataFormatError("no dataset files given")
+        raise DataFormatError(f"{p}: no dataset shards ({SHARD_GLOB}) in this folder; make "
+                              "one with `cueball generate`")
+    if not allow_partial:
+        _check_complete(p, files)
     return files
 
 

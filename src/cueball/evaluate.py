@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from cueball import __version__
-from cueball.checkpoint import MODEL_FILE, RunConfig, read_checkpoint, split_sequences
+from cueball.checkpoint import MODEL_FILE, RunConfig, read_checkpoint, split_data
 from cueball.dataset import BilliardsData, DataFormatError
 from cueball.physics import NEAR_COLLISION_WINDOW, PhysicsConfig, near_collision_mask
 from cueball.predictors import ConstantVelocity, ModelPredictor, Predictor
@@ -252,17 +252,20 @@ def check_disjoint(model_path: str | Path, data: BilliardsData) -> None:
         run = RunConfig.from_dict(read_checkpoint(model_path)["run_config"])
     except (TypeError, KeyError) as exc:
         raise ValueError(f"{model_path}: bad run_config ({exc})") from None
-    try:
-        train_attrs = BilliardsData(run.data, in_memory=False).attrs
+    def key(attrs: dict) -> tuple[str, ...]:
+        return tuple(str(attrs.get(k)) for k in ("family", "n_balls", "generator_seed"))
+
+    try:  # every generation of the training data (a run may join several)
+        trained = {key(s.attrs) for s in BilliardsData(run.data, in_memory=False).shards}
     except (DataFormatError, OSError, KeyError, TypeError, ValueError):
         return  # the training data is not on this machine (or unreadable): nothing to compare
     for shard in data.shards:  # every one: a folder or list may join several generations
         a = shard.attrs
-        if all(str(a.get(k)) == str(train_attrs.get(k))
-               for k in ("family", "n_balls", "generator_seed")):
+        if key(a) in trained:
+            named = run.data if isinstance(run.data, str) else ", ".join(run.data)
             raise ValueError(f"{shard.path} was generated with the same family, ball count and "
                              f"seed ({a.get('generator_seed')}) as the model's training data "
-                             f"{run.data}; evaluate on other worlds (e.g. the standard test "
+                             f"{named}; evaluate on other worlds (e.g. the standard test "
                              "sets: --suite paper)")
 
 
@@ -313,7 +316,7 @@ def evaluate_run(run_dir: str | Path, sequences: int | None = None, device: str 
     ckpt = read_checkpoint(run_dir / MODEL_FILE)
     run = RunConfig.from_dict(ckpt["run_config"])
     data = BilliardsData(run.data)
-    _, val = split_sequences(data.n_sequences, run.train.val_fraction)
+    _, val = split_data(data, run.train.val_fraction)
     val = val if sequences is None else val[:sequences]
     model = ModelPredictor.load(run_dir / MODEL_FILE, device)
     return {run.model.kind: evaluate(model, data, val),

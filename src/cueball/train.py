@@ -19,6 +19,7 @@ import math
 import os
 import signal
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,7 +37,7 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig, init_fro
     read_checkpoint,
     save_model,
     save_state,
-    split_sequences,
+    split_data,
 )
 from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, locked_folder, write_json
@@ -142,9 +143,10 @@ PRESETS: dict[str, Preset] = {
 }
 
 
-def resolve(kind: str, preset: str, data: str | os.PathLike, sets: dict | None = None,
-            **overrides) -> RunConfig:
-    """The run config of model ``kind`` (``oc``/``fc``) on ``preset``, with ``TrainConfig``
+def resolve(kind: str, preset: str, data: str | os.PathLike | Sequence[str | os.PathLike],
+            sets: dict | None = None, **overrides) -> RunConfig:
+    """The run config of model ``kind`` (``oc``/``fc``/``ioc``) on ``preset`` and ``data`` (one
+    dataset or several: :attr:`RunConfig.data`), with ``TrainConfig``
     field overrides (e.g. ``steps=100``), run fields (``init``, ``device``, ...) and ``sets``
     (``--set`` overrides of any field, :func:`configure`)."""
     if preset not in PRESETS:
@@ -163,7 +165,7 @@ def resolve(kind: str, preset: str, data: str | os.PathLike, sets: dict | None =
                         lstm=p.lstm, lstm_layers=p.lstm_layers, horizon=window.horizon,
                         **p.kind_model.get(kind, {}))
     run = RunConfig(model=model, window=window, train=dataclasses.replace(p.train, **train_over),
-                    preset=preset, data=str(data), **run_over)
+                    preset=preset, data=data, **run_over)
     run = configure(run, sets) if sets else run
     chosen = "bf16" in train_over or "bf16" in (sets or {}).get("train", {})
     if p.bf16_if_native and run.train.bf16 and not chosen and not native_bf16(run.device):
@@ -297,7 +299,7 @@ class _Run:
             device = f"cuda:{dist.local_rank}"
         self.device = torch.device(device)
         self.data = BilliardsData(run.data)
-        train_ids, val_ids = split_sequences(self.data.n_sequences, cfg.val_fraction)
+        train_ids, val_ids = split_data(self.data, cfg.val_fraction)
         self.train_set = WindowDataset(self.data, run.window, cfg.steps * cfg.batch, cfg.seed,
                                        render=False, sequences=train_ids)
         self.val_set = WindowDataset(self.data, run.window, cfg.val_batches * cfg.batch,
@@ -394,17 +396,19 @@ def _as_run(d: dict) -> RunConfig | None:
 
 
 def flatten_worlds(batch: dict, history: int, device: str | torch.device) -> tuple[dict, Group]:
-    """A batch of B world windows (every entry ``(B, N, ...)``) as B * N rows (world-major)
-    and their :class:`cueball.models.Group`; a padded slot's targets are masked out."""
+    """A batch of B world windows (every entry ``(B, N, ...)``) as rows (world-major), one
+    per real ball, and their :class:`cueball.models.Group`. Padded slots (worlds of fewer
+    balls than the dataset's most) are dropped: they would be drawn and carried for nothing."""
     if "states" not in batch:
         raise ValueError("world windows are grouped from their states: make the dataset "
                          "with render=False")
     mask = batch["ball_mask"]  # (B, N)
     n_b, n_n = mask.shape
-    rows = {k: v.flatten(0, 1) for k, v in batch.items() if k not in ("states", "ball_mask")}
-    rows["target_mask"] = rows["target_mask"] & mask.flatten()[:, None, None]
-    rows["states"] = {k: v.flatten(0, 1).to(device) for k, v in batch["states"].items()}
-    worlds = torch.arange(n_b, device=device).repeat_interleave(n_n)
+    keep = mask.flatten()  # (B * N,)
+    rows = {k: v.flatten(0, 1)[keep] for k, v in batch.items()
+            if k not in ("states", "ball_mask")}
+    rows["states"] = {k: v.flatten(0, 1)[keep].to(device) for k, v in batch["states"].items()}
+    worlds = torch.arange(n_b).repeat_interleave(n_n)[keep].to(device)
     return rows, window_group(rows["states"], history, worlds, n_b)
 
 
