@@ -164,6 +164,17 @@ def test_joined_datasets_each_hold_out_their_last_sequences(data):
     assert sorted([*tr.tolist(), *va.tolist()]) == list(range(joined.n_sequences))
 
 
+def test_a_dataset_in_shards_splits_as_one(tmp_path):
+    """The shards of one generation are one dataset to the split: its last sequences, not each
+    shard's."""
+    cfg = GenerateConfig(family="rect", balls=1, sequences=40, seed=9, min_frames=20,
+                         max_frames=30)
+    for i in range(2):
+        generate(cfg, tmp_path / "d", workers=1, shard=(i, 2))
+    tr, va = split_data(BilliardsData(tmp_path / "d"), 0.05)
+    assert va.tolist() == [38, 39] and tr.tolist() == list(range(38))
+
+
 # -- training -----------------------------------------------------------------------------------
 @pytest.mark.parametrize("kind", ["oc", "fc"])
 def test_train_command_writes_a_self_describing_run(tmp_path, data, kind):
