@@ -97,11 +97,11 @@ def test_a_smaller_world_is_padded_and_its_padding_is_never_scored(data):
     for k in ("forces", "targets", "target_mask", "index"):
         assert torch.equal(rows[k], ref[k]), k
     assert torch.equal(group.centers, ref_group.centers)
-    assert torch.equal(render_inputs(rows, run.window), render_inputs(ref, run.window))
+    x, y = render_inputs(rows, run.window), render_inputs(ref, run.window)
+    assert torch.equal(x, y)
     # The interaction sees the same worlds: a stirred network predicts the same.
     torch.manual_seed(0)
     net = _stir(build(run.model))
-    x, y = render_inputs(rows, run.window), render_inputs(ref, run.window)
     with torch.no_grad():
         a, _ = net(x, rows["forces"], group=group)
         b, _ = net(y, ref["forces"], group=ref_group)
