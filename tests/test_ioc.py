@@ -132,20 +132,26 @@ def test_training_joins_datasets_of_several_ball_counts(data, tmp_path):
         resolve("ioc", "debug", [])
 
 
+TABLE = torch.tensor([[-3000.0, -3000.0], [3000.0, -3000.0], [3000.0, 3000.0], [-3000.0, 3000.0]])
+
+
 def _group(pos, disp, radii, real):
-    """A Group of one step for worlds ``pos`` ``(B, N, 2)``, every slot a row."""
+    """A Group of one step for worlds ``pos`` ``(B, N, 2)``, every slot a row, on tables 6000
+    px wide (the walls for a model that follows courses through a cushion)."""
     b, n = real.shape
     return Group(torch.arange(b * n), b, n, torch.as_tensor(pos).reshape(b * n, 1, 2).float(),
                  torch.as_tensor(disp).reshape(b * n, 1, 2).float(),
-                 torch.as_tensor(radii).reshape(-1).float(), torch.as_tensor(real).reshape(-1))
+                 torch.as_tensor(radii).reshape(-1).float(), torch.as_tensor(real).reshape(-1),
+                 TABLE[None].expand(b, -1, -1), torch.ones((b, 4), dtype=torch.bool))
 
 
-@pytest.mark.parametrize("sees_impact", [False, True])
-def test_the_interaction_is_equivariant_and_ignores_padded_balls(sees_impact):
+@pytest.mark.parametrize("relation", [{}, {"impact": True}, {"cushion": True},
+                                      {"cushion": True, "reach_frames": 30.0}])
+def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     torch.manual_seed(0)
     cfg = ModelConfig(kind="ioc", encoder=16, lstm=16, image_px=16, in_channels=4,
                       conv=({"out": 8, "kernel": 3, "stride": 2, "padding": 1},),
-                      relation=RelationConfig(impact=sees_impact))
+                      relation=RelationConfig(**relation))
     net = _stir(build(cfg))
     inter = net.interaction
     rng = np.random.default_rng(1)
@@ -190,11 +196,12 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(sees_impact):
     assert alone.abs().max() == 0
 
 
-def test_stepping_equals_the_teacher_forced_pass(data):
+@pytest.mark.parametrize("relation", [{}, {"cushion": True, "reach_frames": 30.0}])
+def test_stepping_equals_the_teacher_forced_pass(data, relation):
     """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the
     predictor interface (pairs grouped by world each frame) give the same scores."""
     torch.manual_seed(1)
-    run = resolve("ioc", "debug", "x")
+    run = configure(resolve("ioc", "debug", "x"), {"model": {"relation": relation}})
     pred = ModelPredictor(_stir(build(run.model)), run.window)
     d = BilliardsData(data / "3b")
     fast = evaluate(pred, d, sequences=range(5), fast=True, batch=6)  # chunks of 2 worlds
@@ -224,6 +231,16 @@ def test_a_training_batch_groups_what_stepping_groups(data):
     assert x.shape == (3, *run.window.input_shape())
     same = window_group(rows["states"], run.window.history, torch.zeros(3), 1)
     assert torch.equal(same.centers, group.centers)
+    # The group's table is the world's true one, also where the glimpses see walls moved out
+    # of view (per-frame views, hide_share).
+    hidden = dataclasses.replace(run.window, hide_share=1.0)
+    ds = WindowDataset(BilliardsData(data / "3b"), hidden, 1, render=False)
+    batch = torch.utils.data.default_collate([ds.world_window(2, 0)])
+    rows, group = flatten_worlds(batch, run.window.history, "cpu")
+    table = ds.data.shards[0].table(2)
+    assert rows["states"]["vertices"].dim() == 4  # per-frame views
+    np.testing.assert_allclose(group.tables[0, :len(table)].numpy(), table, atol=1e-4)
+    assert group.table_mask[0].sum() == len(table)
 
 
 def test_an_oc_checkpoint_starts_an_ioc_model_exactly(data, tmp_path):

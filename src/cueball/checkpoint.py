@@ -37,7 +37,7 @@ from cueball import __version__
 from cueball.checks import check_bool, check_int, check_number
 from cueball.fileio import atomic_write
 from cueball.inputs import WindowConfig
-from cueball.models import IMPACT_GEOMETRY, DisplacementNet, ModelConfig, build
+from cueball.models import DisplacementNet, ModelConfig, build
 
 if TYPE_CHECKING:
     from cueball.dataset import BilliardsData
@@ -425,8 +425,10 @@ def init_from(model: DisplacementNet, path: str) -> None:
     """Start ``model`` from the weights of checkpoint ``path`` (``--init``): a model of the same
     config, or for an ``ioc`` model also an ``oc`` one of the same sizes, whose weights fill all
     but the interaction module (which starts at zero: the same predictions as the OC model), or
-    for an ``ioc`` model that sees the predicted impact also an ``ioc`` one that does not, whose
-    messages' first layer gets zero weights for the new features (the same predictions)."""
+    for an ``ioc`` model that sees more pair features (the predicted impact, courses through a
+    cushion) also an ``ioc`` one that sees fewer, whose messages' first layer gets zero weights
+    for the new features, and whose locality may reach another number of frames (the same
+    predictions, but for pairs heard now and not before)."""
     src = read_checkpoint(path)
     model_from_checkpoint(src, where=f"--init {path}")  # checks the weights
     have, want = ModelConfig.from_dict(src["model_config"]), model.config
@@ -437,17 +439,33 @@ def init_from(model: DisplacementNet, path: str) -> None:
         missing, extra = model.load_state_dict(src["model"], strict=False)
         assert not extra and all(k.startswith("interaction.") for k in missing), (missing, extra)
         return
-    if (want.kind == "ioc" and want.relation.impact
-            and have == dataclasses.replace(want, relation=dataclasses.replace(want.relation,
-                                                                               impact=False))):
-        state = dict(src["model"])
-        key = "interaction.message.0.weight"
-        old = state[key]  # (H, 2E + GEOMETRY): the impact columns come last
-        state[key] = torch.cat([old, old.new_zeros(old.shape[0], IMPACT_GEOMETRY)], 1)
-        model.load_state_dict(state)
+    if want.kind == "ioc" and have.kind == "ioc" and _grown_relation(have.relation, want.relation):
+        model.load_state_dict(_grown_messages(src["model"], have.relation, want.relation))
         return
     raise ValueError(f"--init {path}: its model does not match this one (same --model and "
                      "--preset needed; an ioc model also starts from an oc one)")
+
+
+def _grown_relation(have, want) -> bool:
+    """``want`` is ``have`` with feature blocks added (and any locality reach)."""
+    same = dataclasses.replace(want, impact=have.impact, cushion=have.cushion,
+                               reach_frames=have.reach_frames)
+    return same == have and set(have.features) <= set(want.features)
+
+
+def _grown_messages(state: dict, have, want) -> dict:
+    """``state`` with its messages' first layer widened from ``have``'s feature blocks to
+    ``want``'s, zero columns for the blocks added."""
+    state = dict(state)
+    key = "interaction.message.0.weight"
+    old = state[key]  # (H, 2E + features), the blocks in RelationConfig.features order
+    n_pair = old.shape[1] - sum(w for _, w in have.features)
+    parts, at = {}, n_pair
+    for name, width in have.features:
+        parts[name], at = old[:, at:at + width], at + width
+    state[key] = torch.cat([old[:, :n_pair], *(parts.get(name, old.new_zeros(old.shape[0], width))
+                                               for name, width in want.features)], 1)
+    return state
 
 
 def _main(argv: list[str] | None = None) -> int:

@@ -235,7 +235,8 @@ def window_group(states: dict, history: int, worlds: torch.Tensor, n_worlds: int
     ``(M,)`` of ``n_worlds``; its centre at step w is its position at frame ``w + history - 1``
     and its displacement the step from the frame before (zero where the window's frames before
     0 repeat frame 0, as at a sequence's first frame). A row whose ball is padded
-    (``ball_mask`` False) is not real."""
+    (``ball_mask`` False) is not real. The worlds' tables are ``table`` where the glimpses see
+    per-frame views of it (``vertices`` ``(M, F, V, 2)``), else ``vertices``."""
     if history < 2:
         raise ValueError("grouping rows needs history >= 2 (the frame before each step)")
     pos = states["positions"]
@@ -246,9 +247,14 @@ def window_group(states: dict, history: int, worlds: torch.Tensor, n_worlds: int
     centers = track[:, history - 1:]  # (M, W, 2)
     displacements = centers - track[:, history - 2: n_f - 1]
     worlds = worlds.to(pos.device, torch.long).reshape(n_m)
+    table = states.get("table", states["vertices"])  # the true table, not a glimpse's view
+    if table.dim() != 3:
+        raise ValueError("grouping rows needs each row's table: vertices (M, V, 2) or table")
+    tables, table_mask = Group.world_tables(worlds, int(n_worlds), table.to(pos.device),
+                                            states["vertex_mask"].to(pos.device, torch.bool))
     return Group(worlds * n_n + ball, int(n_worlds), n_n, centers, displacements,
                  states["radii"].to(pos.device)[rows, ball],
-                 states["ball_mask"].to(pos.device, torch.bool)[rows, ball])
+                 states["ball_mask"].to(pos.device, torch.bool)[rows, ball], tables, table_mask)
 
 
 class StepInputs:

@@ -28,11 +28,18 @@ import torch
 from torch import nn
 
 from cueball.checks import check_int, check_number
+from cueball.courses import CONTACT_FRAMES, CUSHION_GEOMETRY, contact_frames, cushion_courses
 
 __all__ = ["ALEXNET_KEYS", "Backbone", "build", "CONTACT_FRAMES", "contact_frames", "ConvLayer",
-           "DisplacementNet", "GEOMETRY", "Group", "IMPACT_GEOMETRY", "impact", "Interaction",
-           "InteractionNet", "KINDS", "load_alexnet", "MODEL_LIMITS", "ModelConfig", "NORMS",
-           "REACH_FRAMES", "REACH_PX", "RelationConfig"]
+           "CUSHION_GEOMETRY", "DisplacementNet", "GEOMETRY", "Group", "IMPACT_GEOMETRY", "impact",
+           "Interaction", "InteractionNet", "KINDS", "load_alexnet", "MODEL_LIMITS", "ModelConfig",
+           "NORMS", "REACH_FRAMES", "REACH_PX", "RelationConfig"]
+
+REACH_FRAMES = 20.0
+"""A pair sends messages only while it is on course to meet within this many frames (the
+prediction horizon; ``RelationConfig.reach_frames``) or its rims are within :data:`REACH_PX`;
+the weight falls linearly to 0."""
+REACH_PX = 20.0
 
 
 @dataclass(frozen=True)
@@ -84,12 +91,34 @@ class RelationConfig:
     """The messages also see the predicted impact (:data:`IMPACT_GEOMETRY`): where two balls on
     straight courses would meet, and the velocity change an elastic contact there would give the
     receiving ball. False in every checkpoint saved before the field existed."""
+    cushion: bool = False
+    """A pair is also heard while it is on course to meet after one of its balls bounces off
+    one wall (:func:`cueball.courses.cushion_courses`), and the messages see that course
+    (:data:`CUSHION_GEOMETRY`). The table's walls are then part of what a model sees."""
+    reach_frames: float = REACH_FRAMES
+    """How many frames ahead a course to meet is heard (the locality weight falls linearly
+    from 1 at contact to 0 here), at most :data:`CONTACT_FRAMES`."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
-        if not isinstance(self.impact, bool):
-            raise ValueError(f"relation impact must be true or false, got {self.impact!r}")
+        for name in ("impact", "cushion"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"relation {name} must be true or false, "
+                                 f"got {getattr(self, name)!r}")
         check_number("relation position_scale", self.position_scale, 0, 1e6, low_open=True)
+        check_number("relation reach_frames", self.reach_frames, 0, CONTACT_FRAMES,
+                     low_open=True)
+
+    @property
+    def features(self) -> tuple[tuple[str, int], ...]:
+        """The blocks of pair features the messages see, in their order: ``(name, width)``."""
+        return (("geometry", GEOMETRY), *((("impact", IMPACT_GEOMETRY),) if self.impact else ()),
+                *((("cushion", CUSHION_GEOMETRY),) if self.cushion else ()))
+
+
+ADDED_RELATION = {"cushion": False, "reach_frames": REACH_FRAMES}
+"""Relation fields added after models were shipped: left out of a saved config at these
+values, so that every config saved before reads, and checksums, as it always did."""
 
 
 @dataclass(frozen=True)
@@ -143,6 +172,10 @@ class ModelConfig:
         d = asdict(self)
         if d["relation"] is None:
             del d["relation"]
+        else:
+            for k, v in ADDED_RELATION.items():
+                if d["relation"][k] == v:
+                    del d["relation"][k]
         return d
 
     @classmethod
@@ -267,7 +300,9 @@ class Group:
     ``(n_worlds, n_balls)`` grid, ``real`` ``(M,)`` says which rows are balls (padded rows
     neither send nor receive messages); per row and step the ball's glimpse centre ``centers``
     ``(M, W, 2)`` px, its displacement since the step before ``displacements`` ``(M, W, 2)``
-    px/frame (zero at a window's first frame) and its radius ``radii`` ``(M,)`` px."""
+    px/frame (zero at a window's first frame) and its radius ``radii`` ``(M,)`` px; the
+    worlds' tables ``tables`` ``(n_worlds, V, 2)`` px with ``table_mask`` ``(n_worlds, V)``
+    (needed only by a model that follows courses through a cushion)."""
 
     index: torch.Tensor
     n_worlds: int
@@ -276,6 +311,19 @@ class Group:
     displacements: torch.Tensor
     radii: torch.Tensor
     real: torch.Tensor
+    tables: torch.Tensor | None = None
+    table_mask: torch.Tensor | None = None
+
+    @staticmethod
+    def world_tables(worlds: torch.Tensor, n_worlds: int, vertices: torch.Tensor,
+                     mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per world the table of its rows: ``worlds`` ``(M,)``, the rows' tables ``vertices``
+        ``(M, V, 2)`` and ``mask`` ``(M, V)`` (every row of a world has the same) ->
+        ``(n_worlds, V, 2)``, ``(n_worlds, V)``."""
+        tables = vertices.new_zeros((n_worlds, *vertices.shape[1:]))
+        table_mask = mask.new_zeros((n_worlds, mask.shape[1]))
+        tables[worlds], table_mask[worlds] = vertices, mask
+        return tables, table_mask
 
     def grid(self, x: torch.Tensor) -> torch.Tensor:
         """Rows ``(M, ...)`` -> ``(n_worlds, n_balls, ...)``, zeros in empty slots."""
@@ -301,27 +349,6 @@ and the receiving ball's velocity change of an elastic contact there, ``2 m_j / 
 course to meet within :data:`CONTACT_FRAMES`, the change zero for a touching pair already
 parting. The other features hold all
 this, but only through a quadratic's root and a projection that a small MLP learns poorly."""
-CONTACT_FRAMES = 40.0
-"""Frames to contact are clipped to this (a pair not on course to meet gets it) and divided."""
-REACH_FRAMES = 20.0
-"""A pair sends messages only while it is on course to meet within this many frames (the
-prediction horizon) or its rims are within :data:`REACH_PX`; the weight falls linearly to 0."""
-REACH_PX = 20.0
-
-
-def contact_frames(d: torch.Tensor, du: torch.Tensor, reach: torch.Tensor) -> torch.Tensor:
-    """Frames until two discs meet if both go straight on: ``d`` ``(..., 2)`` the centre of
-    one from the other's (px), ``du`` ``(..., 2)`` its motion relative to the other (px per
-    frame), ``reach`` ``(..., 1)`` the sum of the radii -> ``(..., 1)``; 0 where they overlap,
-    :data:`CONTACT_FRAMES` where they never meet (or not so soon)."""
-    a = (du * du).sum(-1, keepdim=True)
-    b = 2 * (d * du).sum(-1, keepdim=True)
-    c = (d * d).sum(-1, keepdim=True) - reach * reach
-    disc = b * b - 4 * a * c
-    t = (-b - disc.clamp_min(0).sqrt()) / (2 * a).clamp_min(1e-9)
-    meet = (a > 1e-9) & (disc >= 0) & (t >= 0)
-    t = torch.where(meet, t, torch.full_like(t, CONTACT_FRAMES))
-    return torch.where(c <= 0, torch.zeros_like(t), t).clamp_max(CONTACT_FRAMES)
 
 
 def impact(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor, r_other: torch.Tensor,
@@ -345,17 +372,18 @@ class Interaction(nn.Module):
     step): ball i receives ``sum_j k_ij g_ij phi([z_i, z_j, geometry_ij])`` over the other real
     balls j of its world, mapped to the encoder's width by a linear layer without bias that
     starts at zero. ``k_ij`` is a fixed locality weight, 1 for a pair in contact and falling
-    to exactly 0 for a pair that is neither on course to meet within :data:`REACH_FRAMES`
-    frames nor within :data:`REACH_PX` px (so that however many balls a world holds, those far
-    from a contact say nothing, and a ball alone receives nothing, as in training); ``g_ij`` a
-    learned gate in (0, 1). Equivariant under any permutation of a world's balls; padded balls
+    to exactly 0 for a pair that is neither on course to meet within ``reach_frames`` frames
+    (:data:`REACH_FRAMES`; with ``cushion`` also after one bounce) nor within
+    :data:`REACH_PX` px (so that however many balls a world holds, those far from a contact
+    say nothing, and a ball alone receives nothing, as in training); ``g_ij`` a learned gate in
+    (0, 1). Equivariant under any permutation of a world's balls; padded balls
     are ignored."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         rel = cfg.relation  # set for every ioc config
         self.config = cfg
-        features = GEOMETRY + (IMPACT_GEOMETRY if rel.impact else 0)
+        features = sum(width for _, width in rel.features)
         self.message = nn.Sequential(nn.Linear(2 * cfg.encoder + features, rel.hidden),
                                      nn.ReLU(inplace=True), nn.Linear(rel.hidden, rel.hidden),
                                      nn.ReLU(inplace=True))
@@ -365,9 +393,11 @@ class Interaction(nn.Module):
 
     def geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, N, N, W, G)``: what ball i (dim 1) sees of ball j (dim 2) per step (``G`` is
-        :data:`GEOMETRY`, plus :data:`IMPACT_GEOMETRY` with ``impact``), and the locality weights
-        ``k`` ``(B, N, N, W, 1)``."""
-        cfg, scale = self.config, self.config.relation.position_scale
+        :data:`GEOMETRY`, plus :data:`IMPACT_GEOMETRY` with ``impact`` and
+        :data:`CUSHION_GEOMETRY` with ``cushion``), and the locality weights ``k``
+        ``(B, N, N, W, 1)``."""
+        cfg, rel = self.config, self.config.relation
+        scale = rel.position_scale
         p = group.grid(group.centers.float())  # (B, N, W, 2)
         u = group.grid(group.displacements.float())  # px/frame
         r = group.grid(group.radii.float())  # (B, N)
@@ -382,13 +412,21 @@ class Interaction(nn.Module):
         normal = d / dist.clamp_min(1e-6)
         closing = -(normal * du).sum(-1, keepdim=True)  # px/frame
         frames = contact_frames(d, du, reach)
-        k = torch.maximum((1 - frames / REACH_FRAMES).clamp_min(0),
+        k = torch.maximum((1 - frames / rel.reach_frames).clamp_min(0),
                           (1 - gap / REACH_PX).clamp(0, 1))
         geo = torch.cat([d / scale, du / cfg.velocity_scale, gap / scale,
                          (gap / 10).clamp(-1, 5), f[:, None].expand(-1, n, -1, -1, -1), normal,
                          closing / cfg.velocity_scale, frames / CONTACT_FRAMES], -1)
-        if cfg.relation.impact:
+        if rel.impact:
             geo = torch.cat([geo, impact(d, du, frames, r_other, r_self, cfg.velocity_scale)], -1)
+        if rel.cushion:
+            if group.tables is None:
+                raise ValueError("an ioc model with cushion=True needs the worlds' tables "
+                                 "(Group.tables)")
+            via, t = cushion_courses(p, u, r, group.tables, group.table_mask, scale,
+                                     cfg.velocity_scale)
+            k = torch.maximum(k, (1 - t / rel.reach_frames).clamp_min(0))
+            geo = torch.cat([geo, via], -1)
         return geo, k
 
     def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group) -> torch.Tensor:

@@ -389,7 +389,8 @@ def window_states(shard: Shard, j: int, ball: int, pos: np.ndarray, n_v: int, n_
     """What drawing a window of ball ``ball`` of sequence ``j`` of ``shard`` needs, with the
     frames' positions ``pos`` ``(F, n, 2)``, padded to ``n_v`` vertices and ``n_n`` balls (the
     ``states`` of a ``render=False`` item). ``tables`` ``(F, V, 2)``, if given, are the table
-    as each frame's glimpse sees it (:func:`view_tables`): ``vertices`` is then per frame."""
+    as each frame's glimpse sees it (:func:`view_tables`): ``vertices`` is then per frame, and
+    ``table`` the true table."""
     table = shard.table(j)
     nv, nn = len(table), shard.n_balls
     vmask = np.zeros(n_v, bool)
@@ -411,4 +412,7 @@ def window_states(shard: Shard, j: int, ball: int, pos: np.ndarray, n_v: int, n_
            "ball_mask": bmask, "ball_colors": colors,
            "wall_color": np.array(shard.wall_color[j], dtype=np.float64),
            "ball": np.array(ball, dtype=np.int64), "frame_center": center}
+    if tables is not None:  # the true table beside the views (what IOC's messages read)
+        out["table"] = np.zeros((n_v, 2))
+        out["table"][:nv] = table
     return {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in out.items()}

@@ -1,0 +1,120 @@
+"""Courses of ball pairs, as IOC's locality reads them: when two discs going straight on would
+meet, directly (:func:`contact_frames`) or after one of them bounces off one wall of the table
+(:func:`cushion_courses`, ``RelationConfig.cushion``).
+
+A bounce off a wall is a reflection in the line a radius inside it, so a ball that bounces
+before it meets another meets it as its mirror image would have, had it gone straight on; and a
+pair's image is the same whichever of its balls is mirrored (a reflection preserves distances).
+So each course through one cushion is the other ball's image relative to the receiving one,
+valid where the ball that bounces reaches its line, within the wall's extent, before the meeting.
+Torch only, batched over worlds, balls, steps and walls; no gradient flows through it.
+"""
+
+from __future__ import annotations
+
+import torch
+
+__all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "contact_frames", "cushion_courses", "walls"]
+
+CONTACT_FRAMES = 40.0
+"""Frames to contact are clipped to this (a pair not on course to meet gets it) and divided."""
+CUSHION_GEOMETRY = 8
+"""Pair features of the earliest course through one cushion: the other ball's image relative to
+the receiving ball, its position (2) and motion (2), the frames until they meet (1, divided by
+:data:`CONTACT_FRAMES`), the wall's inward normal (2), and 1 if the receiving ball is the one
+that bounces (1); a pair with no such course gets zeros and frames :data:`CONTACT_FRAMES`."""
+
+
+def contact_frames(d: torch.Tensor, du: torch.Tensor, reach: torch.Tensor) -> torch.Tensor:
+    """Frames until two discs meet if both go straight on: ``d`` ``(..., 2)`` the centre of
+    one from the other's (px), ``du`` ``(..., 2)`` its motion relative to the other (px per
+    frame), ``reach`` ``(..., 1)`` the sum of the radii -> ``(..., 1)``; 0 where they overlap,
+    :data:`CONTACT_FRAMES` where they never meet (or not so soon)."""
+    a = (du * du).sum(-1, keepdim=True)
+    b = 2 * (d * du).sum(-1, keepdim=True)
+    c = (d * d).sum(-1, keepdim=True) - reach * reach
+    disc = b * b - 4 * a * c
+    t = (-b - disc.clamp_min(0).sqrt()) / (2 * a).clamp_min(1e-9)
+    meet = (a > 1e-9) & (disc >= 0) & (t >= 0)
+    t = torch.where(meet, t, torch.full_like(t, CONTACT_FRAMES))
+    return torch.where(c <= 0, torch.zeros_like(t), t).clamp_max(CONTACT_FRAMES)
+
+
+def walls(vertices: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """The walls of B tables, vertices ``(B, V, 2)`` px with ``mask`` ``(B, V)`` (valid ones
+    first, in order around the table either way): per edge its start ``(B, V, 2)``, unit
+    direction ``(B, V, 2)``, length ``(B, V)``, inward unit normal ``(B, V, 2)`` and whether
+    it is a wall ``(B, V)`` (edge i joins vertex i to the next valid one)."""
+    v, mask = vertices.float(), mask.bool()
+    n_v = v.shape[1]
+    count = mask.sum(1, keepdim=True)  # (B, 1)
+    idx = torch.arange(n_v, device=v.device).expand(v.shape[0], n_v)
+    nxt = torch.where(idx + 1 < count, idx + 1, 0)
+    end = torch.gather(v, 1, nxt[..., None].expand(-1, -1, 2))
+    edge = torch.where(mask[..., None], end - v, torch.zeros_like(v))
+    length = edge.norm(dim=-1)  # (B, V)
+    tangent = edge / length[..., None].clamp_min(1e-9)
+    cross = v[..., 0] * end[..., 1] - end[..., 0] * v[..., 1]
+    area = torch.where(mask, cross, torch.zeros_like(cross)).sum(1, keepdim=True)  # 2x signed
+    side = torch.where(area >= 0, 1.0, -1.0)  # counter-clockwise: the interior is on the left
+    normal = side[..., None] * torch.stack([-tangent[..., 1], tangent[..., 0]], -1)
+    return v, tangent, length, normal, mask & (length > 1e-9)
+
+
+def _reaches(p, u, radius, start, tangent, length, normal, ok):
+    """Frames until a disc at ``p`` ``(..., W, 2)`` moving ``u`` reaches the line ``radius``
+    ``(..., 1, 1)`` inside each wall (walls ``(..., 1, E, 2)`` after broadcasting) within the
+    wall's extent -> ``(..., W, E)``; inf where it moves away or passes beside the wall."""
+    gap = ((p[..., None, :] - start) * normal).sum(-1) - radius  # (..., W, E)
+    speed = -(u[..., None, :] * normal).sum(-1)  # towards the wall, px/frame
+    t = gap / speed.clamp_min(1e-9)
+    hit = p[..., None, :] + u[..., None, :] * t[..., None]
+    along = ((hit - start) * tangent).sum(-1)
+    inside = ok & (speed > 1e-9) & (gap >= 0) & (along >= 0) & (along <= length)
+    return torch.where(inside, t, torch.full_like(t, float("inf")))
+
+
+@torch.no_grad()
+def cushion_courses(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, vertices: torch.Tensor,
+                    mask: torch.Tensor, position_scale: float, velocity_scale: float
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The earliest course through one cushion of every ordered pair of balls: centres ``p``
+    ``(B, N, W, 2)`` px, motions ``u`` ``(B, N, W, 2)`` px/frame, radii ``r`` ``(B, N)``, the
+    tables ``vertices`` ``(B, V, 2)`` and ``mask`` ``(B, V)`` -> the pairs'
+    :data:`CUSHION_GEOMETRY` features ``(B, N, N, W, 8)`` (what ball i, dim 1, sees of ball j,
+    dim 2; positions divided by ``position_scale``, motions by ``velocity_scale``) and their
+    frames to meet ``(B, N, N, W, 1)`` (:data:`CONTACT_FRAMES` where no course meets)."""
+    p, u, r = p.float(), u.float(), r.float()
+    start, tangent, length, normal, ok = walls(vertices, mask)  # (B, E, ...)
+    w5 = [x[:, None, None] for x in (start, tangent, length, normal, ok)]  # (B, 1, 1, E, ...)
+    first = _reaches(p, u, r[:, :, None, None], *w5)  # (B, N, W, E): ball to its own line
+    n_hat = w5[3]  # (B, 1, 1, E, 2)
+    gap = ((p[..., None, :] - w5[0]) * n_hat).sum(-1)  # (B, N, W, E): centre to the wall
+    u_img = u[..., None, :] - 2 * (u[..., None, :] * n_hat).sum(-1, keepdim=True) * n_hat
+    du = u_img[:, None] - u[:, :, None, :, None]  # (B, N, N, W, E, 2): j's image from ball i
+    reach = (r[:, :, None] + r[:, None, :])[..., None, None, None]  # (B, N, N, 1, 1, 1)
+    wall = normal[:, None, None, None].expand(*du.shape)  # (B, N, N, W, E, 2)
+    courses = []
+    for mine in (False, True):  # the other ball bounces (its line) / this one does (its own)
+        line = r[:, :, None] if mine else r[:, None, :]  # (B, N, 1) / (B, 1, N)
+        offset = gap[:, None] - line[..., None, None]  # (B, N, N, W, E): j's centre to the line
+        img = p[:, None, :, :, None] - 2 * offset[..., None] * n_hat[:, None]
+        d = img - p[:, :, None, :, None]  # (B, N, N, W, E, 2)
+        frames = contact_frames(d, du, reach)[..., 0]  # (B, N, N, W, E)
+        bounce = first[:, :, None] if mine else first[:, None]  # the bouncing ball's frames
+        valid = (bounce < frames) & (frames < CONTACT_FRAMES)
+        courses.append((torch.where(valid, frames, torch.full_like(frames, CONTACT_FRAMES)),
+                        d, wall, torch.full_like(frames, float(mine)), valid))
+    frames, d, wall, mine, valid = (torch.cat(x, 4) for x in zip(*courses, strict=True))
+    du = torch.cat([du, du], 4)
+    best = frames.argmin(4, keepdim=True)  # (B, N, N, W, 1): the earliest course
+
+    def pick(x):  # (B, N, N, W, 2E, ...) -> (B, N, N, W, ...)
+        idx = best.view(*best.shape, *([1] * (x.dim() - 5))).expand(*best.shape, *x.shape[5:])
+        return torch.gather(x, 4, idx).squeeze(4)
+
+    keep = pick(valid)[..., None].float()  # (B, N, N, W, 1)
+    t = pick(frames)[..., None]
+    feats = torch.cat([pick(d) * keep / position_scale, pick(du) * keep / velocity_scale,
+                       t / CONTACT_FRAMES, pick(wall) * keep, pick(mine)[..., None] * keep], -1)
+    return feats, t
