@@ -124,6 +124,12 @@ def test_the_locality_hears_a_pair_on_course_through_a_cushion_only_when_it_foll
                                         group.radii, group.real), f)
 
 
+def test_every_preset_follows_cushions():
+    for preset in ("debug", "cpu", "paper"):
+        rel = resolve("ioc", preset, "x").model.relation
+        assert rel.cushion and rel.reach_frames == 24.0
+
+
 def test_the_added_relation_fields_stay_out_of_saved_configs_at_their_defaults():
     cfg = ModelConfig(kind="ioc")
     saved = cfg.to_dict()["relation"]
@@ -162,7 +168,8 @@ def test_new_feature_blocks_enter_with_zero_weights_where_they_belong():
 
 def test_an_ioc_checkpoint_starts_one_that_follows_cushions(tmp_path):
     """Same messages where no pair is on course through a cushion; refused the other way."""
-    run = resolve("ioc", "debug", "x")
+    run = resolve("ioc", "debug", "x", sets={"model": {"relation": {"cushion": False,
+                                                                      "reach_frames": 20.0}}})
     net = build(run.model)
     with torch.no_grad():
         for p in net.interaction.effect.parameters():

@@ -196,7 +196,8 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     assert alone.abs().max() == 0
 
 
-@pytest.mark.parametrize("relation", [{}, {"cushion": True, "reach_frames": 30.0}])
+@pytest.mark.parametrize("relation", [{"cushion": False, "reach_frames": 20.0},
+                                      {"cushion": True, "reach_frames": 30.0}])
 def test_stepping_equals_the_teacher_forced_pass(data, relation):
     """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the
     predictor interface (pairs grouped by world each frame) give the same scores."""
@@ -324,6 +325,8 @@ def test_an_ioc_checkpoint_starts_one_that_sees_the_impact_exactly(data, tmp_pat
     # The reverse is refused: the impact columns have nowhere to go.
     with pytest.raises(ValueError, match="does not match"):
         init_from(build(run.model), str(out))
+    # A config saved before the field existed (the relation of the first shipped IOC-3b)
+    # reads as impact False.
     shipped = read_checkpoint(checkpoint.shipped_checkpoint("ioc-rect-3b"))["model_config"]
-    assert "impact" not in shipped["relation"]
-    assert ModelConfig.from_dict(shipped).relation.impact is False
+    old = {**shipped, "relation": {"hidden": 128, "position_scale": 100.0}}
+    assert ModelConfig.from_dict(old).relation.impact is False

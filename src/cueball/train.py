@@ -42,7 +42,15 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig, init_fro
 from cueball.dataset import BilliardsData
 from cueball.fileio import atomic_write, locked_folder, write_json
 from cueball.inputs import WindowConfig, render_inputs, window_group
-from cueball.models import ConvLayer, DisplacementNet, Group, ModelConfig, build, load_alexnet
+from cueball.models import (
+    ConvLayer,
+    DisplacementNet,
+    Group,
+    ModelConfig,
+    RelationConfig,
+    build,
+    load_alexnet,
+)
 from cueball.progress import progress_bar
 from cueball.windows import WindowDataset
 
@@ -89,6 +97,11 @@ def native_bf16(device: str | torch.device) -> bool:
     return any(bool(getattr(cpu, name, lambda: False)()) for name in checks)
 
 
+IOC_RELATION = RelationConfig(cushion=True, reach_frames=24.0)
+"""Every preset's IOC locality: courses through one cushion too, up to 24 frames ahead (the
+horizon and the 4 frames beyond a contact that near-collision scores count); t+20 error 10.9
+against 14.3 degrees on 3 balls for the same steps without it (docs/multiball.md, ablation)."""
+
 PRESETS: dict[str, Preset] = {
     # Seconds, for tests: tiny images, short windows, a few steps.
     "debug": Preset(
@@ -97,6 +110,7 @@ PRESETS: dict[str, Preset] = {
         encoder=16, lstm=16,
         train=TrainConfig(steps=12, batch=4, warmup=2, val_every=6, val_batches=2, ckpt_every=4,
                           log_every=2),
+        kind_model={"ioc": {"relation": IOC_RELATION}},
     ),
     # This 2-core CPU: a strided 32-64-96-128 CNN on 32-px glimpses, 2 x 256 LSTM; OC with bf16
     # autocast where the CPU has native bf16 (AMX / AVX512-BF16), float32 elsewhere.
@@ -124,7 +138,7 @@ PRESETS: dict[str, Preset] = {
         # a trained OC model (docs/multiball.md), hence half the learning rate.
         kind_train={"oc": {"steps": 4000}, "fc": {"bf16": False, "steps": 5000},
                     "ioc": {"batch": 20, "lr": 5e-4}},
-        kind_model={"fc": {"norm": "group"}},
+        kind_model={"fc": {"norm": "group"}, "ioc": {"relation": IOC_RELATION}},
         # IOC: half of the windows not at the push hold a ball-ball contact (docs/multiball.md).
         kind_window={"ioc": {"contact_share": 0.5}},
         bf16_if_native=True,
@@ -138,7 +152,7 @@ PRESETS: dict[str, Preset] = {
         encoder=1024, lstm=1024,
         train=TrainConfig(steps=60_000, lr=3e-4, warmup=1000, val_every=2000,
                           ckpt_every=2000, log_every=100, workers=4),
-        kind_model={"fc": {"norm": "group"}},
+        kind_model={"fc": {"norm": "group"}, "ioc": {"relation": IOC_RELATION}},
     ),
 }
 
