@@ -9,6 +9,8 @@ is meant for a GPU; on this CPU it is timed over fewer steps.
     python benchmarks/train.py            # debug, cpu, paper
     python benchmarks/train.py --quick    # debug and cpu, fewer steps
     python benchmarks/train.py --precision  # cpu OC with and without bf16 autocast, the ratio
+    python benchmarks/train.py --cushion    # cpu IOC on 3 balls with and without the locality
+                                            # through one cushion, the ratio
 """
 
 from __future__ import annotations
@@ -25,11 +27,11 @@ import cueball.train as T
 from cueball.generate import GenerateConfig, generate
 
 
-def measure(preset: str, kind: str, data: Path, steps: int, out: Path,
+def measure(preset: str, kind: str, data: Path, steps: int, out: Path, sets: dict | None = None,
             **train) -> tuple[float, float]:
     """Median step time and median render time (s) over ``steps`` steps after one warm-up;
-    ``train``: ``TrainConfig`` overrides (e.g. ``bf16=False``)."""
-    run = T.resolve(kind, preset, data, steps=steps + 1, workers=0, **train)
+    ``train``: ``TrainConfig`` overrides (e.g. ``bf16=False``), ``sets``: ``--set`` ones."""
+    run = T.resolve(kind, preset, data, sets=sets, steps=steps + 1, workers=0, **train)
     r = T._Run(run, out, resume=False)
     render_times, step_times = [], []
     original = T.render_inputs
@@ -63,9 +65,15 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true")
     parser.add_argument("--precision", action="store_true",
                         help="only the cpu preset's OC step with bf16 autocast and in float32")
+    parser.add_argument("--cushion", action="store_true",
+                        help="only the cpu preset's IOC step with and without courses through "
+                             "one cushion")
     args = parser.parse_args()
     if args.precision:
         precision()
+        return
+    if args.cushion:
+        cushion()
         return
     plan = [("debug", 10), ("cpu", 5 if args.quick else 12)]
     if not args.quick:
@@ -102,6 +110,30 @@ def precision(steps: int = 12) -> None:
             print(f"cpu oc, bf16 autocast {bf16!s:5}: {step * 1e3:6.0f} ms/step, "
                   f"{rate[bf16]:6.1f} windows/s", flush=True)
     print(f"float32 / bf16 windows/s: {rate[False] / rate[True]:.2f}x")
+
+
+def cushion(steps: int = 10) -> None:
+    """The ``cpu`` preset's IOC step on 3-ball worlds with its locality (courses through one
+    cushion, 24 frames ahead) against the locality of before (straight courses, 20 frames), in
+    the same run, alternating so that a drift of the machine's speed falls on both."""
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
+    before = {"model": {"relation": {"cushion": False, "reach_frames": 20.0}}}
+    batch = T.PRESETS["cpu"].kind_train["ioc"]["batch"]
+    with tempfile.TemporaryDirectory() as tmp:
+        data = Path(tmp) / "data"
+        generate(GenerateConfig(family="rect", balls=3, sequences=200, seed=0), data, workers=1)
+        times = {True: [], False: []}
+        for rep in range(2):
+            for on in (True, False):
+                step, _ = measure("cpu", "ioc", data, steps, Path(tmp) / f"{on}-{rep}",
+                                  None if on else before)
+                times[on].append(step)
+        for on in (True, False):
+            step = float(np.median(times[on]))
+            print(f"cpu ioc, 3 balls, through one cushion {on!s:5}: {step * 1e3:6.0f} ms/step, "
+                  f"{batch / step:6.1f} world windows/s", flush=True)
+    ratio = np.median(times[True]) / np.median(times[False])
+    print(f"step time with / without the cushion courses: {ratio:.3f}x")
 
 
 if __name__ == "__main__":
