@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import torch
 
+from cueball.scene import edge_ends
+
 __all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "contact_frames", "cushion_courses", "walls"]
 
 CONTACT_FRAMES = 40.0
@@ -46,11 +48,7 @@ def walls(vertices: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, ...
     direction ``(B, V, 2)``, length ``(B, V)``, inward unit normal ``(B, V, 2)`` and whether
     it is a wall ``(B, V)`` (edge i joins vertex i to the next valid one)."""
     v, mask = vertices.float(), mask.bool()
-    n_v = v.shape[1]
-    count = mask.sum(1, keepdim=True)  # (B, 1)
-    idx = torch.arange(n_v, device=v.device).expand(v.shape[0], n_v)
-    nxt = torch.where(idx + 1 < count, idx + 1, 0)
-    end = torch.gather(v, 1, nxt[..., None].expand(-1, -1, 2))
+    end = edge_ends(v, mask)
     edge = torch.where(mask[..., None], end - v, torch.zeros_like(v))
     length = edge.norm(dim=-1)  # (B, V)
     tangent = edge / length[..., None].clamp_min(1e-9)

@@ -255,11 +255,11 @@ class ModelPredictor(Predictor):
         static = state["static"]
         radii = static["radii"][torch.arange(len(n_idx)), static["ball"]]
         index = torch.from_numpy(b_idx * n_n + n_idx).to(dev)
-        worlds = torch.from_numpy(b_idx).to(dev)
-        tables = Group.world_tables(worlds, n_w, static["vertices"].to(dev),
-                                    static["vertex_mask"].to(dev, torch.bool))
+        pad = state["padded"]  # the worlds' own tables, (B, V, 2)
         return Group(index, n_w, n_n, rows(pos), rows(u), radii.to(dev, torch.float32),
-                     torch.ones(len(n_idx), dtype=torch.bool, device=dev), *tables)
+                     torch.ones(len(n_idx), dtype=torch.bool, device=dev),
+                     torch.from_numpy(pad.vertices).to(dev, torch.float32),
+                     torch.from_numpy(pad.vertex_mask).to(dev))
 
     def _render(self, state, pos: np.ndarray) -> torch.Tensor:
         """The newest input of every (world, ball) pair at ball positions ``pos`` ``(B, N, 2)``:

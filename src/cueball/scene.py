@@ -14,7 +14,7 @@ import torch
 from cueball.batch import Rows, WorldBatch
 from cueball.world import World
 
-__all__ = ["SCENE_FIELDS", "Scene", "TensorLike", "to_tensor"]
+__all__ = ["SCENE_FIELDS", "Scene", "TensorLike", "edge_ends", "to_tensor"]
 
 TensorLike = torch.Tensor | npt.ArrayLike
 """What :func:`to_tensor` converts: a tensor, a numpy array, or what ``numpy.array`` takes (a
@@ -144,11 +144,7 @@ class Scene(Rows):
     def edges(self) -> tuple[torch.Tensor, torch.Tensor]:
         """Edge starts and ends ``(B, V, 2)``: edge i joins vertex i to the next valid vertex;
         masked edges are degenerate and far away (never nearest, never crossed)."""
-        n_v = self.vertices.shape[1]
-        count = self.vertex_mask.sum(1, keepdim=True)  # (B, 1)
-        idx = torch.arange(n_v, device=self.device).expand(self.n_worlds, n_v)
-        nxt = torch.where(idx + 1 < count, idx + 1, 0)  # (B, V)
-        ends = torch.gather(self.vertices, 1, nxt[..., None].expand(-1, -1, 2))
+        ends = edge_ends(self.vertices, self.vertex_mask)
         far = torch.full_like(self.vertices, _FAR)
         valid = self.vertex_mask[..., None]
         return torch.where(valid, self.vertices, far), torch.where(valid, ends, far)
@@ -163,6 +159,16 @@ class Scene(Rows):
         order = torch.argsort(oblique.to(torch.int8), dim=1, stable=True)[..., None]
         order = order.expand(-1, -1, 2)
         return torch.gather(a, 1, order), torch.gather(b, 1, order)
+
+
+def edge_ends(vertices: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """``(B, V, 2)``: for tables ``vertices`` ``(B, V, 2)`` with ``mask`` ``(B, V)`` (valid
+    vertices first), the end of edge i -- the next valid vertex, the first after the last."""
+    n_v = vertices.shape[1]
+    count = mask.sum(1, keepdim=True)  # (B, 1)
+    idx = torch.arange(n_v, device=vertices.device).expand(vertices.shape[0], n_v)
+    nxt = torch.where(idx + 1 < count, idx + 1, 0)  # (B, V)
+    return torch.gather(vertices, 1, nxt[..., None].expand(-1, -1, 2))
 
 
 SCENE_FIELDS = ("vertices", "vertex_mask", "positions", "radii", "ball_mask", "ball_colors",
