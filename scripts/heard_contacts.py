@@ -2,7 +2,7 @@
 hear when the prediction is made (docs/multiball.md, "What t+20 asks for").
 
     python scripts/heard_contacts.py data/test/rect-3b [--sequences 300] [--horizons 1,5,20]
-        [--reach-frames 20]
+        [--reach-frames 20] [--model shipped:ioc-rect-3b]
 
 For every target frame within 4 frames of a ball-ball contact of its ball (the protocol's
 near-collision group, ``evaluate.near_collision``, ball-ball contacts only) and each horizon H,
@@ -16,10 +16,18 @@ frame before. Printed, per horizon, the share of such targets whose pair was the
   upper bound of what a locality that follows one cushion could hear: the bounce is not checked
   to come before the meeting);
 - *through one cushion, bounce first*: as the last, but only where the mirrored ball reaches its
-  line before the meeting (what such a locality could hear at most if no third event intervenes).
+  line before the meeting (what such a locality could hear at most if no third event intervenes);
+- *also after one ball-ball impact*: heard through one cushion (bounce first), or one of the
+  pair is first struck by a third ball on straight courses, and its course after that elastic
+  impact (masses as the discs' areas) meets the other within the reach, counted from now (what
+  a locality that follows a chain of two ball-ball contacts could hear at most).
 
 ``--reach-frames`` replaces ``REACH_FRAMES`` (how far ahead a straight or mirrored course is
-heard), to measure what a longer horizon of the locality would hear.
+heard), to measure what a longer horizon of the locality would hear. ``--model`` also prints,
+per class (heard on straight courses, through one cushion, after one impact, unheard; the first
+that hears a target), a model's mean angle error at the target, forecast ``H`` frames before it
+from the true frames (as ``cueball evaluate`` scores the near-collision group, ball-ball
+contacts only).
 """
 
 from __future__ import annotations
@@ -50,41 +58,114 @@ def _mirrors(p: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.ndarray, r: fl
             yield q, w, t if t >= 0 else np.inf
 
 
-def heard(data: BilliardsData, horizon: int, sequences: int, reach_frames: float = REACH_FRAMES
-          ) -> tuple[int, float, float, float]:
-    """(targets, share heard, share heard through one cushion, the same with the bounce before
-    the meeting) at ``horizon``."""
-    total = straight = cushion = strict = 0
+def _chained(p: np.ndarray, u: np.ndarray, r: np.ndarray, i: int, k: int,
+             reach_frames: float) -> bool:
+    """Whether ball ``i`` or ``k`` is struck first by a third ball on straight courses, and then
+    goes on to meet the other of the two within ``reach_frames`` of now (``p``, ``u``: every
+    ball's centre and motion now)."""
+    for a, b in ((i, k), (k, i)):  # a is struck, then meets b
+        for j in range(len(r)):
+            if j in (a, b):
+                continue
+            t1 = _frames(p[j] - p[a], u[j] - u[a], r[a] + r[j])
+            if t1 >= reach_frames:
+                continue
+            pa, pj = p[a] + u[a] * t1, p[j] + u[j] * t1
+            n = (pj - pa) / max(np.linalg.norm(pj - pa), 1e-9)
+            towards = min(float((u[j] - u[a]) @ n), 0.0)
+            ua = u[a] + 2 * r[j] ** 2 / (r[a] ** 2 + r[j] ** 2) * towards * n
+            t2 = _frames(p[b] + u[b] * t1 - pa, u[b] - ua, r[a] + r[b])
+            if t1 + t2 < reach_frames:
+                return True
+    return False
+
+
+CLASSES = ("straight", "one cushion", "after an impact", "unheard")
+"""What first hears a target, in the order tried: straight courses, one cushion (the bounce
+first), one ball-ball impact first; ``unheard`` if none does."""
+
+
+def classify(shard, j: int, horizon: int, reach_frames: float = REACH_FRAMES
+             ) -> list[tuple[int, int, int, str, bool]]:
+    """Every target of sequence ``j`` at ``horizon``: ``(frame t of the prediction, ball,
+    target frame, class in CLASSES, heard by an unchecked mirror image)``."""
+    p, r = shard.frames(j), shard.radii[j]
+    verts = shard.table(j)
+    lo, hi = verts.min(0), verts.max(0)
+    u = np.diff(p, axis=0, prepend=p[:1])
+    out = []
+    for f, a, b in shard.seq_events(j).astype(int):
+        if b < 0:  # a wall
+            continue
+        for i, k in ((a, b), (b, a)):
+            for target in range(f - 4, f + 5):
+                t = target - horizon
+                if t < 1 or target >= len(p):
+                    continue
+                reach = r[i] + r[k]
+                now = (_frames(p[t, k] - p[t, i], u[t, k] - u[t, i], reach) < reach_frames
+                       or np.linalg.norm(p[t, k] - p[t, i]) - reach < REACH_PX)
+                images = [(_frames(q - p[t, i], w - u[t, i], reach), hit)
+                          for q, w, hit in _mirrors(p[t, k], u[t, k], lo, hi, r[k])]
+                images += [(_frames(p[t, k] - q, u[t, k] - w, reach), hit)
+                           for q, w, hit in _mirrors(p[t, i], u[t, i], lo, hi, r[i])]
+                mirror = now or min(m for m, _ in images) < reach_frames
+                if now:
+                    cls = CLASSES[0]
+                elif any(m < reach_frames and hit < m for m, hit in images):
+                    cls = CLASSES[1]
+                elif _chained(p[t], u[t], r, i, k, reach_frames):
+                    cls = CLASSES[2]
+                else:
+                    cls = CLASSES[3]
+                out.append((t, i, target, cls, mirror))
+    return out
+
+
+def _sequences(data: BilliardsData, sequences: int):
     for shard in data.shards:
         for j in range(min(sequences, len(shard.radii))):
-            p, r = shard.frames(j), shard.radii[j]
-            verts = shard.table(j)
-            lo, hi = verts.min(0), verts.max(0)
-            u = np.diff(p, axis=0, prepend=p[:1])
-            for f, a, b in shard.seq_events(j).astype(int):
-                if b < 0:  # a wall
-                    continue
-                for i, k in ((a, b), (b, a)):
-                    for target in range(f - 4, f + 5):
-                        t = target - horizon
-                        if t < 1 or target >= len(p):
-                            continue
-                        total += 1
-                        reach = r[i] + r[k]
-                        now = (_frames(p[t, k] - p[t, i], u[t, k] - u[t, i], reach) < reach_frames
-                               or np.linalg.norm(p[t, k] - p[t, i]) - reach < REACH_PX)
-                        straight += now
-                        images = [(_frames(q - p[t, i], w - u[t, i], reach), hit)
-                                  for q, w, hit in _mirrors(p[t, k], u[t, k], lo, hi, r[k])]
-                        images += [(_frames(p[t, k] - q, u[t, k] - w, reach), hit)
-                                   for q, w, hit in _mirrors(p[t, i], u[t, i], lo, hi, r[i])]
-                        cushion += now or min(m for m, _ in images) < reach_frames
-                        strict += now or any(m < reach_frames and hit < m for m, hit in images)
+            yield shard, j
         sequences -= len(shard.radii)
         if sequences <= 0:
             break
-    n = max(total, 1)
-    return total, straight / n, cushion / n, strict / n
+
+
+def heard(data: BilliardsData, horizon: int, sequences: int, reach_frames: float = REACH_FRAMES
+          ) -> tuple[int, float, float, float, float]:
+    """(targets, share heard, share heard through one cushion, the same with the bounce before
+    the meeting, that or after one ball-ball impact) at ``horizon``."""
+    rows = [x for shard, j in _sequences(data, sequences)
+            for x in classify(shard, j, horizon, reach_frames)]
+    n = max(len(rows), 1)
+    cls = [c for *_, c, _ in rows]
+    shares = [sum(c in CLASSES[: k + 1] for c in cls) / n for k in range(3)]
+    return len(rows), shares[0], sum(m for *_, m in rows) / n, shares[1], shares[2]
+
+
+def errors(data: BilliardsData, model: str, horizon: int, sequences: int,
+           reach_frames: float = REACH_FRAMES) -> dict[str, tuple[int, float]]:
+    """Per class of :data:`CLASSES`: (moving targets, the model's mean angle error, degrees) of
+    its ``horizon``-frame forecast, teacher-forced along the true sequence as the protocol
+    scores it."""
+    from cueball.evaluate import _teacher_forced, angle_error_deg
+    from cueball.predictors import get
+
+    pred_of = get(model)
+    if horizon > pred_of.horizon:
+        raise SystemExit(f"{model} forecasts {pred_of.horizon} frames, not {horizon}")
+    sums = {c: [0, 0.0] for c in CLASSES}
+    for shard, j in _sequences(data, sequences):
+        pos = shard.frames(j)
+        u_hat = _teacher_forced(pred_of, shard, [j], pos[None])[0]  # (T, N, h, 2)
+        disp = np.diff(pos, axis=0, prepend=pos[:1])
+        speed = np.linalg.norm(shard.frames(j, field="velocities"), axis=-1)  # (T, N)
+        for t, ball, target, cls, _ in classify(shard, j, horizon, reach_frames):
+            if speed[target, ball] > 1e-9:
+                sums[cls][0] += 1
+                sums[cls][1] += float(angle_error_deg(u_hat[t, ball, horizon - 1],
+                                                      disp[target, ball]))
+    return {c: (n, e / max(n, 1)) for c, (n, e) in sums.items()}
 
 
 def main() -> None:
@@ -93,12 +174,19 @@ def main() -> None:
     ap.add_argument("--sequences", type=int, default=300)
     ap.add_argument("--horizons", default="1,5,20")
     ap.add_argument("--reach-frames", type=float, default=REACH_FRAMES)
+    ap.add_argument("--model", help="also the mean angle error of this model's forecast per "
+                    "class, e.g. shipped:ioc-rect-3b")
     args = ap.parse_args()
     data = BilliardsData(args.data)
     for h in (int(x) for x in args.horizons.split(",")):
-        total, now, cushion, strict = heard(data, h, args.sequences, args.reach_frames)
+        total, now, cushion, strict, chain = heard(data, h, args.sequences, args.reach_frames)
         print(f"{args.data} t+{h}: {total} targets near a ball-ball contact; heard {now:.2f}, "
-              f"heard through one cushion {cushion:.2f} (the bounce first: {strict:.2f})")
+              f"heard through one cushion {cushion:.2f} (the bounce first: {strict:.2f}; "
+              f"also after one ball-ball impact: {chain:.2f})")
+        if args.model:
+            for cls, (n, err) in errors(data, args.model, h, args.sequences,
+                                        args.reach_frames).items():
+                print(f"  {args.model} t+{h}, {cls}: {n} moving targets, {err:.1f} degrees")
 
 
 if __name__ == "__main__":

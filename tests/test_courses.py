@@ -133,13 +133,16 @@ def test_every_preset_follows_cushions():
 def test_the_added_relation_fields_stay_out_of_saved_configs_at_their_defaults():
     cfg = ModelConfig(kind="ioc")
     saved = cfg.to_dict()["relation"]
-    assert "cushion" not in saved and "reach_frames" not in saved
+    assert not {"cushion", "reach_frames", "outcome"} & set(saved)
     assert ModelConfig.from_dict(cfg.to_dict()) == cfg
-    on = ModelConfig(kind="ioc", relation=RelationConfig(cushion=True, reach_frames=24.0))
+    on = ModelConfig(kind="ioc", relation=RelationConfig(cushion=True, reach_frames=24.0,
+                                                         outcome=True))
     assert on.to_dict()["relation"]["cushion"] is True
     assert on.to_dict()["relation"]["reach_frames"] == 24.0
+    assert on.to_dict()["relation"]["outcome"] is True
     assert ModelConfig.from_dict(on.to_dict()) == on
-    for bad in ({"cushion": 1}, {"reach_frames": 0}, {"reach_frames": CONTACT_FRAMES + 1}):
+    for bad in ({"cushion": 1}, {"reach_frames": 0}, {"reach_frames": CONTACT_FRAMES + 1},
+                {"outcome": "yes"}):
         with pytest.raises(ValueError, match="relation"):
             RelationConfig(**bad)
 
@@ -183,7 +186,7 @@ def test_an_ioc_checkpoint_starts_one_that_follows_cushions(tmp_path):
                            np.full((2, 3), 5.0), RECT)
     z = torch.randn(6, 1, run.model.encoder)
     f = torch.zeros(6, 1, 2)
-    assert torch.allclose(net.interaction(z, f, group), grown.interaction(z, f, group),
+    assert torch.allclose(net.interaction(z, f, group)[0], grown.interaction(z, f, group)[0],
                           atol=1e-6)
     saved = save_checkpoint(tmp_path / "grown.safetensors", grown, follows, 0)
     with pytest.raises(ValueError, match="does not match"):

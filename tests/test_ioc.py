@@ -49,12 +49,22 @@ def data(tmp_path_factory):
 
 
 def _stir(net: InteractionNet, seed: int = 0) -> InteractionNet:
-    """Random non-zero weights in the interaction's last layer (it starts at zero)."""
+    """Random non-zero weights in the interaction's last layers (they start at zero)."""
     g = torch.Generator().manual_seed(seed)
+    outcome = net.interaction.outcome
     with torch.no_grad():
-        for p in net.interaction.effect.parameters():
+        for p in [*net.interaction.effect.parameters(),
+                  *(outcome.out.parameters() if outcome is not None else ())]:
             p.copy_(torch.randn(p.shape, generator=g) * 0.2)
     return net
+
+
+def _sent(inter, *args) -> torch.Tensor:
+    """What the interaction module sends each row ``(M, ...)``: its effects, and with
+    ``outcome`` its per-horizon corrections."""
+    effect, corr = inter(*args)
+    return effect.flatten(1) if corr is None else torch.cat([effect.flatten(1),
+                                                             corr.flatten(1)], 1)
 
 
 def test_a_world_window_is_its_balls_windows(data):
@@ -146,7 +156,8 @@ def _group(pos, disp, radii, real):
 
 
 @pytest.mark.parametrize("relation", [{}, {"impact": True}, {"cushion": True},
-                                      {"cushion": True, "reach_frames": 30.0}])
+                                      {"cushion": True, "reach_frames": 30.0}, {"outcome": True},
+                                      {"cushion": True, "outcome": True}])
 def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     torch.manual_seed(0)
     cfg = ModelConfig(kind="ioc", encoder=16, lstm=16, image_px=16, in_channels=4,
@@ -162,11 +173,12 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     real = np.ones((b, n), bool)
     z = torch.randn(b * n, 1, 16)
     f = torch.randn(b * n, 1, 2) * 5e4
-    out = inter(z, f, _group(pos, disp, radii, real))
+    out = _sent(inter, z, f, _group(pos, disp, radii, real))
     assert out.abs().max() > 1e-3  # it does something
     perm = np.array([2, 0, 3, 1])
     rows = torch.as_tensor((np.arange(b)[:, None] * n + perm[None]).reshape(-1))
-    out_p = inter(z[rows], f[rows], _group(pos[:, perm], disp[:, perm], radii[:, perm], real))
+    out_p = _sent(inter, z[rows], f[rows],
+                  _group(pos[:, perm], disp[:, perm], radii[:, perm], real))
     assert torch.allclose(out_p, out[rows], atol=1e-5)
     # A padded ball (real False), wherever it is and whatever it holds, changes nothing.
     real_pad = real.copy()
@@ -174,12 +186,12 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     pos2, z2 = pos.copy(), z.clone()
     pos2[:, 3] += 1000 * rng.normal(size=(b, 2))
     z2[3::n] = 100
-    base = inter(z, f, _group(pos, disp, radii, real_pad))
-    moved = inter(z2, f, _group(pos2, disp, radii, real_pad))
+    base = _sent(inter, z, f, _group(pos, disp, radii, real_pad))
+    moved = _sent(inter, z2, f, _group(pos2, disp, radii, real_pad))
     keep = torch.as_tensor(real_pad.reshape(-1))
     assert torch.allclose(base[keep], moved[keep], atol=1e-6)
     # ... and is the same as that world without the padded ball.
-    three = inter(z.view(b, n, 1, -1)[:, :3].reshape(b * 3, 1, -1),
+    three = _sent(inter, z.view(b, n, 1, -1)[:, :3].reshape(b * 3, 1, -1),
                   f.view(b, n, 1, -1)[:, :3].reshape(b * 3, 1, -1),
                   _group(pos[:, :3], disp[:, :3], radii[:, :3], real[:, :3]))
     assert torch.allclose(base[keep], three, atol=1e-5)
@@ -189,15 +201,17 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     far_pos[:, 3] = [[2000.0, 2000.0], [-2000.0, 500.0]]
     far_disp = disp.copy()
     far_disp[:, 3] = [[5.0, 5.0], [-5.0, 0.0]]  # moving away
-    with_far = inter(z, f, _group(far_pos, far_disp, radii, real))
+    with_far = _sent(inter, z, f, _group(far_pos, far_disp, radii, real))
     assert torch.allclose(with_far[keep], three, atol=1e-5)
     # A ball alone in its world receives nothing.
-    alone = inter(z[:1], f[:1], _group(pos[:1, :1], disp[:1, :1], radii[:1, :1], real[:1, :1]))
+    alone = _sent(inter, z[:1], f[:1],
+                  _group(pos[:1, :1], disp[:1, :1], radii[:1, :1], real[:1, :1]))
     assert alone.abs().max() == 0
 
 
 @pytest.mark.parametrize("relation", [{"cushion": False, "reach_frames": 20.0},
-                                      {"cushion": True, "reach_frames": 30.0}])
+                                      {"cushion": True, "reach_frames": 30.0},
+                                      {"cushion": True, "reach_frames": 24.0, "outcome": True}])
 def test_stepping_equals_the_teacher_forced_pass(data, relation):
     """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the
     predictor interface (pairs grouped by world each frame) give the same scores."""

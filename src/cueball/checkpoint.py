@@ -428,7 +428,8 @@ def init_from(model: DisplacementNet, path: str) -> None:
     for an ``ioc`` model that sees more pair features (the predicted impact, courses through a
     cushion) also an ``ioc`` one that sees fewer, whose messages' first layer gets zero weights
     for the new features, and whose locality may reach another number of frames (the same
-    predictions, but for pairs heard now and not before)."""
+    predictions, but for pairs heard now and not before), or that has no outcome module (a new
+    one starts at zero)."""
     src = read_checkpoint(path)
     model_from_checkpoint(src, where=f"--init {path}")  # checks the weights
     have, want = ModelConfig.from_dict(src["model_config"]), model.config
@@ -440,17 +441,22 @@ def init_from(model: DisplacementNet, path: str) -> None:
         assert not extra and all(k.startswith("interaction.") for k in missing), (missing, extra)
         return
     if want.kind == "ioc" and have.kind == "ioc" and _grown_relation(have.relation, want.relation):
-        model.load_state_dict(_grown_messages(src["model"], have.relation, want.relation))
+        state = _grown_messages(src["model"], have.relation, want.relation)
+        missing, extra = model.load_state_dict(state, strict=have.relation.outcome)
+        assert not extra and all(k.startswith("interaction.outcome.") for k in missing), (
+            missing, extra)  # a new Outcome module starts at zero: the same predictions
         return
     raise ValueError(f"--init {path}: its model does not match this one (same --model and "
                      "--preset needed; an ioc model also starts from an oc one)")
 
 
 def _grown_relation(have, want) -> bool:
-    """``want`` is ``have`` with feature blocks added (and any locality reach)."""
+    """``want`` is ``have`` with feature blocks or the outcome module added (and any locality
+    reach)."""
     same = dataclasses.replace(want, impact=have.impact, cushion=have.cushion,
-                               reach_frames=have.reach_frames)
-    return same == have and set(have.features) <= set(want.features)
+                               reach_frames=have.reach_frames, outcome=have.outcome)
+    return (same == have and set(have.features) <= set(want.features)
+            and want.outcome >= have.outcome)
 
 
 def _grown_messages(state: dict, have, want) -> dict:

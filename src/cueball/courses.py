@@ -16,7 +16,8 @@ import torch
 
 from cueball.scene import edge_ends
 
-__all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "contact_frames", "cushion_courses", "walls"]
+__all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "IMPACT_GEOMETRY", "contact_frames",
+           "cushion_courses", "impact", "walls"]
 
 CONTACT_FRAMES = 40.0
 """Frames to contact are clipped to this (a pair not on course to meet gets it) and divided."""
@@ -40,6 +41,32 @@ def contact_frames(d: torch.Tensor, du: torch.Tensor, reach: torch.Tensor) -> to
     meet = (a > 1e-9) & (disc >= 0) & (t >= 0)
     t = torch.where(meet, t, torch.full_like(t, CONTACT_FRAMES))
     return torch.where(c <= 0, torch.zeros_like(t), t).clamp_max(CONTACT_FRAMES)
+
+
+IMPACT_GEOMETRY = 4
+"""Pair features of the predicted impact (``RelationConfig.impact``): the unit normal from the
+receiving ball's centre to the other's at the moment they would meet on straight courses (2),
+and the receiving ball's velocity change of an elastic contact there, ``2 m_j / (m_i + m_j)
+((u_j - u_i) . n) n`` with masses as the area of the disc (2); both zero for a pair not on
+course to meet within :data:`CONTACT_FRAMES`, the change zero for a touching pair already
+parting. The other features hold all
+this, but only through a quadratic's root and a projection that a small MLP learns poorly."""
+
+
+def impact(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor, r_other: torch.Tensor,
+           r_self: torch.Tensor, velocity_scale: float) -> torch.Tensor:
+    """:data:`IMPACT_GEOMETRY` features ``(..., 4)`` of a pair: ``d``, ``du`` as for
+    :func:`contact_frames` (the other ball from the receiving one), ``frames`` its result,
+    ``r_other`` / ``r_self`` the radii (broadcastable to ``frames``), the velocity change
+    divided by ``velocity_scale``."""
+    meet = frames < CONTACT_FRAMES  # (..., 1)
+    at = d + du * frames  # the other's centre at the meeting, from this one
+    normal = at / at.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+    towards = (du * normal).sum(-1, keepdim=True).clamp_max(0)  # < 0 while closing
+    m_other, m_self = r_other**2, r_self**2
+    change = 2 * m_other / (m_other + m_self) * towards * normal  # px/frame
+    keep = meet.to(d.dtype)
+    return torch.cat([normal * keep, change * keep / velocity_scale], -1)
 
 
 def walls(vertices: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, ...]:

@@ -28,7 +28,15 @@ import torch
 from torch import nn
 
 from cueball.checks import check_int, check_number
-from cueball.courses import CONTACT_FRAMES, CUSHION_GEOMETRY, contact_frames, cushion_courses
+from cueball.courses import (
+    CONTACT_FRAMES,
+    CUSHION_GEOMETRY,
+    IMPACT_GEOMETRY,
+    contact_frames,
+    cushion_courses,
+    impact,
+)
+from cueball.outcomes import Outcome, contact_outcome
 
 __all__ = ["ALEXNET_KEYS", "Backbone", "build", "CONTACT_FRAMES", "contact_frames", "ConvLayer",
            "CUSHION_GEOMETRY", "DisplacementNet", "GEOMETRY", "Group", "IMPACT_GEOMETRY", "impact",
@@ -98,10 +106,14 @@ class RelationConfig:
     reach_frames: float = REACH_FRAMES
     """How many frames ahead a course to meet is heard (the locality weight falls linearly
     from 1 at contact to 0 here), at most :data:`CONTACT_FRAMES`."""
+    outcome: bool = False
+    """Each pair also adds to the forecast, horizon by horizon, a learned share of the velocity
+    change its contact would give (:class:`cueball.outcomes.Outcome`), instead of leaving the
+    step at the contact's frame to the decoder."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
-        for name in ("impact", "cushion"):
+        for name in ("impact", "cushion", "outcome"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"relation {name} must be true or false, "
                                  f"got {getattr(self, name)!r}")
@@ -116,7 +128,7 @@ class RelationConfig:
                 *((("cushion", CUSHION_GEOMETRY),) if self.cushion else ()))
 
 
-ADDED_RELATION = {"cushion": False, "reach_frames": REACH_FRAMES}
+ADDED_RELATION = {"cushion": False, "reach_frames": REACH_FRAMES, "outcome": False}
 """Relation fields added after models were shipped: left out of a saved config at these
 values, so that every config saved before reads, and checksums, as it always did."""
 
@@ -341,32 +353,6 @@ GEOMETRY = 12
 scales (2), the other ball's push (2), the unit vector from one centre to the other (2), the
 closing speed (1) and the frames to contact (1). No absolute motion of the receiving ball: what a
 contact changes depends on the relative motion only."""
-IMPACT_GEOMETRY = 4
-"""Pair features of the predicted impact (``RelationConfig.impact``): the unit normal from the
-receiving ball's centre to the other's at the moment they would meet on straight courses (2),
-and the receiving ball's velocity change of an elastic contact there, ``2 m_j / (m_i + m_j)
-((u_j - u_i) . n) n`` with masses as the area of the disc (2); both zero for a pair not on
-course to meet within :data:`CONTACT_FRAMES`, the change zero for a touching pair already
-parting. The other features hold all
-this, but only through a quadratic's root and a projection that a small MLP learns poorly."""
-
-
-def impact(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor, r_other: torch.Tensor,
-           r_self: torch.Tensor, velocity_scale: float) -> torch.Tensor:
-    """:data:`IMPACT_GEOMETRY` features ``(..., 4)`` of a pair: ``d``, ``du`` as for
-    :func:`contact_frames` (the other ball from the receiving one), ``frames`` its result,
-    ``r_other`` / ``r_self`` the radii (broadcastable to ``frames``), the velocity change
-    divided by ``velocity_scale``."""
-    meet = frames < CONTACT_FRAMES  # (..., 1)
-    at = d + du * frames  # the other's centre at the meeting, from this one
-    normal = at / at.norm(dim=-1, keepdim=True).clamp_min(1e-6)
-    towards = (du * normal).sum(-1, keepdim=True).clamp_max(0)  # < 0 while closing
-    m_other, m_self = r_other**2, r_self**2
-    change = 2 * m_other / (m_other + m_self) * towards * normal  # px/frame
-    keep = meet.to(d.dtype)
-    return torch.cat([normal * keep, change * keep / velocity_scale], -1)
-
-
 class Interaction(nn.Module):
     """Pairwise messages between the balls of each world (an interaction network's relation
     step): ball i receives ``sum_j k_ij g_ij phi([z_i, z_j, geometry_ij])`` over the other real
@@ -390,12 +376,20 @@ class Interaction(nn.Module):
         self.gate = nn.Linear(rel.hidden, 1)
         self.effect = nn.Linear(rel.hidden, cfg.encoder, bias=False)  # no message: no effect
         nn.init.zeros_(self.effect.weight)
+        self.outcome = (Outcome(rel.hidden, cfg.horizon, cfg.velocity_scale) if rel.outcome
+                        else None)
 
     def geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, N, N, W, G)``: what ball i (dim 1) sees of ball j (dim 2) per step (``G`` is
         :data:`GEOMETRY`, plus :data:`IMPACT_GEOMETRY` with ``impact`` and
         :data:`CUSHION_GEOMETRY` with ``cushion``), and the locality weights ``k``
         ``(B, N, N, W, 1)``."""
+        geo, k, _ = self._geometry(group, forces)
+        return geo, k
+
+    def _geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """:meth:`geometry`, and with ``outcome`` the pairs' :func:`contact_outcome` (else
+        None)."""
         cfg, rel = self.config, self.config.relation
         scale = rel.position_scale
         p = group.grid(group.centers.float())  # (B, N, W, 2)
@@ -427,23 +421,33 @@ class Interaction(nn.Module):
                                      cfg.velocity_scale)
             k = torch.maximum(k, (1 - t / rel.reach_frames).clamp_min(0))
             geo = torch.cat([geo, via], -1)
-        return geo, k
+        course = None
+        if rel.outcome:
+            course = contact_outcome(d, du, frames, r_other, r_self,
+                                     *((via, t) if rel.cushion else (None, None)), scale,
+                                     cfg.velocity_scale)
+        return geo, k, course
 
-    def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group) -> torch.Tensor:
-        """``z`` ``(M, W, E)`` encoded rows, ``forces`` ``(M, W, 2)`` N -> ``(M, W, E)``."""
+    def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group
+                ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``z`` ``(M, W, E)`` encoded rows, ``forces`` ``(M, W, 2)`` N -> the effects to add
+        to them ``(M, W, E)``, and with ``outcome`` the corrections to add to the forecast
+        ``(M, W, h, 2)`` px/frame (else None)."""
         zg = group.grid(z)  # (B, N, W, E)
         n = zg.shape[1]
-        geo, k = self.geometry(group, forces)  # (B, N, N, W, G), (B, N, N, W, 1)
+        geo, k, course = self._geometry(group, forces)  # (B, N, N, W, G), (B, N, N, W, 1)
         geo, k = geo.to(z.dtype), k.to(z.dtype)
         pair = torch.cat([zg[:, :, None].expand(-1, -1, n, -1, -1),
                           zg[:, None].expand(-1, n, -1, -1, -1), geo], -1)
-        m = self.message(pair)  # (B, N, N, W, H)
-        m = m * (k * torch.sigmoid(self.gate(m)))  # local, and gated
+        raw = self.message(pair)  # (B, N, N, W, H)
+        m = raw * (k * torch.sigmoid(self.gate(raw)))  # local, and gated
         real = group.grid(group.real)  # (B, N)
-        links = real[:, :, None] & real[:, None, :] & ~torch.eye(n, dtype=torch.bool,
-                                                                  device=z.device)
-        e = (m * links[..., None, None].to(m.dtype)).sum(2)  # (B, N, W, H)
-        return group.rows(self.effect(e))
+        links = (real[:, :, None] & real[:, None, :] & ~torch.eye(n, dtype=torch.bool,
+                                                                   device=z.device))
+        links = links[..., None, None].to(m.dtype)  # (B, N, N, 1, 1)
+        e = (m * links).sum(2)  # (B, N, W, H)
+        corr = None if course is None else group.rows(self.outcome(raw, *course, k * links))
+        return group.rows(self.effect(e)), corr
 
 
 class InteractionNet(DisplacementNet):
@@ -461,7 +465,9 @@ class InteractionNet(DisplacementNet):
         if group is None:
             raise ValueError("an ioc model needs its rows grouped into worlds (group=...)")
         z = self._encode(images, forces)  # (M, W, E)
-        return self._decode(z + self.interaction(z, forces, group), state)
+        effect, corr = self.interaction(z, forces, group)
+        u, state = self._decode(z + effect, state)  # (M, W, h, 2)
+        return (u if corr is None else u + corr.to(u.dtype)), state
 
 
 def build(cfg: ModelConfig) -> DisplacementNet:

@@ -1,0 +1,84 @@
+"""What a contact does to the forecast at each horizon (``RelationConfig.outcome``).
+
+IOC's messages enter before the LSTM, and its decoder maps one state to all h future
+displacements at once, so a contact k frames ahead must turn into a step at horizon k through a
+linear layer: measured on rect-3b (``scripts/heard_contacts.py --model``), the shipped model's
+t+20 forecast at a ball-ball contact was 10-16 degrees off before it and 42-68 after, the pair
+heard or not. Yet on the courses a locality reads, the contact's frames and its velocity change
+are known (:func:`contact_outcome`); what is left to learn is how far to trust them.
+:class:`Outcome` therefore adds to ball i's forecast for frame t+k, for every other ball j,
+``w_ij (a_ijk du_ij + b_ijk)``: ``du_ij`` the elastic change of that course, ``a`` and ``b``
+learned from the pair's message and ``k - frames`` (the share of frame t+k after the contact,
+and the signed frames from it), ``w_ij`` the locality weight. Its last layer starts at zero, so
+a model grown with it predicts what it did before.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from cueball.courses import impact
+
+__all__ = ["OUTCOME_HIDDEN", "Outcome", "contact_outcome"]
+
+OUTCOME_HIDDEN = 64
+"""Width of the per-horizon layer of :class:`Outcome`."""
+
+
+def _reflect(v: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+    return v - 2 * (v * normal).sum(-1, keepdim=True) * normal
+
+
+@torch.no_grad()
+def contact_outcome(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor,
+                    r_other: torch.Tensor, r_self: torch.Tensor,
+                    via: torch.Tensor | None = None, via_frames: torch.Tensor | None = None,
+                    position_scale: float = 1.0, velocity_scale: float = 1.0
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The earliest contact of each pair and the receiving ball's velocity change there: on
+    straight courses (``d``, ``du``, ``frames`` as for :func:`cueball.courses.impact`) or,
+    given ``via`` / ``via_frames`` (:func:`cueball.courses.cushion_courses`' features, scaled by
+    ``position_scale`` / ``velocity_scale``, and frames), through one cushion -- the change
+    of an elastic contact with the other's mirror image, reflected back in the wall where the
+    receiving ball is the one that bounced -> frames ``(..., 1)``
+    (:data:`cueball.courses.CONTACT_FRAMES` where none) and change ``(..., 2)`` px/frame
+    (zero where none)."""
+    change = impact(d, du, frames, r_other, r_self, 1.0)[..., 2:]
+    if via is None:
+        return frames, change
+    d_img, du_img = via[..., 0:2] * position_scale, via[..., 2:4] * velocity_scale
+    wall, mine = via[..., 5:7], via[..., 7:8]
+    bounced = impact(d_img, du_img, via_frames, r_other, r_self, 1.0)[..., 2:]
+    bounced = torch.where(mine > 0.5, _reflect(bounced, wall), bounced)
+    later = via_frames < frames
+    return torch.where(later, via_frames, frames), torch.where(later, bounced, change)
+
+
+class Outcome(nn.Module):
+    """Per-horizon corrections from each pair's contact (module docstring): messages ``m``
+    ``(B, N, N, W, H)``, the pairs' contact ``frames`` ``(B, N, N, W, 1)`` and ``change``
+    ``(B, N, N, W, 2)`` px/frame, weights ``w`` ``(B, N, N, W, 1)`` (zero for a ball itself
+    and padded balls) -> ``(B, N, W, h, 2)`` px/frame, summed over the other balls."""
+
+    def __init__(self, hidden: int, horizon: int, velocity_scale: float) -> None:
+        super().__init__()
+        self.horizon, self.velocity_scale = horizon, velocity_scale
+        self.pair = nn.Linear(hidden + 2, OUTCOME_HIDDEN)
+        self.step = nn.Linear(2, OUTCOME_HIDDEN, bias=False)
+        self.out = nn.Linear(OUTCOME_HIDDEN, 3)  # a (1) and b (2)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, m: torch.Tensor, frames: torch.Tensor, change: torch.Tensor,
+                w: torch.Tensor) -> torch.Tensor:
+        vs = self.velocity_scale
+        k = torch.arange(1, self.horizon + 1, device=m.device, dtype=m.dtype)  # (h,)
+        rel = k - frames.to(m.dtype)  # (B, N, N, W, h): frames of t+k after the contact
+        steps = torch.stack([rel.clamp(0, 1), (rel / 10).clamp(-2, 2)], -1)  # (..., h, 2)
+        change = change.to(m.dtype)
+        x = self.pair(torch.cat([m, change / vs], -1))[..., None, :] + self.step(steps)
+        o = self.out(torch.relu(x))  # (B, N, N, W, h, 3)
+        corr = o[..., :1] * change[..., None, :] + o[..., 1:] * vs  # (B, N, N, W, h, 2)
+        return (corr * w.to(m.dtype)[..., None, :]).sum(2)
+

@@ -1,0 +1,131 @@
+"""What a contact does to the forecast (cueball.outcomes): the course's velocity change against
+the simulator, the per-horizon step against the protocol's frames, and a model grown with it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from cueball.courses import contact_frames, cushion_courses
+from cueball.models import Group, RelationConfig, build
+from cueball.outcomes import Outcome, contact_outcome
+from cueball.physics import simulate
+from cueball.train import configure, init_from, resolve, save_checkpoint
+from cueball.world import Table, World
+
+W, H = 200.0, 100.0
+
+
+def _outcome(pos, vel, radii):
+    """contact_outcome of every ordered pair of one world on the W x H rectangle, as the
+    interaction module computes it."""
+    p = torch.tensor(pos, dtype=torch.float64).float()[None, :, None]  # (1, N, 1, 2)
+    u = torch.tensor(vel, dtype=torch.float64).float()[None, :, None]
+    r = torch.tensor([radii], dtype=torch.float32)
+    d = p[:, None] - p[:, :, None]  # (1, N, N, 1, 2)
+    du = u[:, None] - u[:, :, None]
+    r_other, r_self = r[:, None, :, None, None], r[:, :, None, None, None]
+    frames = contact_frames(d, du, (r_other + r_self).expand(*d.shape[:-1], 1))
+    table = torch.tensor([[[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]]])
+    via, t = cushion_courses(p, u, r, table, torch.ones((1, 4), dtype=torch.bool), 100.0, 10.0)
+    return contact_outcome(d, du, frames, r_other, r_self, via, t, 100.0, 10.0)
+
+
+@pytest.mark.parametrize("case", ["straight", "the other bounces", "this one bounces"])
+def test_a_course_outcome_is_the_simulated_velocity_change(case):
+    """Ball 0 receives. Straight: ball 1 strikes it off-centre. The other bounces: ball 1 goes
+    up, bounces off the top wall and strikes ball 0 at rest. This one bounces: ball 0 does
+    that and strikes ball 1 at rest. The simulator's velocity change of ball 0 across the
+    contact, and the contact's frame, are what the course says; the radii differ, so the
+    masses do."""
+    radii = [6.0, 9.0]
+    pos, vel = {
+        "straight": ([(120.0, 50.0), (60.0, 44.0)], [(0.0, 0.0), (4.0, 0.0)]),
+        "the other bounces": ([(150.0, 30.0), (100.0, 60.0)], [(0.0, 0.0), (2.5, 5.0)]),
+        "this one bounces": ([(100.0, 60.0), (150.0, 30.0)], [(2.5, 5.0), (0.0, 0.0)]),
+    }[case]
+    world = World(Table.rectangle(W, H, clearance=1.0), np.array(pos), radii=np.array(radii),
+                  velocities=np.array(vel))
+    roll = simulate(world, 40)
+    balls = roll.events[roll.events[:, 3] >= 0]
+    f = int(balls[0, 1])  # the first ball-ball contact lies in frame (f - 1, f]
+    walls = roll.events[(roll.events[:, 3] < 0) & (roll.events[:, 2] == 0)]
+    assert case != "this one bounces" or (len(walls) and walls[0, 1] < f - 1)
+    v = roll.velocities[0, :, 0]
+    want = v[f] - v[f - 1]  # ball 0's change across the contact (nothing else in that frame)
+    assert np.abs(want).max() > 0.5
+    frames, change = _outcome(pos, vel, radii)
+    assert f - 1 < frames[0, 0, 1, 0, 0].item() <= f
+    np.testing.assert_allclose(change[0, 0, 1, 0].numpy(), want, atol=1e-4)
+
+
+def test_balls_not_on_course_have_no_outcome():
+    frames, change = _outcome([(50.0, 50.0), (150.0, 50.0)], [(0.0, 1.0), (0.0, -1.0)],
+                              [6.0, 6.0])
+    off = ~torch.eye(2, dtype=torch.bool)  # the pairs (a ball and itself overlap)
+    assert (frames[0][off] == 40).all() and (change[0][off] == 0).all()
+
+
+def test_the_step_falls_on_the_protocols_frames():
+    """With weights that pass through the share of frame t+k after the contact, the correction
+    for t+k is that share of the velocity change, times the locality weight, summed over the
+    other balls: a contact 7.5 frames ahead changes t+8 by half, t+9 on fully."""
+    head = Outcome(hidden=4, horizon=12, velocity_scale=10.0)
+    with torch.no_grad():
+        for lin in (head.pair, head.step, head.out):
+            for p in lin.parameters():
+                p.zero_()
+        head.step.weight[0, 0] = 1.0  # unit 0 = clamp(k - frames, 0, 1)
+        head.out.weight[0, 0] = 1.0  # a = unit 0, b = 0
+    m = torch.randn(1, 2, 2, 1, 4)
+    frames = torch.tensor([40.0, 7.5, 7.5, 40.0]).view(1, 2, 2, 1, 1)
+    change = torch.tensor([[0.0, 0.0], [2.0, -1.0], [-3.0, 0.5], [0.0, 0.0]]).view(1, 2, 2, 1, 2)
+    w = torch.tensor([0.0, 0.8, 0.5, 0.0]).view(1, 2, 2, 1, 1)
+    out = head(m, frames, change, w).detach()  # (1, 2, 1, 12, 2)
+    share = np.clip(np.arange(1, 13) - 7.5, 0, 1)
+    np.testing.assert_allclose(out[0, 0, 0].numpy(), 0.8 * share[:, None] * [2.0, -1.0],
+                               atol=1e-6)
+    np.testing.assert_allclose(out[0, 1, 0].numpy(), 0.5 * share[:, None] * [-3.0, 0.5],
+                               atol=1e-6)
+
+
+def test_an_ioc_model_grown_with_the_outcome_predicts_what_it_did(tmp_path):
+    """A cushion model's checkpoint starts one with the outcome module: the same forecasts
+    (the module starts at zero), and the outcome's model is not taken back."""
+    run = resolve("ioc", "debug", "x")
+    net = build(run.model)
+    with torch.no_grad():
+        for p in net.interaction.effect.parameters():
+            p.normal_(0, 0.2)
+    path = save_checkpoint(tmp_path / "ioc.safetensors", net, run, 0)
+    rel = run.model.relation
+    grown_run = configure(run, {"model": {"relation": {
+        "cushion": rel.cushion, "reach_frames": rel.reach_frames, "outcome": True}}})
+    assert grown_run.model.relation == RelationConfig(**{**rel.__dict__, "outcome": True})
+    grown = build(grown_run.model)
+    init_from(grown, str(path))
+    cfg = run.model
+    g = torch.Generator().manual_seed(0)
+    images = torch.rand((6, 2, cfg.in_channels, cfg.image_px, cfg.image_px), generator=g)
+    forces = torch.zeros((6, 2, 2))
+    pos = torch.tensor([[60.0, 50.0], [100.0, 52.0], [300.0, 200.0]] * 2)[:, None].repeat(1, 2, 1)
+    disp = torch.tensor([[3.0, 0.0], [0.0, 0.0], [0.0, -2.0]] * 2)[:, None].repeat(1, 2, 1)
+    table = torch.tensor([[[0.0, 0.0], [600.0, 0.0], [600.0, 400.0], [0.0, 400.0]]] * 2)
+    group = Group(torch.arange(6), 2, 3, pos, disp, torch.full((6,), 12.0),
+                  torch.ones(6, dtype=torch.bool), table, torch.ones((2, 4), dtype=torch.bool))
+    net.eval(), grown.eval()
+    with torch.no_grad():
+        before, _ = net(images, forces, group=group)
+        after, _ = grown(images, forces, group=group)
+    assert torch.equal(before, after)
+    with torch.no_grad():  # ... until the module learns: then pairs on course change them
+        grown.interaction.outcome.out.weight.normal_(0, 0.5, generator=g)
+        moved, _ = grown(images, forces, group=group)
+    assert (moved - before).abs().amax() > 1e-3
+    far = torch.tensor([0, 1, 3, 4])  # balls 0 and 1 meet; ball 2 is far from both
+    assert torch.equal(moved[~torch.isin(torch.arange(6), far)],
+                       before[~torch.isin(torch.arange(6), far)])
+    saved = save_checkpoint(tmp_path / "grown.safetensors", grown, grown_run, 0)
+    with pytest.raises(ValueError, match="does not match"):
+        init_from(build(run.model), str(saved))
