@@ -11,6 +11,7 @@ is meant for a GPU; on this CPU it is timed over fewer steps.
     python benchmarks/train.py --precision  # cpu OC with and without bf16 autocast, the ratio
     python benchmarks/train.py --cushion    # cpu IOC on 3 balls with and without the locality
                                             # through one cushion, the ratio
+    python benchmarks/train.py --outcome    # the same with and without the outcome head
 """
 
 from __future__ import annotations
@@ -68,12 +69,18 @@ def main() -> None:
     parser.add_argument("--cushion", action="store_true",
                         help="only the cpu preset's IOC step with and without courses through "
                              "one cushion")
+    parser.add_argument("--outcome", action="store_true",
+                        help="only the cpu preset's IOC step with and without the per-horizon "
+                             "contact head")
     args = parser.parse_args()
     if args.precision:
         precision()
         return
     if args.cushion:
         cushion()
+        return
+    if args.outcome:
+        outcome()
         return
     plan = [("debug", 10), ("cpu", 5 if args.quick else 12)]
     if not args.quick:
@@ -114,10 +121,26 @@ def precision(steps: int = 12) -> None:
 
 def cushion(steps: int = 10) -> None:
     """The ``cpu`` preset's IOC step on 3-ball worlds with its locality (courses through one
-    cushion, 24 frames ahead) against the locality of before (straight courses, 20 frames), in
-    the same run, alternating so that a drift of the machine's speed falls on both."""
+    cushion, 24 frames ahead) against the locality of before (straight courses, 20 frames)."""
+    _ioc_ratio("through one cushion", None,
+               {"model": {"relation": {"cushion": False, "reach_frames": 20.0}}}, steps)
+
+
+def outcome(steps: int = 10) -> None:
+    """The ``cpu`` preset's IOC step on 3-ball worlds with the per-horizon contact head
+    (``relation.outcome``) against the preset's IOC without it."""
+    rel = T.resolve("ioc", "cpu", "x").model.relation
+    on = {"cushion": rel.cushion, "reach_frames": rel.reach_frames}
+    _ioc_ratio("with the outcome head", {"model": {"relation": {**on, "outcome": True}}},
+               {"model": {"relation": {**on, "outcome": False}}}, steps)
+
+
+def _ioc_ratio(what: str, with_sets: dict | None, without_sets: dict | None,
+               steps: int) -> None:
+    """The ``cpu`` IOC step on 3-ball worlds configured by ``with_sets`` and ``without_sets``
+    (None: the preset as it is), in the same run, alternating so that a drift of the machine's
+    speed falls on both; the ratio of their median step times."""
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
-    before = {"model": {"relation": {"cushion": False, "reach_frames": 20.0}}}
     batch = T.PRESETS["cpu"].kind_train["ioc"]["batch"]
     with tempfile.TemporaryDirectory() as tmp:
         data = Path(tmp) / "data"
@@ -126,14 +149,14 @@ def cushion(steps: int = 10) -> None:
         for rep in range(2):
             for on in (True, False):
                 step, _ = measure("cpu", "ioc", data, steps, Path(tmp) / f"{on}-{rep}",
-                                  None if on else before)
+                                  with_sets if on else without_sets)
                 times[on].append(step)
         for on in (True, False):
             step = float(np.median(times[on]))
-            print(f"cpu ioc, 3 balls, through one cushion {on!s:5}: {step * 1e3:6.0f} ms/step, "
+            print(f"cpu ioc, 3 balls, {what} {on!s:5}: {step * 1e3:6.0f} ms/step, "
                   f"{batch / step:6.1f} world windows/s", flush=True)
     ratio = np.median(times[True]) / np.median(times[False])
-    print(f"step time with / without the cushion courses: {ratio:.3f}x")
+    print(f"step time with / without ({what}): {ratio:.3f}x")
 
 
 if __name__ == "__main__":

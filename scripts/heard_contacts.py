@@ -25,7 +25,8 @@ frame before. Printed, per horizon, the share of such targets whose pair was the
 ``--reach-frames`` replaces ``REACH_FRAMES`` (how far ahead a straight or mirrored course is
 heard), to measure what a longer horizon of the locality would hear. ``--model`` also prints,
 per class (heard on straight courses, through one cushion, after one impact, unheard; the first
-that hears a target), a model's mean angle error at the target, forecast ``H`` frames before it
+that hears a target) and per target frame from the contact (-4 .. 4), a model's mean angle error
+at the target, forecast ``H`` frames before it
 from the true frames (as ``cueball evaluate`` scores the near-collision group, ball-ball
 contacts only).
 """
@@ -86,9 +87,10 @@ first), one ball-ball impact first; ``unheard`` if none does."""
 
 
 def classify(shard, j: int, horizon: int, reach_frames: float = REACH_FRAMES
-             ) -> list[tuple[int, int, int, str, bool]]:
+             ) -> list[tuple[int, int, int, int, str, bool]]:
     """Every target of sequence ``j`` at ``horizon``: ``(frame t of the prediction, ball,
-    target frame, class in CLASSES, heard by an unchecked mirror image)``."""
+    target frame, the contact's frame, class in CLASSES, heard by an unchecked mirror
+    image)``."""
     p, r = shard.frames(j), shard.radii[j]
     verts = shard.table(j)
     lo, hi = verts.min(0), verts.max(0)
@@ -118,7 +120,7 @@ def classify(shard, j: int, horizon: int, reach_frames: float = REACH_FRAMES
                     cls = CLASSES[2]
                 else:
                     cls = CLASSES[3]
-                out.append((t, i, target, cls, mirror))
+                out.append((t, i, target, f, cls, mirror))
     return out
 
 
@@ -144,27 +146,28 @@ def heard(data: BilliardsData, horizon: int, sequences: int, reach_frames: float
 
 
 def errors(data: BilliardsData, model: str, horizon: int, sequences: int,
-           reach_frames: float = REACH_FRAMES) -> dict[str, tuple[int, float]]:
-    """Per class of :data:`CLASSES`: (moving targets, the model's mean angle error, degrees) of
-    its ``horizon``-frame forecast, teacher-forced along the true sequence as the protocol
-    scores it."""
+           reach_frames: float = REACH_FRAMES) -> dict[str | int, tuple[int, float]]:
+    """Per class of :data:`CLASSES`, and per offset of the target from its contact's frame
+    (-4 .. 4): (moving targets, the model's mean angle error, degrees) of its ``horizon``-frame
+    forecast, teacher-forced along the true sequence as the protocol scores it."""
     from cueball.evaluate import _teacher_forced, angle_error_deg
     from cueball.predictors import get
 
     pred_of = get(model)
     if horizon > pred_of.horizon:
         raise SystemExit(f"{model} forecasts {pred_of.horizon} frames, not {horizon}")
-    sums = {c: [0, 0.0] for c in CLASSES}
+    sums: dict[str | int, list] = {c: [0, 0.0] for c in (*CLASSES, *range(-4, 5))}
     for shard, j in _sequences(data, sequences):
         pos = shard.frames(j)
         u_hat = _teacher_forced(pred_of, shard, [j], pos[None])[0]  # (T, N, h, 2)
         disp = np.diff(pos, axis=0, prepend=pos[:1])
         speed = np.linalg.norm(shard.frames(j, field="velocities"), axis=-1)  # (T, N)
-        for t, ball, target, cls, _ in classify(shard, j, horizon, reach_frames):
+        for t, ball, target, f, cls, _ in classify(shard, j, horizon, reach_frames):
             if speed[target, ball] > 1e-9:
-                sums[cls][0] += 1
-                sums[cls][1] += float(angle_error_deg(u_hat[t, ball, horizon - 1],
-                                                      disp[target, ball]))
+                err = float(angle_error_deg(u_hat[t, ball, horizon - 1], disp[target, ball]))
+                for key in (cls, target - f):
+                    sums[key][0] += 1
+                    sums[key][1] += err
     return {c: (n, e / max(n, 1)) for c, (n, e) in sums.items()}
 
 
@@ -184,9 +187,10 @@ def main() -> None:
               f"heard through one cushion {cushion:.2f} (the bounce first: {strict:.2f}; "
               f"also after one ball-ball impact: {chain:.2f})")
         if args.model:
-            for cls, (n, err) in errors(data, args.model, h, args.sequences,
+            for key, (n, err) in errors(data, args.model, h, args.sequences,
                                         args.reach_frames).items():
-                print(f"  {args.model} t+{h}, {cls}: {n} moving targets, {err:.1f} degrees")
+                what = key if isinstance(key, str) else f"{key:+d} frames from the contact"
+                print(f"  {args.model} t+{h}, {what}: {n} moving targets, {err:.1f} degrees")
 
 
 if __name__ == "__main__":

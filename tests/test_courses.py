@@ -124,10 +124,10 @@ def test_the_locality_hears_a_pair_on_course_through_a_cushion_only_when_it_foll
                                         group.radii, group.real), f)
 
 
-def test_every_preset_follows_cushions():
+def test_every_preset_follows_cushions_and_forecasts_outcomes():
     for preset in ("debug", "cpu", "paper"):
         rel = resolve("ioc", preset, "x").model.relation
-        assert rel.cushion and rel.reach_frames == 24.0
+        assert rel.cushion and rel.reach_frames == 24.0 and rel.outcome
 
 
 def test_the_added_relation_fields_stay_out_of_saved_configs_at_their_defaults():

@@ -209,8 +209,8 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     assert alone.abs().max() == 0
 
 
-@pytest.mark.parametrize("relation", [{"cushion": False, "reach_frames": 20.0},
-                                      {"cushion": True, "reach_frames": 30.0},
+@pytest.mark.parametrize("relation", [{"cushion": False, "reach_frames": 20.0, "outcome": False},
+                                      {"cushion": True, "reach_frames": 30.0, "outcome": False},
                                       {"cushion": True, "reach_frames": 24.0, "outcome": True}])
 def test_stepping_equals_the_teacher_forced_pass(data, relation):
     """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the

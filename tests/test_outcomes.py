@@ -93,7 +93,7 @@ def test_the_step_falls_on_the_protocols_frames():
 def test_an_ioc_model_grown_with_the_outcome_predicts_what_it_did(tmp_path):
     """A cushion model's checkpoint starts one with the outcome module: the same forecasts
     (the module starts at zero), and the outcome's model is not taken back."""
-    run = resolve("ioc", "debug", "x")
+    run = configure(resolve("ioc", "debug", "x"), {"model": {"relation": {"outcome": False}}})
     net = build(run.model)
     with torch.no_grad():
         for p in net.interaction.effect.parameters():

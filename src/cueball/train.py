@@ -97,10 +97,10 @@ def native_bf16(device: str | torch.device) -> bool:
     return any(bool(getattr(cpu, name, lambda: False)()) for name in checks)
 
 
-IOC_RELATION = RelationConfig(cushion=True, reach_frames=24.0)
-"""Every preset's IOC locality: courses through one cushion too, up to 24 frames ahead (the
-horizon and the 4 frames beyond a contact that near-collision scores count); t+20 error 10.9
-against 14.3 degrees on 3 balls for the same steps without it (docs/multiball.md, ablation)."""
+IOC_RELATION = RelationConfig(cushion=True, reach_frames=24.0, outcome=True)
+"""Every preset's IOC relation: courses through one cushion too, 24 frames ahead (the horizon
+and the 4 frames past a contact that near-collision scores count), and the per-horizon contact
+head (docs/multiball.md, the ablation)."""
 
 PRESETS: dict[str, Preset] = {
     # Seconds, for tests: tiny images, short windows, a few steps.
