@@ -15,7 +15,9 @@ LSTM, each ball's encoded glimpse is added the sum of pairwise messages from the
 its world (:class:`Interaction`), computed from both balls' encodings and their geometry -- the
 glimpse centres (which the OC model knows: it tracks every ball), their recent displacements,
 radii and pushes. The messages' last layer starts at zero, so an IOC network initialised from an
-OC checkpoint predicts exactly what OC does until it learns otherwise.
+OC checkpoint predicts exactly what OC does until it learns otherwise. With
+``RelationConfig.outcome`` each pair also adds to the decoder's displacements, horizon by
+horizon, what its contact would do (:mod:`cueball.outcomes`; also zero at the start).
 """
 
 from __future__ import annotations
