@@ -51,8 +51,8 @@ def contact_outcome(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor,
     wall, mine = via[..., 5:7], via[..., 7:8]
     bounced = impact(d_img, du_img, via_frames, r_other, r_self, 1.0)[..., 2:]
     bounced = torch.where(mine > 0.5, _reflect(bounced, wall), bounced)
-    later = via_frames < frames
-    return torch.where(later, via_frames, frames), torch.where(later, bounced, change)
+    sooner = via_frames < frames  # the course through a cushion meets first
+    return torch.where(sooner, via_frames, frames), torch.where(sooner, bounced, change)
 
 
 class Outcome(nn.Module):
