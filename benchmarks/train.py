@@ -129,10 +129,9 @@ def cushion(steps: int = 10) -> None:
 def outcome(steps: int = 10) -> None:
     """The ``cpu`` preset's IOC step on 3-ball worlds with the per-horizon contact head
     (``relation.outcome``) against the preset's IOC without it."""
-    rel = T.resolve("ioc", "cpu", "x").model.relation
-    on = {"cushion": rel.cushion, "reach_frames": rel.reach_frames}
-    _ioc_ratio("with the outcome head", {"model": {"relation": {**on, "outcome": True}}},
-               {"model": {"relation": {**on, "outcome": False}}}, steps)
+    # A --set of the relation keeps the preset's fields it does not name.
+    _ioc_ratio("with the outcome head", {"model": {"relation": {"outcome": True}}},
+               {"model": {"relation": {"outcome": False}}}, steps)
 
 
 def _ioc_ratio(what: str, with_sets: dict | None, without_sets: dict | None,

@@ -39,7 +39,7 @@ import numpy as np
 import torch
 
 from cueball.dataset import BilliardsData
-from cueball.models import REACH_FRAMES, REACH_PX, contact_frames
+from cueball.models import REACH_FRAMES, REACH_PX, contact_frames, impact
 
 
 def _frames(d: np.ndarray, du: np.ndarray, reach: float) -> float:
@@ -71,10 +71,9 @@ def _chained(p: np.ndarray, u: np.ndarray, r: np.ndarray, i: int, k: int,
             t1 = _frames(p[j] - p[a], u[j] - u[a], r[a] + r[j])
             if t1 >= reach_frames:
                 continue
-            pa, pj = p[a] + u[a] * t1, p[j] + u[j] * t1
-            n = (pj - pa) / max(np.linalg.norm(pj - pa), 1e-9)
-            towards = min(float((u[j] - u[a]) @ n), 0.0)
-            ua = u[a] + 2 * r[j] ** 2 / (r[a] ** 2 + r[j] ** 2) * towards * n
+            change = impact(torch.tensor(p[j] - p[a])[None], torch.tensor(u[j] - u[a])[None],
+                            torch.tensor([[t1]]), r[j], r[a], 1.0)[0, 2:].numpy()
+            pa, ua = p[a] + u[a] * t1, u[a] + change  # a just after it is struck
             t2 = _frames(p[b] + u[b] * t1 - pa, u[b] - ua, r[a] + r[b])
             if t1 + t2 < reach_frames:
                 return True

@@ -20,8 +20,8 @@ W, H = 200.0, 100.0
 def _outcome(pos, vel, radii):
     """contact_outcome of every ordered pair of one world on the W x H rectangle, as the
     interaction module computes it."""
-    p = torch.tensor(pos, dtype=torch.float64).float()[None, :, None]  # (1, N, 1, 2)
-    u = torch.tensor(vel, dtype=torch.float64).float()[None, :, None]
+    p = torch.tensor(pos, dtype=torch.float32)[None, :, None]  # (1, N, 1, 2)
+    u = torch.tensor(vel, dtype=torch.float32)[None, :, None]
     r = torch.tensor([radii], dtype=torch.float32)
     d = p[:, None] - p[:, :, None]  # (1, N, N, 1, 2)
     du = u[:, None] - u[:, :, None]

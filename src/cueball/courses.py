@@ -17,7 +17,7 @@ import torch
 from cueball.scene import edge_ends
 
 __all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "IMPACT_GEOMETRY", "contact_frames",
-           "cushion_courses", "impact", "walls"]
+           "cushion_courses", "impact", "reflect", "walls"]
 
 CONTACT_FRAMES = 40.0
 """Frames to contact are clipped to this (a pair not on course to meet gets it) and divided."""
@@ -69,6 +69,12 @@ def impact(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor, r_other: tor
     return torch.cat([normal * keep, change * keep / velocity_scale], -1)
 
 
+def reflect(v: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+    """Vectors ``v`` ``(..., 2)`` mirrored in lines of unit ``normal`` ``(..., 2)``: a
+    bounce's change of motion."""
+    return v - 2 * (v * normal).sum(-1, keepdim=True) * normal
+
+
 def walls(vertices: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, ...]:
     """The walls of B tables, vertices ``(B, V, 2)`` px with ``mask`` ``(B, V)`` (valid ones
     first, in order around the table either way): per edge its start ``(B, V, 2)``, unit
@@ -115,7 +121,7 @@ def cushion_courses(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, vertices:
     first = _reaches(p, u, r[:, :, None, None], *w5)  # (B, N, W, E): ball to its own line
     n_hat = w5[3]  # (B, 1, 1, E, 2)
     gap = ((p[..., None, :] - w5[0]) * n_hat).sum(-1)  # (B, N, W, E): centre to the wall
-    u_img = u[..., None, :] - 2 * (u[..., None, :] * n_hat).sum(-1, keepdim=True) * n_hat
+    u_img = reflect(u[..., None, :], n_hat)  # (B, N, W, E, 2): each ball's motion bounced
     du = u_img[:, None] - u[:, :, None, :, None]  # (B, N, N, W, E, 2): j's image from ball i
     reach = (r[:, :, None] + r[:, None, :])[..., None, None, None]  # (B, N, N, 1, 1, 1)
     wall = normal[:, None, None, None].expand(*du.shape)  # (B, N, N, W, E, 2)

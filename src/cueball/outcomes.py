@@ -18,16 +18,12 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from cueball.courses import impact
+from cueball.courses import impact, reflect
 
 __all__ = ["OUTCOME_HIDDEN", "Outcome", "contact_outcome"]
 
 OUTCOME_HIDDEN = 64
 """Width of the per-horizon layer of :class:`Outcome`."""
-
-
-def _reflect(v: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
-    return v - 2 * (v * normal).sum(-1, keepdim=True) * normal
 
 
 @torch.no_grad()
@@ -50,7 +46,7 @@ def contact_outcome(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor,
     d_img, du_img = via[..., 0:2] * position_scale, via[..., 2:4] * velocity_scale
     wall, mine = via[..., 5:7], via[..., 7:8]
     bounced = impact(d_img, du_img, via_frames, r_other, r_self, 1.0)[..., 2:]
-    bounced = torch.where(mine > 0.5, _reflect(bounced, wall), bounced)
+    bounced = torch.where(mine > 0.5, reflect(bounced, wall), bounced)
     sooner = via_frames < frames  # the course through a cushion meets first
     return torch.where(sooner, via_frames, frames), torch.where(sooner, bounced, change)
 
