@@ -9,6 +9,7 @@ import pytest
 
 import cueball.evaluate as ev
 from cueball import reproduce as rp
+from cueball.checkpoint import read_checkpoint
 from cueball.cli import main
 from cueball.dataset import BilliardsData
 from cueball.stages import sha256
@@ -136,9 +137,13 @@ def test_an_interrupted_training_stage_resumes_its_own_checkpoint(tmp_path, tiny
     log: list[str] = []
     rp.reproduce(tmp_path, "debug", ["train-oc-1b"], progress=False, log=log.append)
     assert calls == [False, True] and any("resuming" in line for line in log)
-    assert stage.name in json.loads((tmp_path / "stages.json").read_text())["stages"]
-    assert json.loads((tmp_path / "stages.json").read_text())["stages"][stage.name][
-        "attempts"] == 1
+    rec = json.loads((tmp_path / "stages.json").read_text())["stages"][stage.name]
+    assert rec["attempts"] == 1
+    # The record counts the training the first attempt did, which the resumed checkpoint holds
+    # (the second attempt trained no step more).
+    trained = read_checkpoint(tmp_path / "runs" / "oc-1b" / "ckpt.pt")["seconds"]
+    assert trained > 0 and abs(rec["carried"] - trained) < 0.5
+    assert rec["seconds"] > rec["carried"]
 
 
 def test_stage_selection_errors(tmp_path, tiny_test_sets):

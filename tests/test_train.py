@@ -244,6 +244,7 @@ def test_sigkilled_run_resumes_to_the_same_weights(tmp_path, data):
                             capture_output=True, text=True)
     assert killed.returncode == -9, killed.stderr
     assert read_checkpoint(tmp_path / "a" / "ckpt.pt")["step"] == 4  # the last one before 7
+    killed_at = read_checkpoint(tmp_path / "a" / "ckpt.pt")["seconds"]
     assert not (tmp_path / "a" / "model.safetensors").exists()
     subprocess.run([*common, "--out", str(tmp_path / "a"), "--resume"], check=True,
                    capture_output=True, env=env)
@@ -252,11 +253,17 @@ def test_sigkilled_run_resumes_to_the_same_weights(tmp_path, data):
     a, b = load(tmp_path / "a" / "model.safetensors"), load(tmp_path / "b" / "model.safetensors")
     for k, v in a.state_dict().items():
         assert torch.equal(v, b.state_dict()[k]), k
-    rows_a = (tmp_path / "a" / "metrics.jsonl").read_text().splitlines()
-    rows_b = (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()
-    strip = [{k: v for k, v in json.loads(r).items() if k != "windows_per_s"} for r in rows_a]
-    assert strip == [{k: v for k, v in json.loads(r).items() if k != "windows_per_s"}
-                     for r in rows_b]
+    rows_a = [json.loads(r) for r in (tmp_path / "a" / "metrics.jsonl").read_text().splitlines()]
+    rows_b = [json.loads(r) for r in (tmp_path / "b" / "metrics.jsonl").read_text().splitlines()]
+    clocks = ("windows_per_s", "seconds")
+    assert [{k: v for k, v in r.items() if k not in clocks} for r in rows_a] == [
+        {k: v for k, v in r.items() if k not in clocks} for r in rows_b]
+    # The training time runs on across the kill from the checkpoint's: rows rise throughout,
+    # and the last is at least the time the killed process had trained up to step 4.
+    assert killed_at > 0 and [r["step"] for r in rows_a if "seconds" in r] == [2, 4, 6, 8, 10, 12]
+    seconds = [r["seconds"] for r in rows_a if "seconds" in r]
+    assert seconds == sorted(seconds) and seconds[2] >= round(killed_at, 1)
+    assert read_checkpoint(tmp_path / "a" / "ckpt.pt")["seconds"] >= seconds[-1] - 0.05
 
 
 def test_init_starts_from_another_checkpoint(tmp_path, data):

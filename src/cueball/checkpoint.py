@@ -47,7 +47,7 @@ __all__ = ["FORMAT", "MAX_HEADER_BYTES", "MAX_WEIGHT_BYTES", "MODEL_FILE", "PLAN
            "STATE_FILE", "SUFFIXES", "RunConfig", "TrainConfig", "check_run_folder",
            "checkpoint_file", "convert", "init_from", "load", "model_from_checkpoint",
            "read_checkpoint", "resolve_spec", "save_model", "save_state", "shipped_checkpoint",
-           "split_data", "split_sequences"]
+           "split_data", "split_sequences", "truncate_metrics"]
 
 FORMAT = 1
 """The model checkpoint format (the ``"format"`` of its metadata)."""
@@ -218,6 +218,28 @@ def check_run_folder(out: Path, resume: bool) -> None:
                               "choose another --out")
 
 
+def truncate_metrics(path: Path, step: int) -> None:
+    """On resume, drop rows written after the checkpoint (they will be written again), and a
+    last row torn by the kill (not JSON, or no step); a torn row before the last is damage
+    this run did not make, and an error."""
+    if not path.exists():
+        return
+    lines = [line for line in path.read_text(errors="replace").splitlines() if line.strip()]
+    rows = []
+    for i, line in enumerate(lines):
+        try:
+            row = json.loads(line)
+            at = int(row["step"])
+        except (ValueError, TypeError, KeyError):
+            if i == len(lines) - 1:
+                break  # the kill tore the last write: it is rewritten by the resumed run
+            raise ValueError(f"{path}: line {i + 1} is not a metrics row; move the file away "
+                             "to resume") from None
+        if at <= step:
+            rows.append(line)
+    atomic_write(path, lambda tmp: tmp.write_text("".join(r + "\n" for r in rows)))
+
+
 def resolve_spec(spec: str) -> str:
     """The file behind a checkpoint spec: ``shipped:NAME`` -> the shipped file; else ``spec``."""
     if spec.startswith("shipped:"):
@@ -240,8 +262,9 @@ def checkpoint_file(path: str | os.PathLike) -> Path:
 
 def read_checkpoint(path: str | os.PathLike) -> dict:
     """A checkpoint's contents: ``model_config``, ``run_config`` (dicts), ``model`` (the state
-    dict), ``step``, ``cueball_version``; from a resume state also ``optimizer``, ``scheduler``
-    and ``rng``. Nothing is unpickled but tensors and plain containers."""
+    dict), ``step``, ``cueball_version``; from a resume state also ``optimizer``, ``scheduler``,
+    ``rng`` and ``seconds`` (trained up to it; None before 2026-12-24). Nothing is unpickled
+    but tensors and plain containers."""
     path = checkpoint_file(path)
     ckpt = _read_safetensors(path) if path.suffix == ".safetensors" else _read_torch(path)
     for key in ("model_config", "run_config"):

@@ -45,11 +45,14 @@ def report_text(ctx: Context, plans: Sequence, paper_table2: dict, videos: Seque
              f"--out {out.name}`, torch {_torch_version()}, {os.cpu_count()} CPU cores"
              f"{_gpu()}. The paper's numbers are in brackets or beside ours.", "",
              f"Total time of the stages: **{minutes(total)}** (the sum of the stage times "
-             "below; a stage that was interrupted and run again counts its last attempt only, "
-             "marked with its number of attempts).", "",
-             "| stage | seconds | finished | attempts |", "|---|---|---|---|"]
-    lines += [f"| {k} | {v['seconds']:.0f} | {v['finished']} | {v.get('attempts', 1)} |"
-              for k, v in recs.items()]
+             "below. A stage run more than once counts its last attempt, plus, where that "
+             "attempt resumed a training run, the training before the checkpoint it resumed "
+             "from (carried; none from a checkpoint written before cueball recorded it). Work "
+             "an interruption lost after a checkpoint is not counted).", "",
+             "| stage | seconds | of them carried | finished | attempts |",
+             "|---|---|---|---|---|"]
+    lines += [f"| {k} | {v['seconds']:.0f} | {v.get('carried', 0):.0f} | {v['finished']} | "
+              f"{v.get('attempts', 1)} |" for k, v in recs.items()]
     suite = out / "suite" / "table.md"
     if suite.is_file():
         body = suite.read_text().splitlines()[1:]  # drop its title

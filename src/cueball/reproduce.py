@@ -36,13 +36,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cueball import __version__
-from cueball.checkpoint import MODEL_FILE, STATE_FILE
+from cueball.checkpoint import MODEL_FILE, STATE_FILE, read_checkpoint
 from cueball.fileio import atomic_write, write_json
 from cueball.htmlpage import write_index
 from cueball.plan import PlanConfig
 from cueball.progress import progress_bar
 from cueball.report import report_text
-from cueball.stages import Context, Stage, load_state, run_stages, select
+from cueball.stages import Context, Stage, load_state, minutes, run_stages, select
 from cueball.tasks import TASKS, Task
 
 __all__ = ["GROUPS", "IMAGINE_SETS", "IMAGINE_VIDEOS", "METHODS", "PAPER_TABLE2", "PLANNER_VERSION",
@@ -244,7 +244,9 @@ def _train_stage(ctx: Context, name: str) -> list[Path]:
             why = None
         if why is None:
             resume = True
-            ctx.log(f"   resuming {out} from its last checkpoint")
+            ctx.carried = float(read_checkpoint(out / STATE_FILE).get("seconds") or 0.0)
+            ctx.log(f"   resuming {out} from its last checkpoint "
+                    f"({minutes(ctx.carried)} of training before it)")
         else:
             ctx.log(f"   {out} holds a run made {why}; starting it afresh")
             shutil.rmtree(out)

@@ -37,6 +37,9 @@ class Context:
     log: Callable[[str], None] = print
     key: str = ""
     """The key of the stage being run (training folders record it, to resume only their own)."""
+    carried: float = 0.0
+    """Seconds the stage being run had spent in earlier attempts that it resumes from (a
+    training run's checkpoint sets it): its record counts them."""
 
     def run_dir(self, name: str) -> Path:
         return self.out / "runs" / name
@@ -167,11 +170,11 @@ def _run(ctx: Context, all_stages: list[Stage], chosen: list[Stage], header: dic
         attempts[stage.name] = attempts.get(stage.name, 0) + 1
         records.pop(stage.name, None)  # not finished until it finishes
         save()
-        t0 = time.perf_counter()
+        t0, ctx.carried = time.perf_counter(), 0.0
         paths = stage.run(ctx)
-        seconds = time.perf_counter() - t0
+        seconds = time.perf_counter() - t0 + ctx.carried
         records[stage.name] = {
-            "key": ctx.key, "seconds": round(seconds, 1),
+            "key": ctx.key, "seconds": round(seconds, 1), "carried": round(ctx.carried, 1),
             "finished": time.strftime("%Y-%m-%d %H:%M:%S"), "attempts": attempts[stage.name],
             "outputs": {str(Path(p).relative_to(out)): sha256(Path(p)) for p in paths}}
         attempts[stage.name] = 0

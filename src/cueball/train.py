@@ -38,9 +38,10 @@ from cueball.checkpoint import (  # noqa: F401 (TrainConfig, RunConfig, init_fro
     save_model,
     save_state,
     split_data,
+    truncate_metrics,
 )
 from cueball.dataset import BilliardsData
-from cueball.fileio import atomic_write, locked_folder, write_json
+from cueball.fileio import locked_folder, write_json
 from cueball.inputs import WindowConfig, render_inputs, window_group
 from cueball.models import (
     ConvLayer,
@@ -251,10 +252,11 @@ def prediction_loss(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor
 # -- checkpoints --------------------------------------------------------------------------------
 def save_checkpoint(path: Path, model: DisplacementNet, run: RunConfig, step: int,
                     optimizer: torch.optim.Optimizer | None = None,
-                    scheduler: torch.optim.lr_scheduler.LRScheduler | None = None) -> Path:
+                    scheduler: torch.optim.lr_scheduler.LRScheduler | None = None,
+                    seconds: float | None = None) -> Path:
     """Write a self-describing checkpoint atomically: a model checkpoint (safetensors) for a
     ``.safetensors`` path, else a resume state (torch's format, tensors and plain containers
-    only) with the optimizer, scheduler and RNG state."""
+    only) with the optimizer, scheduler and RNG state, and the ``seconds`` trained so far."""
     if Path(path).suffix == ".safetensors":
         return save_model(path, model, run.model.to_dict(), run.to_dict(), step)
     return save_state(path, {
@@ -262,7 +264,7 @@ def save_checkpoint(path: Path, model: DisplacementNet, run: RunConfig, step: in
         "run_config": run.to_dict(), "model": model.state_dict(), "step": step,
         "optimizer": optimizer.state_dict() if optimizer is not None else None,
         "scheduler": scheduler.state_dict() if scheduler is not None else None,
-        "rng": {"torch": torch.get_rng_state()}})
+        "rng": {"torch": torch.get_rng_state()}, "seconds": seconds})
 
 
 # -- the loop -----------------------------------------------------------------------------------
@@ -327,6 +329,8 @@ class _Run:
         self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, _schedule(cfg))
         self.step = 0
         self.saved_step: int | None = None  # the step of the last checkpoint written (resume's)
+        self.seconds = 0.0  # trained before this process: resumed runs carry their checkpoint's
+        self.started = time.perf_counter()
         ckpt_path = out / STATE_FILE
         if resume and ckpt_path.exists():
             ckpt = read_checkpoint(ckpt_path)
@@ -339,6 +343,7 @@ class _Run:
             torch.set_rng_state(ckpt["rng"]["torch"])
             self.step = int(ckpt["step"])
             self.saved_step = self.step
+            self.seconds = float(ckpt.get("seconds") or 0.0)  # (none before 2026-12-24)
         else:
             if run.init:
                 init_from(self.model, run.init)
@@ -396,10 +401,14 @@ class _Run:
         raise ValueError(f"the loss is not finite at step {self.step + 1} ({loss.item()}); "
                          f"training stopped, {kept}: lower train.lr or check the data")
 
+    def elapsed(self) -> float:
+        """Seconds of training up to now, over every attempt up to the checkpoint resumed."""
+        return self.seconds + time.perf_counter() - self.started
+
     def checkpoint(self) -> Path:
         self.saved_step = self.step
         return save_checkpoint(self.out / STATE_FILE, self.model, self.run, self.step, self.opt,
-                               self.sched)
+                               self.sched, seconds=round(self.elapsed(), 3))
 
 
 def _as_run(d: dict) -> RunConfig | None:
@@ -467,7 +476,7 @@ def _steps(run: RunConfig, out: Path, r: _Run, progress: bool, dist: _Dist) -> P
     metrics = tb = None
     if dist.main:
         write_json(out / "config.json", run.to_dict())
-        _truncate_metrics(out / "metrics.jsonl", r.step)
+        truncate_metrics(out / "metrics.jsonl", r.step)
         metrics = (out / "metrics.jsonl").open("a")
         tb = _tensorboard(out / "tb")
     kill_at = _kill_switch()
@@ -475,6 +484,7 @@ def _steps(run: RunConfig, out: Path, r: _Run, progress: bool, dist: _Dist) -> P
                        enabled=progress and dist.main, initial=r.step)
     shown: dict = {}
     t0, n0 = time.perf_counter(), r.step
+    r.started = t0
     for batch in r.batches(r.train_set, r.step, cfg.steps):
         loss, whole = r.forward(batch)
         if not torch.isfinite(loss.detach()).item():
@@ -490,7 +500,8 @@ def _steps(run: RunConfig, out: Path, r: _Run, progress: bool, dist: _Dist) -> P
         if r.step % cfg.log_every == 0 or r.step == cfg.steps:
             rate = (r.step - n0) * cfg.batch / (time.perf_counter() - t0)
             row = {"step": r.step, "loss": whole.item(), "grad_norm": grad.item(),
-                   "lr": r.sched.get_last_lr()[0], "windows_per_s": rate}
+                   "lr": r.sched.get_last_lr()[0], "windows_per_s": rate,
+                   "seconds": round(r.elapsed(), 1)}
         if r.step % cfg.val_every == 0 or r.step == cfg.steps:
             row = (row or {"step": r.step}) | {"val_loss": r.validate()}
         if row is not None and dist.main:
@@ -518,28 +529,6 @@ def _steps(run: RunConfig, out: Path, r: _Run, progress: bool, dist: _Dist) -> P
         tb.close()
     r.checkpoint()
     return save_checkpoint(out / MODEL_FILE, r.model, run, r.step)
-
-
-def _truncate_metrics(path: Path, step: int) -> None:
-    """On resume, drop rows written after the checkpoint (they will be written again), and a
-    last row torn by the kill (not JSON, or no step); a torn row before the last is damage
-    this run did not make, and an error."""
-    if not path.exists():
-        return
-    lines = [line for line in path.read_text(errors="replace").splitlines() if line.strip()]
-    rows = []
-    for i, line in enumerate(lines):
-        try:
-            row = json.loads(line)
-            at = int(row["step"])
-        except (ValueError, TypeError, KeyError):
-            if i == len(lines) - 1:
-                break  # the kill tore the last write: it is rewritten by the resumed run
-            raise ValueError(f"{path}: line {i + 1} is not a metrics row; move the file away "
-                             "to resume") from None
-        if at <= step:
-            rows.append(line)
-    atomic_write(path, lambda tmp: tmp.write_text("".join(r + "\n" for r in rows)))
 
 
 def _tensorboard(folder: Path):
