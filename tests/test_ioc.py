@@ -61,8 +61,10 @@ def _stir(net: InteractionNet, seed: int = 0) -> InteractionNet:
 
 def _sent(inter, *args) -> torch.Tensor:
     """What the interaction module sends each row ``(M, ...)``: its effects, and with
-    ``outcome`` its per-horizon corrections."""
-    effect, corr = inter(*args)
+    ``outcome`` its per-horizon corrections (to a forecast of zero)."""
+    effect, pending = inter(*args)
+    corr = None if pending is None else inter.correct(pending, torch.zeros(
+        (effect.shape[0], effect.shape[1], inter.outcome.horizon, 2)), args[2])
     return effect.flatten(1) if corr is None else torch.cat([effect.flatten(1),
                                                              corr.flatten(1)], 1)
 
@@ -157,7 +159,8 @@ def _group(pos, disp, radii, real):
 
 @pytest.mark.parametrize("relation", [{}, {"impact": True}, {"cushion": True},
                                       {"cushion": True, "reach_frames": 30.0}, {"outcome": True},
-                                      {"cushion": True, "outcome": True}])
+                                      {"cushion": True, "outcome": True},
+                                      {"cushion": True, "outcome": True, "trust": True}])
 def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     torch.manual_seed(0)
     cfg = ModelConfig(kind="ioc", encoder=16, lstm=16, image_px=16, in_channels=4,
@@ -211,7 +214,8 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
 
 @pytest.mark.parametrize("relation", [{"cushion": False, "reach_frames": 20.0, "outcome": False},
                                       {"cushion": True, "reach_frames": 30.0, "outcome": False},
-                                      {"cushion": True, "reach_frames": 24.0, "outcome": True}])
+                                      {"cushion": True, "reach_frames": 24.0, "outcome": True},
+                                      {"cushion": True, "outcome": True, "trust": True}])
 def test_stepping_equals_the_teacher_forced_pass(data, relation):
     """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the
     predictor interface (pairs grouped by world each frame) give the same scores."""

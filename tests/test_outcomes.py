@@ -9,7 +9,7 @@ import torch
 
 from cueball.courses import contact_frames, cushion_courses
 from cueball.models import Group, RelationConfig, build
-from cueball.outcomes import Outcome, contact_outcome
+from cueball.outcomes import TRUST_AFTER, TRUST_BEFORE, Outcome, contact_outcome
 from cueball.physics import simulate
 from cueball.train import configure, init_from, resolve, save_checkpoint
 from cueball.world import Table, World
@@ -17,9 +17,9 @@ from cueball.world import Table, World
 W, H = 200.0, 100.0
 
 
-def _outcome(pos, vel, radii):
+def _outcome(pos, vel, radii, motion=False):
     """contact_outcome of every ordered pair of one world on the W x H rectangle, as the
-    interaction module computes it."""
+    interaction module computes it (with ``motion``: from the receiving ball's motion)."""
     p = torch.tensor(pos, dtype=torch.float32)[None, :, None]  # (1, N, 1, 2)
     u = torch.tensor(vel, dtype=torch.float32)[None, :, None]
     r = torch.tensor([radii], dtype=torch.float32)
@@ -29,7 +29,8 @@ def _outcome(pos, vel, radii):
     frames = contact_frames(d, du, (r_other + r_self).expand(*d.shape[:-1], 1))
     table = torch.tensor([[[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]]])
     via, t = cushion_courses(p, u, r, table, torch.ones((1, 4), dtype=torch.bool), 100.0, 10.0)
-    return contact_outcome(d, du, frames, r_other, r_self, via, t, 100.0, 10.0)
+    return contact_outcome(d, du, frames, r_other, r_self, via, t, 100.0, 10.0,
+                           u[:, :, None].expand_as(du) if motion else None)
 
 
 @pytest.mark.parametrize("case", ["straight", "the other bounces", "this one bounces"])
@@ -58,6 +59,9 @@ def test_a_course_outcome_is_the_simulated_velocity_change(case):
     frames, change = _outcome(pos, vel, radii)
     assert f - 1 < frames[0, 0, 1, 0, 0].item() <= f
     np.testing.assert_allclose(change[0, 0, 1, 0].numpy(), want, atol=1e-4)
+    # from ball 0's motion now: its bounce too, where it bounces first
+    _, total = _outcome(pos, vel, radii, motion=True)
+    np.testing.assert_allclose(total[0, 0, 1, 0].numpy(), v[f] - v[0], atol=1e-4)
 
 
 def test_balls_not_on_course_have_no_outcome():
@@ -129,3 +133,71 @@ def test_an_ioc_model_grown_with_the_outcome_predicts_what_it_did(tmp_path):
     saved = save_checkpoint(tmp_path / "grown.safetensors", grown, grown_run, 0)
     with pytest.raises(ValueError, match="does not match"):
         init_from(build(run.model), str(saved))
+
+
+def test_a_trusting_head_pulls_the_forecast_toward_the_courses_outcome():
+    """With ``trust`` and the learned gate at zero, ball i's forecast for t+k moves by
+    ``s_k (now_i + share_k du_ij - forecast_ik)``, ``s_k`` the sigmoid of the starting logits
+    blended by ``share_k``,
+    averaged over the pairs on course where their gates sum past 1; a pair not on course, or
+    outside the locality, does not pull. A gate opened fully gives the course's outcome."""
+    head = Outcome(hidden=4, horizon=12, velocity_scale=10.0, trust=True)
+    g = torch.Generator().manual_seed(0)
+    m = torch.randn((1, 3, 3, 1, 4), generator=g)
+    frames = torch.full((1, 3, 3, 1, 1), 40.0)
+    change = torch.zeros((1, 3, 3, 1, 2))
+    w = torch.zeros((1, 3, 3, 1, 1))
+    # ball 0 meets ball 1 in 7.5 frames and ball 2 in 3 frames; ball 1 is also near ball 2 but
+    # not on course; ball 2 meets ball 0 (the same contact) but lies outside its locality
+    for (i, j), (f, du, wij) in {(0, 1): (7.5, (2.0, -1.0), 0.6), (0, 2): (3.0, (0.5, 1.0), 0.9),
+                                 (1, 2): (40.0, (0.0, 0.0), 0.4),
+                                 (2, 0): (3.0, (1.0, 1.0), 0.0)}.items():
+        frames[0, i, j, 0, 0], w[0, i, j, 0, 0] = f, wij
+        change[0, i, j, 0] = torch.tensor(du)
+    now = torch.randn((1, 3, 1, 2), generator=g)
+    forecast = torch.randn((1, 3, 1, 12, 2), generator=g)
+    out = head(m, frames, change, w, forecast=forecast, now=now).detach()  # (1, 3, 1, 12, 2)
+    k = np.arange(1, 13)
+    def gate(f):
+        share = np.clip(k - f, 0, 1)
+        return 1 / (1 + np.exp(-(TRUST_AFTER * share + TRUST_BEFORE * (1 - share))))
+
+    pulls, gates = [], []
+    for f, du in ((7.5, (2.0, -1.0)), (3.0, (0.5, 1.0))):
+        s = gate(f)
+        goal = now[0, 0, 0].numpy() + np.clip(k - f, 0, 1)[:, None] * np.array(du)
+        pulls.append(s[:, None] * (goal - forecast[0, 0, 0].numpy()))
+        gates.append(s)
+    want = sum(pulls) / np.maximum(1, sum(gates))[:, None]
+    np.testing.assert_allclose(out[0, 0, 0].numpy(), want, atol=1e-5)
+    assert (out[0, 1:] == 0).all()
+    with torch.no_grad():  # the gate wide open: the forecast becomes the course's outcome
+        head.out.bias[0] = 50.0
+    out = head(m[:, :2, :2], frames[:, :2, :2], change[:, :2, :2], w[:, :2, :2],
+               forecast=forecast[:, :2], now=now[:, :2]).detach()
+    goal = now[0, 0, 0].numpy() + np.clip(k - 7.5, 0, 1)[:, None] * np.array([2.0, -1.0])
+    np.testing.assert_allclose((forecast[0, 0, 0] + out[0, 0, 0]).numpy(), goal, atol=1e-5)
+
+
+def test_trust_is_an_outcome_heads_and_grows_only_from_none(tmp_path):
+    """``trust`` needs ``outcome``; a saved config leaves it out when off (older checkpoints
+    read as before); a trusting head starts from a model without a head, not from a plain
+    head (its weights mean another thing), and not the other way."""
+    with pytest.raises(ValueError, match="trust needs outcome"):
+        RelationConfig(trust=True)
+    with pytest.raises(ValueError, match="trust must be true or false"):
+        RelationConfig(outcome=True, trust="yes")
+    base = configure(resolve("ioc", "debug", "x"), {"model": {"relation": {"outcome": False}}})
+    plain = configure(base, {"model": {"relation": {"outcome": True}}})
+    trusting = configure(base, {"model": {"relation": {"outcome": True, "trust": True}}})
+    assert "trust" not in plain.model.to_dict()["relation"]
+    assert trusting.model.to_dict()["relation"]["trust"] is True
+    assert build(trusting.model).interaction.outcome.trust
+    for i, (have, want, ok) in enumerate(((base, trusting, True), (plain, trusting, False),
+                                          (trusting, plain, False))):
+        path = save_checkpoint(tmp_path / f"{i}.safetensors", build(have.model), have, 0)
+        if ok:
+            init_from(build(want.model), str(path))
+        else:
+            with pytest.raises(ValueError, match="does not match"):
+                init_from(build(want.model), str(path))

@@ -474,12 +474,13 @@ def init_from(model: DisplacementNet, path: str) -> None:
 
 
 def _grown_relation(have, want) -> bool:
-    """``want`` is ``have`` with feature blocks or the outcome module added (and any locality
-    reach)."""
+    """``want`` is ``have`` with feature blocks or the outcome module (either kind) added, and
+    any locality reach."""
     same = dataclasses.replace(want, impact=have.impact, cushion=have.cushion,
-                               reach_frames=have.reach_frames, outcome=have.outcome)
+                               reach_frames=have.reach_frames, outcome=have.outcome,
+                               trust=have.trust)
     return (same == have and set(have.features) <= set(want.features)
-            and want.outcome >= have.outcome)
+            and want.outcome >= have.outcome and (not have.outcome or want.trust == have.trust))
 
 
 def _grown_messages(state: dict, have, want) -> dict:

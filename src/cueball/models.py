@@ -112,13 +112,20 @@ class RelationConfig:
     """Each pair also adds to the forecast, horizon by horizon, a learned share of the velocity
     change its contact would give (:class:`cueball.outcomes.Outcome`), instead of leaving the
     step at the contact's frame to the decoder."""
+    trust: bool = False
+    """With ``outcome``: each pair on course instead pulls the forecast toward what its contact
+    gives on that course (the ball's motion now, plus the change from the contact's frame on),
+    by a learned gate per pair and horizon that starts nearly shut
+    (:data:`cueball.outcomes.TRUST_AFTER`)."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
-        for name in ("impact", "cushion", "outcome"):
+        for name in ("impact", "cushion", "outcome", "trust"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"relation {name} must be true or false, "
                                  f"got {getattr(self, name)!r}")
+        if self.trust and not self.outcome:
+            raise ValueError("relation trust needs outcome")
         check_number("relation position_scale", self.position_scale, 0, 1e6, low_open=True)
         check_number("relation reach_frames", self.reach_frames, 0, CONTACT_FRAMES,
                      low_open=True)
@@ -130,7 +137,8 @@ class RelationConfig:
                 *((("cushion", CUSHION_GEOMETRY),) if self.cushion else ()))
 
 
-ADDED_RELATION = {"cushion": False, "reach_frames": REACH_FRAMES, "outcome": False}
+ADDED_RELATION = {"cushion": False, "reach_frames": REACH_FRAMES, "outcome": False,
+                  "trust": False}
 """Relation fields added after models were shipped: left out of a saved config at these
 values, so that every config saved before reads, and checksums, as it always did."""
 
@@ -378,8 +386,8 @@ class Interaction(nn.Module):
         self.gate = nn.Linear(rel.hidden, 1)
         self.effect = nn.Linear(rel.hidden, cfg.encoder, bias=False)  # no message: no effect
         nn.init.zeros_(self.effect.weight)
-        self.outcome = (Outcome(rel.hidden, cfg.horizon, cfg.velocity_scale) if rel.outcome
-                        else None)
+        self.outcome = (Outcome(rel.hidden, cfg.horizon, cfg.velocity_scale, rel.trust)
+                        if rel.outcome else None)
 
     def geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, N, N, W, G)``: what ball i (dim 1) sees of ball j (dim 2) per step (``G`` is
@@ -427,14 +435,14 @@ class Interaction(nn.Module):
         if rel.outcome:
             course = contact_outcome(d, du, frames, r_other, r_self,
                                      *((via, t) if rel.cushion else (None, None)), scale,
-                                     cfg.velocity_scale)
+                                     cfg.velocity_scale,
+                                     u[:, :, None].expand_as(du) if rel.trust else None)
         return geo, k, course
 
     def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group
-                ) -> tuple[torch.Tensor, torch.Tensor | None]:
+                ) -> tuple[torch.Tensor, tuple | None]:
         """``z`` ``(M, W, E)`` encoded rows, ``forces`` ``(M, W, 2)`` N -> the effects to add
-        to them ``(M, W, E)``, and with ``outcome`` the corrections to add to the forecast
-        ``(M, W, h, 2)`` px/frame (else None)."""
+        to them ``(M, W, E)``, and with ``outcome`` what :meth:`correct` needs (else None)."""
         zg = group.grid(z)  # (B, N, W, E)
         n = zg.shape[1]
         geo, k, course = self._geometry(group, forces)  # (B, N, N, W, G), (B, N, N, W, 1)
@@ -448,8 +456,14 @@ class Interaction(nn.Module):
                                                                    device=z.device))
         links = links[..., None, None].to(m.dtype)  # (B, N, N, 1, 1)
         e = (m * links).sum(2)  # (B, N, W, H)
-        corr = None if course is None else group.rows(self.outcome(raw, *course, k * links))
-        return group.rows(self.effect(e)), corr
+        pending = None if course is None else (raw, *course, k * links)
+        return group.rows(self.effect(e)), pending
+
+    def correct(self, pending: tuple, u: torch.Tensor, group: Group) -> torch.Tensor:
+        """The outcome's corrections ``(M, W, h, 2)`` px/frame to the decoder's forecast ``u``
+        ``(M, W, h, 2)``, from what :meth:`forward` returned."""
+        now = group.grid(group.displacements.to(u.dtype))  # (B, N, W, 2)
+        return group.rows(self.outcome(*pending, forecast=group.grid(u), now=now))
 
 
 class InteractionNet(DisplacementNet):
@@ -467,9 +481,11 @@ class InteractionNet(DisplacementNet):
         if group is None:
             raise ValueError("an ioc model needs its rows grouped into worlds (group=...)")
         z = self._encode(images, forces)  # (M, W, E)
-        effect, corr = self.interaction(z, forces, group)
+        effect, pending = self.interaction(z, forces, group)
         u, state = self._decode(z + effect, state)  # (M, W, h, 2)
-        return (u if corr is None else u + corr.to(u.dtype)), state
+        if pending is not None:
+            u = u + self.interaction.correct(pending, u, group).to(u.dtype)
+        return u, state
 
 
 def build(cfg: ModelConfig) -> DisplacementNet:

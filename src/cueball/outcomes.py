@@ -11,6 +11,17 @@ are known (:func:`contact_outcome`); what is left to learn is how far to trust t
 learned from the pair's message and ``k - frames`` (the share of frame t+k after the contact,
 and the signed frames from it), ``w_ij`` the locality weight. Its last layer starts at zero, so
 a model grown with it predicts what it did before.
+
+That head learns its share of ``du`` on top of a decoder that had already learned a blurred step
+of its own: on rect-3b, for contacts it hears on straight courses with nothing between, correctly
+timed, its t+20 forecast after the contact was 23 degrees off where the course's own outcome
+(the motion now plus ``du``, folded in the walls) was 6.5 (ad hoc, 60 sequences). With
+``RelationConfig.trust`` the head instead pulls the forecast ``u_ik`` toward that outcome,
+``u_ik + sum_j s_ijk (o_ijk - u_ik) / max(1, sum_j s_ijk)``, where ``o_ijk`` is ball i's
+motion now plus the share of frame t+k after the contact times ``du_ij``, and the gate
+``s_ijk = sigmoid(g_ijk + share TRUST_AFTER + (1 - share) TRUST_BEFORE)`` for pairs on course
+(0 for the others), ``g`` learned from zero: it learns when the course is what happens (no
+wall or third ball first).
 """
 
 from __future__ import annotations
@@ -18,20 +29,26 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from cueball.courses import impact, reflect
+from cueball.courses import CONTACT_FRAMES, impact, reflect
 
-__all__ = ["OUTCOME_HIDDEN", "Outcome", "contact_outcome"]
+__all__ = ["OUTCOME_HIDDEN", "TRUST_AFTER", "TRUST_BEFORE", "Outcome", "contact_outcome"]
 
 OUTCOME_HIDDEN = 64
 """Width of the per-horizon layer of :class:`Outcome`."""
+TRUST_AFTER, TRUST_BEFORE = -2.0, -5.0
+"""The trusting gate's starting logits after a contact and before it (sigmoid 0.12 and 0.007):
+a course's outcome is what happens only where nothing comes first, so the gate starts nearly
+shut and learns where to open. Opened to 0.9 after the contact at the start, the cushion
+model's validation loss on rect-3b was 0.082 against 0.034 without the head; at these
+logits, 0.034 (2026-12-24, 4 batches)."""
 
 
 @torch.no_grad()
 def contact_outcome(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor,
                     r_other: torch.Tensor, r_self: torch.Tensor,
                     via: torch.Tensor | None = None, via_frames: torch.Tensor | None = None,
-                    position_scale: float = 1.0, velocity_scale: float = 1.0
-                    ) -> tuple[torch.Tensor, torch.Tensor]:
+                    position_scale: float = 1.0, velocity_scale: float = 1.0,
+                    motion: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """The earliest contact of each pair and the receiving ball's velocity change there: on
     straight courses (``d``, ``du``, ``frames`` as for :func:`cueball.courses.impact`) or,
     given ``via`` / ``via_frames`` (:func:`cueball.courses.cushion_courses`' features, scaled by
@@ -39,7 +56,8 @@ def contact_outcome(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor,
     of an elastic contact with the other's mirror image, reflected back in the wall where the
     receiving ball is the one that bounced -> frames ``(..., 1)``
     (:data:`cueball.courses.CONTACT_FRAMES` where none) and change ``(..., 2)`` px/frame
-    (zero where none)."""
+    (zero where none). Given the receiving ball's ``motion`` now ``(..., 2)`` px/frame, the
+    change is from that motion: where it bounces first, the bounce's change is added."""
     change = impact(d, du, frames, r_other, r_self, 1.0)[..., 2:]
     if via is None:
         return frames, change
@@ -47,6 +65,8 @@ def contact_outcome(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor,
     wall, mine = via[..., 5:7], via[..., 7:8]
     bounced = impact(d_img, du_img, via_frames, r_other, r_self, 1.0)[..., 2:]
     bounced = torch.where(mine > 0.5, reflect(bounced, wall), bounced)
+    if motion is not None:
+        bounced = bounced + torch.where(mine > 0.5, reflect(motion, wall) - motion, 0.0)
     sooner = via_frames < frames  # the course through a cushion meets first
     return torch.where(sooner, via_frames, frames), torch.where(sooner, bounced, change)
 
@@ -57,9 +77,10 @@ class Outcome(nn.Module):
     ``(B, N, N, W, 2)`` px/frame, weights ``w`` ``(B, N, N, W, 1)`` (zero for a ball itself
     and padded balls) -> ``(B, N, W, h, 2)`` px/frame, summed over the other balls."""
 
-    def __init__(self, hidden: int, horizon: int, velocity_scale: float) -> None:
+    def __init__(self, hidden: int, horizon: int, velocity_scale: float,
+                 trust: bool = False) -> None:
         super().__init__()
-        self.horizon, self.velocity_scale = horizon, velocity_scale
+        self.horizon, self.velocity_scale, self.trust = horizon, velocity_scale, trust
         self.pair = nn.Linear(hidden + 2, OUTCOME_HIDDEN)
         self.step = nn.Linear(2, OUTCOME_HIDDEN, bias=False)
         self.out = nn.Linear(OUTCOME_HIDDEN, 3)  # a (1) and b (2)
@@ -67,7 +88,10 @@ class Outcome(nn.Module):
         nn.init.zeros_(self.out.bias)
 
     def forward(self, m: torch.Tensor, frames: torch.Tensor, change: torch.Tensor,
-                w: torch.Tensor) -> torch.Tensor:
+                w: torch.Tensor, forecast: torch.Tensor | None = None,
+                now: torch.Tensor | None = None) -> torch.Tensor:
+        """With ``trust``, also the decoder's ``forecast`` ``(B, N, W, h, 2)`` and the balls'
+        motion ``now`` ``(B, N, W, 2)``, px/frame."""
         vs = self.velocity_scale
         k = torch.arange(1, self.horizon + 1, device=m.device, dtype=m.dtype)  # (h,)
         rel = k - frames.to(m.dtype)  # (B, N, N, W, h): frames of t+k after the contact
@@ -75,6 +99,15 @@ class Outcome(nn.Module):
         change = change.to(m.dtype)
         x = self.pair(torch.cat([m, change / vs], -1))[..., None, :] + self.step(steps)
         o = self.out(torch.relu(x))  # (B, N, N, W, h, 3)
+        w = w.to(m.dtype)[..., None, :]  # (B, N, N, W, 1, 1)
+        if self.trust:
+            share = rel.clamp(0, 1)  # (B, N, N, W, h)
+            on = ((w[..., 0] > 0) & (frames < CONTACT_FRAMES)).to(m.dtype)  # (B, N, N, W, 1)
+            logit = TRUST_AFTER * share + TRUST_BEFORE * (1 - share)
+            s = torch.sigmoid(o[..., 0] + logit) * on  # (B, N, N, W, h)
+            goal = now.to(m.dtype)[:, :, None, :, None] + share[..., None] * change[..., None, :]
+            pull = (s[..., None] * (goal - forecast.to(m.dtype)[:, :, None])).sum(2)
+            return pull / s.sum(2).clamp_min(1)[..., None] + (o[..., 1:] * vs * w).sum(2)
         corr = o[..., :1] * change[..., None, :] + o[..., 1:] * vs  # (B, N, N, W, h, 2)
-        return (corr * w.to(m.dtype)[..., None, :]).sum(2)
+        return (corr * w).sum(2)
 
