@@ -28,7 +28,8 @@ per class (heard on straight courses, through one cushion, after one impact, unh
 that hears a target) and per target frame from the contact (-4 .. 4), a model's mean angle error
 at the target, forecast ``H`` frames before it
 from the true frames (as ``cueball evaluate`` scores the near-collision group, ball-ball
-contacts only).
+contacts only). ``--course`` (with ``--model``) compares, on the targets heard on straight
+courses, the model with the course's own outcome (:func:`course_errors`).
 """
 
 from __future__ import annotations
@@ -170,6 +171,58 @@ def errors(data: BilliardsData, model: str, horizon: int, sequences: int,
     return {c: (n, e / max(n, 1)) for c, (n, e) in sums.items()}
 
 
+def _fold(x: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The motion at ``x`` of a ball that went straight with motion ``v`` in the box
+    ``lo``-``hi`` (its centre's), folded in the walls: each axis flips with every bounce."""
+    span = hi - lo
+    return np.where((x - lo) % (2 * span) > span, -v, v)
+
+
+def course_errors(data: BilliardsData, model: str, horizon: int, sequences: int,
+                  reach_frames: float = REACH_FRAMES) -> dict[tuple, tuple[int, float, float]]:
+    """The targets heard on straight courses (``classify``), grouped by whether the straight
+    course's contact frame is within 1.5 of the true one (``timed``), whether the pair met
+    another ball or a wall before it (``first``), and whether the target lies after it: per
+    group (targets, the model's mean angle error, that of the course's own outcome -- the motion
+    at the forecast plus the elastic change at the predicted contact, then folded in the walls),
+    degrees. Where the course is timed and nothing comes first, the course's outcome is what
+    the simulator does, but for walls met after the contact (not folded in for the other)."""
+    from cueball.evaluate import _teacher_forced, angle_error_deg
+    from cueball.predictors import get
+
+    pred_of = get(model)
+    sums: dict[tuple, list] = {}
+    for shard, j in _sequences(data, sequences):
+        p, r = shard.frames(j), shard.radii[j]
+        verts = shard.table(j)
+        u = np.diff(p, axis=0, prepend=p[:1])
+        speed = np.linalg.norm(shard.frames(j, field="velocities"), axis=-1)
+        events = shard.seq_events(j).astype(int)
+        u_hat = _teacher_forced(pred_of, shard, [j], p[None])[0]  # (T, N, h, 2)
+        for t, i, target, f, cls, _ in classify(shard, j, horizon, reach_frames):
+            if cls != CLASSES[0] or speed[target, i] <= 1e-9:
+                continue
+            k = next(e[1] if e[2] == i else e[2] for e in events if e[0] == f and i in e[1:])
+            d, du = p[t, k] - p[t, i], u[t, k] - u[t, i]
+            c = _frames(d, du, r[i] + r[k])
+            v, at = u[t, i], p[t, i] + u[t, i] * horizon
+            if c < horizon:
+                change = impact(torch.tensor(d)[None], torch.tensor(du)[None],
+                                torch.tensor([[c]]), r[k], r[i], 1.0)[0, 2:].numpy()
+                v = u[t, i] + change
+                at = p[t, i] + u[t, i] * c + v * (horizon - c)
+            v = _fold(at, v, verts.min(0) + r[i], verts.max(0) - r[i])
+            first = any(t < e[0] < f and ({e[1], e[2]} & {i, k}) for e in events)
+            key = ("timed" if abs(t + c - f) <= 1.5 else "mistimed",
+                   "something first" if first else "nothing first",
+                   "after" if target > f else "before or at")
+            row = sums.setdefault(key, [0, 0.0, 0.0])
+            row[0] += 1
+            row[1] += float(angle_error_deg(u_hat[t, i, horizon - 1], u[target, i]))
+            row[2] += float(angle_error_deg(v, u[target, i]))
+    return {key: (n, a / n, b / n) for key, (n, a, b) in sorted(sums.items())}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("data")
@@ -178,6 +231,8 @@ def main() -> None:
     ap.add_argument("--reach-frames", type=float, default=REACH_FRAMES)
     ap.add_argument("--model", help="also the mean angle error of this model's forecast per "
                     "class, e.g. shipped:ioc-rect-3b")
+    ap.add_argument("--course", action="store_true", help="with --model: on the targets heard "
+                    "on straight courses, the model against the course's own outcome")
     args = ap.parse_args()
     data = BilliardsData(args.data)
     for h in (int(x) for x in args.horizons.split(",")):
@@ -190,6 +245,11 @@ def main() -> None:
                                         args.reach_frames).items():
                 what = key if isinstance(key, str) else f"{key:+d} frames from the contact"
                 print(f"  {args.model} t+{h}, {what}: {n} moving targets, {err:.1f} degrees")
+        if args.model and args.course:
+            for key, (n, err, course) in course_errors(data, args.model, h, args.sequences,
+                                                       args.reach_frames).items():
+                print(f"  heard straight, {', '.join(key)}: {n} targets, {args.model} "
+                      f"{err:.1f} degrees, the course's outcome {course:.1f}")
 
 
 if __name__ == "__main__":

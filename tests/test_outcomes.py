@@ -9,7 +9,14 @@ import torch
 
 from cueball.courses import contact_frames, cushion_courses
 from cueball.models import Group, RelationConfig, build
-from cueball.outcomes import TRUST_AFTER, TRUST_BEFORE, Outcome, contact_outcome
+from cueball.outcomes import (
+    TRUST_AFTER,
+    TRUST_BEFORE,
+    Outcome,
+    contact_outcome,
+    first_contacts,
+    walls_first,
+)
 from cueball.physics import simulate
 from cueball.train import configure, init_from, resolve, save_checkpoint
 from cueball.world import Table, World
@@ -139,8 +146,9 @@ def test_a_trusting_head_pulls_the_forecast_toward_the_courses_outcome():
     """With ``trust`` and the learned gate at zero, ball i's forecast for t+k moves by
     ``s_k (now_i + share_k du_ij - forecast_ik)``, ``s_k`` the sigmoid of the starting logits
     blended by ``share_k``,
-    averaged over the pairs on course where their gates sum past 1; a pair not on course, or
-    outside the locality, does not pull. A gate opened fully gives the course's outcome."""
+    averaged over the pairs that pull where their gates sum past 1; the others (not ``first``)
+    do not pull. A gate opened fully gives the course's outcome, until the ball meets a
+    wall."""
     head = Outcome(hidden=4, horizon=12, velocity_scale=10.0, trust=True)
     g = torch.Generator().manual_seed(0)
     m = torch.randn((1, 3, 3, 1, 4), generator=g)
@@ -156,7 +164,10 @@ def test_a_trusting_head_pulls_the_forecast_toward_the_courses_outcome():
         change[0, i, j, 0] = torch.tensor(du)
     now = torch.randn((1, 3, 1, 2), generator=g)
     forecast = torch.randn((1, 3, 1, 12, 2), generator=g)
-    out = head(m, frames, change, w, forecast=forecast, now=now).detach()  # (1, 3, 1, 12, 2)
+    first = torch.zeros((1, 3, 3, 1, 1), dtype=torch.bool)
+    first[0, 0, 1], first[0, 0, 2] = True, True  # (both pull here, to test the average)
+    after = torch.full((1, 3, 3, 1, 1), torch.inf)
+    out = head(m, frames, change, w, first, after, forecast, now).detach()  # (1, 3, 1, 12, 2)
     k = np.arange(1, 13)
     def gate(f):
         share = np.clip(k - f, 0, 1)
@@ -173,10 +184,14 @@ def test_a_trusting_head_pulls_the_forecast_toward_the_courses_outcome():
     assert (out[0, 1:] == 0).all()
     with torch.no_grad():  # the gate wide open: the forecast becomes the course's outcome
         head.out.bias[0] = 50.0
+    after[0, 0, 1] = 3.0  # ... until the ball meets a wall 3 frames after the contact
     out = head(m[:, :2, :2], frames[:, :2, :2], change[:, :2, :2], w[:, :2, :2],
-               forecast=forecast[:, :2], now=now[:, :2]).detach()
+               first[:, :2, :2], after[:, :2, :2], forecast[:, :2], now[:, :2]).detach()
     goal = now[0, 0, 0].numpy() + np.clip(k - 7.5, 0, 1)[:, None] * np.array([2.0, -1.0])
-    np.testing.assert_allclose((forecast[0, 0, 0] + out[0, 0, 0]).numpy(), goal, atol=1e-5)
+    until = k - 7.5 <= 3  # t+1 .. t+10
+    np.testing.assert_allclose((forecast[0, 0, 0] + out[0, 0, 0]).numpy()[until], goal[until],
+                               atol=1e-5)
+    np.testing.assert_allclose(out[0, 0, 0].numpy()[~until], 0, atol=1e-6)
 
 
 def test_trust_is_an_outcome_heads_and_grows_only_from_none(tmp_path):
@@ -201,3 +216,33 @@ def test_trust_is_an_outcome_heads_and_grows_only_from_none(tmp_path):
         else:
             with pytest.raises(ValueError, match="does not match"):
                 init_from(build(want.model), str(path))
+
+
+def test_only_first_contacts_pull_and_only_until_the_next_wall():
+    """Ball 1 (x 60, 4 px/frame) strikes ball 0 at rest (x 100) in 7 frames on a 200 x 100
+    table; ball 0 then goes on at 4 px/frame and meets its line (x 194) 23.5 frames later;
+    ball 1 alone would meet its line in 33.5. A third ball that ball 0 meets sooner, or a wall
+    that one of the pair meets before the contact, makes the pair not the first."""
+    p = torch.tensor([[100.0, 50.0], [60.0, 50.0], [100.0, 20.0]])[None, :, None]  # (1,3,1,2)
+    u = torch.tensor([[0.0, 0.0], [4.0, 0.0], [0.0, 0.0]])[None, :, None]
+    r = torch.full((1, 3), 6.0)
+    d = p[:, None] - p[:, :, None]
+    du = u[:, None] - u[:, :, None]
+    reach = torch.full((*d.shape[:-1], 1), 12.0)
+    frames = contact_frames(d, du, reach)
+    _, change = contact_outcome(d, du, frames, r[:, None, :, None, None],
+                                r[:, :, None, None, None], motion=u[:, :, None].expand_as(du))
+    table = torch.tensor([[[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]]])
+    walls, after = walls_first(p, u, r, table, torch.ones((1, 4), dtype=torch.bool), frames,
+                               change)
+    assert frames[0, 0, 1, 0, 0].item() == pytest.approx(7.0)
+    assert after[0, 0, 1, 0, 0].item() == pytest.approx(23.5)
+    assert walls[0, 0, 1, 0, 0].item() == pytest.approx(33.5)
+    pairs = ~torch.eye(3, dtype=torch.bool)[None, :, :, None, None]  # (a ball is not heard)
+    heard = (frames < 40) & pairs
+    first = first_contacts(frames, walls, heard)
+    assert first[0, 0, 1, 0, 0] and first[0, 1, 0, 0, 0] and not first[0, 0, 2, 0, 0]
+    sooner = frames.clone()
+    sooner[0, 0, 2], sooner[0, 2, 0] = 3.0, 3.0  # ball 0 meets ball 2 first
+    assert not first_contacts(sooner, walls, (sooner < 40) & pairs)[0, 0, 1, 0, 0]
+    assert not first_contacts(frames, torch.full_like(walls, 5.0), heard)[0, 0, 1, 0, 0]

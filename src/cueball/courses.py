@@ -17,7 +17,7 @@ import torch
 from cueball.scene import edge_ends
 
 __all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "IMPACT_GEOMETRY", "contact_frames",
-           "cushion_courses", "impact", "reflect", "walls"]
+           "cushion_courses", "impact", "reflect", "wall_frames", "walls"]
 
 CONTACT_FRAMES = 40.0
 """Frames to contact are clipped to this (a pair not on course to meet gets it) and divided."""
@@ -103,6 +103,18 @@ def _reaches(p, u, radius, start, tangent, length, normal, ok):
     along = ((hit - start) * tangent).sum(-1)
     inside = ok & (speed > 1e-9) & (gap >= 0) & (along >= 0) & (along <= length)
     return torch.where(inside, t, torch.full_like(t, float("inf")))
+
+
+@torch.no_grad()
+def wall_frames(p: torch.Tensor, u: torch.Tensor, radius: torch.Tensor, vertices: torch.Tensor,
+                mask: torch.Tensor) -> torch.Tensor:
+    """Frames until each disc going straight reaches a wall (its line ``radius`` inside):
+    centres ``p`` ``(B, ..., 2)``, motions ``u`` alike, ``radius`` broadcastable to ``p``
+    without its last axis, tables as for :func:`cushion_courses` -> ``(B, ...)`` (inf where
+    none is reached)."""
+    lead = p.dim() - 2
+    w5 = [x.view(x.shape[0], *([1] * lead), *x.shape[1:]) for x in walls(vertices, mask)]
+    return _reaches(p.float(), u.float(), radius.float()[..., None], *w5).amin(-1)
 
 
 @torch.no_grad()

@@ -38,7 +38,7 @@ from cueball.courses import (
     cushion_courses,
     impact,
 )
-from cueball.outcomes import Outcome, contact_outcome
+from cueball.outcomes import Outcome, contact_outcome, first_contacts, walls_first
 
 __all__ = ["ALEXNET_KEYS", "Backbone", "build", "CONTACT_FRAMES", "contact_frames", "ConvLayer",
            "CUSHION_GEOMETRY", "DisplacementNet", "GEOMETRY", "Group", "IMPACT_GEOMETRY", "impact",
@@ -437,6 +437,13 @@ class Interaction(nn.Module):
                                      *((via, t) if rel.cushion else (None, None)), scale,
                                      cfg.velocity_scale,
                                      u[:, :, None].expand_as(du) if rel.trust else None)
+            if rel.trust:  # when either ball meets a wall, but the bounce of the course
+                if group.tables is None:
+                    raise ValueError("an ioc model with trust=True needs the worlds' tables "
+                                     "(Group.tables)")
+                course = (*course, *walls_first(p, u, r, group.tables, group.table_mask,
+                                                frames, course[1],
+                                                *((via, t) if rel.cushion else (None, None))))
         return geo, k, course
 
     def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group
@@ -456,7 +463,10 @@ class Interaction(nn.Module):
                                                                    device=z.device))
         links = links[..., None, None].to(m.dtype)  # (B, N, N, 1, 1)
         e = (m * links).sum(2)  # (B, N, W, H)
-        pending = None if course is None else (raw, *course, k * links)
+        if course is not None and len(course) == 4:  # trust: the pairs that meet first
+            course = (*course[:2], first_contacts(course[0], course[2], k * links > 0),
+                      course[3])
+        pending = None if course is None else (raw, *course[:2], k * links, *course[2:])
         return group.rows(self.effect(e)), pending
 
     def correct(self, pending: tuple, u: torch.Tensor, group: Group) -> torch.Tensor:

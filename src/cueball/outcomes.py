@@ -29,18 +29,19 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from cueball.courses import CONTACT_FRAMES, impact, reflect
+from cueball.courses import CONTACT_FRAMES, impact, reflect, wall_frames
 
-__all__ = ["OUTCOME_HIDDEN", "TRUST_AFTER", "TRUST_BEFORE", "Outcome", "contact_outcome"]
+__all__ = ["OUTCOME_HIDDEN", "TRUST_AFTER", "TRUST_BEFORE", "Outcome", "contact_outcome",
+           "first_contacts", "walls_first"]
 
 OUTCOME_HIDDEN = 64
 """Width of the per-horizon layer of :class:`Outcome`."""
-TRUST_AFTER, TRUST_BEFORE = -2.0, -5.0
-"""The trusting gate's starting logits after a contact and before it (sigmoid 0.12 and 0.007):
-a course's outcome is what happens only where nothing comes first, so the gate starts nearly
-shut and learns where to open. Opened to 0.9 after the contact at the start, the cushion
-model's validation loss on rect-3b was 0.082 against 0.034 without the head; at these
-logits, 0.034 (2026-12-24, 4 batches)."""
+TRUST_AFTER, TRUST_BEFORE = 0.0, -5.0
+"""The trusting gate's starting logits after a contact and before it (sigmoid 0.5 and 0.007).
+Only pairs that meet first pull, and only until the receiving ball meets a wall: with that,
+the cushion model's validation loss on rect-3b (4 batches, 2026-12-24) is 0.0330 at these
+logits against 0.0337 without the head (0.0361 with 0.9 after the contact); pulling every
+pair on course, with no wall limit, it was 0.082 at 0.9 after the contact and 0.034 at 0.12."""
 
 
 @torch.no_grad()
@@ -71,6 +72,40 @@ def contact_outcome(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor,
     return torch.where(sooner, via_frames, frames), torch.where(sooner, bounced, change)
 
 
+@torch.no_grad()
+def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch.Tensor,
+                table_mask: torch.Tensor, frames: torch.Tensor, change: torch.Tensor,
+                via: torch.Tensor | None = None, via_frames: torch.Tensor | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+    """When walls come, for the trusting head: per pair ``(B, N, N, W, 1)``, the frames until
+    either ball meets a wall going straight -- but the other's bounce on the pair's course
+    through a cushion, where that course meets first (``via`` / ``via_frames`` as for
+    :func:`contact_outcome`; where the receiving ball is the one that bounces, 0: its own
+    course is not followed) -- and the frames from the contact (``frames``) until the
+    receiving ball, going on with its ``change``, meets a wall. Centres ``p``, motions ``u``
+    ``(B, N, W, 2)``, radii ``r`` ``(B, N)``, the tables."""
+    hit = wall_frames(p, u, r[:, :, None], tables, table_mask)  # (B, N, W)
+    w_i, w_j = hit[:, :, None, :, None], hit[:, None, :, :, None]  # (B, N, N, W, 1) each
+    if via is not None:
+        sooner, mine = via_frames < frames, via[..., 7:8] > 0.5
+        w_i = torch.where(sooner & mine, torch.zeros_like(w_i), w_i)
+        w_j = torch.where(sooner & ~mine, torch.full_like(w_j, torch.inf), w_j)
+    t = frames.clamp_max(CONTACT_FRAMES)
+    at = p[:, :, None] + u[:, :, None] * t  # (B, N, N, W, 2): the receiving ball at contact
+    after = wall_frames(at, u[:, :, None] + change, r[:, :, None, None], tables, table_mask)
+    return torch.minimum(w_i, w_j), after[..., None]
+
+
+def first_contacts(frames: torch.Tensor, walls_first: torch.Tensor, heard: torch.Tensor
+                   ) -> torch.Tensor:
+    """``(B, N, N, W, 1)`` bool: the heard pairs whose contact (``frames``) comes before
+    either ball meets a wall (``walls_first``) and is the earliest heard contact of both."""
+    t = torch.where(heard, frames, torch.full_like(frames, CONTACT_FRAMES))  # (B, N, N, W, 1)
+    earliest = t.amin(2, keepdim=True)  # (B, N, 1, W, 1): each ball's first heard contact
+    return (heard & (frames < CONTACT_FRAMES) & (frames < walls_first) & (frames <= earliest)
+            & (frames <= earliest.transpose(1, 2)))
+
+
 class Outcome(nn.Module):
     """Per-horizon corrections from each pair's contact (module docstring): messages ``m``
     ``(B, N, N, W, H)``, the pairs' contact ``frames`` ``(B, N, N, W, 1)`` and ``change``
@@ -88,10 +123,15 @@ class Outcome(nn.Module):
         nn.init.zeros_(self.out.bias)
 
     def forward(self, m: torch.Tensor, frames: torch.Tensor, change: torch.Tensor,
-                w: torch.Tensor, forecast: torch.Tensor | None = None,
+                w: torch.Tensor, first: torch.Tensor | None = None,
+                after: torch.Tensor | None = None, forecast: torch.Tensor | None = None,
                 now: torch.Tensor | None = None) -> torch.Tensor:
-        """With ``trust``, also the decoder's ``forecast`` ``(B, N, W, h, 2)`` and the balls'
-        motion ``now`` ``(B, N, W, 2)``, px/frame."""
+        """With ``trust``, also which pairs meet ``first`` ``(B, N, N, W, 1)`` (before a wall
+        or another ball: :func:`first_contacts`; only they pull) and the frames ``after``
+        the contact until the receiving ball meets a wall (:func:`walls_first`; no pull
+        beyond), the decoder's
+        ``forecast`` ``(B, N, W, h, 2)`` and the balls' motion ``now`` ``(B, N, W, 2)``,
+        px/frame."""
         vs = self.velocity_scale
         k = torch.arange(1, self.horizon + 1, device=m.device, dtype=m.dtype)  # (h,)
         rel = k - frames.to(m.dtype)  # (B, N, N, W, h): frames of t+k after the contact
@@ -102,9 +142,9 @@ class Outcome(nn.Module):
         w = w.to(m.dtype)[..., None, :]  # (B, N, N, W, 1, 1)
         if self.trust:
             share = rel.clamp(0, 1)  # (B, N, N, W, h)
-            on = ((w[..., 0] > 0) & (frames < CONTACT_FRAMES)).to(m.dtype)  # (B, N, N, W, 1)
+            on = first & (rel <= after)  # (B, N, N, W, h): on course, before the next wall
             logit = TRUST_AFTER * share + TRUST_BEFORE * (1 - share)
-            s = torch.sigmoid(o[..., 0] + logit) * on  # (B, N, N, W, h)
+            s = torch.sigmoid(o[..., 0] + logit) * on.to(m.dtype)  # (B, N, N, W, h)
             goal = now.to(m.dtype)[:, :, None, :, None] + share[..., None] * change[..., None, :]
             pull = (s[..., None] * (goal - forecast.to(m.dtype)[:, :, None])).sum(2)
             return pull / s.sum(2).clamp_min(1)[..., None] + (o[..., 1:] * vs * w).sum(2)
