@@ -195,11 +195,11 @@ def test_a_trusting_head_pulls_the_forecast_toward_the_courses_outcome():
 
 
 def test_trust_is_an_outcome_heads_and_grows_only_from_none(tmp_path):
-    """``trust`` needs ``outcome``; a saved config leaves it out when off (older checkpoints
-    read as before); a trusting head starts from a model without a head, not from a plain
-    head (its weights mean another thing), and not the other way."""
-    with pytest.raises(ValueError, match="trust needs outcome"):
-        RelationConfig(trust=True)
+    """``trust`` is off without ``outcome`` (so ``"outcome": false`` over a trusting preset
+    turns both off); a saved config leaves it out when off (older checkpoints read as
+    before); a trusting head starts from a model without a head, not from a plain head (its
+    weights mean another thing), and not the other way."""
+    assert RelationConfig(trust=True).trust is False
     with pytest.raises(ValueError, match="trust must be true or false"):
         RelationConfig(outcome=True, trust="yes")
     base = configure(resolve("ioc", "debug", "x"), {"model": {"relation": {"outcome": False}}})

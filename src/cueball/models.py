@@ -116,7 +116,7 @@ class RelationConfig:
     """With ``outcome``: each pair on course instead pulls the forecast toward what its contact
     gives on that course (the ball's motion now, plus the change from the contact's frame on),
     by a learned gate per pair and horizon that starts nearly shut
-    (:data:`cueball.outcomes.TRUST_AFTER`)."""
+    (:data:`cueball.outcomes.TRUST_AFTER`). False without ``outcome``."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
@@ -124,8 +124,8 @@ class RelationConfig:
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"relation {name} must be true or false, "
                                  f"got {getattr(self, name)!r}")
-        if self.trust and not self.outcome:
-            raise ValueError("relation trust needs outcome")
+        if not self.outcome:  # no head to trust (so "outcome": false alone turns both off)
+            object.__setattr__(self, "trust", False)
         check_number("relation position_scale", self.position_scale, 0, 1e6, low_open=True)
         check_number("relation reach_frames", self.reach_frames, 0, CONTACT_FRAMES,
                      low_open=True)
