@@ -265,7 +265,9 @@ def test_a_training_batch_groups_what_stepping_groups(data):
 def test_an_oc_checkpoint_starts_an_ioc_model_exactly(data, tmp_path):
     oc_run = resolve("oc", "debug", data / "3b")
     oc_path = train(oc_run, tmp_path / "oc", progress=False)
-    ioc_run = resolve("ioc", "debug", data / "3b", init=str(oc_path))
+    # (the trusting head starts half open after a contact, by design: without it, exactly)
+    ioc_run = resolve("ioc", "debug", data / "3b", init=str(oc_path),
+                      sets={"model": {"relation": {"trust": False}}})
     net = build(ioc_run.model)
     init_from(net, str(oc_path))
     oc = ModelPredictor.load(oc_path)
