@@ -447,7 +447,8 @@ def convert(src: str | os.PathLike, dst: str | os.PathLike, force: bool = False)
 def init_from(model: DisplacementNet, path: str) -> None:
     """Start ``model`` from the weights of checkpoint ``path`` (``--init``): a model of the same
     config, or for an ``ioc`` model also an ``oc`` one of the same sizes, whose weights fill all
-    but the interaction module (which starts at zero: the same predictions as the OC model), or
+    but the interaction module (which starts at zero: the same predictions as the OC model, but
+    where a trusting outcome head pulls), or
     for an ``ioc`` model that sees more pair features (the predicted impact, courses through a
     cushion) also an ``ioc`` one that sees fewer, whose messages' first layer gets zero weights
     for the new features, and whose locality may reach another number of frames (the same
