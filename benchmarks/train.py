@@ -11,7 +11,8 @@ is meant for a GPU; on this CPU it is timed over fewer steps.
     python benchmarks/train.py --precision  # cpu OC with and without bf16 autocast, the ratio
     python benchmarks/train.py --cushion    # cpu IOC on 3 balls with and without the locality
                                             # through one cushion, the ratio
-    python benchmarks/train.py --outcome    # the same with and without the outcome head
+    python benchmarks/train.py --outcome    # the same with and without the preset's outcome
+                                            # head (trusting, since 2026-12-24)
 """
 
 from __future__ import annotations
@@ -127,8 +128,9 @@ def cushion(steps: int = 10) -> None:
 
 
 def outcome(steps: int = 10) -> None:
-    """The ``cpu`` preset's IOC step on 3-ball worlds with the per-horizon contact head
-    (``relation.outcome``) against the preset's IOC without it."""
+    """The ``cpu`` preset's IOC step on 3-ball worlds with its per-horizon contact head
+    (``relation.outcome``, and ``trust`` as the preset has it) against the preset's IOC without
+    it (``"outcome": false`` turns ``trust`` off too)."""
     # A --set of the relation keeps the preset's fields it does not name.
     _ioc_ratio("with the outcome head", {"model": {"relation": {"outcome": True}}},
                {"model": {"relation": {"outcome": False}}}, steps)
