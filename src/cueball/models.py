@@ -113,9 +113,10 @@ class RelationConfig:
     change its contact would give (:class:`cueball.outcomes.Outcome`), instead of leaving the
     step at the contact's frame to the decoder."""
     trust: bool = False
-    """With ``outcome``: each pair on course instead pulls the forecast toward what its contact
-    gives on that course (the ball's motion now, plus the change from the contact's frame on),
-    by a learned gate per pair and horizon that starts nearly shut
+    """With ``outcome``: each pair whose contact comes first instead pulls the forecast toward
+    what its contact gives on that course (the ball's motion now, plus the change from the
+    contact's frame on), until the ball meets a wall, by a learned gate per pair and horizon
+    that starts half open after the contact and nearly shut before it
     (:data:`cueball.outcomes.TRUST_AFTER`). False without ``outcome``."""
 
     def __post_init__(self) -> None:
@@ -463,7 +464,7 @@ class Interaction(nn.Module):
                                                                    device=z.device))
         links = links[..., None, None].to(m.dtype)  # (B, N, N, 1, 1)
         e = (m * links).sum(2)  # (B, N, W, H)
-        if course is not None and len(course) == 4:  # trust: the pairs that meet first
+        if self.config.relation.trust:  # the pairs that meet first, of those heard
             course = (*course[:2], first_contacts(course[0], course[2], k * links > 0),
                       course[3])
         pending = None if course is None else (raw, *course[:2], k * links, *course[2:])

@@ -19,9 +19,9 @@ timed, its t+20 forecast after the contact was 23 degrees off where the course's
 ``RelationConfig.trust`` the head instead pulls the forecast ``u_ik`` toward that outcome,
 ``u_ik + sum_j s_ijk (o_ijk - u_ik) / max(1, sum_j s_ijk)``, where ``o_ijk`` is ball i's
 motion now plus the share of frame t+k after the contact times ``du_ij``, and the gate
-``s_ijk = sigmoid(g_ijk + share TRUST_AFTER + (1 - share) TRUST_BEFORE)`` for pairs on course
-(0 for the others), ``g`` learned from zero: it learns when the course is what happens (no
-wall or third ball first).
+``s_ijk = sigmoid(g_ijk + share TRUST_AFTER + (1 - share) TRUST_BEFORE)`` for the pairs whose
+contact comes first (:func:`first_contacts`) up to the frame the ball meets a wall after it
+(:func:`walls_first`), 0 for the others; ``g`` is learned from zero.
 """
 
 from __future__ import annotations
@@ -90,8 +90,7 @@ def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch
         sooner, mine = via_frames < frames, via[..., 7:8] > 0.5
         w_i = torch.where(sooner & mine, torch.zeros_like(w_i), w_i)
         w_j = torch.where(sooner & ~mine, torch.full_like(w_j, torch.inf), w_j)
-    t = frames.clamp_max(CONTACT_FRAMES)
-    at = p[:, :, None] + u[:, :, None] * t  # (B, N, N, W, 2): the receiving ball at contact
+    at = p[:, :, None] + u[:, :, None] * frames  # (B, N, N, W, 2): the receiving ball at contact
     after = wall_frames(at, u[:, :, None] + change, r[:, :, None, None], tables, table_mask)
     return torch.minimum(w_i, w_j), after[..., None]
 
