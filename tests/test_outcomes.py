@@ -246,3 +246,32 @@ def test_only_first_contacts_pull_and_only_until_the_next_wall():
     sooner[0, 0, 2], sooner[0, 2, 0] = 3.0, 3.0  # ball 0 meets ball 2 first
     assert not first_contacts(sooner, walls, (sooner < 40) & pairs)[0, 0, 1, 0, 0]
     assert not first_contacts(frames, torch.full_like(walls, 5.0), heard)[0, 0, 1, 0, 0]
+
+
+def test_the_next_wall_is_timed_from_the_contact_of_the_course_met():
+    """Ball 1 bounces off the top wall and strikes ball 0, which moves up and left; ball 0
+    then meets the bottom wall. The contact and that wall lie in the simulator's frames: the
+    window after the contact starts where ball 0 is at the course's contact, not where its
+    straight course (which never meets ball 1) would leave it."""
+    pos, vel, radii = [(150.0, 30.0), (100.0, 60.0)], [(-1.0, 0.5), (2.5, 5.0)], [6.0, 9.0]
+    world = World(Table.rectangle(W, H, clearance=1.0), np.array(pos), radii=np.array(radii),
+                  velocities=np.array(vel))
+    ev = simulate(world, 60).events
+    mine = ev[(ev[:, 2] == 0) | (ev[:, 3] == 0)]
+    assert mine[0, 3] == 1 and mine[1, 3] == -1  # ball 0: the contact, then a wall
+    p = torch.tensor(pos)[None, :, None]  # (1, 2, 1, 2)
+    u = torch.tensor(vel)[None, :, None]
+    r = torch.tensor([radii])
+    d, du = p[:, None] - p[:, :, None], u[:, None] - u[:, :, None]
+    r_other, r_self = r[:, None, :, None, None], r[:, :, None, None, None]
+    frames = contact_frames(d, du, (r_other + r_self).expand(*d.shape[:-1], 1))
+    table = torch.tensor([[[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]]])
+    mask = torch.ones((1, 4), dtype=torch.bool)
+    via, t = cushion_courses(p, u, r, table, mask, 100.0, 10.0)
+    met, change = contact_outcome(d, du, frames, r_other, r_self, via, t, 100.0, 10.0,
+                                  u[:, :, None].expand_as(du))
+    walls, after = walls_first(p, u, r, table, mask, frames, change, via, t)
+    contact = met[0, 0, 1, 0, 0].item()
+    assert frames[0, 0, 1, 0, 0].item() == 40 and mine[0, 1] - 1 < contact <= mine[0, 1]
+    assert mine[1, 1] - 1 < contact + after[0, 0, 1, 0, 0].item() <= mine[1, 1]
+    assert walls[0, 0, 1, 0, 0].item() > contact  # ball 1's bounce is its course's

@@ -81,8 +81,9 @@ def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch
     either ball meets a wall going straight -- but the other's bounce on the pair's course
     through a cushion, where that course meets first (``via`` / ``via_frames`` as for
     :func:`contact_outcome`; where the receiving ball is the one that bounces, 0: its own
-    course is not followed) -- and the frames from the contact (``frames``) until the
-    receiving ball, going on with its ``change``, meets a wall. Centres ``p``, motions ``u``
+    course is not followed) -- and the frames from the contact until the receiving ball,
+    going on with its ``change``, meets a wall (the contact of the course that meets first:
+    straight, ``frames``, or through a cushion, ``via_frames``). Centres ``p``, motions ``u``
     ``(B, N, W, 2)``, radii ``r`` ``(B, N)``, the tables."""
     hit = wall_frames(p, u, r[:, :, None], tables, table_mask)  # (B, N, W)
     w_i, w_j = hit[:, :, None, :, None], hit[:, None, :, :, None]  # (B, N, N, W, 1) each
@@ -90,6 +91,7 @@ def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch
         sooner, mine = via_frames < frames, via[..., 7:8] > 0.5
         w_i = torch.where(sooner & mine, torch.zeros_like(w_i), w_i)
         w_j = torch.where(sooner & ~mine, torch.full_like(w_j, torch.inf), w_j)
+        frames = torch.where(sooner, via_frames, frames)  # the contact of the course met
     at = p[:, :, None] + u[:, :, None] * frames  # (B, N, N, W, 2): the receiving ball at contact
     after = wall_frames(at, u[:, :, None] + change, r[:, :, None, None], tables, table_mask)
     return torch.minimum(w_i, w_j), after[..., None]
