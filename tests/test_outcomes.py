@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from cueball.courses import contact_frames, cushion_courses
+from cueball.courses import contact_frames, cushion_courses, reflect
 from cueball.models import Group, RelationConfig, build
 from cueball.outcomes import (
     TRUST_AFTER,
@@ -147,8 +147,8 @@ def test_a_trusting_head_pulls_the_forecast_toward_the_courses_outcome():
     ``s_k (now_i + share_k du_ij - forecast_ik)``, ``s_k`` the sigmoid of the starting logits
     blended by ``share_k``,
     averaged over the pairs that pull where their gates sum past 1; the others (not ``first``)
-    do not pull. A gate opened fully gives the course's outcome, until the ball meets a
-    wall."""
+    do not pull. A gate opened fully gives the course's outcome, bounced in the wall the
+    ball meets after the contact, until it meets the next."""
     head = Outcome(hidden=4, horizon=12, velocity_scale=10.0, trust=True)
     g = torch.Generator().manual_seed(0)
     m = torch.randn((1, 3, 3, 1, 4), generator=g)
@@ -167,7 +167,10 @@ def test_a_trusting_head_pulls_the_forecast_toward_the_courses_outcome():
     first = torch.zeros((1, 3, 3, 1, 1), dtype=torch.bool)
     first[0, 0, 1], first[0, 0, 2] = True, True  # (both pull here, to test the average)
     after = torch.full((1, 3, 3, 1, 1), torch.inf)
-    out = head(m, frames, change, w, first, after, forecast, now).detach()  # (1, 3, 1, 12, 2)
+    normal = torch.zeros((1, 3, 3, 1, 2))
+    walls = {"after": after, "normal": normal, "until": after.clone()}
+    out = head(m, frames, change, w, first, **walls, forecast=forecast, now=now).detach()
+    # (1, 3, 1, 12, 2)
     k = np.arange(1, 13)
     def gate(f):
         share = np.clip(k - f, 0, 1)
@@ -184,11 +187,19 @@ def test_a_trusting_head_pulls_the_forecast_toward_the_courses_outcome():
     assert (out[0, 1:] == 0).all()
     with torch.no_grad():  # the gate wide open: the forecast becomes the course's outcome
         head.out.bias[0] = 50.0
-    after[0, 0, 1] = 3.0  # ... until the ball meets a wall 3 frames after the contact
+    # ... bouncing off a wall of normal (-0.6, 0.8) 3 frames after the contact, up to the
+    # next wall 4 frames after it
+    walls["after"][0, 0, 1], walls["until"][0, 0, 1] = 3.0, 4.0
+    walls["normal"][0, 0, 1] = torch.tensor([-0.6, 0.8])
     out = head(m[:, :2, :2], frames[:, :2, :2], change[:, :2, :2], w[:, :2, :2],
-               first[:, :2, :2], after[:, :2, :2], forecast[:, :2], now[:, :2]).detach()
-    goal = now[0, 0, 0].numpy() + np.clip(k - 7.5, 0, 1)[:, None] * np.array([2.0, -1.0])
-    until = k - 7.5 <= 3  # t+1 .. t+10
+               first[:, :2, :2], **{key: x[:, :2, :2] for key, x in walls.items()},
+               forecast=forecast[:, :2], now=now[:, :2]).detach()
+    v = now[0, 0, 0].numpy() + np.array([2.0, -1.0])
+    bounced = reflect(torch.tensor(v), torch.tensor([-0.6, 0.8])).numpy()
+    rel = k - 7.5
+    goal = (v - (1 - np.clip(rel, 0, 1))[:, None] * np.array([2.0, -1.0])
+            + np.clip(rel - 3, 0, 1)[:, None] * (bounced - v))
+    until = rel <= 4  # t+1 .. t+11, the last half past the wall
     np.testing.assert_allclose((forecast[0, 0, 0] + out[0, 0, 0]).numpy()[until], goal[until],
                                atol=1e-5)
     np.testing.assert_allclose(out[0, 0, 0].numpy()[~until], 0, atol=1e-6)
@@ -218,11 +229,12 @@ def test_trust_is_an_outcome_heads_and_grows_only_from_none(tmp_path):
                 init_from(build(want.model), str(path))
 
 
-def test_only_first_contacts_pull_and_only_until_the_next_wall():
+def test_only_first_contacts_pull_and_walls_come_after_the_contact():
     """Ball 1 (x 60, 4 px/frame) strikes ball 0 at rest (x 100) in 7 frames on a 200 x 100
-    table; ball 0 then goes on at 4 px/frame and meets its line (x 194) 23.5 frames later;
-    ball 1 alone would meet its line in 33.5. A third ball that ball 0 meets sooner, or a wall
-    that one of the pair meets before the contact, makes the pair not the first."""
+    table; ball 0 then goes on at 4 px/frame and meets its line (x 194) 23.5 frames later,
+    and the left one 47 after that; ball 1 alone would meet its line in 33.5. A third ball
+    that ball 0 meets sooner, or a wall that one of the pair meets before the contact, makes
+    the pair not the first."""
     p = torch.tensor([[100.0, 50.0], [60.0, 50.0], [100.0, 20.0]])[None, :, None]  # (1,3,1,2)
     u = torch.tensor([[0.0, 0.0], [4.0, 0.0], [0.0, 0.0]])[None, :, None]
     r = torch.full((1, 3), 6.0)
@@ -233,10 +245,12 @@ def test_only_first_contacts_pull_and_only_until_the_next_wall():
     _, change = contact_outcome(d, du, frames, r[:, None, :, None, None],
                                 r[:, :, None, None, None], motion=u[:, :, None].expand_as(du))
     table = torch.tensor([[[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]]])
-    walls, after = walls_first(p, u, r, table, torch.ones((1, 4), dtype=torch.bool), frames,
-                               change)
+    walls, after, normal, until = walls_first(p, u, r, table, torch.ones((1, 4), dtype=torch.bool),
+                                              frames, change)
     assert frames[0, 0, 1, 0, 0].item() == pytest.approx(7.0)
     assert after[0, 0, 1, 0, 0].item() == pytest.approx(23.5)
+    assert normal[0, 0, 1, 0].tolist() == [-1.0, 0.0]  # the right wall; then the left, 188 px on
+    assert until[0, 0, 1, 0, 0].item() == pytest.approx(23.5 + 188 / 4)
     assert walls[0, 0, 1, 0, 0].item() == pytest.approx(33.5)
     pairs = ~torch.eye(3, dtype=torch.bool)[None, :, :, None, None]  # (a ball is not heard)
     heard = (frames < 40) & pairs
@@ -248,17 +262,25 @@ def test_only_first_contacts_pull_and_only_until_the_next_wall():
     assert not first_contacts(frames, torch.full_like(walls, 5.0), heard)[0, 0, 1, 0, 0]
 
 
-def test_the_next_wall_is_timed_from_the_contact_of_the_course_met():
-    """Ball 1 bounces off the top wall and strikes ball 0, which moves up and left; ball 0
-    then meets the bottom wall. The contact and that wall lie in the simulator's frames: the
-    window after the contact starts where ball 0 is at the course's contact, not where its
-    straight course (which never meets ball 1) would leave it."""
-    pos, vel, radii = [(150.0, 30.0), (100.0, 60.0)], [(-1.0, 0.5), (2.5, 5.0)], [6.0, 9.0]
+@pytest.mark.parametrize("case", ["the other bounces", "this one bounces"])
+def test_the_walls_after_a_contact_are_timed_from_the_contact_of_the_course_met(case):
+    """Through a cushion, ball 0 meets ball 1 and then two walls. The other bounces: ball 1
+    bounces off the top wall and strikes ball 0, moving (its straight course never meets ball
+    1). This one bounces: ball 0 bounces off the top wall and strikes ball 1 at rest. The
+    contact and both walls lie in the simulator's frames, timed from where ball 0 is at the
+    course's contact; its motion after the first wall is the course's outcome bounced in that
+    wall's normal; the pair meets first (the course's bounce is not a wall before it)."""
+    radii = [6.0, 9.0]
+    pos, vel = {"the other bounces": ([(150.0, 30.0), (100.0, 60.0)], [(-1.0, 0.5), (2.5, 5.0)]),
+                "this one bounces": ([(100.0, 60.0), (150.0, 30.0)], [(2.5, 5.0), (0.0, 0.0)]),
+                }[case]
     world = World(Table.rectangle(W, H, clearance=1.0), np.array(pos), radii=np.array(radii),
                   velocities=np.array(vel))
-    ev = simulate(world, 60).events
-    mine = ev[(ev[:, 2] == 0) | (ev[:, 3] == 0)]
-    assert mine[0, 3] == 1 and mine[1, 3] == -1  # ball 0: the contact, then a wall
+    roll = simulate(world, 120)
+    ev = roll.events[roll.events[:, 2] == 0]  # ball 0's (world, frame, 0, other)
+    c = int(np.flatnonzero(ev[:, 3] == 1)[0])
+    assert (ev[c + 1:c + 3, 3] == -1).all()  # the contact, then two walls
+    hit, second = ev[c + 1, 1], ev[c + 2, 1]
     p = torch.tensor(pos)[None, :, None]  # (1, 2, 1, 2)
     u = torch.tensor(vel)[None, :, None]
     r = torch.tensor([radii])
@@ -270,8 +292,14 @@ def test_the_next_wall_is_timed_from_the_contact_of_the_course_met():
     via, t = cushion_courses(p, u, r, table, mask, 100.0, 10.0)
     met, change = contact_outcome(d, du, frames, r_other, r_self, via, t, 100.0, 10.0,
                                   u[:, :, None].expand_as(du))
-    walls, after = walls_first(p, u, r, table, mask, frames, change, via, t)
+    walls, after, normal, until = walls_first(p, u, r, table, mask, frames, change, via, t,
+                                              100.0, 10.0)
     contact = met[0, 0, 1, 0, 0].item()
-    assert frames[0, 0, 1, 0, 0].item() == 40 and mine[0, 1] - 1 < contact <= mine[0, 1]
-    assert mine[1, 1] - 1 < contact + after[0, 0, 1, 0, 0].item() <= mine[1, 1]
-    assert walls[0, 0, 1, 0, 0].item() > contact  # ball 1's bounce is its course's
+    assert frames[0, 0, 1, 0, 0].item() == 40 and ev[c, 1] - 1 < contact <= ev[c, 1]
+    assert hit - 1 < contact + after[0, 0, 1, 0, 0].item() <= hit
+    assert second - 1 < contact + until[0, 0, 1, 0, 0].item() <= second
+    v = u[0, 0, 0] + change[0, 0, 1, 0]
+    np.testing.assert_allclose(reflect(v, normal[0, 0, 1, 0]).numpy(),
+                               roll.velocities[0, hit + 1, 0], atol=1e-4)
+    heard = (met < 40) & ~torch.eye(2, dtype=torch.bool)[None, :, :, None, None]
+    assert walls[0, 0, 1, 0, 0].item() > contact and first_contacts(met, walls, heard)[0, 0, 1]

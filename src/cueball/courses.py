@@ -17,7 +17,8 @@ import torch
 from cueball.scene import edge_ends
 
 __all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "IMPACT_GEOMETRY", "contact_frames",
-           "cushion_courses", "impact", "reflect", "wall_frames", "walls"]
+           "cushion_courses", "impact", "reflect", "wall_frames", "wall_hits",
+           "walls"]
 
 CONTACT_FRAMES = 40.0
 """Frames to contact are clipped to this (a pair not on course to meet gets it) and divided."""
@@ -106,15 +107,26 @@ def _reaches(p, u, radius, start, tangent, length, normal, ok):
 
 
 @torch.no_grad()
-def wall_frames(p: torch.Tensor, u: torch.Tensor, radius: torch.Tensor, vertices: torch.Tensor,
-                mask: torch.Tensor) -> torch.Tensor:
-    """Frames until each disc going straight reaches a wall (its line ``radius`` inside):
-    centres ``p`` ``(B, ..., 2)``, motions ``u`` alike, ``radius`` broadcastable to ``p``
-    without its last axis, tables as for :func:`cushion_courses` -> ``(B, ...)`` (inf where
-    none is reached)."""
+def wall_hits(p: torch.Tensor, u: torch.Tensor, radius: torch.Tensor, vertices: torch.Tensor,
+              mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Frames until each disc going straight reaches a wall (its line ``radius`` inside), and
+    that wall's inward unit normal: centres ``p`` ``(B, ..., 2)``, motions ``u`` alike,
+    ``radius`` broadcastable to ``p`` without its last axis, tables as for
+    :func:`cushion_courses` -> ``(B, ...)`` (inf where none is reached) and ``(B, ..., 2)``
+    (that of the table's first wall where none is)."""
     lead = p.dim() - 2
     w5 = [x.view(x.shape[0], *([1] * lead), *x.shape[1:]) for x in walls(vertices, mask)]
-    return _reaches(p.float(), u.float(), radius.float()[..., None], *w5).amin(-1)
+    t = _reaches(p.float(), u.float(), radius.float()[..., None], *w5)  # (B, ..., E)
+    frames, which = t.min(-1)
+    normal = w5[3].expand(*t.shape, 2)  # (B, ..., E, 2)
+    return frames, torch.gather(normal, -2, which[..., None, None].expand(*which.shape, 1, 2)
+                                ).squeeze(-2)
+
+
+def wall_frames(p: torch.Tensor, u: torch.Tensor, radius: torch.Tensor, vertices: torch.Tensor,
+                mask: torch.Tensor) -> torch.Tensor:
+    """The frames of :func:`wall_hits` alone."""
+    return wall_hits(p, u, radius, vertices, mask)[0]
 
 
 @torch.no_grad()

@@ -444,7 +444,8 @@ class Interaction(nn.Module):
                                      "(Group.tables)")
                 course = (*course, *walls_first(p, u, r, group.tables, group.table_mask,
                                                 frames, course[1],
-                                                *((via, t) if rel.cushion else (None, None))))
+                                                *((via, t) if rel.cushion else (None, None)),
+                                                scale, cfg.velocity_scale))
         return geo, k, course
 
     def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group
@@ -466,7 +467,7 @@ class Interaction(nn.Module):
         e = (m * links).sum(2)  # (B, N, W, H)
         if self.config.relation.trust:  # the pairs that meet first, of those heard
             course = (*course[:2], first_contacts(course[0], course[2], k * links > 0),
-                      course[3])
+                      *course[3:])
         pending = None if course is None else (raw, *course[:2], k * links, *course[2:])
         return group.rows(self.effect(e)), pending
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from cueball.courses import CONTACT_FRAMES, impact, reflect, wall_frames
+from cueball.courses import CONTACT_FRAMES, impact, reflect, wall_frames, wall_hits
 
 __all__ = ["OUTCOME_HIDDEN", "TRUST_AFTER", "TRUST_BEFORE", "Outcome", "contact_outcome",
            "first_contacts", "walls_first"]
@@ -75,26 +75,40 @@ def contact_outcome(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor,
 @torch.no_grad()
 def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch.Tensor,
                 table_mask: torch.Tensor, frames: torch.Tensor, change: torch.Tensor,
-                via: torch.Tensor | None = None, via_frames: torch.Tensor | None = None
-                ) -> tuple[torch.Tensor, torch.Tensor]:
-    """When walls come, for the trusting head: per pair ``(B, N, N, W, 1)``, the frames until
-    either ball meets a wall going straight -- but the other's bounce on the pair's course
-    through a cushion, where that course meets first (``via`` / ``via_frames`` as for
-    :func:`contact_outcome`; where the receiving ball is the one that bounces, 0: its own
-    course is not followed) -- and the frames from the contact until the receiving ball,
-    going on with its ``change``, meets a wall (the contact of the course that meets first:
-    straight, ``frames``, or through a cushion, ``via_frames``). Centres ``p``, motions ``u``
-    ``(B, N, W, 2)``, radii ``r`` ``(B, N)``, the tables."""
-    hit = wall_frames(p, u, r[:, :, None], tables, table_mask)  # (B, N, W)
+                via: torch.Tensor | None = None, via_frames: torch.Tensor | None = None,
+                position_scale: float = 1.0, velocity_scale: float = 1.0
+                ) -> tuple[torch.Tensor, ...]:
+    """When walls come, for the trusting head, per pair: the frames until either ball meets
+    a wall going straight, but the bounce of the pair's course through a cushion where that
+    course meets first (``via`` / ``via_frames`` as for :func:`contact_outcome`); from the
+    contact of the course that meets first, the frames until the receiving ball, going on
+    with its ``change``, meets a wall, that wall's inward normal, and the frames until it
+    meets the next wall after that bounce. Centres ``p``, motions ``u`` ``(B, N, W, 2)``,
+    radii ``r`` ``(B, N)``, the tables -> ``(B, N, N, W, 1)``, ``(B, N, N, W, 1)``,
+    ``(B, N, N, W, 2)``, ``(B, N, N, W, 1)``."""
+    hit, hit_normal = wall_hits(p, u, r[:, :, None], tables, table_mask)  # (B, N, W), (.., 2)
     w_i, w_j = hit[:, :, None, :, None], hit[:, None, :, :, None]  # (B, N, N, W, 1) each
-    if via is not None:
-        sooner, mine = via_frames < frames, via[..., 7:8] > 0.5
-        w_i = torch.where(sooner & mine, torch.zeros_like(w_i), w_i)
-        w_j = torch.where(sooner & ~mine, torch.full_like(w_j, torch.inf), w_j)
-        frames = torch.where(sooner, via_frames, frames)  # the contact of the course met
     at = p[:, :, None] + u[:, :, None] * frames  # (B, N, N, W, 2): the receiving ball at contact
-    after = wall_frames(at, u[:, :, None] + change, r[:, :, None, None], tables, table_mask)
-    return torch.minimum(w_i, w_j), after[..., None]
+    if via is not None:
+        sooner, mine, wall = via_frames < frames, via[..., 7:8] > 0.5, via[..., 5:7]
+        # a bouncing ball's first wall must be its course's: then that bounce is no wall first
+        own_i = (hit_normal[:, :, None] * wall).sum(-1, keepdim=True) > 0.999
+        own_j = (hit_normal[:, None] * wall).sum(-1, keepdim=True) > 0.999
+        w_i = torch.where(sooner & mine & own_i, torch.full_like(w_i, torch.inf), w_i)
+        w_j = torch.where(sooner & ~mine & own_j, torch.full_like(w_j, torch.inf), w_j)
+        t = torch.where(sooner, via_frames, frames)
+        # where it bounced, the other's centre at contact less their offset, mirrored back
+        offset = via[..., 0:2] * position_scale + via[..., 2:4] * velocity_scale * t
+        bounced = p[:, None] + u[:, None] * t - reflect(offset, wall)
+        at = torch.where(sooner & mine, bounced, p[:, :, None] + u[:, :, None] * t)
+    v = u[:, :, None] + change  # (B, N, N, W, 2): the receiving ball after the contact
+    radius = r[:, :, None, None]
+    after, normal = wall_hits(at, v, radius, tables, table_mask)  # (B, N, N, W), (.., 2)
+    met = torch.isfinite(after)
+    there = at + v * torch.where(met, after, torch.zeros_like(after))[..., None]
+    again = wall_frames(there, reflect(v, normal), radius, tables, table_mask)
+    until = torch.where(met, after + again, after)
+    return torch.minimum(w_i, w_j), after[..., None], normal, until[..., None]
 
 
 def first_contacts(frames: torch.Tensor, walls_first: torch.Tensor, heard: torch.Tensor
@@ -125,14 +139,15 @@ class Outcome(nn.Module):
 
     def forward(self, m: torch.Tensor, frames: torch.Tensor, change: torch.Tensor,
                 w: torch.Tensor, first: torch.Tensor | None = None,
-                after: torch.Tensor | None = None, forecast: torch.Tensor | None = None,
+                after: torch.Tensor | None = None, normal: torch.Tensor | None = None,
+                until: torch.Tensor | None = None, forecast: torch.Tensor | None = None,
                 now: torch.Tensor | None = None) -> torch.Tensor:
         """With ``trust``, also which pairs meet ``first`` ``(B, N, N, W, 1)`` (before a wall
-        or another ball: :func:`first_contacts`; only they pull) and the frames ``after``
-        the contact until the receiving ball meets a wall (:func:`walls_first`; no pull
-        beyond), the decoder's
-        ``forecast`` ``(B, N, W, h, 2)`` and the balls' motion ``now`` ``(B, N, W, 2)``,
-        px/frame."""
+        or another ball: :func:`first_contacts`; only they pull); the frames ``after`` the
+        contact until the receiving ball meets a wall, that wall's ``normal``
+        ``(B, N, N, W, 2)`` (the course's outcome bounces there) and the frames ``until``
+        the next wall (no pull beyond; all :func:`walls_first`); the decoder's ``forecast``
+        ``(B, N, W, h, 2)`` and the balls' motion ``now`` ``(B, N, W, 2)``, px/frame."""
         vs = self.velocity_scale
         k = torch.arange(1, self.horizon + 1, device=m.device, dtype=m.dtype)  # (h,)
         rel = k - frames.to(m.dtype)  # (B, N, N, W, h): frames of t+k after the contact
@@ -143,10 +158,13 @@ class Outcome(nn.Module):
         w = w.to(m.dtype)[..., None, :]  # (B, N, N, W, 1, 1)
         if self.trust:
             share = rel.clamp(0, 1)  # (B, N, N, W, h)
-            on = first & (rel <= after)  # (B, N, N, W, h): on course, before the next wall
+            on = first & (rel <= until)  # (B, N, N, W, h): on course, to the second wall
             logit = TRUST_AFTER * share + TRUST_BEFORE * (1 - share)
             s = torch.sigmoid(o[..., 0] + logit) * on.to(m.dtype)  # (B, N, N, W, h)
-            goal = now.to(m.dtype)[:, :, None, :, None] + share[..., None] * change[..., None, :]
+            v = now.to(m.dtype)[:, :, None, :, None] + change[..., None, :]  # (.., 1, 2): after
+            bounce = (rel - after).clamp(0, 1)[..., None]  # (B, N, N, W, h, 1): past the wall
+            goal = (v - (1 - share[..., None]) * change[..., None, :]
+                    + bounce * (reflect(v, normal.to(m.dtype)[..., None, :]) - v))
             pull = (s[..., None] * (goal - forecast.to(m.dtype)[:, :, None])).sum(2)
             return pull / s.sum(2).clamp_min(1)[..., None] + (o[..., 1:] * vs * w).sum(2)
         corr = o[..., :1] * change[..., None, :] + o[..., 1:] * vs  # (B, N, N, W, h, 2)
