@@ -18,9 +18,11 @@ timed, its t+20 forecast after the contact was 23 degrees off where the course's
 (the motion now plus ``du``, folded in the walls) was 6.5 (ad hoc, 60 sequences). With
 ``RelationConfig.trust`` the head instead pulls the forecast ``u_ik`` toward that outcome,
 ``u_ik + sum_j s_ijk (o_ijk - u_ik) / max(1, sum_j s_ijk)``, where ``o_ijk`` is ball i's
-motion now plus the share of frame t+k after the contact times ``du_ij``, and the gate
+motion now plus the share of frame t+k after the contact times ``du_ij`` -- mirrored in the
+wall the ball meets after the contact, for the share of the frame past it -- and the gate
 ``s_ijk = sigmoid(g_ijk + share TRUST_AFTER + (1 - share) TRUST_BEFORE)`` for the pairs whose
-contact comes first (:func:`first_contacts`) up to the frame the ball meets a wall after it
+contact comes first (:func:`first_contacts`; a ball's bounce on the pair's own course through
+a cushion does not count) up to the frame the ball meets a second wall after the contact
 (:func:`walls_first`), 0 for the others; ``g`` is learned from zero.
 """
 
@@ -38,10 +40,11 @@ OUTCOME_HIDDEN = 64
 """Width of the per-horizon layer of :class:`Outcome`."""
 TRUST_AFTER, TRUST_BEFORE = 0.0, -5.0
 """The trusting gate's starting logits after a contact and before it (sigmoid 0.5 and 0.007).
-Only pairs that meet first pull, and only until the receiving ball meets a wall: with that,
-the cushion model's validation loss on rect-3b (4 batches, 2026-12-24) is 0.0330 at these
-logits against 0.0337 without the head (0.0361 with 0.9 after the contact); pulling every
-pair on course, with no wall limit, it was 0.082 at 0.9 after the contact and 0.034 at 0.12."""
+The cushion model's validation loss on rect-3b (4 batches) with a trusting head at these
+logits, against 0.0337 without one: 0.0303 as it is (0.0308, 0.0315 and 0.0333 at sigmoid
+0.27, 0.73 and 0.88 after the contact); 0.0330 stopping at the first wall after the contact
+and leaving out receiving balls that bounce first (the first version; 0.0361 at 0.9); 0.082
+pulling every pair on course with no wall limit (0.034 at 0.12)."""
 
 
 @torch.no_grad()
