@@ -160,7 +160,9 @@ def _group(pos, disp, radii, real):
 @pytest.mark.parametrize("relation", [{}, {"impact": True}, {"cushion": True},
                                       {"cushion": True, "reach_frames": 30.0}, {"outcome": True},
                                       {"cushion": True, "outcome": True},
-                                      {"cushion": True, "outcome": True, "trust": True}])
+                                      {"cushion": True, "outcome": True, "trust": True},
+                                      {"cushion": True, "outcome": True, "trust": True,
+                                       "own": True}])
 def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     torch.manual_seed(0)
     cfg = ModelConfig(kind="ioc", encoder=16, lstm=16, image_px=16, in_channels=4,
@@ -206,16 +208,19 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     far_disp[:, 3] = [[5.0, 5.0], [-5.0, 0.0]]  # moving away
     with_far = _sent(inter, z, f, _group(far_pos, far_disp, radii, real))
     assert torch.allclose(with_far[keep], three, atol=1e-5)
-    # A ball alone in its world receives nothing.
+    # A ball alone in its world receives nothing (with ``own``, its own course pulls it:
+    # tests/test_outcomes.py).
     alone = _sent(inter, z[:1], f[:1],
                   _group(pos[:1, :1], disp[:1, :1], radii[:1, :1], real[:1, :1]))
-    assert alone.abs().max() == 0
+    assert alone.abs().max() == 0 or relation.get("own")
 
 
 @pytest.mark.parametrize("relation", [{"cushion": False, "reach_frames": 20.0, "outcome": False},
                                       {"cushion": True, "reach_frames": 30.0, "outcome": False},
                                       {"cushion": True, "reach_frames": 24.0, "outcome": True},
-                                      {"cushion": True, "outcome": True, "trust": True}])
+                                      {"cushion": True, "outcome": True, "trust": True},
+                                      {"cushion": True, "outcome": True, "trust": True,
+                                       "own": True}])
 def test_stepping_equals_the_teacher_forced_pass(data, relation):
     """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the
     predictor interface (pairs grouped by world each frame) give the same scores."""

@@ -12,9 +12,11 @@ from cueball.models import Group, RelationConfig, build
 from cueball.outcomes import (
     TRUST_AFTER,
     TRUST_BEFORE,
+    TRUST_OWN,
     Outcome,
     contact_outcome,
     first_contacts,
+    own_course,
     walls_first,
 )
 from cueball.physics import simulate
@@ -219,8 +221,14 @@ def test_trust_is_an_outcome_heads_and_grows_only_from_none(tmp_path):
     assert "trust" not in plain.model.to_dict()["relation"]
     assert trusting.model.to_dict()["relation"]["trust"] is True
     assert build(trusting.model).interaction.outcome.trust
-    for i, (have, want, ok) in enumerate(((base, trusting, True), (plain, trusting, False),
-                                          (trusting, plain, False))):
+    _check_growth(tmp_path, ((base, trusting, True), (plain, trusting, False),
+                             (trusting, plain, False)))
+
+
+def _check_growth(tmp_path, cases) -> None:
+    """Each (have, want, ok): a model of ``want`` starts from a checkpoint of ``have`` (or
+    refuses to, where not ``ok``)."""
+    for i, (have, want, ok) in enumerate(cases):
         path = save_checkpoint(tmp_path / f"{i}.safetensors", build(have.model), have, 0)
         if ok:
             init_from(build(want.model), str(path))
@@ -303,3 +311,73 @@ def test_the_walls_after_a_contact_are_timed_from_the_contact_of_the_course_met(
                                roll.velocities[0, hit + 1, 0], atol=1e-4)
     heard = (met < 40) & ~torch.eye(2, dtype=torch.bool)[None, :, :, None, None]
     assert walls[0, 0, 1, 0, 0].item() > contact and first_contacts(met, walls, heard)[0, 0, 1]
+
+
+def test_a_balls_own_course_is_its_push_and_its_walls():
+    """A ball pushed on a 200 x 100 table: its own course's motion is the simulator's first
+    step (``F / m``, the contract's mass), and its next two walls lie in the simulator's
+    frames, the motion past the first mirrored in that wall's normal."""
+    world = World(Table.rectangle(W, H, clearance=1.0), np.array([[80.0, 40.0]]),
+                  radii=np.array([7.0]), forces=np.array([[5000.0, 600.0]]))
+    roll = simulate(world, 120)
+    walls = roll.events[:, 1]
+    assert len(walls) >= 2 and (roll.events[:, 3] == -1).all()
+    p = torch.tensor([[[[80.0, 40.0]]]])  # (1, 1, 1, 2)
+    table = torch.tensor([[[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]]])
+    v, after, normal, until = own_course(p, torch.zeros_like(p), torch.tensor([[7.0]]),
+                                         torch.tensor([[[[5000.0, 600.0]]]]), table,
+                                         torch.ones((1, 4), dtype=torch.bool))
+    np.testing.assert_allclose(v[0, 0, 0].numpy(), world.initial_velocities()[0], rtol=1e-6)
+    np.testing.assert_allclose(v[0, 0, 0].numpy(), roll.velocities[0, 1, 0], rtol=1e-6)
+    assert walls[0] - 1 < after.item() <= walls[0] and walls[1] - 1 < until.item() <= walls[1]
+    np.testing.assert_allclose(reflect(v[0, 0, 0], normal[0, 0, 0]).numpy(),
+                               roll.velocities[0, walls[0] + 1, 0], atol=1e-5)
+
+
+def test_the_own_course_pulls_up_to_the_earliest_heard_contact():
+    """With ``own`` and its gate at the start, a ball's forecast for t+k moves by
+    ``s (v - forecast_k)`` (``s`` = sigmoid(TRUST_OWN), ``v`` its course's motion, mirrored past
+    its wall), shared with the pairs that pull, as far as its earliest heard contact (the
+    share of that frame before it); a ball that hears none is pulled at every horizon."""
+    head = Outcome(hidden=4, horizon=12, velocity_scale=10.0, trust=True, own=True)
+    g = torch.Generator().manual_seed(1)
+    m = torch.randn((1, 2, 2, 1, 4), generator=g)
+    frames = torch.full((1, 2, 2, 1, 1), 40.0)
+    frames[0, 0, 1], frames[0, 1, 0] = 6.5, 6.5  # heard, not first: it does not pull
+    w = torch.zeros((1, 2, 2, 1, 1))
+    w[0, 0, 1] = 0.7
+    first = torch.zeros((1, 2, 2, 1, 1), dtype=torch.bool)
+    pairs = {"after": torch.full((1, 2, 2, 1, 1), torch.inf),
+             "normal": torch.zeros((1, 2, 2, 1, 2)),
+             "until": torch.full((1, 2, 2, 1, 1), torch.inf)}
+    v = torch.tensor([[[[3.0, -1.0]], [[0.5, 2.0]]]])  # (1, 2, 1, 2)
+    after = torch.tensor([[[4.0], [torch.inf]]])  # ball 0 meets a wall 4 frames on
+    normal = torch.tensor([[[[-1.0, 0.0]], [[1.0, 0.0]]]])
+    until = torch.full((1, 2, 1), torch.inf)
+    now = torch.zeros((1, 2, 1, 2))
+    forecast = torch.randn((1, 2, 1, 12, 2), generator=g)
+    out = head(m, frames, torch.zeros((1, 2, 2, 1, 2)), w, first, **pairs,
+               own=(v, after, normal, until), forecast=forecast, now=now).detach()
+    s = 1 / (1 + np.exp(-TRUST_OWN))
+    k = np.arange(1, 13)
+    bounce = np.clip(k - 4.0, 0, 1)[:, None]
+    goal0 = np.array([3.0, -1.0]) + bounce * (np.array([-3.0, -1.0]) - np.array([3.0, -1.0]))
+    on0 = 1 - np.clip(k - 6.5, 0, 1)  # up to the contact heard 6.5 frames on
+    want0 = (s * on0)[:, None] * (goal0 - forecast[0, 0, 0].numpy())
+    want0 /= np.maximum(1, s * on0)[:, None]
+    np.testing.assert_allclose(out[0, 0, 0].numpy(), want0, atol=1e-5)
+    want1 = s * (np.array([0.5, 2.0]) - forecast[0, 1, 0].numpy())  # hears nothing
+    np.testing.assert_allclose(out[0, 1, 0].numpy(), want1, atol=1e-5)
+
+
+def test_own_is_a_trusting_heads_and_grows_from_one(tmp_path):
+    """``own`` is off without ``trust``, left out of a saved config when off; an own course
+    starts from a trusting model (its gate new), not the other way."""
+    assert RelationConfig(outcome=True, own=True).own is False
+    base = configure(resolve("ioc", "debug", "x"),
+                     {"model": {"relation": {"outcome": True, "trust": True}}})
+    own = configure(base, {"model": {"relation": {"own": True}}})
+    assert "own" not in base.model.to_dict()["relation"]
+    assert own.model.to_dict()["relation"]["own"] is True
+    assert build(own.model).interaction.outcome.own is not None
+    _check_growth(tmp_path, ((base, own, True), (own, base, False)))

@@ -453,7 +453,8 @@ def init_from(model: DisplacementNet, path: str) -> None:
     cushion) also an ``ioc`` one that sees fewer, whose messages' first layer gets zero weights
     for the new features, and whose locality may reach another number of frames (the same
     predictions, but for pairs heard now and not before), or that has no outcome module (a new
-    one starts at zero)."""
+    one starts at zero), or a trusting one without the own course (its gate starts half
+    open)."""
     src = read_checkpoint(path)
     model_from_checkpoint(src, where=f"--init {path}")  # checks the weights
     have, want = ModelConfig.from_dict(src["model_config"]), model.config
@@ -466,7 +467,8 @@ def init_from(model: DisplacementNet, path: str) -> None:
         return
     if want.kind == "ioc" and have.kind == "ioc" and _grown_relation(have.relation, want.relation):
         state = _grown_messages(src["model"], have.relation, want.relation)
-        missing, extra = model.load_state_dict(state, strict=have.relation.outcome)
+        missing, extra = model.load_state_dict(
+            state, strict=have.relation.outcome and have.relation.own == want.relation.own)
         assert not extra and all(k.startswith("interaction.outcome.") for k in missing), (
             missing, extra)  # a new Outcome module starts at zero: the same predictions
         return
@@ -475,13 +477,14 @@ def init_from(model: DisplacementNet, path: str) -> None:
 
 
 def _grown_relation(have, want) -> bool:
-    """``want`` is ``have`` with feature blocks or the outcome module (either kind) added, and
-    any locality reach."""
+    """``want`` is ``have`` with feature blocks or the outcome module (either kind) added, or
+    the own course added to a trusting one, and any locality reach."""
     same = dataclasses.replace(want, impact=have.impact, cushion=have.cushion,
                                reach_frames=have.reach_frames, outcome=have.outcome,
-                               trust=have.trust)
+                               trust=have.trust, own=have.own)
     return (same == have and set(have.features) <= set(want.features)
-            and want.outcome >= have.outcome and (not have.outcome or want.trust == have.trust))
+            and want.outcome >= have.outcome and (not have.outcome or want.trust == have.trust)
+            and want.own >= have.own)
 
 
 def _grown_messages(state: dict, have, want) -> dict:

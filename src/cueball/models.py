@@ -38,7 +38,7 @@ from cueball.courses import (
     cushion_courses,
     impact,
 )
-from cueball.outcomes import Outcome, contact_outcome, first_contacts, walls_first
+from cueball.outcomes import Outcome, contact_outcome, first_contacts, own_course, walls_first
 
 __all__ = ["ALEXNET_KEYS", "Backbone", "build", "CONTACT_FRAMES", "contact_frames", "ConvLayer",
            "CUSHION_GEOMETRY", "DisplacementNet", "GEOMETRY", "Group", "IMPACT_GEOMETRY", "impact",
@@ -118,15 +118,19 @@ class RelationConfig:
     contact's frame on), until the ball meets a wall, by a learned gate per pair and horizon
     that starts half open after the contact and nearly shut before it
     (:data:`cueball.outcomes.TRUST_AFTER`). False without ``outcome``."""
+    own: bool = False
+    """With ``trust``: also pull toward each ball's own course (:func:`cueball.outcomes.own_course`,
+    its push included) up to its earliest heard contact. False without ``trust``."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
-        for name in ("impact", "cushion", "outcome", "trust"):
+        for name in ("impact", "cushion", "outcome", "trust", "own"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"relation {name} must be true or false, "
                                  f"got {getattr(self, name)!r}")
         if not self.outcome:  # no head to trust (so "outcome": false alone turns both off)
             object.__setattr__(self, "trust", False)
+        object.__setattr__(self, "own", self.own and self.trust)
         check_number("relation position_scale", self.position_scale, 0, 1e6, low_open=True)
         check_number("relation reach_frames", self.reach_frames, 0, CONTACT_FRAMES,
                      low_open=True)
@@ -139,7 +143,7 @@ class RelationConfig:
 
 
 ADDED_RELATION = {"cushion": False, "reach_frames": REACH_FRAMES, "outcome": False,
-                  "trust": False}
+                  "trust": False, "own": False}
 """Relation fields added after models were shipped: left out of a saved config at these
 values, so that every config saved before reads, and checksums, as it always did."""
 
@@ -387,7 +391,7 @@ class Interaction(nn.Module):
         self.gate = nn.Linear(rel.hidden, 1)
         self.effect = nn.Linear(rel.hidden, cfg.encoder, bias=False)  # no message: no effect
         nn.init.zeros_(self.effect.weight)
-        self.outcome = (Outcome(rel.hidden, cfg.horizon, cfg.velocity_scale, rel.trust)
+        self.outcome = (Outcome(rel.hidden, cfg.horizon, cfg.velocity_scale, rel.trust, rel.own)
                         if rel.outcome else None)
 
     def geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -445,7 +449,9 @@ class Interaction(nn.Module):
                 course = (*course, *walls_first(p, u, r, group.tables, group.table_mask,
                                                 frames, course[1],
                                                 *((via, t) if rel.cushion else (None, None)),
-                                                scale, cfg.velocity_scale))
+                                                scale, cfg.velocity_scale),
+                          own_course(p, u, r, f * cfg.force_scale, group.tables,
+                                     group.table_mask) if rel.own else None)
         return geo, k, course
 
     def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group
@@ -467,7 +473,7 @@ class Interaction(nn.Module):
         e = (m * links).sum(2)  # (B, N, W, H)
         if self.config.relation.trust:  # the pairs that meet first, of those heard
             course = (*course[:2], first_contacts(course[0], course[2], k * links > 0),
-                      *course[3:])
+                      *course[3:])  # (frames, change, first, after, normal, until, own)
         pending = None if course is None else (raw, *course[:2], k * links, *course[2:])
         return group.rows(self.effect(e)), pending
 

@@ -23,7 +23,11 @@ wall the ball meets after the contact, for the share of the frame past it -- and
 ``s_ijk = sigmoid(g_ijk + share TRUST_AFTER + (1 - share) TRUST_BEFORE)`` for the pairs whose
 contact comes first (:func:`first_contacts`; a ball's bounce on the pair's own course through
 a cushion does not count) up to the frame the ball meets a second wall after the contact
-(:func:`walls_first`), 0 for the others; ``g`` is learned from zero.
+(:func:`walls_first`), 0 for the others; ``g`` is learned from zero. With
+``RelationConfig.own`` each ball is also pulled toward its own course (:func:`own_course`: its
+motion after its push, mirrored in its next wall) until its earliest heard contact or its
+second wall, by a gate learned from the frames to those, the horizon, how much it hears and
+whether it moves; without it, a ball that no pair's course reaches keeps the decoder's forecast.
 """
 
 from __future__ import annotations
@@ -32,9 +36,10 @@ import torch
 from torch import nn
 
 from cueball.courses import CONTACT_FRAMES, impact, reflect, wall_frames, wall_hits
+from cueball.world import mass_for_radius
 
-__all__ = ["OUTCOME_HIDDEN", "TRUST_AFTER", "TRUST_BEFORE", "Outcome", "contact_outcome",
-           "first_contacts", "walls_first"]
+__all__ = ["OUTCOME_HIDDEN", "TRUST_AFTER", "TRUST_BEFORE", "TRUST_OWN", "Outcome",
+           "contact_outcome", "first_contacts", "own_course", "walls_first"]
 
 OUTCOME_HIDDEN = 64
 """Width of the per-horizon layer of :class:`Outcome`."""
@@ -45,6 +50,8 @@ logits, against 0.0337 without one: 0.0303 as it is (0.0308, 0.0315 and 0.0333 a
 0.27, 0.73 and 0.88 after the contact); 0.0330 stopping at the first wall after the contact
 and leaving out receiving balls that bounce first (the first version; 0.0361 at 0.9); 0.082
 pulling every pair on course with no wall limit (0.034 at 0.12)."""
+TRUST_OWN = 0.0
+"""The starting logit of the gate toward a ball's own course (``RelationConfig.own``)."""
 
 
 @torch.no_grad()
@@ -105,13 +112,31 @@ def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch
         bounced = p[:, None] + u[:, None] * t - reflect(offset, wall)
         at = torch.where(sooner & mine, bounced, p[:, :, None] + u[:, :, None] * t)
     v = u[:, :, None] + change  # (B, N, N, W, 2): the receiving ball after the contact
-    radius = r[:, :, None, None]
-    after, normal = wall_hits(at, v, radius, tables, table_mask)  # (B, N, N, W), (.., 2)
+    after, normal, until = _two_walls(at, v, r[:, :, None, None], tables, table_mask)
+    return torch.minimum(w_i, w_j), after[..., None], normal, until[..., None]
+
+
+def _two_walls(at: torch.Tensor, v: torch.Tensor, radius: torch.Tensor, tables: torch.Tensor,
+               table_mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Discs from ``at`` moving ``v`` ``(B, ..., 2)``: the frames until they meet a wall, its
+    inward normal, and the frames until they meet the next one after bouncing there."""
+    after, normal = wall_hits(at, v, radius, tables, table_mask)  # (B, ...), (B, ..., 2)
     met = torch.isfinite(after)
     there = at + v * torch.where(met, after, torch.zeros_like(after))[..., None]
     again = wall_frames(there, reflect(v, normal), radius, tables, table_mask)
-    until = torch.where(met, after + again, after)
-    return torch.minimum(w_i, w_j), after[..., None], normal, until[..., None]
+    return after, normal, torch.where(met, after + again, after)
+
+
+@torch.no_grad()
+def own_course(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, forces: torch.Tensor,
+               tables: torch.Tensor, table_mask: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """Each ball's own course, for ``RelationConfig.own``: centres ``p``, motions ``u`` px/frame
+    and ``forces`` N ``(B, N, W, 2)``, radii ``r`` ``(B, N)`` -> its motion after the push
+    (``u + F / m``, the contract's mass for its radius) ``(B, N, W, 2)``, the frames until it
+    meets a wall ``(B, N, W)``, that wall's inward normal ``(B, N, W, 2)`` and the frames until
+    the next wall ``(B, N, W)``."""
+    v = u + forces.float() / (float(mass_for_radius(1.0)) * r[:, :, None, None] ** 2)
+    return (v, *_two_walls(p, v, r[:, :, None], tables, table_mask))
 
 
 def first_contacts(frames: torch.Tensor, walls_first: torch.Tensor, heard: torch.Tensor
@@ -131,7 +156,7 @@ class Outcome(nn.Module):
     and padded balls) -> ``(B, N, W, h, 2)`` px/frame, summed over the other balls."""
 
     def __init__(self, hidden: int, horizon: int, velocity_scale: float,
-                 trust: bool = False) -> None:
+                 trust: bool = False, own: bool = False) -> None:
         super().__init__()
         self.horizon, self.velocity_scale, self.trust = horizon, velocity_scale, trust
         self.pair = nn.Linear(hidden + 2, OUTCOME_HIDDEN)
@@ -139,18 +164,27 @@ class Outcome(nn.Module):
         self.out = nn.Linear(OUTCOME_HIDDEN, 3)  # a (1) and b (2)
         nn.init.zeros_(self.out.weight)
         nn.init.zeros_(self.out.bias)
+        self.own = None
+        if own:  # the gate toward a ball's own course, from 5 features per horizon
+            self.own = nn.Sequential(nn.Linear(5, OUTCOME_HIDDEN // 4), nn.ReLU(),
+                                     nn.Linear(OUTCOME_HIDDEN // 4, 1))
+            nn.init.zeros_(self.own[2].weight)
+            nn.init.constant_(self.own[2].bias, TRUST_OWN)
 
     def forward(self, m: torch.Tensor, frames: torch.Tensor, change: torch.Tensor,
                 w: torch.Tensor, first: torch.Tensor | None = None,
                 after: torch.Tensor | None = None, normal: torch.Tensor | None = None,
-                until: torch.Tensor | None = None, forecast: torch.Tensor | None = None,
-                now: torch.Tensor | None = None) -> torch.Tensor:
+                until: torch.Tensor | None = None, own: tuple | None = None,
+                forecast: torch.Tensor | None = None, now: torch.Tensor | None = None
+                ) -> torch.Tensor:
         """With ``trust``, also which pairs meet ``first`` ``(B, N, N, W, 1)`` (before a wall
         or another ball: :func:`first_contacts`; only they pull); the frames ``after`` the
         contact until the receiving ball meets a wall, that wall's ``normal``
         ``(B, N, N, W, 2)`` (the course's outcome bounces there) and the frames ``until``
         the next wall (no pull beyond; all :func:`walls_first`); the decoder's ``forecast``
-        ``(B, N, W, h, 2)`` and the balls' motion ``now`` ``(B, N, W, 2)``, px/frame."""
+        ``(B, N, W, h, 2)`` and the balls' motion ``now`` ``(B, N, W, 2)``, px/frame. With
+        ``own``, each ball's :func:`own_course` too, which pulls up to the frame of its
+        earliest heard contact or its second wall."""
         vs = self.velocity_scale
         k = torch.arange(1, self.horizon + 1, device=m.device, dtype=m.dtype)  # (h,)
         rel = k - frames.to(m.dtype)  # (B, N, N, W, h): frames of t+k after the contact
@@ -168,8 +202,34 @@ class Outcome(nn.Module):
             bounce = (rel - after).clamp(0, 1)[..., None]  # (B, N, N, W, h, 1): past the wall
             goal = (v - (1 - share[..., None]) * change[..., None, :]
                     + bounce * (reflect(v, normal.to(m.dtype)[..., None, :]) - v))
-            pull = (s[..., None] * (goal - forecast.to(m.dtype)[:, :, None])).sum(2)
-            return pull / s.sum(2).clamp_min(1)[..., None] + (o[..., 1:] * vs * w).sum(2)
+            forecast = forecast.to(m.dtype)
+            pull, gates = (s[..., None] * (goal - forecast[:, :, None])).sum(2), s.sum(2)
+            if self.own is not None:
+                pull_own, s_own = self._own(own, frames, w, k, forecast)
+                pull, gates = pull + pull_own, gates + s_own
+            return pull / gates.clamp_min(1)[..., None] + (o[..., 1:] * vs * w).sum(2)
         corr = o[..., :1] * change[..., None, :] + o[..., 1:] * vs  # (B, N, N, W, h, 2)
         return (corr * w).sum(2)
+
+    def _own(self, own: tuple, frames: torch.Tensor, w: torch.Tensor, k: torch.Tensor,
+             forecast: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The pull toward each ball's own course ``(B, N, W, h, 2)`` and its gate
+        ``(B, N, W, h)``: the course is the motion after the push, mirrored in the next wall
+        past it; it holds up to the earliest heard contact (``w`` > 0) and the second wall."""
+        v, after, normal, until = (x.to(forecast.dtype) for x in own)
+        heard = w[..., 0, 0] > 0  # (B, N, N, W)
+        far = torch.full_like(frames[..., 0], CONTACT_FRAMES)
+        contact = torch.where(heard, frames[..., 0].to(far.dtype), far).amin(2)  # (B, N, W)
+        to_contact = contact[..., None] - k  # (B, N, W, h): frames from t+k to the contact
+        on = (1 - (-to_contact).clamp(0, 1)) * (k - 1 < until[..., None])  # (B, N, W, h)
+        feats = torch.stack([(to_contact / 10).clamp(-2, 2),
+                             ((after[..., None] - k) / 10).clamp(-2, 2),
+                             (k / self.horizon).expand_as(to_contact),
+                             (w[..., 0, 0].sum(2)[..., None]).expand_as(to_contact),
+                             (v.norm(dim=-1) > 0)[..., None].expand_as(to_contact)  # moving
+                             .to(forecast.dtype)], -1)  # (B, N, W, h, 5)
+        s = torch.sigmoid(self.own(feats)[..., 0]) * on
+        bounce = (k - after[..., None]).clamp(0, 1)[..., None]  # (B, N, W, h, 1)
+        goal = v[..., None, :] + bounce * (reflect(v, normal)[..., None, :] - v[..., None, :])
+        return s[..., None] * (goal - forecast), s
 
