@@ -375,7 +375,7 @@ def test_own_is_a_trusting_heads_and_grows_from_one(tmp_path):
     starts from a trusting model (its gate new), not the other way."""
     assert RelationConfig(outcome=True, own=True).own is False
     base = configure(resolve("ioc", "debug", "x"),
-                     {"model": {"relation": {"outcome": True, "trust": True}}})
+                     {"model": {"relation": {"outcome": True, "trust": True, "own": False}}})
     own = configure(base, {"model": {"relation": {"own": True}}})
     assert "own" not in base.model.to_dict()["relation"]
     assert own.model.to_dict()["relation"]["own"] is True

@@ -98,10 +98,12 @@ def native_bf16(device: str | torch.device) -> bool:
     return any(bool(getattr(cpu, name, lambda: False)()) for name in checks)
 
 
-IOC_RELATION = RelationConfig(cushion=True, reach_frames=24.0, outcome=True, trust=True)
+IOC_RELATION = RelationConfig(cushion=True, reach_frames=24.0, outcome=True, trust=True,
+                              own=True)
 """Every preset's IOC relation: courses through one cushion too, 24 frames ahead (the horizon
 and the 4 frames past a contact that near-collision scores count), and the per-horizon contact
-head, trusting the outcome of the pairs that meet first (docs/multiball.md, the ablation)."""
+head, trusting the outcome of the pairs that meet first and each ball's own course
+(docs/multiball.md, the ablation)."""
 
 PRESETS: dict[str, Preset] = {
     # Seconds, for tests: tiny images, short windows, a few steps.
