@@ -143,7 +143,7 @@ def test_an_interrupted_training_stage_resumes_its_own_checkpoint(tmp_path, tiny
     # (the second attempt trained no step more).
     trained = read_checkpoint(tmp_path / "runs" / "oc-1b" / "ckpt.pt")["seconds"]
     assert trained > 0 and abs(rec["carried"] - trained) < 0.5
-    assert rec["seconds"] > rec["carried"]
+    assert rec["seconds"] >= rec["carried"]  # and this attempt's own time (both to 0.1 s)
 
 
 def test_stage_selection_errors(tmp_path, tiny_test_sets):
