@@ -39,7 +39,7 @@ from cueball.courses import CONTACT_FRAMES, impact, reflect, wall_frames, wall_h
 from cueball.world import mass_for_radius
 
 __all__ = ["OUTCOME_HIDDEN", "TRUST_AFTER", "TRUST_BEFORE", "TRUST_OWN", "Outcome",
-           "contact_outcome", "first_contacts", "own_course", "walls_first"]
+           "contact_outcome", "earliest_heard", "first_contacts", "own_course", "walls_first"]
 
 OUTCOME_HIDDEN = 64
 """Width of the per-horizon layer of :class:`Outcome`."""
@@ -139,12 +139,23 @@ def own_course(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, forces: torch.
     return (v, *_two_walls(p, v, r[:, :, None], tables, table_mask))
 
 
+def earliest_heard(frames: torch.Tensor, heard: torch.Tensor) -> torch.Tensor:
+    """Each ball's earliest heard contact: pairs' contact ``frames`` ``(B, N, N, W, 1)``
+    where ``heard`` -> ``(B, N, 1, W, 1)`` (:data:`CONTACT_FRAMES` where none is)."""
+    return torch.where(heard, frames, torch.full_like(frames, CONTACT_FRAMES)).amin(2, True)
+
+
+def _past_wall(v: torch.Tensor, normal: torch.Tensor, bounce: torch.Tensor) -> torch.Tensor:
+    """Motion ``v`` mirrored in a wall of ``normal`` for the share ``bounce`` of a frame past
+    it."""
+    return v + bounce * (reflect(v, normal) - v)
+
+
 def first_contacts(frames: torch.Tensor, walls_first: torch.Tensor, heard: torch.Tensor
                    ) -> torch.Tensor:
     """``(B, N, N, W, 1)`` bool: the heard pairs whose contact (``frames``) comes before
     either ball meets a wall (``walls_first``) and is the earliest heard contact of both."""
-    t = torch.where(heard, frames, torch.full_like(frames, CONTACT_FRAMES))  # (B, N, N, W, 1)
-    earliest = t.amin(2, keepdim=True)  # (B, N, 1, W, 1): each ball's first heard contact
+    earliest = earliest_heard(frames, heard)  # (B, N, 1, W, 1)
     return (heard & (frames < CONTACT_FRAMES) & (frames < walls_first) & (frames <= earliest)
             & (frames <= earliest.transpose(1, 2)))
 
@@ -200,8 +211,8 @@ class Outcome(nn.Module):
             s = torch.sigmoid(o[..., 0] + logit) * on.to(m.dtype)  # (B, N, N, W, h)
             v = now.to(m.dtype)[:, :, None, :, None] + change[..., None, :]  # (.., 1, 2): after
             bounce = (rel - after).clamp(0, 1)[..., None]  # (B, N, N, W, h, 1): past the wall
-            goal = (v - (1 - share[..., None]) * change[..., None, :]
-                    + bounce * (reflect(v, normal.to(m.dtype)[..., None, :]) - v))
+            goal = (_past_wall(v, normal.to(m.dtype)[..., None, :], bounce)
+                    - (1 - share[..., None]) * change[..., None, :])
             forecast = forecast.to(m.dtype)
             pull, gates = (s[..., None] * (goal - forecast[:, :, None])).sum(2), s.sum(2)
             if self.own is not None:
@@ -217,9 +228,7 @@ class Outcome(nn.Module):
         ``(B, N, W, h)``: the course is the motion after the push, mirrored in the next wall
         past it; it holds up to the earliest heard contact (``w`` > 0) and the second wall."""
         v, after, normal, until = (x.to(forecast.dtype) for x in own)
-        heard = w[..., 0, 0] > 0  # (B, N, N, W)
-        far = torch.full_like(frames[..., 0], CONTACT_FRAMES)
-        contact = torch.where(heard, frames[..., 0].to(far.dtype), far).amin(2)  # (B, N, W)
+        contact = earliest_heard(frames.to(forecast.dtype), w[..., 0, :] > 0)[:, :, 0, :, 0]
         to_contact = contact[..., None] - k  # (B, N, W, h): frames from t+k to the contact
         on = (1 - (-to_contact).clamp(0, 1)) * (k - 1 < until[..., None])  # (B, N, W, h)
         feats = torch.stack([(to_contact / 10).clamp(-2, 2),
@@ -230,6 +239,6 @@ class Outcome(nn.Module):
                              .to(forecast.dtype)], -1)  # (B, N, W, h, 5)
         s = torch.sigmoid(self.own(feats)[..., 0]) * on
         bounce = (k - after[..., None]).clamp(0, 1)[..., None]  # (B, N, W, h, 1)
-        goal = v[..., None, :] + bounce * (reflect(v, normal)[..., None, :] - v[..., None, :])
+        goal = _past_wall(v[..., None, :], normal[..., None, :], bounce)  # (B, N, W, h, 2)
         return s[..., None] * (goal - forecast), s
 
