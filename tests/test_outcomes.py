@@ -338,7 +338,7 @@ def test_the_own_course_pulls_up_to_the_earliest_heard_contact():
     """With ``own`` and its gate at the start, a ball's forecast for t+k moves by
     ``s (v - forecast_k)`` (``s`` = sigmoid(TRUST_OWN), ``v`` its course's motion, mirrored past
     its wall), shared with the pairs that pull, as far as its earliest heard contact (the
-    share of that frame before it); a ball that hears none is pulled at every horizon."""
+    share of that frame before it); a ball that hears none is pulled up to its second wall."""
     head = Outcome(hidden=4, horizon=12, velocity_scale=10.0, trust=True, own=True)
     g = torch.Generator().manual_seed(1)
     m = torch.randn((1, 2, 2, 1, 4), generator=g)
@@ -351,9 +351,9 @@ def test_the_own_course_pulls_up_to_the_earliest_heard_contact():
              "normal": torch.zeros((1, 2, 2, 1, 2)),
              "until": torch.full((1, 2, 2, 1, 1), torch.inf)}
     v = torch.tensor([[[[3.0, -1.0]], [[0.5, 2.0]]]])  # (1, 2, 1, 2)
-    after = torch.tensor([[[4.0], [torch.inf]]])  # ball 0 meets a wall 4 frames on
+    after = torch.tensor([[[4.0], [2.0]]])  # ball 0 meets a wall 4 frames on, ball 1 2
     normal = torch.tensor([[[[-1.0, 0.0]], [[1.0, 0.0]]]])
-    until = torch.full((1, 2, 1), torch.inf)
+    until = torch.tensor([[[torch.inf], [7.5]]])  # ball 1's second wall, 7.5 frames on
     now = torch.zeros((1, 2, 1, 2))
     forecast = torch.randn((1, 2, 1, 12, 2), generator=g)
     out = head(m, frames, torch.zeros((1, 2, 2, 1, 2)), w, first, **pairs,
@@ -366,7 +366,10 @@ def test_the_own_course_pulls_up_to_the_earliest_heard_contact():
     want0 = (s * on0)[:, None] * (goal0 - forecast[0, 0, 0].numpy())
     want0 /= np.maximum(1, s * on0)[:, None]
     np.testing.assert_allclose(out[0, 0, 0].numpy(), want0, atol=1e-5)
-    want1 = s * (np.array([0.5, 2.0]) - forecast[0, 1, 0].numpy())  # hears nothing
+    bounce = np.clip(k - 2.0, 0, 1)[:, None]
+    goal1 = np.array([0.5, 2.0]) + bounce * (np.array([-0.5, 2.0]) - np.array([0.5, 2.0]))
+    on1 = (k - 1 < 7.5).astype(float)  # hears nothing: up to its second wall
+    want1 = (s * on1)[:, None] * (goal1 - forecast[0, 1, 0].numpy())
     np.testing.assert_allclose(out[0, 1, 0].numpy(), want1, atol=1e-5)
 
 
