@@ -145,29 +145,41 @@ def heard(data: BilliardsData, horizon: int, sequences: int, reach_frames: float
     return len(rows), shares[0], sum(m for *_, m in rows) / n, shares[1], shares[2]
 
 
-def errors(data: BilliardsData, model: str, horizon: int, sequences: int,
-           reach_frames: float = REACH_FRAMES) -> dict[str | int, tuple[int, float]]:
-    """Per class of :data:`CLASSES`, and per offset of the target from its contact's frame
-    (-4 .. 4): (moving targets, the model's mean angle error, degrees) of its ``horizon``-frame
-    forecast, teacher-forced along the true sequence as the protocol scores it."""
-    from cueball.evaluate import _teacher_forced, angle_error_deg
+def _forecasts(data: BilliardsData, model: str, horizon: int, sequences: int,
+               reach_frames: float):
+    """The targets of :func:`classify` that move, each with the model's ``horizon``-frame
+    forecast for it, teacher-forced along the true sequence as the protocol scores it: yields
+    (shard, sequence, its frames, the forecast ``(2,)``, classify's row)."""
+    from cueball.evaluate import _teacher_forced
     from cueball.predictors import get
 
     pred_of = get(model)
     if horizon > pred_of.horizon:
         raise SystemExit(f"{model} forecasts {pred_of.horizon} frames, not {horizon}")
-    sums: dict[str | int, list] = {c: [0, 0.0] for c in (*CLASSES, *range(-4, 5))}
     for shard, j in _sequences(data, sequences):
         pos = shard.frames(j)
         u_hat = _teacher_forced(pred_of, shard, [j], pos[None])[0]  # (T, N, h, 2)
-        disp = np.diff(pos, axis=0, prepend=pos[:1])
         speed = np.linalg.norm(shard.frames(j, field="velocities"), axis=-1)  # (T, N)
-        for t, ball, target, f, cls, _ in classify(shard, j, horizon, reach_frames):
+        for row in classify(shard, j, horizon, reach_frames):
+            t, ball, target = row[:3]
             if speed[target, ball] > 1e-9:
-                err = float(angle_error_deg(u_hat[t, ball, horizon - 1], disp[target, ball]))
-                for key in (cls, target - f):
-                    sums[key][0] += 1
-                    sums[key][1] += err
+                yield shard, j, pos, u_hat[t, ball, horizon - 1], row
+
+
+def errors(data: BilliardsData, model: str, horizon: int, sequences: int,
+           reach_frames: float = REACH_FRAMES) -> dict[str | int, tuple[int, float]]:
+    """Per class of :data:`CLASSES`, and per offset of the target from its contact's frame
+    (-4 .. 4): (moving targets, the model's mean angle error, degrees) of its ``horizon``-frame
+    forecast (:func:`_forecasts`)."""
+    from cueball.evaluate import angle_error_deg
+
+    sums: dict[str | int, list] = {c: [0, 0.0] for c in (*CLASSES, *range(-4, 5))}
+    for _, _, pos, forecast, (_, ball, target, f, cls, _) in _forecasts(
+            data, model, horizon, sequences, reach_frames):
+        err = float(angle_error_deg(forecast, pos[target, ball] - pos[target - 1, ball]))
+        for key in (cls, target - f):
+            sums[key][0] += 1
+            sums[key][1] += err
     return {c: (n, e / max(n, 1)) for c, (n, e) in sums.items()}
 
 
@@ -187,39 +199,36 @@ def course_errors(data: BilliardsData, model: str, horizon: int, sequences: int,
     at the forecast plus the elastic change at the predicted contact, then folded in the walls),
     degrees. Where the course is timed and nothing comes first, the course's outcome is what
     the simulator does, but for walls met after the contact (not folded in for the other)."""
-    from cueball.evaluate import _teacher_forced, angle_error_deg
-    from cueball.predictors import get
+    from cueball.evaluate import angle_error_deg
 
-    pred_of = get(model)
     sums: dict[tuple, list] = {}
-    for shard, j in _sequences(data, sequences):
-        p, r = shard.frames(j), shard.radii[j]
-        verts = shard.table(j)
-        u = np.diff(p, axis=0, prepend=p[:1])
-        speed = np.linalg.norm(shard.frames(j, field="velocities"), axis=-1)
-        events = shard.seq_events(j).astype(int)
-        u_hat = _teacher_forced(pred_of, shard, [j], p[None])[0]  # (T, N, h, 2)
-        for t, i, target, f, cls, _ in classify(shard, j, horizon, reach_frames):
-            if cls != CLASSES[0] or speed[target, i] <= 1e-9:
-                continue
-            k = next(e[1] if e[2] == i else e[2] for e in events if e[0] == f and i in e[1:])
-            d, du = p[t, k] - p[t, i], u[t, k] - u[t, i]
-            c = _frames(d, du, r[i] + r[k])
-            v, at = u[t, i], p[t, i] + u[t, i] * horizon
-            if c < horizon:
-                change = impact(torch.tensor(d)[None], torch.tensor(du)[None],
-                                torch.tensor([[c]]), r[k], r[i], 1.0)[0, 2:].numpy()
-                v = u[t, i] + change
-                at = p[t, i] + u[t, i] * c + v * (horizon - c)
-            v = _fold(at, v, verts.min(0) + r[i], verts.max(0) - r[i])
-            first = any(t < e[0] < f and ({e[1], e[2]} & {i, k}) for e in events)
-            key = ("timed" if abs(t + c - f) <= 1.5 else "mistimed",
-                   "something first" if first else "nothing first",
-                   "after" if target > f else "before or at")
-            row = sums.setdefault(key, [0, 0.0, 0.0])
-            row[0] += 1
-            row[1] += float(angle_error_deg(u_hat[t, i, horizon - 1], u[target, i]))
-            row[2] += float(angle_error_deg(v, u[target, i]))
+    seen = None
+    for shard, j, p, forecast, (t, i, target, f, cls, _) in _forecasts(
+            data, model, horizon, sequences, reach_frames):
+        if cls != CLASSES[0]:
+            continue
+        if seen != (id(shard), j):  # the sequence's motions, tables and events, once
+            seen, r, verts = (id(shard), j), shard.radii[j], shard.table(j)
+            u = np.diff(p, axis=0, prepend=p[:1])
+            events = shard.seq_events(j).astype(int)
+        k = next(e[1] if e[2] == i else e[2] for e in events if e[0] == f and i in e[1:])
+        d, du = p[t, k] - p[t, i], u[t, k] - u[t, i]
+        c = _frames(d, du, r[i] + r[k])
+        v, at = u[t, i], p[t, i] + u[t, i] * horizon
+        if c < horizon:
+            change = impact(torch.tensor(d)[None], torch.tensor(du)[None],
+                            torch.tensor([[c]]), r[k], r[i], 1.0)[0, 2:].numpy()
+            v = u[t, i] + change
+            at = p[t, i] + u[t, i] * c + v * (horizon - c)
+        v = _fold(at, v, verts.min(0) + r[i], verts.max(0) - r[i])
+        first = any(t < e[0] < f and ({e[1], e[2]} & {i, k}) for e in events)
+        key = ("timed" if abs(t + c - f) <= 1.5 else "mistimed",
+               "something first" if first else "nothing first",
+               "after" if target > f else "before or at")
+        row = sums.setdefault(key, [0, 0.0, 0.0])
+        row[0] += 1
+        row[1] += float(angle_error_deg(forecast, u[target, i]))
+        row[2] += float(angle_error_deg(v, u[target, i]))
     return {key: (n, a / n, b / n) for key, (n, a, b) in sorted(sums.items())}
 
 
