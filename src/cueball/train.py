@@ -332,7 +332,7 @@ class _Run:
         self.step = 0
         self.saved_step: int | None = None  # the step of the last checkpoint written (resume's)
         self.seconds = 0.0  # trained before this process: resumed runs carry their checkpoint's
-        self.started = time.perf_counter()
+        self.started = time.perf_counter()  # _steps restarts it where its loop starts
         ckpt_path = out / STATE_FILE
         if resume and ckpt_path.exists():
             ckpt = read_checkpoint(ckpt_path)
