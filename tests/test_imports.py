@@ -112,3 +112,39 @@ def test_no_module_imports_another_modules_private_names():
 def test_every_module_is_at_most_550_lines():
     long = {m: n for m, p in MODULES.items() if (n := len(p.read_text().splitlines())) > MAX_LINES}
     assert not long, f"modules over {MAX_LINES} lines: {long}"
+
+
+def _design_imports() -> dict[str, set[str]]:
+    """docs/design.md's module map: module -> the modules its row says it imports (rows whose
+    column is not a plain list, such as "the modules above", left out)."""
+    text = (PACKAGE.parents[1] / "docs" / "design.md").read_text()
+    table = text.split("## Module map", 1)[1]
+    rows = {}
+    for line in table.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 3 or not cells[0].startswith("`"):
+            continue
+        names, listed = cells[0], cells[2]
+        if listed.startswith("(") or "above" in listed:
+            continue
+        deps = set() if listed == "-" else {x.strip() for x in listed.split(",")}
+        for name in names.replace("`", "").split(","):
+            rows[name.split(" ")[0].strip()] = deps
+    return rows
+
+
+def test_the_design_documents_every_modules_imports():
+    """Each module's imports (``progress``, ``overrides`` and the package itself left out, as
+    the page says; a package's modules counted together) are those its design.md row lists."""
+    graph = _graph()
+    left_out = {"cueball", "cueball.progress", "cueball.overrides"}
+    wrong = []
+    for name, listed in _design_imports().items():
+        mods = [m for m in MODULES if m == f"cueball.{name}" or m.startswith(f"cueball.{name}.")]
+        assert mods, f"docs/design.md names a module {name} that does not exist"
+        actual = {t for m in mods for t in graph[m]} - left_out - set(mods)
+        actual = {t.removeprefix("cueball.").split(".")[0] for t in actual}
+        if actual != listed:
+            wrong.append(f"{name}: the page says {sorted(listed)}, the code imports "
+                         f"{sorted(actual)}")
+    assert not wrong, "\n".join(wrong)

@@ -162,7 +162,9 @@ def _group(pos, disp, radii, real):
                                       {"cushion": True, "outcome": True},
                                       {"cushion": True, "outcome": True, "trust": True},
                                       {"cushion": True, "outcome": True, "trust": True,
-                                       "own": True}])
+                                       "own": True},
+                                      {"cushion": True, "outcome": True, "trust": True,
+                                       "own": True, "push": True}])
 def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     torch.manual_seed(0)
     cfg = ModelConfig(kind="ioc", encoder=16, lstm=16, image_px=16, in_channels=4,
@@ -220,7 +222,7 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
                                       {"cushion": True, "reach_frames": 24.0, "outcome": True},
                                       {"cushion": True, "outcome": True, "trust": True},
                                       {"cushion": True, "outcome": True, "trust": True,
-                                       "own": True}])
+                                       "own": True, "push": True}])
 def test_stepping_equals_the_teacher_forced_pass(data, relation):
     """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the
     predictor interface (pairs grouped by world each frame) give the same scores."""

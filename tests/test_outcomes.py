@@ -324,9 +324,10 @@ def test_a_balls_own_course_is_its_push_and_its_walls():
     assert len(walls) >= 2 and (roll.events[:, 3] == -1).all()
     p = torch.tensor([[[[80.0, 40.0]]]])  # (1, 1, 1, 2)
     table = torch.tensor([[[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]]])
-    v, after, normal, until = own_course(p, torch.zeros_like(p), torch.tensor([[7.0]]),
-                                         torch.tensor([[[[5000.0, 600.0]]]]), table,
-                                         torch.ones((1, 4), dtype=torch.bool))
+    v, after, normal, until, pushed = own_course(p, torch.zeros_like(p), torch.tensor([[7.0]]),
+                                                 torch.tensor([[[[5000.0, 600.0]]]]), table,
+                                                 torch.ones((1, 4), dtype=torch.bool))
+    assert pushed.tolist() == [[[True]]]
     np.testing.assert_allclose(v[0, 0, 0].numpy(), world.initial_velocities()[0], rtol=1e-6)
     np.testing.assert_allclose(v[0, 0, 0].numpy(), roll.velocities[0, 1, 0], rtol=1e-6)
     assert walls[0] - 1 < after.item() <= walls[0] and walls[1] - 1 < until.item() <= walls[1]
@@ -334,12 +335,15 @@ def test_a_balls_own_course_is_its_push_and_its_walls():
                                roll.velocities[0, walls[0] + 1, 0], atol=1e-5)
 
 
-def test_the_own_course_pulls_up_to_the_earliest_heard_contact():
+@pytest.mark.parametrize("push", [False, True])
+def test_the_own_course_pulls_up_to_the_earliest_heard_contact(push):
     """With ``own`` and its gate at the start, a ball's forecast for t+k moves by
     ``s (v - forecast_k)`` (``s`` = sigmoid(TRUST_OWN), ``v`` its course's motion, mirrored past
     its wall), shared with the pairs that pull, as far as its earliest heard contact (the
-    share of that frame before it); a ball that hears none is pulled up to its second wall."""
-    head = Outcome(hidden=4, horizon=12, velocity_scale=10.0, trust=True, own=True)
+    share of that frame before it); a ball that hears none is pulled up to its second wall.
+    With ``push``, ball 0, pushed now, is pulled all the way (``s`` = 1) at t+1 only; ball 1,
+    not pushed, as without it."""
+    head = Outcome(hidden=4, horizon=12, velocity_scale=10.0, trust=True, own=True, push=push)
     g = torch.Generator().manual_seed(1)
     m = torch.randn((1, 2, 2, 1, 4), generator=g)
     frames = torch.full((1, 2, 2, 1, 1), 40.0)
@@ -357,20 +361,29 @@ def test_the_own_course_pulls_up_to_the_earliest_heard_contact():
     now = torch.zeros((1, 2, 1, 2))
     forecast = torch.randn((1, 2, 1, 12, 2), generator=g)
     out = head(m, frames, torch.zeros((1, 2, 2, 1, 2)), w, first, **pairs,
-               own=(v, after, normal, until), forecast=forecast, now=now).detach()
+               own=(v, after, normal, until, torch.tensor([[[True], [False]]])),
+               forecast=forecast, now=now).detach()
     s = 1 / (1 + np.exp(-TRUST_OWN))
     k = np.arange(1, 13)
+    s0 = np.where((k == 1) & push, 1.0, s)
     bounce = np.clip(k - 4.0, 0, 1)[:, None]
     goal0 = np.array([3.0, -1.0]) + bounce * (np.array([-3.0, -1.0]) - np.array([3.0, -1.0]))
     on0 = 1 - np.clip(k - 6.5, 0, 1)  # up to the contact heard 6.5 frames on
-    want0 = (s * on0)[:, None] * (goal0 - forecast[0, 0, 0].numpy())
-    want0 /= np.maximum(1, s * on0)[:, None]
+    want0 = (s0 * on0)[:, None] * (goal0 - forecast[0, 0, 0].numpy())
+    want0 /= np.maximum(1, s0 * on0)[:, None]
     np.testing.assert_allclose(out[0, 0, 0].numpy(), want0, atol=1e-5)
     bounce = np.clip(k - 2.0, 0, 1)[:, None]
     goal1 = np.array([0.5, 2.0]) + bounce * (np.array([-0.5, 2.0]) - np.array([0.5, 2.0]))
     on1 = (k - 1 < 7.5).astype(float)  # hears nothing: up to its second wall
     want1 = (s * on1)[:, None] * (goal1 - forecast[0, 1, 0].numpy())
     np.testing.assert_allclose(out[0, 1, 0].numpy(), want1, atol=1e-5)
+    if push:  # a contact heard 0.4 frames on: the pushed ball's course holds that share of t+1
+        frames[0, 0, 1], frames[0, 1, 0] = 0.4, 0.4
+        out = head(m, frames, torch.zeros((1, 2, 2, 1, 2)), w, first, **pairs,
+                   own=(v, after, normal, until, torch.tensor([[[True], [False]]])),
+                   forecast=forecast, now=now).detach()
+        np.testing.assert_allclose(out[0, 0, 0, 0].numpy(),
+                                   0.4 * (goal0[0] - forecast[0, 0, 0, 0].numpy()), atol=1e-5)
 
 
 def test_own_is_a_trusting_heads_and_grows_from_one(tmp_path):
@@ -384,3 +397,10 @@ def test_own_is_a_trusting_heads_and_grows_from_one(tmp_path):
     assert own.model.to_dict()["relation"]["own"] is True
     assert build(own.model).interaction.outcome.own is not None
     _check_growth(tmp_path, ((base, own, True), (own, base, False)))
+    # push: nothing without own; no weights, so a model grows either way
+    assert RelationConfig(outcome=True, trust=True, push=True).push is False
+    push = configure(own, {"model": {"relation": {"push": True}}})
+    assert "push" not in own.model.to_dict()["relation"]
+    assert push.model.to_dict()["relation"]["push"] is True
+    assert build(push.model).interaction.outcome.push
+    _check_growth(tmp_path, ((own, push, True), (push, own, True), (base, push, True)))

@@ -115,22 +115,24 @@ class RelationConfig:
     trust: bool = False
     """With ``outcome``: each pair whose contact comes first instead pulls the forecast toward
     what its contact gives on that course (the ball's motion now, plus the change from the
-    contact's frame on), until the ball meets a wall, by a learned gate per pair and horizon
-    that starts half open after the contact and nearly shut before it
-    (:data:`cueball.outcomes.TRUST_AFTER`). False without ``outcome``."""
+    contact's frame on), by a learned gate per pair and horizon that starts half open after the
+    contact, nearly shut before it (:data:`cueball.outcomes.TRUST_AFTER`). Needs ``outcome``."""
     own: bool = False
     """With ``trust``: also pull toward each ball's own course (:func:`cueball.outcomes.own_course`,
     its push included) up to its earliest heard contact. False without ``trust``."""
+    push: bool = False
+    """With ``own``: a ball pushed now follows its own course, ungated, at t+1 (the push's
+    effect, the contract's ``F / m``, up to a heard contact in that frame). Needs ``own``."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
-        for name in ("impact", "cushion", "outcome", "trust", "own"):
+        for name in ("impact", "cushion", "outcome", "trust", "own", "push"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"relation {name} must be true or false, "
                                  f"got {getattr(self, name)!r}")
-        if not self.outcome:  # no head to trust (so "outcome": false alone turns both off)
-            object.__setattr__(self, "trust", False)
-        object.__setattr__(self, "own", self.own and self.trust)
+        # each head needs the one before it (so "outcome": false alone turns all three off)
+        for name, needs in (("trust", "outcome"), ("own", "trust"), ("push", "own")):
+            object.__setattr__(self, name, getattr(self, name) and getattr(self, needs))
         check_number("relation position_scale", self.position_scale, 0, 1e6, low_open=True)
         check_number("relation reach_frames", self.reach_frames, 0, CONTACT_FRAMES,
                      low_open=True)
@@ -143,7 +145,7 @@ class RelationConfig:
 
 
 ADDED_RELATION = {"cushion": False, "reach_frames": REACH_FRAMES, "outcome": False,
-                  "trust": False, "own": False}
+                  "trust": False, "own": False, "push": False}
 """Relation fields added after models were shipped: left out of a saved config at these
 values, so that every config saved before reads, and checksums, as it always did."""
 
@@ -199,10 +201,9 @@ class ModelConfig:
         d = asdict(self)
         if d["relation"] is None:
             del d["relation"]
-        else:
-            for k, v in ADDED_RELATION.items():
-                if d["relation"][k] == v:
-                    del d["relation"][k]
+        else:  # the fields added since, at their old values, left out
+            d["relation"] = {k: v for k, v in d["relation"].items()
+                             if k not in ADDED_RELATION or ADDED_RELATION[k] != v}
         return d
 
     @classmethod
@@ -377,8 +378,7 @@ class Interaction(nn.Module):
     (:data:`REACH_FRAMES`; with ``cushion`` also after one bounce) nor within
     :data:`REACH_PX` px (so that however many balls a world holds, those far from a contact
     say nothing, and a ball alone receives nothing, as in training); ``g_ij`` a learned gate in
-    (0, 1). Equivariant under any permutation of a world's balls; padded balls
-    are ignored."""
+    (0, 1). Equivariant under any permutation of a world's balls; padded balls are ignored."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -391,8 +391,8 @@ class Interaction(nn.Module):
         self.gate = nn.Linear(rel.hidden, 1)
         self.effect = nn.Linear(rel.hidden, cfg.encoder, bias=False)  # no message: no effect
         nn.init.zeros_(self.effect.weight)
-        self.outcome = (Outcome(rel.hidden, cfg.horizon, cfg.velocity_scale, rel.trust, rel.own)
-                        if rel.outcome else None)
+        self.outcome = (Outcome(rel.hidden, cfg.horizon, cfg.velocity_scale, rel.trust, rel.own,
+                                rel.push) if rel.outcome else None)
 
     def geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, N, N, W, G)``: what ball i (dim 1) sees of ball j (dim 2) per step (``G`` is

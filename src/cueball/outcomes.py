@@ -133,10 +133,10 @@ def own_course(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, forces: torch.
     """Each ball's own course, for ``RelationConfig.own``: centres ``p``, motions ``u`` px/frame
     and ``forces`` N ``(B, N, W, 2)``, radii ``r`` ``(B, N)`` -> its motion after the push
     (``u + F / m``, the contract's mass for its radius) ``(B, N, W, 2)``, the frames until it
-    meets a wall ``(B, N, W)``, that wall's inward normal ``(B, N, W, 2)`` and the frames until
-    the next wall ``(B, N, W)``."""
+    meets a wall ``(B, N, W)``, that wall's inward normal ``(B, N, W, 2)``, the frames until
+    the next wall ``(B, N, W)`` and whether it is pushed now ``(B, N, W)`` bool."""
     v = u + forces.float() / (float(mass_for_radius(1.0)) * r[:, :, None, None] ** 2)
-    return (v, *_two_walls(p, v, r[:, :, None], tables, table_mask))
+    return (v, *_two_walls(p, v, r[:, :, None], tables, table_mask), (forces != 0).any(-1))
 
 
 def earliest_heard(frames: torch.Tensor, heard: torch.Tensor) -> torch.Tensor:
@@ -167,9 +167,10 @@ class Outcome(nn.Module):
     and padded balls) -> ``(B, N, W, h, 2)`` px/frame, summed over the other balls."""
 
     def __init__(self, hidden: int, horizon: int, velocity_scale: float,
-                 trust: bool = False, own: bool = False) -> None:
+                 trust: bool = False, own: bool = False, push: bool = False) -> None:
         super().__init__()
         self.horizon, self.velocity_scale, self.trust = horizon, velocity_scale, trust
+        self.push = push  # a ball pushed now: its own course, ungated, at t+1 (RelationConfig)
         self.pair = nn.Linear(hidden + 2, OUTCOME_HIDDEN)
         self.step = nn.Linear(2, OUTCOME_HIDDEN, bias=False)
         self.out = nn.Linear(OUTCOME_HIDDEN, 3)  # a (1) and b (2)
@@ -227,7 +228,7 @@ class Outcome(nn.Module):
         """The pull toward each ball's own course ``(B, N, W, h, 2)`` and its gate
         ``(B, N, W, h)``: the course is the motion after the push, mirrored in the next wall
         past it; it holds up to the earliest heard contact (``w`` > 0) and the second wall."""
-        v, after, normal, until = (x.to(forecast.dtype) for x in own)
+        v, after, normal, until = (x.to(forecast.dtype) for x in own[:4])
         contact = earliest_heard(frames.to(forecast.dtype), w[..., 0, :] > 0)[:, :, 0, :, 0]
         to_contact = contact[..., None] - k  # (B, N, W, h): frames from t+k to the contact
         on = (1 - (-to_contact).clamp(0, 1)) * (k - 1 < until[..., None])  # (B, N, W, h)
@@ -238,6 +239,8 @@ class Outcome(nn.Module):
                              (v.norm(dim=-1) > 0)[..., None].expand_as(to_contact)  # moving
                              .to(forecast.dtype)], -1)  # (B, N, W, h, 5)
         s = torch.sigmoid(self.own(feats)[..., 0]) * on
+        if self.push:  # pushed now: the next frame is u + F / m, unless a contact is in it
+            s = torch.where(own[4][..., None] & (k == 1), on, s)
         bounce = (k - after[..., None]).clamp(0, 1)[..., None]  # (B, N, W, h, 1)
         goal = _past_wall(v[..., None, :], normal[..., None, :], bounce)  # (B, N, W, h, 2)
         return s[..., None] * (goal - forecast), s
