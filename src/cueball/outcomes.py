@@ -228,7 +228,8 @@ class Outcome(nn.Module):
         """The pull toward each ball's own course ``(B, N, W, h, 2)`` and its gate
         ``(B, N, W, h)``: the course is the motion after the push, mirrored in the next wall
         past it; it holds up to the earliest heard contact (``w`` > 0) and the second wall."""
-        v, after, normal, until = (x.to(forecast.dtype) for x in own[:4])
+        *course, pushed = own  # the four course fields, then which balls are pushed now
+        v, after, normal, until = (x.to(forecast.dtype) for x in course)
         contact = earliest_heard(frames.to(forecast.dtype), w[..., 0, :] > 0)[:, :, 0, :, 0]
         to_contact = contact[..., None] - k  # (B, N, W, h): frames from t+k to the contact
         on = (1 - (-to_contact).clamp(0, 1)) * (k - 1 < until[..., None])  # (B, N, W, h)
@@ -240,7 +241,7 @@ class Outcome(nn.Module):
                              .to(forecast.dtype)], -1)  # (B, N, W, h, 5)
         s = torch.sigmoid(self.own(feats)[..., 0]) * on
         if self.push:  # pushed now: the next frame is u + F / m, unless a contact is in it
-            s = torch.where(own[4][..., None] & (k == 1), on, s)
+            s = torch.where(pushed[..., None] & (k == 1), on, s)
         bounce = (k - after[..., None]).clamp(0, 1)[..., None]  # (B, N, W, h, 1)
         goal = _past_wall(v[..., None, :], normal[..., None, :], bounce)  # (B, N, W, h, 2)
         return s[..., None] * (goal - forecast), s
