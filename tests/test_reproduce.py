@@ -79,6 +79,7 @@ def test_every_stage_runs_and_the_report_has_the_papers_numbers(done):
         str(p.relative_to(out)) for p in (out / "plan").glob("*.json")}
     poly = json.loads((out / "plan" / "reach-polygon-oc.json").read_text())
     assert poly["model"] == "oc-mixed-1b" and poly["config"]["family"] == "polygon"
+    assert (out / "plan" / "pot-ioc.png").stat().st_size > 0  # the new model's pot, drawn
     bank = json.loads((out / "plan" / "bank-oc.json").read_text())
     assert bank["task"] == "bank" and "wall_contact" in bank["summary"]
 

@@ -329,7 +329,7 @@ def _plan_stage(ctx: Context, spec: PlanSpec) -> list[Path]:
     model = spec.run or spec.method
     path = str(ctx.run_dir(spec.run) / MODEL_FILE) if spec.run else spec.method
     pred = None if spec.method == "random" else get(path, horizon=1, device=ctx.device)
-    figure = spec.method in ("oracle", "oc")
+    figure = spec.method in ("oracle", "oc", "ioc")  # a trial of each: the truth, the models
     res = run_plan(spec.method, cfg, p.trials, 0, pred, progress=ctx.progress,
                    keep_first=figure)
     out = ctx.out / "plan" / spec.file
