@@ -13,6 +13,8 @@ is meant for a GPU; on this CPU it is timed over fewer steps.
                                             # through one cushion, the ratio
     python benchmarks/train.py --outcome    # the same with and without the preset's outcome
                                             # head (trusting, since 2026-12-24)
+    python benchmarks/train.py --own        # the same with and without each ball's own
+                                            # course (and `push`, which needs it)
 """
 
 from __future__ import annotations
@@ -73,6 +75,9 @@ def main() -> None:
     parser.add_argument("--outcome", action="store_true",
                         help="only the cpu preset's IOC step with and without the per-horizon "
                              "contact head")
+    parser.add_argument("--own", action="store_true",
+                        help="only the cpu preset's IOC step with and without each ball's own "
+                             "course")
     args = parser.parse_args()
     if args.precision:
         precision()
@@ -82,6 +87,9 @@ def main() -> None:
         return
     if args.outcome:
         outcome()
+        return
+    if args.own:
+        own()
         return
     plan = [("debug", 10), ("cpu", 5 if args.quick else 12)]
     if not args.quick:
@@ -134,6 +142,13 @@ def outcome(steps: int = 10) -> None:
     # A --set of the relation keeps the preset's fields it does not name.
     _ioc_ratio("with the outcome head", {"model": {"relation": {"outcome": True}}},
                {"model": {"relation": {"outcome": False}}}, steps)
+
+
+def own(steps: int = 10) -> None:
+    """The ``cpu`` preset's IOC step on 3-ball worlds with each ball's own course and ``push``
+    (as the preset has them) against the preset's IOC without them (``"own": false`` turns
+    ``push`` off too)."""
+    _ioc_ratio("with the own course", None, {"model": {"relation": {"own": False}}}, steps)
 
 
 def _ioc_ratio(what: str, with_sets: dict | None, without_sets: dict | None,

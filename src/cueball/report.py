@@ -67,7 +67,7 @@ def report_text(ctx: Context, plans: Sequence, paper_table2: dict, videos: Seque
               "bank's are reach's); % of trials whose true closest approach lies within 10 / "
               "25 / 50 px (bank: after the ball's first wall contact); the paper's reach "
               "figures in brackets. Reach, bank and intercept plan with the 1-ball models, "
-              "pot with the 2-ball ones and the interaction model IOC (pot: the object ball's "
+              "pot with the 3-ball ones and the interaction model IOC (pot: the object ball's "
               "closest approach after the cue ball meets it); "
               "reach on polygon tables the mixed-family OC model, on rect-large the 1-ball one "
               "(trained on small tables only). The time weight is the planner's cost per frame "

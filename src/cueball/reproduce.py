@@ -14,7 +14,7 @@ Stages, in order (each writes under the output folder ``DIR``):
 - ``evaluate``: ``--suite paper`` into ``DIR/suite`` (Table 1, nB-on-mB, Figure 4).
 - ``imagine``: imagination errors at frames 5/20/60 and videos into ``DIR/imagine``.
 - ``plan-{reach,intercept,bank,pot}-{oracle,random,cv,fc,oc}``: Table 2 into ``DIR/plan``;
-  ``plan-pot-{oracle,random,cv,fc,oc,ioc}``: the pot shot with the 2-ball models; and
+  ``plan-pot-{oracle,random,cv,fc,oc,ioc}``: the pot shot with the 3-ball models; and
   ``plan-reach-{polygon,rect-large}-{oracle,random,cv,oc}``: reach on the other families.
 - ``report``: ``DIR/report.md`` with our tables beside the paper's, and ``DIR/index.html`` (the
   same as a web page, videos inline).
@@ -107,7 +107,8 @@ def _learned_run(task: Task, method: str) -> str | None:
     1-ball one for reach, bank and intercept (chosen on seed 1, not the reported seed 0: on its 60
     intercept trials the shipped 1-ball OC model collided in 93 %, the 3-ball one in 82 %; a ball
     imagined alone is imagined best up to the contact, which is all that decides a collision;
-    docs/planning.md), the 2-ball ones for pot."""
+    docs/planning.md), the 3-ball ones for pot (chosen on 50 trials of seed 1: the reproduction's
+    IOC-3b potted 22 / 54 / 72 % within 10 / 25 / 50 px, its IOC-2b 24 / 42 / 52 %)."""
     return f"{method}-{task.model_balls}b" if method in ("fc", "oc", "ioc") else None
 
 

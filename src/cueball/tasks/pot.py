@@ -24,7 +24,7 @@ class Pot(Task):
     budget = {"start": "aim", "generations": 5, "chunk": 4}  # the ghost ball
     balls, stream = 2, 4
     needs = ("target", "target_ball")
-    model_balls = 2
+    model_balls = 3  # the most contacts trained on; seed 1: IOC-3b 22/54/72 %, IOC-2b 24/42/52
     outcome_fields = ("contact_frame",)
     summary_words = {"contact": "met the object ball"}
     cut_deg: ClassVar[tuple[float, float]] = (10.0, 60.0)
