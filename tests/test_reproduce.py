@@ -181,3 +181,16 @@ def test_every_method_is_compared_from_a_broad_start():
     for preset in ("cpu", "paper"):
         plans = [s for s in rp.stages(rp.PRESETS[preset]) if s.group == "plan"]
         assert plans and all(s.config["start"] == "broad" for s in plans), preset
+
+
+def test_the_report_says_which_models_plan_each_task(monkeypatch):
+    """The planning paragraph follows the tasks' ``model_balls``, the rule the stages use."""
+    from cueball.report import _planned_with
+    from cueball.tasks import TASKS
+
+    assert _planned_with() == ("Reach, intercept and bank plan with the 1-ball models, "
+                               "pot with the 3-ball ones and IOC")
+    assert rp._learned_run(TASKS["pot"], "ioc") == "ioc-3b"
+    monkeypatch.setattr(type(TASKS["bank"]), "model_balls", 2)
+    assert _planned_with() == ("Reach and intercept plan with the 1-ball models, bank with the "
+                               "2-ball ones and IOC, pot with the 3-ball ones and IOC")

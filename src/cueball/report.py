@@ -31,6 +31,19 @@ def _read(path: Path) -> dict | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
+def _planned_with() -> str:
+    """Which learned models plan which task, from each task's ``model_balls`` (what
+    ``cueball reproduce`` plans it with; beyond one ball the interaction model IOC too)."""
+    parts = []
+    for i, n in enumerate(sorted({t.model_balls for t in TASKS.values()})):
+        names = [name for name, t in TASKS.items() if t.model_balls == n]
+        listed = " and ".join([", ".join(names[:-1]), names[-1]] if len(names) > 1 else names)
+        parts.append(f"{listed}{' plan' if i == 0 else ''} with the {n}-ball "
+                     f"{'models' if i == 0 else 'ones'}{' and IOC' if n > 1 else ''}")
+    text = ", ".join(parts)
+    return text[0].upper() + text[1:]
+
+
 def report_text(ctx: Context, plans: Sequence, paper_table2: dict, videos: Sequence) -> str:
     """``report.md``: stage times, Table 1 and the suite beside the paper, Figure 4, Table 2
     beside the paper (``paper_table2``: method -> reach's % within 10 / 25 / 50 px) for the
@@ -66,8 +79,7 @@ def report_text(ctx: Context, plans: Sequence, paper_table2: dict, videos: Seque
               "Trials of seed 0 (the same worlds and targets for every method of a row group; "
               "bank's are reach's); % of trials whose true closest approach lies within 10 / "
               "25 / 50 px (bank: after the ball's first wall contact); the paper's reach "
-              "figures in brackets. Reach, bank and intercept plan with the 1-ball models, "
-              "pot with the 3-ball ones and the interaction model IOC (pot: the object ball's "
+              f"figures in brackets. {_planned_with()} (pot: the object ball's "
               "closest approach after the cue ball meets it); "
               "reach on polygon tables the mixed-family OC model, on rect-large the 1-ball one "
               "(trained on small tables only). The time weight is the planner's cost per frame "
