@@ -60,13 +60,14 @@ def _stir(net: InteractionNet, seed: int = 0) -> InteractionNet:
 
 
 def _sent(inter, *args) -> torch.Tensor:
-    """What the interaction module sends each row ``(M, ...)``: its effects, and with
-    ``outcome`` its per-horizon corrections (to a forecast of zero)."""
-    effect, pending = inter(*args)
+    """What the interaction module sends each row ``(M, ...)``: its effects, with ``outcome``
+    its per-horizon corrections (to a forecast of zero) and with ``rest`` the frames it rests."""
+    effect, pending, rest = inter(*args)
     corr = None if pending is None else inter.correct(pending, torch.zeros(
         (effect.shape[0], effect.shape[1], inter.outcome.horizon, 2)), args[2])
-    return effect.flatten(1) if corr is None else torch.cat([effect.flatten(1),
-                                                             corr.flatten(1)], 1)
+    parts = [effect.flatten(1), *(() if corr is None else (corr.flatten(1),)),
+             *(() if rest is None else (rest.flatten(1),))]
+    return torch.cat(parts, 1)
 
 
 def test_a_world_window_is_its_balls_windows(data):
@@ -164,7 +165,9 @@ def _group(pos, disp, radii, real):
                                       {"cushion": True, "outcome": True, "trust": True,
                                        "own": True},
                                       {"cushion": True, "outcome": True, "trust": True,
-                                       "own": True, "push": True}])
+                                       "own": True, "push": True},
+                                      {"cushion": True, "outcome": True, "trust": True,
+                                       "own": True, "push": True, "rest": True}])
 def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     torch.manual_seed(0)
     cfg = ModelConfig(kind="ioc", encoder=16, lstm=16, image_px=16, in_channels=4,
@@ -180,8 +183,14 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     real = np.ones((b, n), bool)
     z = torch.randn(b * n, 1, 16)
     f = torch.randn(b * n, 1, 2) * 5e4
+    if relation.get("rest"):  # ball 1 at rest, unpushed, apart; ball 0 heads for it
+        pos[:, 1] = [220.0, 40.0]
+        disp[:, 1], f[1::n] = 0.0, 0.0
+        disp[:, 0] = (pos[:, 1] - pos[:, 0]) / 20
     out = _sent(inter, z, f, _group(pos, disp, radii, real))
     assert out.abs().max() > 1e-3  # it does something
+    if relation.get("rest"):  # ball 1 rests until ball 0 meets it, within 20 frames
+        assert (0 < out[1::n, -1]).all() and (out[1::n, -1] < 20).all()
     perm = np.array([2, 0, 3, 1])
     rows = torch.as_tensor((np.arange(b)[:, None] * n + perm[None]).reshape(-1))
     out_p = _sent(inter, z[rows], f[rows],
@@ -222,7 +231,9 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
                                       {"cushion": True, "reach_frames": 24.0, "outcome": True},
                                       {"cushion": True, "outcome": True, "trust": True},
                                       {"cushion": True, "outcome": True, "trust": True,
-                                       "own": True, "push": True}])
+                                       "own": True, "push": True},
+                                      {"cushion": True, "outcome": True, "trust": True,
+                                       "own": True, "push": True, "rest": True}])
 def test_stepping_equals_the_teacher_forced_pass(data, relation):
     """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the
     predictor interface (pairs grouped by world each frame) give the same scores."""

@@ -16,9 +16,9 @@ import torch
 
 from cueball.scene import edge_ends
 
-__all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "IMPACT_GEOMETRY", "contact_frames",
-           "cushion_courses", "impact", "reflect", "wall_frames", "wall_hits",
-           "walls"]
+__all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "IMPACT_GEOMETRY", "REST_SPEED",
+           "contact_frames", "cushion_courses", "impact", "reflect", "rest_frames", "wall_frames",
+           "wall_hits", "walls"]
 
 CONTACT_FRAMES = 40.0
 """Frames to contact are clipped to this (a pair not on course to meet gets it) and divided."""
@@ -42,6 +42,26 @@ def contact_frames(d: torch.Tensor, du: torch.Tensor, reach: torch.Tensor) -> to
     meet = (a > 1e-9) & (disc >= 0) & (t >= 0)
     t = torch.where(meet, t, torch.full_like(t, CONTACT_FRAMES))
     return torch.where(c <= 0, torch.zeros_like(t), t).clamp_max(CONTACT_FRAMES)
+
+
+REST_SPEED = 1e-6
+"""A ball that moves at most this many px per frame, and is not pushed, is at rest
+(:func:`rest_frames`)."""
+
+
+def rest_frames(frames: torch.Tensor, links: torch.Tensor, u: torch.Tensor,
+                forces: torch.Tensor) -> torch.Tensor:
+    """How many frames each ball at rest stays so (``RelationConfig.rest``): a ball that does
+    not move (``u`` ``(B, N, W, 2)`` px/frame, at most :data:`REST_SPEED`) and is not pushed
+    (``forces`` ``(B, N, W, 2)``) moves only once another ball meets it, so it rests up to the
+    earliest contact ``frames`` ``(B, N, N, W, 1)`` of its pairs with the other real balls
+    (``links`` ``(B, N, N)`` bool) -> ``(B, N, W)``: 0 for a ball that moves, is pushed or
+    touches another; :data:`CONTACT_FRAMES` for one that no course meets. A chain (a ball
+    struck first by another, then sent into this one) is not foreseen."""
+    none = torch.full_like(frames, CONTACT_FRAMES)
+    earliest = torch.where(links[..., None, None], frames, none).amin(2)[..., 0]  # (B, N, W)
+    still = (u.norm(dim=-1) <= REST_SPEED) & ~(forces != 0).any(-1)
+    return torch.where(still, earliest, torch.zeros_like(earliest))
 
 
 IMPACT_GEOMETRY = 4

@@ -23,12 +23,12 @@ horizon, what its contact would do (:mod:`cueball.outcomes`; also zero at the st
 from __future__ import annotations
 
 import contextlib
-import os
 from dataclasses import asdict, dataclass, field
 
 import torch
 from torch import nn
 
+from cueball.alexnet import ALEXNET_KEYS, load_alexnet
 from cueball.checks import check_int, check_number
 from cueball.courses import (
     CONTACT_FRAMES,
@@ -37,6 +37,7 @@ from cueball.courses import (
     contact_frames,
     cushion_courses,
     impact,
+    rest_frames,
 )
 from cueball.outcomes import Outcome, contact_outcome, first_contacts, own_course, walls_first
 
@@ -123,10 +124,16 @@ class RelationConfig:
     push: bool = False
     """With ``own``: a ball pushed now follows its own course, ungated, at t+1 (the push's
     effect, the contract's ``F / m``, up to a heard contact in that frame). Needs ``own``."""
+    rest: bool = False
+    """A ball at rest and not pushed stays at rest, at every horizon, until its earliest
+    course (straight, or with ``cushion`` through one cushion) meets another ball
+    (:func:`cueball.courses.rest_frames`): no ball of the training data is ever at rest after
+    the push, and the object ball of a pot shot crept toward the cue ball before they met. No
+    weights."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
-        for name in ("impact", "cushion", "outcome", "trust", "own", "push"):
+        for name in ("impact", "cushion", "outcome", "trust", "own", "push", "rest"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"relation {name} must be true or false, "
                                  f"got {getattr(self, name)!r}")
@@ -145,7 +152,7 @@ class RelationConfig:
 
 
 ADDED_RELATION = {"cushion": False, "reach_frames": REACH_FRAMES, "outcome": False,
-                  "trust": False, "own": False, "push": False}
+                  "trust": False, "own": False, "push": False, "rest": False}
 """Relation fields added after models were shipped: left out of a saved config at these
 values, so that every config saved before reads, and checksums, as it always did."""
 
@@ -369,6 +376,15 @@ GEOMETRY = 12
 scales (2), the other ball's push (2), the unit vector from one centre to the other (2), the
 closing speed (1) and the frames to contact (1). No absolute motion of the receiving ball: what a
 contact changes depends on the relative motion only."""
+
+
+def _links(group: Group, n: int) -> torch.Tensor:
+    """``(B, N, N)`` bool: the pairs of two different real balls of a world."""
+    real = group.grid(group.real)  # (B, N)
+    eye = torch.eye(n, dtype=torch.bool, device=real.device)
+    return real[:, :, None] & real[:, None, :] & ~eye
+
+
 class Interaction(nn.Module):
     """Pairwise messages between the balls of each world (an interaction network's relation
     step): ball i receives ``sum_j k_ij g_ij phi([z_i, z_j, geometry_ij])`` over the other real
@@ -399,12 +415,12 @@ class Interaction(nn.Module):
         :data:`GEOMETRY`, plus :data:`IMPACT_GEOMETRY` with ``impact`` and
         :data:`CUSHION_GEOMETRY` with ``cushion``), and the locality weights ``k``
         ``(B, N, N, W, 1)``."""
-        geo, k, _ = self._geometry(group, forces)
+        geo, k, *_ = self._geometry(group, forces)
         return geo, k
 
     def _geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """:meth:`geometry`, and with ``outcome`` the pairs' :func:`contact_outcome` (else
-        None)."""
+        """:meth:`geometry`, with ``outcome`` the pairs' :func:`contact_outcome` and with
+        ``rest`` the frames each ball rests ``(B, N, W)`` (:func:`rest_frames`; else None)."""
         cfg, rel = self.config, self.config.relation
         scale = rel.position_scale
         p = group.grid(group.centers.float())  # (B, N, W, 2)
@@ -436,6 +452,8 @@ class Interaction(nn.Module):
                                      cfg.velocity_scale)
             k = torch.maximum(k, (1 - t / rel.reach_frames).clamp_min(0))
             geo = torch.cat([geo, via], -1)
+        rest = (rest_frames(torch.minimum(frames, t) if rel.cushion else frames,
+                            _links(group, n), u, f) if rel.rest else None)
         course = None
         if rel.outcome:
             course = contact_outcome(d, du, frames, r_other, r_self,
@@ -452,30 +470,28 @@ class Interaction(nn.Module):
                                                 scale, cfg.velocity_scale),
                           own_course(p, u, r, f * cfg.force_scale, group.tables,
                                      group.table_mask) if rel.own else None)
-        return geo, k, course
+        return geo, k, course, rest
 
     def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group
-                ) -> tuple[torch.Tensor, tuple | None]:
+                ) -> tuple[torch.Tensor, tuple | None, torch.Tensor | None]:
         """``z`` ``(M, W, E)`` encoded rows, ``forces`` ``(M, W, 2)`` N -> the effects to add
-        to them ``(M, W, E)``, and with ``outcome`` what :meth:`correct` needs (else None)."""
+        to them ``(M, W, E)``, with ``outcome`` what :meth:`correct` needs and with ``rest``
+        the frames each row rests ``(M, W)`` (else None)."""
         zg = group.grid(z)  # (B, N, W, E)
         n = zg.shape[1]
-        geo, k, course = self._geometry(group, forces)  # (B, N, N, W, G), (B, N, N, W, 1)
+        geo, k, course, rest = self._geometry(group, forces)  # (B, N, N, W, G), (.., 1)
         geo, k = geo.to(z.dtype), k.to(z.dtype)
         pair = torch.cat([zg[:, :, None].expand(-1, -1, n, -1, -1),
                           zg[:, None].expand(-1, n, -1, -1, -1), geo], -1)
         raw = self.message(pair)  # (B, N, N, W, H)
         m = raw * (k * torch.sigmoid(self.gate(raw)))  # local, and gated
-        real = group.grid(group.real)  # (B, N)
-        links = (real[:, :, None] & real[:, None, :] & ~torch.eye(n, dtype=torch.bool,
-                                                                   device=z.device))
-        links = links[..., None, None].to(m.dtype)  # (B, N, N, 1, 1)
+        links = _links(group, n)[..., None, None].to(m.dtype)  # (B, N, N, 1, 1)
         e = (m * links).sum(2)  # (B, N, W, H)
         if self.config.relation.trust:  # the pairs that meet first, of those heard
             course = (*course[:2], first_contacts(course[0], course[2], k * links > 0),
                       *course[3:])  # (frames, change, first, after, normal, until, own)
         pending = None if course is None else (raw, *course[:2], k * links, *course[2:])
-        return group.rows(self.effect(e)), pending
+        return group.rows(self.effect(e)), pending, None if rest is None else group.rows(rest)
 
     def correct(self, pending: tuple, u: torch.Tensor, group: Group) -> torch.Tensor:
         """The outcome's corrections ``(M, W, h, 2)`` px/frame to the decoder's forecast ``u``
@@ -499,10 +515,13 @@ class InteractionNet(DisplacementNet):
         if group is None:
             raise ValueError("an ioc model needs its rows grouped into worlds (group=...)")
         z = self._encode(images, forces)  # (M, W, E)
-        effect, pending = self.interaction(z, forces, group)
+        effect, pending, rest = self.interaction(z, forces, group)
         u, state = self._decode(z + effect, state)  # (M, W, h, 2)
         if pending is not None:
             u = u + self.interaction.correct(pending, u, group).to(u.dtype)
+        if rest is not None:  # a ball at rest moves in no frame before a ball meets it
+            k = torch.arange(1, u.shape[2] + 1, device=u.device, dtype=rest.dtype)
+            u = u.masked_fill((k <= rest[..., None])[..., None], 0.0)
         return u, state
 
 
@@ -510,41 +529,3 @@ def build(cfg: ModelConfig) -> DisplacementNet:
     """The network of ``cfg``: :class:`InteractionNet` for ``ioc``, else
     :class:`DisplacementNet`."""
     return InteractionNet(cfg) if cfg.kind == "ioc" else DisplacementNet(cfg)
-
-
-# torchvision's AlexNet: features.3 is conv2 (192x64x5x5), features.6 is conv3 (384x192x3x3).
-ALEXNET_KEYS = {1: "features.3", 2: "features.6"}
-
-
-def load_alexnet(model: DisplacementNet, path: str | os.PathLike) -> list[str]:
-    """Initialise conv2 and conv3 from a torchvision-format AlexNet state dict on disk.
-
-    Nothing is downloaded: ``path`` is a file saved with ``torch.save(alexnet.state_dict())``.
-    Raises ``ValueError`` if the file lacks the layers or their shapes do not match the model's
-    (the model must use AlexNet's conv2/conv3 shapes, as the ``paper`` preset does).
-    Returns the names of the layers loaded.
-    """
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch.load raises many kinds on a bad file
-        raise ValueError(f"cannot read AlexNet weights from {path}: {exc}") from None
-    if not isinstance(state, dict):
-        raise ValueError(f"{path} is not a state dict")
-    convs = model.backbone.convs
-    loaded = []
-    for index, prefix in ALEXNET_KEYS.items():
-        if index >= len(convs):
-            raise ValueError("the model has no conv2/conv3 to initialise")
-        conv = convs[index]
-        for part in ("weight", "bias"):
-            key = f"{prefix}.{part}"
-            if key not in state:
-                raise ValueError(f"{path} has no {key!r}: not a torchvision AlexNet state dict")
-            src, dst = state[key], getattr(conv, part)
-            if tuple(src.shape) != tuple(dst.shape):
-                raise ValueError(f"AlexNet {key} has shape {tuple(src.shape)} but conv{index + 1} "
-                                 f"of this model has {tuple(dst.shape)}; use the paper preset")
-            with torch.no_grad():
-                dst.copy_(src)
-        loaded.append(f"conv{index + 1}")
-    return loaded

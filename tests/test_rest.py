@@ -1,0 +1,169 @@
+"""A ball at rest stays so until a course meets it (RelationConfig.rest): the frames it rests
+against the simulator, the model's forecast with the rule against the one without, the
+evaluation of pushed data untouched, and a model grown either way."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from cueball.courses import CONTACT_FRAMES, contact_frames, cushion_courses, rest_frames
+from cueball.dataset import BilliardsData
+from cueball.evaluate import evaluate
+from cueball.generate import GenerateConfig, generate
+from cueball.models import ADDED_RELATION, Group, RelationConfig, build
+from cueball.physics import simulate
+from cueball.predictors import ModelPredictor
+from cueball.train import configure, init_from, resolve, save_checkpoint
+from cueball.world import Table, World
+
+W, H = 200.0, 100.0
+TABLE = torch.tensor([[[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]]])
+
+
+def _rest(pos, vel, radii, forces=None, real=None, cushion=False) -> torch.Tensor:
+    """rest_frames of one world on the W x H rectangle, as the interaction module computes it
+    (with ``cushion``: the earlier of the straight course and the one through a cushion)."""
+    p = torch.tensor(pos, dtype=torch.float32)[None, :, None]  # (1, N, 1, 2)
+    u = torch.tensor(vel, dtype=torch.float32)[None, :, None]
+    r = torch.tensor([radii], dtype=torch.float32)
+    n = p.shape[1]
+    d = p[:, None] - p[:, :, None]  # (1, N, N, 1, 2)
+    du = u[:, None] - u[:, :, None]
+    frames = contact_frames(d, du, (r[:, None, :, None, None] + r[:, :, None, None, None])
+                            .expand(*d.shape[:-1], 1))
+    if cushion:
+        _, t = cushion_courses(p, u, r, TABLE, torch.ones((1, 4), dtype=torch.bool), 100.0, 10.0)
+        frames = torch.minimum(frames, t)
+    real = torch.ones(n, dtype=torch.bool) if real is None else torch.tensor(real)
+    links = real[None, :, None] & real[None, None, :] & ~torch.eye(n, dtype=torch.bool)
+    f = torch.zeros_like(u) if forces is None else torch.tensor(forces).float()[None, :, None]
+    return rest_frames(frames, links, u, f)[0, :, 0]  # (N,)
+
+
+def test_the_frames_a_ball_rests_by_hand():
+    """Ball 1 rests at x 100; ball 0 comes from x 60 at 4 px/frame, radii 6 + 6: 28 px of gap,
+    7 frames. The moving ball rests 0; a pushed ball at rest 0; a ball no course meets rests
+    CONTACT_FRAMES; a padded ball's course counts for nothing."""
+    pos, vel, radii = [(60.0, 50.0), (100.0, 50.0)], [(4.0, 0.0), (0.0, 0.0)], [6.0, 6.0]
+    assert _rest(pos, vel, radii).tolist() == pytest.approx([0.0, 7.0])
+    assert _rest(pos, vel, radii, forces=[(0.0, 0.0), (0.0, 3.0)]).tolist() == [0.0, 0.0]
+    away = [(-4.0, 0.0), (0.0, 0.0)]
+    assert _rest(pos, away, radii).tolist() == [0.0, CONTACT_FRAMES]
+    three = [*pos, (100.0, 80.0)]
+    assert _rest(three, [*vel, (0.0, -1.0)], [*radii, 6.0]).tolist() == pytest.approx(
+        [0.0, 7.0, 0.0])  # ball 2 would meet ball 1 in 18 frames: ball 0 comes first
+    assert _rest(three, [(-4.0, 0.0), (0.0, 0.0), (0.0, -1.0)], [*radii, 6.0],
+                 real=[True, True, False]).tolist() == [0.0, CONTACT_FRAMES, 0.0]
+    # two balls at rest: neither meets the other
+    assert _rest(pos, [(0.0, 0.0), (0.0, 0.0)], radii).tolist() == [CONTACT_FRAMES] * 2
+
+
+@pytest.mark.parametrize("case", ["straight", "through a cushion"])
+def test_a_resting_ball_rests_in_the_simulator_as_long_as_it_says(case):
+    """The simulated ball at rest (ball 1) does not move in any frame up to its rest frames,
+    and moves in the frame of its contact: friction slows the striking ball, so the straight
+    course's frames are a lower bound. Through a cushion: ball 0 bounces off the top wall
+    first (its straight course misses ball 1)."""
+    radii = [6.0, 9.0]
+    pos, vel = {"straight": ([(60.0, 44.0), (120.0, 50.0)], [(4.0, 0.0), (0.0, 0.0)]),
+                "through a cushion": ([(100.0, 60.0), (150.0, 30.0)], [(2.5, 5.0), (0.0, 0.0)]),
+                }[case]
+    cushion = case != "straight"
+    rest = _rest(pos, vel, radii, cushion=cushion)[1].item()
+    if cushion:
+        assert _rest(pos, vel, radii)[1].item() == CONTACT_FRAMES
+    world = World(Table.rectangle(W, H, clearance=1.0), np.array(pos), radii=np.array(radii),
+                  velocities=np.array(vel))
+    roll = simulate(world, 40)
+    balls = roll.events[roll.events[:, 3] >= 0]
+    f = int(balls[0, 1])  # the contact lies in frame (f - 1, f]
+    assert 3 <= rest <= f
+    moved = np.abs(roll.positions[0, :, 1] - roll.positions[0, 0, 1]).max(-1)  # (T + 1,)
+    assert (moved[:int(rest) + 1] == 0).all()
+    assert moved[f + 1] > 0.1
+
+
+def _group(pos, disp, radii, steps=2) -> Group:
+    """One world per row block of ``pos`` ``(B, N, 2)`` held still for ``steps`` steps."""
+    b, n = len(pos), len(pos[0])
+    p = torch.tensor(pos, dtype=torch.float32).reshape(b * n, 1, 2).repeat(1, steps, 1)
+    u = torch.tensor(disp, dtype=torch.float32).reshape(b * n, 1, 2).repeat(1, steps, 1)
+    return Group(torch.arange(b * n), b, n, p, u, torch.tensor(radii).float().reshape(-1),
+                 torch.ones(b * n, dtype=torch.bool), TABLE.expand(b, -1, -1),
+                 torch.ones((b, 4), dtype=torch.bool))
+
+
+def test_a_model_with_rest_holds_the_resting_ball_and_nothing_else():
+    """The same weights with and without ``rest``: the resting ball's forecast is zero up to
+    its rest frames (2 and 4 here; the horizon is 5) and unchanged after; the other balls'
+    are unchanged."""
+    run = configure(resolve("ioc", "debug", "x"), {"model": {"relation": {"rest": False}}})
+    rest_run = configure(run, {"model": {"relation": {"rest": True}}})
+    torch.manual_seed(0)
+    net = build(run.model)
+    with torch.no_grad():
+        for p in net.interaction.effect.parameters():
+            p.normal_(0, 0.2)
+    held = build(rest_run.model)
+    held.load_state_dict(net.state_dict())
+    cfg = run.model
+    g = torch.Generator().manual_seed(0)
+    images = torch.rand((6, 2, cfg.in_channels, cfg.image_px, cfg.image_px), generator=g)
+    forces = torch.zeros((6, 2, 2))
+    forces[2] = torch.tensor([3e4, 0.0])  # ball 2 of world 0 pushed: not at rest
+    # world 0: ball 0 (x 60, 14 px/frame) meets ball 1 (x 100) in 2 frames (radii 6);
+    # world 1: in 4 frames at 7 px/frame; each world's ball 2 sits far off
+    pos = [[(60.0, 50.0), (100.0, 50.0), (180.0, 90.0)], [(60.0, 50.0), (100.0, 50.0),
+                                                          (10.0, 90.0)]]
+    disp = [[(14.0, 0.0), (0.0, 0.0), (0.0, 0.0)], [(7.0, 0.0), (0.0, 0.0), (0.0, 0.0)]]
+    group = _group(pos, disp, [[6.0] * 3] * 2)
+    net.eval(), held.eval()
+    with torch.no_grad():
+        a, _ = net(images, forces, group=group)  # (6, 2, h, 2)
+        b, _ = held(images, forces, group=group)
+    h = a.shape[2]
+    for row, frames in ((1, 2), (4, 4)):
+        assert (b[row, :, :frames] == 0).all()
+        assert torch.equal(b[row, :, frames:], a[row, :, frames:])
+        assert a[row, :, :frames].abs().max() > 0  # the rule changed something
+    # world 1's ball 2 is at rest, unpushed, and never met: held at every horizon
+    assert (b[5] == 0).all() and h == b.shape[2]
+    for row in (0, 2, 3):
+        assert torch.equal(a[row], b[row])
+
+
+def test_the_rule_leaves_evaluation_of_pushed_worlds_alone(tmp_path):
+    """Every ball of the generated data is pushed at its first frame and none comes to rest
+    before the sequence ends: a model's scores are the same with the rule and without."""
+    generate(GenerateConfig(family="rect", balls=3, sequences=6, seed=11, min_frames=30,
+                            max_frames=50), tmp_path / "3b", workers=1)
+    data = BilliardsData(tmp_path / "3b")
+    run = configure(resolve("ioc", "debug", "x"), {"model": {"relation": {"rest": False}}})
+    torch.manual_seed(2)
+    net = build(run.model)
+    held = build(configure(run, {"model": {"relation": {"rest": True}}}).model)
+    held.load_state_dict(net.state_dict())
+    a = evaluate(ModelPredictor(net, run.window), data, fast=True)
+    b = evaluate(ModelPredictor(held, run.window), data, fast=True)
+    for g in ("overall", "near_collision"):
+        assert a[g]["angle_deg"] == b[g]["angle_deg"]
+        assert a[g]["magnitude_rel"] == b[g]["magnitude_rel"]
+
+
+def test_rest_is_left_out_of_a_saved_config_and_grows_either_way(tmp_path):
+    """``rest`` has no weights: a model with it starts from one without, and back; a config
+    without it saves as every config saved before it did."""
+    assert ADDED_RELATION["rest"] is False
+    base = configure(resolve("ioc", "debug", "x"), {"model": {"relation": {"rest": False}}})
+    rest = configure(base, {"model": {"relation": {"rest": True}}})
+    assert "rest" not in base.model.to_dict()["relation"]
+    assert rest.model.to_dict()["relation"]["rest"] is True
+    for have, want in ((base, rest), (rest, base)):
+        path = save_checkpoint(tmp_path / "have.safetensors", build(have.model), have, 0)
+        init_from(build(want.model), str(path))
+    with pytest.raises(ValueError, match="rest takes true or false"):
+        configure(base, {"model": {"relation": {"rest": 1}}})
+    with pytest.raises(ValueError, match="relation rest must be true or false"):
+        RelationConfig(rest=1)
