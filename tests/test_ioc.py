@@ -183,9 +183,9 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
     real = np.ones((b, n), bool)
     z = torch.randn(b * n, 1, 16)
     f = torch.randn(b * n, 1, 2) * 5e4
-    if relation.get("rest"):  # ball 1 at rest, unpushed, apart; ball 0 heads for it
+    if relation.get("rest"):  # ball 1 at rest, unpushed, apart; ball 0, unpushed, heads for it
         pos[:, 1] = [220.0, 40.0]
-        disp[:, 1], f[1::n] = 0.0, 0.0
+        disp[:, 1], f[1::n], f[0::n] = 0.0, 0.0, 0.0
         disp[:, 0] = (pos[:, 1] - pos[:, 0]) / 20
     out = _sent(inter, z, f, _group(pos, disp, radii, real))
     assert out.abs().max() > 1e-3  # it does something

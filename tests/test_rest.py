@@ -16,7 +16,7 @@ from cueball.models import ADDED_RELATION, Group, RelationConfig, build
 from cueball.physics import simulate
 from cueball.predictors import ModelPredictor
 from cueball.train import configure, init_from, resolve, save_checkpoint
-from cueball.world import Table, World
+from cueball.world import Table, World, mass_for_radius
 
 W, H = 200.0, 100.0
 TABLE = torch.tensor([[[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]]])
@@ -95,10 +95,9 @@ def _group(pos, disp, radii, steps=2) -> Group:
                  torch.ones((b, 4), dtype=torch.bool))
 
 
-def test_a_model_with_rest_holds_the_resting_ball_and_nothing_else():
-    """The same weights with and without ``rest``: the resting ball's forecast is zero up to
-    its rest frames (2 and 4 here; the horizon is 5) and unchanged after; the other balls'
-    are unchanged."""
+def _twins():
+    """The debug ioc model without ``rest`` (its effect weights drawn, so that messages change
+    the forecast) and the same weights with it, both in eval mode, and images for 6 balls."""
     run = configure(resolve("ioc", "debug", "x"), {"model": {"relation": {"rest": False}}})
     rest_run = configure(run, {"model": {"relation": {"rest": True}}})
     torch.manual_seed(0)
@@ -111,6 +110,14 @@ def test_a_model_with_rest_holds_the_resting_ball_and_nothing_else():
     cfg = run.model
     g = torch.Generator().manual_seed(0)
     images = torch.rand((6, 2, cfg.in_channels, cfg.image_px, cfg.image_px), generator=g)
+    return net.eval(), held.eval(), images
+
+
+def test_a_model_with_rest_holds_the_resting_ball_and_nothing_else():
+    """The same weights with and without ``rest``: the resting ball's forecast is zero up to
+    its rest frames (2 and 4 here; the horizon is 5) and unchanged after; the other balls'
+    are unchanged."""
+    net, held, images = _twins()
     forces = torch.zeros((6, 2, 2))
     forces[2] = torch.tensor([3e4, 0.0])  # ball 2 of world 0 pushed: not at rest
     # world 0: ball 0 (x 60, 14 px/frame) meets ball 1 (x 100) in 2 frames (radii 6);
@@ -119,7 +126,6 @@ def test_a_model_with_rest_holds_the_resting_ball_and_nothing_else():
                                                           (10.0, 90.0)]]
     disp = [[(14.0, 0.0), (0.0, 0.0), (0.0, 0.0)], [(7.0, 0.0), (0.0, 0.0), (0.0, 0.0)]]
     group = _group(pos, disp, [[6.0] * 3] * 2)
-    net.eval(), held.eval()
     with torch.no_grad():
         a, _ = net(images, forces, group=group)  # (6, 2, h, 2)
         b, _ = held(images, forces, group=group)
@@ -131,6 +137,31 @@ def test_a_model_with_rest_holds_the_resting_ball_and_nothing_else():
     # world 1's ball 2 is at rest, unpushed, and never met: held at every horizon
     assert (b[5] == 0).all() and h == b.shape[2]
     for row in (0, 2, 3):
+        assert torch.equal(a[row], b[row])
+
+
+def test_a_ball_pushed_from_rest_is_met_on_its_course_after_the_push():
+    """A plan's first step: every ball still, the cue ball (0) pushed. The object ball (1)
+    rests until the cue ball's course after the push (``u + F / m``) meets it, 2 frames at
+    14 px/frame and 4 at 7 px/frame (28 px of gap), not for the whole forecast as on the
+    courses before the push; ball 2, off every course, rests throughout."""
+    net, held, images = _twins()
+    m = float(mass_for_radius(1.0)) * 6.0**2
+    forces = torch.zeros((6, 2, 2))
+    forces[0] = torch.tensor([14.0 * m, 0.0])
+    forces[3] = torch.tensor([7.0 * m, 0.0])
+    pos = [[(60.0, 50.0), (100.0, 50.0), (180.0, 90.0)]] * 2
+    group = _group(pos, [[(0.0, 0.0)] * 3] * 2, [[6.0] * 3] * 2)
+    with torch.no_grad():
+        a, _ = net(images, forces, group=group)
+        b, _ = held(images, forces, group=group)
+        _, _, rest = held.interaction(torch.zeros((6, 2, net.config.encoder)), forces, group)
+    assert rest[:, -1].tolist() == pytest.approx([0.0, 2.0, CONTACT_FRAMES, 0.0, 4.0,
+                                                  CONTACT_FRAMES], abs=1e-4)
+    for row, frames in ((1, 2), (4, 4)):
+        assert (b[row, :, :frames] == 0).all()
+        assert torch.equal(b[row, :, frames:], a[row, :, frames:])
+    for row in (0, 3):  # the pushed balls are left alone
         assert torch.equal(a[row], b[row])
 
 

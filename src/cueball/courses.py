@@ -55,7 +55,8 @@ def rest_frames(frames: torch.Tensor, links: torch.Tensor, u: torch.Tensor,
     not move (``u`` ``(B, N, W, 2)`` px/frame, at most :data:`REST_SPEED`) and is not pushed
     (``forces`` ``(B, N, W, 2)``) moves only once another ball meets it, so it rests up to the
     earliest contact ``frames`` ``(B, N, N, W, 1)`` of its pairs with the other real balls
-    (``links`` ``(B, N, N)`` bool) -> ``(B, N, W)``: 0 for a ball that moves, is pushed or
+    (``links`` ``(B, N, N)`` bool; for a pushed ball, the frames of its course after the
+    push) -> ``(B, N, W)``: 0 for a ball that moves, is pushed or
     touches another; :data:`CONTACT_FRAMES` for one that no course meets. A chain (a ball
     struck first by another, then sent into this one) is not foreseen."""
     none = torch.full_like(frames, CONTACT_FRAMES)

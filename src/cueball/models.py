@@ -39,7 +39,14 @@ from cueball.courses import (
     impact,
     rest_frames,
 )
-from cueball.outcomes import Outcome, contact_outcome, first_contacts, own_course, walls_first
+from cueball.outcomes import (
+    Outcome,
+    after_push,
+    contact_outcome,
+    first_contacts,
+    own_course,
+    walls_first,
+)
 
 __all__ = ["ALEXNET_KEYS", "Backbone", "build", "CONTACT_FRAMES", "contact_frames", "ConvLayer",
            "CUSHION_GEOMETRY", "DisplacementNet", "GEOMETRY", "Group", "IMPACT_GEOMETRY", "impact",
@@ -126,8 +133,9 @@ class RelationConfig:
     effect, the contract's ``F / m``, up to a heard contact in that frame). Needs ``own``."""
     rest: bool = False
     """A ball at rest and not pushed stays at rest, at every horizon, until its earliest
-    course (straight, or with ``cushion`` through one cushion) meets another ball
-    (:func:`cueball.courses.rest_frames`): no ball of the training data is ever at rest after
+    course (straight, or with ``cushion`` through one cushion) meets another ball, the pushed
+    balls' courses taken after the push (:func:`cueball.outcomes.after_push`,
+    :func:`cueball.courses.rest_frames`): no ball of the training data is ever at rest after
     the push, and the object ball of a pot shot crept toward the cue ball before they met. No
     weights."""
 
@@ -452,8 +460,16 @@ class Interaction(nn.Module):
                                      cfg.velocity_scale)
             k = torch.maximum(k, (1 - t / rel.reach_frames).clamp_min(0))
             geo = torch.cat([geo, via], -1)
-        rest = (rest_frames(torch.minimum(frames, t) if rel.cushion else frames,
-                            _links(group, n), u, f) if rel.rest else None)
+        rest = None
+        if rel.rest:
+            meets = torch.minimum(frames, t) if rel.cushion else frames
+            if (f != 0).any():  # a pushed ball's course is the one after the push
+                v = after_push(u, f * cfg.force_scale, r)
+                meets = contact_frames(d, v[:, None] - v[:, :, None], reach)
+                if rel.cushion:
+                    meets = torch.minimum(meets, cushion_courses(
+                        p, v, r, group.tables, group.table_mask, scale, cfg.velocity_scale)[1])
+            rest = rest_frames(meets, _links(group, n), u, f)
         course = None
         if rel.outcome:
             course = contact_outcome(d, du, frames, r_other, r_self,

@@ -127,6 +127,12 @@ def _two_walls(at: torch.Tensor, v: torch.Tensor, radius: torch.Tensor, tables: 
     return after, normal, torch.where(met, after + again, after)
 
 
+def after_push(u: torch.Tensor, forces: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
+    """Each ball's motion once pushed: ``u`` px/frame and ``forces`` N ``(B, N, W, 2)``, radii
+    ``r`` ``(B, N)`` -> ``u + F / m`` ``(B, N, W, 2)`` (the contract's mass for its radius)."""
+    return u + forces.float() / (float(mass_for_radius(1.0)) * r[:, :, None, None] ** 2)
+
+
 @torch.no_grad()
 def own_course(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, forces: torch.Tensor,
                tables: torch.Tensor, table_mask: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -135,7 +141,7 @@ def own_course(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, forces: torch.
     (``u + F / m``, the contract's mass for its radius) ``(B, N, W, 2)``, the frames until it
     meets a wall ``(B, N, W)``, that wall's inward normal ``(B, N, W, 2)``, the frames until
     the next wall ``(B, N, W)`` and whether it is pushed now ``(B, N, W)`` bool."""
-    v = u + forces.float() / (float(mass_for_radius(1.0)) * r[:, :, None, None] ** 2)
+    v = after_push(u, forces, r)
     return (v, *_two_walls(p, v, r[:, :, None], tables, table_mask), (forces != 0).any(-1))
 
 
