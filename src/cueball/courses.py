@@ -17,8 +17,8 @@ import torch
 from cueball.scene import edge_ends
 
 __all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "IMPACT_GEOMETRY", "REST_SPEED",
-           "contact_frames", "cushion_courses", "impact", "reflect", "rest_frames", "wall_frames",
-           "wall_hits", "walls"]
+           "at_rest", "contact_frames", "cushion_courses", "impact", "reflect", "rest_frames",
+           "wall_frames", "wall_hits", "walls"]
 
 CONTACT_FRAMES = 40.0
 """Frames to contact are clipped to this (a pair not on course to meet gets it) and divided."""
@@ -49,6 +49,12 @@ REST_SPEED = 1e-6
 (:func:`rest_frames`)."""
 
 
+def at_rest(u: torch.Tensor, forces: torch.Tensor) -> torch.Tensor:
+    """``(B, N, W)`` bool: the balls that do not move (``u`` ``(B, N, W, 2)`` px/frame, at most
+    :data:`REST_SPEED`) and are not pushed (``forces`` ``(B, N, W, 2)``)."""
+    return (u.norm(dim=-1) <= REST_SPEED) & ~(forces != 0).any(-1)
+
+
 def rest_frames(frames: torch.Tensor, links: torch.Tensor, u: torch.Tensor,
                 forces: torch.Tensor) -> torch.Tensor:
     """How many frames each ball at rest stays so (``RelationConfig.rest``): a ball that does
@@ -61,8 +67,7 @@ def rest_frames(frames: torch.Tensor, links: torch.Tensor, u: torch.Tensor,
     struck first by another, then sent into this one) is not foreseen."""
     none = torch.full_like(frames, CONTACT_FRAMES)
     earliest = torch.where(links[..., None, None], frames, none).amin(2)[..., 0]  # (B, N, W)
-    still = (u.norm(dim=-1) <= REST_SPEED) & ~(forces != 0).any(-1)
-    return torch.where(still, earliest, torch.zeros_like(earliest))
+    return torch.where(at_rest(u, forces), earliest, torch.zeros_like(earliest))
 
 
 IMPACT_GEOMETRY = 4

@@ -39,7 +39,8 @@ from cueball.courses import CONTACT_FRAMES, impact, reflect, wall_frames, wall_h
 from cueball.world import mass_for_radius
 
 __all__ = ["OUTCOME_HIDDEN", "TRUST_AFTER", "TRUST_BEFORE", "TRUST_OWN", "Outcome",
-           "contact_outcome", "earliest_heard", "first_contacts", "own_course", "walls_first"]
+           "after_push", "contact_outcome", "earliest_heard", "first_contacts", "own_course",
+           "walls_first"]
 
 OUTCOME_HIDDEN = 64
 """Width of the per-horizon layer of :class:`Outcome`."""
