@@ -17,7 +17,7 @@ import torch
 from cueball.scene import edge_ends
 
 __all__ = ["CONTACT_FRAMES", "CUSHION_GEOMETRY", "IMPACT_GEOMETRY", "REST_SPEED",
-           "at_rest", "contact_frames", "cushion_courses", "impact", "reflect", "rest_frames",
+           "resting", "contact_frames", "cushion_courses", "impact", "reflect", "rest_frames",
            "wall_frames", "wall_hits", "walls"]
 
 CONTACT_FRAMES = 40.0
@@ -49,7 +49,7 @@ REST_SPEED = 1e-6
 (:func:`rest_frames`)."""
 
 
-def at_rest(u: torch.Tensor, forces: torch.Tensor) -> torch.Tensor:
+def resting(u: torch.Tensor, forces: torch.Tensor) -> torch.Tensor:
     """``(B, N, W)`` bool: the balls that do not move (``u`` ``(B, N, W, 2)`` px/frame, at most
     :data:`REST_SPEED`) and are not pushed (``forces`` ``(B, N, W, 2)``)."""
     return (u.norm(dim=-1) <= REST_SPEED) & ~(forces != 0).any(-1)
@@ -67,7 +67,7 @@ def rest_frames(frames: torch.Tensor, links: torch.Tensor, u: torch.Tensor,
     struck first by another, then sent into this one) is not foreseen."""
     none = torch.full_like(frames, CONTACT_FRAMES)
     earliest = torch.where(links[..., None, None], frames, none).amin(2)[..., 0]  # (B, N, W)
-    return torch.where(at_rest(u, forces), earliest, torch.zeros_like(earliest))
+    return torch.where(resting(u, forces), earliest, torch.zeros_like(earliest))
 
 
 IMPACT_GEOMETRY = 4

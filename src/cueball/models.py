@@ -34,11 +34,11 @@ from cueball.courses import (
     CONTACT_FRAMES,
     CUSHION_GEOMETRY,
     IMPACT_GEOMETRY,
-    at_rest,
     contact_frames,
     cushion_courses,
     impact,
     rest_frames,
+    resting,
 )
 from cueball.outcomes import (
     Outcome,
@@ -464,8 +464,8 @@ class Interaction(nn.Module):
         rest = None
         if rel.rest:
             meets = torch.minimum(frames, t) if rel.cushion else frames
-            resting = (at_rest(u, f) & group.grid(group.real)[..., None]).any()
-            if resting and (f != 0).any():  # a pushed ball's course is the one after the push
+            still = (resting(u, f) & group.grid(group.real)[..., None]).any()
+            if still and (f != 0).any():  # a pushed ball's course is the one after the push
                 v = after_push(u, f * cfg.force_scale, r)
                 meets = contact_frames(d, v[:, None] - v[:, :, None], reach)
                 if rel.cushion:
