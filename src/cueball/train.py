@@ -99,11 +99,12 @@ def native_bf16(device: str | torch.device) -> bool:
 
 
 IOC_RELATION = RelationConfig(cushion=True, reach_frames=24.0, outcome=True, trust=True,
-                              own=True, push=True)
+                              own=True, push=True, rest=True)
 """Every preset's IOC relation: courses through one cushion too, 24 frames ahead (the horizon
 and the 4 frames past a contact that near-collision scores count), and the per-horizon contact
 head, trusting the outcome of the pairs that meet first and each ball's own course, a pushed
-ball's at t+1 ungated (docs/multiball.md, the ablation)."""
+ball's at t+1 ungated; a ball at rest stays so until a course meets it (docs/multiball.md, the
+ablation)."""
 
 PRESETS: dict[str, Preset] = {
     # Seconds, for tests: tiny images, short windows, a few steps.
