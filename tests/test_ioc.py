@@ -36,6 +36,7 @@ from cueball.train import (
     train,
 )
 from cueball.windows import WindowDataset
+from cueball.world import mass_for_radius
 
 
 @pytest.fixture(scope="module")
@@ -233,7 +234,10 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
                                       {"cushion": True, "outcome": True, "trust": True,
                                        "own": True, "push": True},
                                       {"cushion": True, "outcome": True, "trust": True,
-                                       "own": True, "push": True, "rest": True}])
+                                       "own": True, "push": True, "rest": True},
+                                      {"cushion": True, "outcome": True, "trust": True,
+                                       "own": True, "push": True, "rest": True,
+                                       "steady": True}])
 def test_stepping_equals_the_teacher_forced_pass(data, relation):
     """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the
     predictor interface (pairs grouped by world each frame) give the same scores."""
@@ -263,6 +267,14 @@ def test_a_training_batch_groups_what_stepping_groups(data):
     np.testing.assert_allclose(group.centers.numpy(), pos[:w].transpose(1, 0, 2), atol=1e-9)
     disp = np.diff(pos[:w], axis=0, prepend=pos[:1]).transpose(1, 0, 2)
     np.testing.assert_allclose(group.displacements.numpy(), disp, atol=1e-9)
+    # the motion each ball left the step before with: that step's displacement and push
+    before = np.concatenate([np.zeros_like(disp[:, :1]), disp[:, :-1]], 1)
+    mass = mass_for_radius(group.radii.numpy().astype(np.float64))
+    before[:, 1] += rows["forces"][:, 0].numpy() / mass[:, None]  # the push at frame 0
+    assert np.abs(rows["forces"][:, 0].numpy()).max() > 0
+    np.testing.assert_allclose(group.before.numpy(), before, rtol=1e-5, atol=1e-6)
+    # the push's F / m is the motion the balls then took (nothing meets them in frame 1)
+    np.testing.assert_allclose(before[:, 1], disp[:, 1], atol=1e-4)
     assert group.index.tolist() == [0, 1, 2] and group.n_worlds == 1
     x = render_inputs(rows, run.window)
     assert x.shape == (3, *run.window.input_shape())

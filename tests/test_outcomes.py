@@ -10,6 +10,7 @@ import torch
 from cueball.courses import contact_frames, cushion_courses, reflect
 from cueball.models import Group, RelationConfig, build
 from cueball.outcomes import (
+    STEADY_PX,
     TRUST_AFTER,
     TRUST_BEFORE,
     TRUST_OWN,
@@ -17,6 +18,7 @@ from cueball.outcomes import (
     contact_outcome,
     first_contacts,
     own_course,
+    steady,
     walls_first,
 )
 from cueball.physics import simulate
@@ -335,15 +337,18 @@ def test_a_balls_own_course_is_its_push_and_its_walls():
                                roll.velocities[0, walls[0] + 1, 0], atol=1e-5)
 
 
-@pytest.mark.parametrize("push", [False, True])
-def test_the_own_course_pulls_up_to_the_earliest_heard_contact(push):
+@pytest.mark.parametrize("push, steady", [(False, False), (True, False), (True, True)])
+def test_the_own_course_pulls_up_to_the_earliest_heard_contact(push, steady):
     """With ``own`` and its gate at the start, a ball's forecast for t+k moves by
     ``s (v - forecast_k)`` (``s`` = sigmoid(TRUST_OWN), ``v`` its course's motion, mirrored past
     its wall), shared with the pairs that pull, as far as its earliest heard contact (the
     share of that frame before it); a ball that hears none is pulled up to its second wall.
     With ``push``, ball 0, pushed now, is pulled all the way (``s`` = 1) at t+1 only; ball 1,
-    not pushed, as without it."""
-    head = Outcome(hidden=4, horizon=12, velocity_scale=10.0, trust=True, own=True, push=push)
+    not pushed, as without it. With ``steady``, ball 1, steady over its last step, is pulled all
+    the way at every horizon up to its second wall; ball 0, not steady, as without it."""
+    head = Outcome(hidden=4, horizon=12, velocity_scale=10.0, trust=True, own=True, push=push,
+                   steady=steady)
+    still = torch.tensor([[[False], [True]]]) if steady else None
     g = torch.Generator().manual_seed(1)
     m = torch.randn((1, 2, 2, 1, 4), generator=g)
     frames = torch.full((1, 2, 2, 1, 1), 40.0)
@@ -361,7 +366,7 @@ def test_the_own_course_pulls_up_to_the_earliest_heard_contact(push):
     now = torch.zeros((1, 2, 1, 2))
     forecast = torch.randn((1, 2, 1, 12, 2), generator=g)
     out = head(m, frames, torch.zeros((1, 2, 2, 1, 2)), w, first, **pairs,
-               own=(v, after, normal, until, torch.tensor([[[True], [False]]])),
+               own=(v, after, normal, until, torch.tensor([[[True], [False]]]), still),
                forecast=forecast, now=now).detach()
     s = 1 / (1 + np.exp(-TRUST_OWN))
     k = np.arange(1, 13)
@@ -375,12 +380,13 @@ def test_the_own_course_pulls_up_to_the_earliest_heard_contact(push):
     bounce = np.clip(k - 2.0, 0, 1)[:, None]
     goal1 = np.array([0.5, 2.0]) + bounce * (np.array([-0.5, 2.0]) - np.array([0.5, 2.0]))
     on1 = (k - 1 < 7.5).astype(float)  # hears nothing: up to its second wall
-    want1 = (s * on1)[:, None] * (goal1 - forecast[0, 1, 0].numpy())
+    s1 = 1.0 if steady else s
+    want1 = (s1 * on1)[:, None] * (goal1 - forecast[0, 1, 0].numpy())
     np.testing.assert_allclose(out[0, 1, 0].numpy(), want1, atol=1e-5)
     if push:  # a contact heard 0.4 frames on: the pushed ball's course holds that share of t+1
         frames[0, 0, 1], frames[0, 1, 0] = 0.4, 0.4
         out = head(m, frames, torch.zeros((1, 2, 2, 1, 2)), w, first, **pairs,
-                   own=(v, after, normal, until, torch.tensor([[[True], [False]]])),
+                   own=(v, after, normal, until, torch.tensor([[[True], [False]]]), still),
                    forecast=forecast, now=now).detach()
         np.testing.assert_allclose(out[0, 0, 0, 0].numpy(),
                                    0.4 * (goal0[0] - forecast[0, 0, 0, 0].numpy()), atol=1e-5)
@@ -404,3 +410,20 @@ def test_own_is_a_trusting_heads_and_grows_from_one(tmp_path):
     assert push.model.to_dict()["relation"]["push"] is True
     assert build(push.model).interaction.outcome.push
     _check_growth(tmp_path, ((own, push, True), (push, own, True), (base, push, True)))
+    # steady: likewise (nothing without own, no weights)
+    assert RelationConfig(outcome=True, trust=True, steady=True).steady is False
+    steady = configure(push, {"model": {"relation": {"steady": True}}})
+    assert "steady" not in push.model.to_dict()["relation"]
+    assert steady.model.to_dict()["relation"]["steady"] is True
+    assert build(steady.model).interaction.outcome.steady
+    _check_growth(tmp_path, ((push, steady, True), (steady, push, True)))
+
+
+def test_steady_balls_are_those_whose_step_did_not_change():
+    """``steady``: a ball moving on as in the step before (to within STEADY_PX), not one
+    whose step changed by a contact's or a bounce's share (a ball at rest is steady: the push
+    rule and ``rest`` decide its forecast's first frames)."""
+    u = torch.tensor([[[[3.0, 1.0]], [[3.0, 1.0]], [[2.0, 0.0]], [[0.0, 0.0]]]])  # (1, 4, 1, 2)
+    before = torch.tensor([[[[3.0, 1.0]], [[3.0, 1.0 + 2 * STEADY_PX]], [[2.0, 0.5]],
+                            [[0.0, 0.0]]]])
+    assert steady(u, before)[0, :, 0].tolist() == [True, False, False, True]

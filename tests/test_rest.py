@@ -198,3 +198,38 @@ def test_rest_is_left_out_of_a_saved_config_and_grows_either_way(tmp_path):
         configure(base, {"model": {"relation": {"rest": 1}}})
     with pytest.raises(ValueError, match="relation rest must be true or false"):
         RelationConfig(rest=1)
+
+
+def test_a_steady_ball_follows_its_course_exactly_and_no_other():
+    """``steady`` on the same weights: a ball moving on as in the step before, far from the
+    others and the walls, is forecast at exactly its motion at every horizon; one whose step
+    changed (a contact's share in it) is forecast as without the rule."""
+    run = configure(resolve("ioc", "debug", "x"), {"model": {"relation": {"steady": False}}})
+    torch.manual_seed(0)
+    net = build(run.model).eval()
+    sure = build(configure(run, {"model": {"relation": {"steady": True}}}).model).eval()
+    sure.load_state_dict(net.state_dict())
+    cfg = run.model
+    images = torch.rand((3, 1, cfg.in_channels, cfg.image_px, cfg.image_px),
+                        generator=torch.Generator().manual_seed(0))
+    pos = torch.tensor([[[60.0, 50.0]], [[140.0, 30.0]], [[150.0, 75.0]]])  # (3, 1, 2)
+    u = torch.tensor([[[0.5, 0.2]], [[-0.3, 0.1]], [[0.2, -0.1]]])
+    before = u.clone()
+    before[1] += torch.tensor([0.4, 0.0])  # ball 1's step changed
+    group = Group(torch.arange(3), 1, 3, pos, u, torch.full((3,), 6.0),
+                  torch.ones(3, dtype=torch.bool), TABLE, torch.ones((1, 4), dtype=torch.bool),
+                  before)
+    forces = torch.zeros((3, 1, 2))
+    with torch.no_grad():
+        a, _ = net(images, forces, group=group)  # (3, 1, h, 2)
+        b, _ = sure(images, forces, group=group)
+    for row in (0, 2):
+        torch.testing.assert_close(b[row, 0], u[row].expand_as(b[row, 0]), atol=1e-5, rtol=0)
+        assert (a[row, 0] - u[row]).abs().max() > 1e-3  # without the rule it is learned
+    torch.testing.assert_close(a[1], b[1])
+    # Without the steps before (an older caller), no ball is steady: as without the rule.
+    old = Group(*[getattr(group, f) for f in ("index", "n_worlds", "n_balls", "centers",
+                                                "displacements", "radii", "real", "tables",
+                                                "table_mask")])
+    with torch.no_grad():
+        torch.testing.assert_close(sure(images, forces, group=old)[0], a)

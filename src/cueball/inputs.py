@@ -13,6 +13,7 @@ from cueball.checks import check_int, check_number
 from cueball.models import KINDS, Group
 from cueball.render import COLORS, FrameRenderer, GlimpseRenderer, render_frames, render_glimpses
 from cueball.scene import SCENE_FIELDS, Scene
+from cueball.world import mass_for_radius
 
 __all__ = ["MODELS", "STATE_KEYS", "StepInputs", "WindowConfig", "render_inputs", "window_group"]
 
@@ -229,14 +230,18 @@ def render_inputs(batch: dict, config: WindowConfig, device: str | torch.device 
     return torch.cat([frames, mask], 2)  # (B, W, K * C + 1, P, P)
 
 
-def window_group(states: dict, history: int, worlds: torch.Tensor, n_worlds: int) -> Group:
+def window_group(states: dict, history: int, worlds: torch.Tensor, n_worlds: int,
+                 forces: torch.Tensor | None = None) -> Group:
     """The :class:`cueball.models.Group` of M rows of window states (``positions`` ``(M, F, N,
     2)``, ``ball``, ``radii``, ``ball_mask``): row m is ball ``ball[m]`` of world ``worlds[m]``
     ``(M,)`` of ``n_worlds``; its centre at step w is its position at frame ``w + history - 1``
     and its displacement the step from the frame before (zero where the window's frames before
-    0 repeat frame 0, as at a sequence's first frame). A row whose ball is padded
-    (``ball_mask`` False) is not real. The worlds' tables are ``table`` where the glimpses see
-    per-frame views of it (``vertices`` ``(M, F, V, 2)``), else ``vertices``."""
+    0 repeat frame 0, as at a sequence's first frame), its ``before`` the motion it left the
+    step before with: that step's displacement plus its push (``forces`` ``(M, W, 2)`` N,
+    the contract's ``F / m``; zero with a history of 2, where it is not seen). A row whose
+    ball is padded (``ball_mask`` False) is not real. The worlds' tables are ``table`` where
+    the glimpses see per-frame views of it (``vertices`` ``(M, F, V, 2)``), else
+    ``vertices``."""
     if history < 2:
         raise ValueError("grouping rows needs history >= 2 (the frame before each step)")
     pos = states["positions"]
@@ -246,6 +251,13 @@ def window_group(states: dict, history: int, worlds: torch.Tensor, n_worlds: int
     track = pos[rows, :, ball]  # (M, F, 2)
     centers = track[:, history - 1:]  # (M, W, 2)
     displacements = centers - track[:, history - 2: n_f - 1]
+    before = (track[:, history - 2: n_f - 1] - track[:, history - 3: n_f - 2] if history >= 3
+              else torch.zeros_like(displacements))  # the step before each
+    if forces is not None and history >= 3:  # and the push at it: F / m
+        r = states["radii"].to(pos.device)[rows, ball]
+        mass = float(mass_for_radius(1.0)) * r[:, None, None] ** 2  # (M, 1, 1)
+        before = before.clone()
+        before[:, 1:] += forces[:, :-1].to(before.device, before.dtype) / mass
     worlds = worlds.to(pos.device, torch.long).reshape(n_m)
     table = states.get("table", states["vertices"])  # the true table, not a glimpse's view
     if table.dim() != 3:
@@ -254,7 +266,8 @@ def window_group(states: dict, history: int, worlds: torch.Tensor, n_worlds: int
                                             states["vertex_mask"].to(pos.device, torch.bool))
     return Group(worlds * n_n + ball, int(n_worlds), n_n, centers, displacements,
                  states["radii"].to(pos.device)[rows, ball],
-                 states["ball_mask"].to(pos.device, torch.bool)[rows, ball], tables, table_mask)
+                 states["ball_mask"].to(pos.device, torch.bool)[rows, ball], tables, table_mask,
+                 before)
 
 
 class StepInputs:

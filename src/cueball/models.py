@@ -46,6 +46,7 @@ from cueball.outcomes import (
     contact_outcome,
     first_contacts,
     own_course,
+    steady,
     walls_first,
 )
 
@@ -139,15 +140,24 @@ class RelationConfig:
     :func:`cueball.courses.rest_frames`): no ball of the training data is ever at rest after
     the push, and the object ball of a pot shot crept toward the cue ball before they met. No
     weights."""
+    steady: bool = False
+    """With ``own``: a ball whose displacement is the motion it left its last step with (no
+    contact and no wall in it: :func:`cueball.outcomes.steady`; ``Group.before``, the push of
+    that step included) follows its own
+    course, ungated, at every horizon up to its earliest heard contact and its second wall --
+    exact in the contract's frictionless world. A ball just after a contact or a bounce is left
+    to the learned gate: its last displacement spans the event, so its straight course is off.
+    No weights."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
-        for name in ("impact", "cushion", "outcome", "trust", "own", "push", "rest"):
+        for name in ("impact", "cushion", "outcome", "trust", "own", "push", "rest", "steady"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"relation {name} must be true or false, "
                                  f"got {getattr(self, name)!r}")
         # each head needs the one before it (so "outcome": false alone turns all three off)
-        for name, needs in (("trust", "outcome"), ("own", "trust"), ("push", "own")):
+        for name, needs in (("trust", "outcome"), ("own", "trust"), ("push", "own"),
+                            ("steady", "own")):
             object.__setattr__(self, name, getattr(self, name) and getattr(self, needs))
         check_number("relation position_scale", self.position_scale, 0, 1e6, low_open=True)
         check_number("relation reach_frames", self.reach_frames, 0, CONTACT_FRAMES,
@@ -161,7 +171,7 @@ class RelationConfig:
 
 
 ADDED_RELATION = {"cushion": False, "reach_frames": REACH_FRAMES, "outcome": False,
-                  "trust": False, "own": False, "push": False, "rest": False}
+                  "trust": False, "own": False, "push": False, "rest": False, "steady": False}
 """Relation fields added after models were shipped: left out of a saved config at these
 values, so that every config saved before reads, and checksums, as it always did."""
 
@@ -346,7 +356,10 @@ class Group:
     ``(M, W, 2)`` px, its displacement since the step before ``displacements`` ``(M, W, 2)``
     px/frame (zero at a window's first frame) and its radius ``radii`` ``(M,)`` px; the
     worlds' tables ``tables`` ``(n_worlds, V, 2)`` px with ``table_mask`` ``(n_worlds, V)``
-    (needed only by a model that follows courses through a cushion)."""
+    (needed only by a model that follows courses through a cushion); ``before`` ``(M, W, 2)``
+    the motion it left the step before each with, that step's displacement plus its push's
+    ``F / m`` (zero where none was seen; None: not known, and no ball counts as steady,
+    ``RelationConfig.steady``)."""
 
     index: torch.Tensor
     n_worlds: int
@@ -357,6 +370,7 @@ class Group:
     real: torch.Tensor
     tables: torch.Tensor | None = None
     table_mask: torch.Tensor | None = None
+    before: torch.Tensor | None = None
 
     @staticmethod
     def world_tables(worlds: torch.Tensor, n_worlds: int, vertices: torch.Tensor,
@@ -417,7 +431,7 @@ class Interaction(nn.Module):
         self.effect = nn.Linear(rel.hidden, cfg.encoder, bias=False)  # no message: no effect
         nn.init.zeros_(self.effect.weight)
         self.outcome = (Outcome(rel.hidden, cfg.horizon, cfg.velocity_scale, rel.trust, rel.own,
-                                rel.push) if rel.outcome else None)
+                                rel.push, rel.steady) if rel.outcome else None)
 
     def geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, N, N, W, G)``: what ball i (dim 1) sees of ball j (dim 2) per step (``G`` is
@@ -482,13 +496,24 @@ class Interaction(nn.Module):
                 if group.tables is None:
                     raise ValueError("an ioc model with trust=True needs the worlds' tables "
                                      "(Group.tables)")
+                own = None
+                if rel.own:
+                    own = (*own_course(p, u, r, f * cfg.force_scale, group.tables,
+                                       group.table_mask), self._steady(group, u))
                 course = (*course, *walls_first(p, u, r, group.tables, group.table_mask,
                                                 frames, course[1],
                                                 *((via, t) if rel.cushion else (None, None)),
-                                                scale, cfg.velocity_scale),
-                          own_course(p, u, r, f * cfg.force_scale, group.tables,
-                                     group.table_mask) if rel.own else None)
+                                                scale, cfg.velocity_scale), own)
         return geo, k, course, rest
+
+    def _steady(self, group: Group, u: torch.Tensor) -> torch.Tensor | None:
+        """With ``steady``: ``(B, N, W)`` bool, the balls whose displacement ``u`` ``(B, N, W,
+        2)`` equals the step before's (``Group.before``; none where that is not known)."""
+        if not self.config.relation.steady:
+            return None
+        if group.before is None:
+            return torch.zeros(u.shape[:-1], dtype=torch.bool, device=u.device)
+        return steady(u, group.grid(group.before.float()))
 
     def forward(self, z: torch.Tensor, forces: torch.Tensor, group: Group
                 ) -> tuple[torch.Tensor, tuple | None, torch.Tensor | None]:

@@ -38,9 +38,9 @@ from torch import nn
 from cueball.courses import CONTACT_FRAMES, impact, reflect, wall_frames, wall_hits
 from cueball.world import mass_for_radius
 
-__all__ = ["OUTCOME_HIDDEN", "TRUST_AFTER", "TRUST_BEFORE", "TRUST_OWN", "Outcome",
+__all__ = ["OUTCOME_HIDDEN", "STEADY_PX", "TRUST_AFTER", "TRUST_BEFORE", "TRUST_OWN", "Outcome",
            "after_push", "contact_outcome", "earliest_heard", "first_contacts", "own_course",
-           "walls_first"]
+           "steady", "walls_first"]
 
 OUTCOME_HIDDEN = 64
 """Width of the per-horizon layer of :class:`Outcome`."""
@@ -146,6 +146,18 @@ def own_course(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, forces: torch.
     return (v, *_two_walls(p, v, r[:, :, None], tables, table_mask), (forces != 0).any(-1))
 
 
+STEADY_PX = 1e-3
+"""px/frame: a ball whose displacement changed by less than this over its last step had no
+contact and no bounce in it (``RelationConfig.steady``); friction changes it by more."""
+
+
+def steady(u: torch.Tensor, before: torch.Tensor) -> torch.Tensor:
+    """``(B, N, W)`` bool: the balls whose displacement ``u`` ``(B, N, W, 2)`` px/frame is the
+    step before's ``before`` to within :data:`STEADY_PX`: nothing met them in that step, so
+    their straight course from ``u`` is exact."""
+    return (u - before).norm(dim=-1) < STEADY_PX
+
+
 def earliest_heard(frames: torch.Tensor, heard: torch.Tensor) -> torch.Tensor:
     """Each ball's earliest heard contact: pairs' contact ``frames`` ``(B, N, N, W, 1)``
     where ``heard`` -> ``(B, N, 1, W, 1)`` (:data:`CONTACT_FRAMES` where none is)."""
@@ -174,10 +186,12 @@ class Outcome(nn.Module):
     and padded balls) -> ``(B, N, W, h, 2)`` px/frame, summed over the other balls."""
 
     def __init__(self, hidden: int, horizon: int, velocity_scale: float,
-                 trust: bool = False, own: bool = False, push: bool = False) -> None:
+                 trust: bool = False, own: bool = False, push: bool = False,
+                 steady: bool = False) -> None:
         super().__init__()
         self.horizon, self.velocity_scale, self.trust = horizon, velocity_scale, trust
         self.push = push  # a ball pushed now: its own course, ungated, at t+1 (RelationConfig)
+        self.steady = steady  # a ball steady over its last step: its own course, ungated
         self.pair = nn.Linear(hidden + 2, OUTCOME_HIDDEN)
         self.step = nn.Linear(2, OUTCOME_HIDDEN, bias=False)
         self.out = nn.Linear(OUTCOME_HIDDEN, 3)  # a (1) and b (2)
@@ -235,7 +249,8 @@ class Outcome(nn.Module):
         """The pull toward each ball's own course ``(B, N, W, h, 2)`` and its gate
         ``(B, N, W, h)``: the course is the motion after the push, mirrored in the next wall
         past it; it holds up to the earliest heard contact (``w`` > 0) and the second wall."""
-        *course, pushed = own  # the four course fields, then which balls are pushed now
+        *course, pushed, still = own  # the four course fields, which balls are pushed now
+        # and which were steady over their last step (None without steady)
         v, after, normal, until = (x.to(forecast.dtype) for x in course)
         contact = earliest_heard(frames.to(forecast.dtype), w[..., 0, :] > 0)[:, :, 0, :, 0]
         to_contact = contact[..., None] - k  # (B, N, W, h): frames from t+k to the contact
@@ -249,6 +264,8 @@ class Outcome(nn.Module):
         s = torch.sigmoid(self.own(feats)[..., 0]) * on
         if self.push:  # pushed now: the next frame is u + F / m, unless a contact is in it
             s = torch.where(pushed[..., None] & (k == 1), on, s)
+        if self.steady:  # nothing met it in its last step: its course is exact until one does
+            s = torch.where(still[..., None], on, s)
         bounce = (k - after[..., None]).clamp(0, 1)[..., None]  # (B, N, W, h, 1)
         goal = _past_wall(v[..., None, :], normal[..., None, :], bounce)  # (B, N, W, h, 2)
         return s[..., None] * (goal - forecast), s

@@ -42,7 +42,7 @@ from cueball.inputs import StepInputs, WindowConfig, render_inputs, window_group
 from cueball.models import DisplacementNet, Group
 from cueball.physics import PhysicsConfig, pack, simulate_packed
 from cueball.scene import Scene
-from cueball.world import World
+from cueball.world import World, mass_for_radius
 
 __all__ = ["ConstantVelocity", "get", "INFERENCE_VERSION", "ModelPredictor", "Oracle", "Predictor"]
 
@@ -225,25 +225,29 @@ class ModelPredictor(Predictor):
                   "frame_center": torch.from_numpy(centers[b_idx])}
         return {"padded": pad, "pairs": (b_idx, n_idx), "static": static,
                 "inputs": StepInputs(static, self.one, self.device), "images": None,
-                "lstm": None, "fresh": None, "previous": None}
+                "lstm": None, "fresh": None, "previous": None, "before": None}
 
-    def _group(self, state, pos: np.ndarray) -> Group | None:
-        """IOC: the pairs grouped by world, at ``pos`` ``(B, N, 2)`` (None for OC and FC). A
-        pair's displacement is the step from the previous observation (zero at the first, and
-        for pairs restarted)."""
+    def _group(self, state, pos: np.ndarray) -> tuple[Group | None, np.ndarray | None]:
+        """IOC: the pairs grouped by world, at ``pos`` ``(B, N, 2)``, and their displacements
+        ``(B, N, 2)`` (None, None for OC and FC). A pair's displacement is the step from the
+        previous observation, its ``before`` the one of the step before that (zero where not
+        seen, and for pairs restarted)."""
         if not self.window.world_windows:
-            return None
+            return None, None
         b_idx, n_idx = state["pairs"]
         prev = state["previous"]
         u = np.zeros_like(pos) if prev is None else pos - prev
+        before = np.zeros_like(pos) if state["before"] is None else state["before"].copy()
         if state["fresh"] is not None:
             fresh = state["fresh"].cpu().numpy()
             u[b_idx[fresh], n_idx[fresh]] = 0
-        return self._group_frames(state, pos[:, None], u[:, None])
+            before[b_idx[fresh], n_idx[fresh]] = 0
+        return self._group_frames(state, pos[:, None], u[:, None], before[:, None]), u
 
-    def _group_frames(self, state, pos: np.ndarray, u: np.ndarray) -> Group:
-        """IOC's :class:`Group` of the pairs over k frames: centres ``pos`` and displacements
-        ``u`` ``(B, k, N, 2)``."""
+    def _group_frames(self, state, pos: np.ndarray, u: np.ndarray, before: np.ndarray
+                      ) -> Group:
+        """IOC's :class:`Group` of the pairs over k frames: centres ``pos``, displacements
+        ``u`` and the displacements of the steps before them ``before`` ``(B, k, N, 2)``."""
         b_idx, n_idx = state["pairs"]
         n_w, n_n = state["padded"].ball_mask.shape
         dev = self.device
@@ -259,7 +263,7 @@ class ModelPredictor(Predictor):
         return Group(index, n_w, n_n, rows(pos), rows(u), radii.to(dev, torch.float32),
                      torch.ones(len(n_idx), dtype=torch.bool, device=dev),
                      torch.from_numpy(pad.vertices).to(dev, torch.float32),
-                     torch.from_numpy(pad.vertex_mask).to(dev))
+                     torch.from_numpy(pad.vertex_mask).to(dev), rows(before))
 
     def _render(self, state, pos: np.ndarray) -> torch.Tensor:
         """The newest input of every (world, ball) pair at ball positions ``pos`` ``(B, N, 2)``:
@@ -310,13 +314,16 @@ class ModelPredictor(Predictor):
         if self.window.kind == "fc":
             x[:, k * c:] = new[:, c:]  # the queried ball's mask
         force = torch.from_numpy(f[b_idx, n_idx]).to(self.device, torch.float32)
-        group = self._group(state, pos)
+        group, u_now = self._group(state, pos)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             u, lstm = self.model(x[:, None], force[:, None], state["lstm"],
                                  group=group)  # (M, 1, h, 2)
         out = np.zeros((*pad.ball_mask.shape, self.horizon, 2))
         out[b_idx, n_idx] = u[:, 0].float().cpu().numpy()
-        return out, {**state, "images": imgs, "lstm": lstm, "fresh": None, "previous": pos}
+        # The motion each ball leaves this step with: its displacement and its push's F / m.
+        left = None if u_now is None else u_now + f / mass_for_radius(pad.radii)[..., None]
+        return out, {**state, "images": imgs, "lstm": lstm, "fresh": None, "previous": pos,
+                     "before": left}
 
     @torch.no_grad()
     def step_frames(self, state: Any, positions: np.ndarray) -> tuple[np.ndarray, Any]:
@@ -346,16 +353,20 @@ class ModelPredictor(Predictor):
             x = torch.cat([x, new[:, :, c:]], 2)  # the queried ball's mask
         if self.channels_last:
             x = x.flatten(0, 1).contiguous(memory_format=torch.channels_last).view(x.shape)
-        group = None
+        group = disp = None
         if self.window.world_windows:
             prev = np.concatenate([state["previous"][:, None], pos[:, :-1]], 1)
-            group = self._group_frames(state, pos, pos - prev)
+            disp = pos - prev  # (B, k, N, 2)
+            last = np.zeros_like(pos[:, 0]) if state["before"] is None else state["before"]
+            group = self._group_frames(state, pos, disp,
+                                       np.concatenate([last[:, None], disp[:, :-1]], 1))
         force = torch.zeros((n_m, n_k, 2), device=self.device)
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
             u, lstm = self.model(x, force, state["lstm"], group=group)  # (M, k, h, 2)
         out = np.zeros((*pad.ball_mask.shape, self.horizon, 2))
         out[b_idx, n_idx] = u[:, -1].float().cpu().numpy()
-        return out, {**state, "images": seq[:, -k:], "lstm": lstm, "previous": pos[:, -1]}
+        return out, {**state, "images": seq[:, -k:], "lstm": lstm, "previous": pos[:, -1],
+                     "before": None if disp is None else disp[:, -1]}
 
     def restart(self, state: Any, balls: np.ndarray) -> Any:
         """OC and FC keep an LSTM state and an image history per (world, ball) pair: the
@@ -387,7 +398,8 @@ class ModelPredictor(Predictor):
                 "lstm": None if lstm is None else tuple(x[:, pt.to(x.device)] for x in lstm),
                 "fresh": None if state["fresh"] is None else state["fresh"][
                     pt.to(state["fresh"].device)],
-                "previous": None if state["previous"] is None else state["previous"][keep]}
+                "previous": None if state["previous"] is None else state["previous"][keep],
+                "before": None if state["before"] is None else state["before"][keep]}
 
     @torch.no_grad()
     def observe_sequences(self, states: dict, forces: torch.Tensor, chunk: int = 2000,
@@ -425,7 +437,7 @@ class ModelPredictor(Predictor):
             if grouped:
                 _, local = np.unique(wid[a:b], return_inverse=True)
                 group = window_group(part, self.window.history, torch.from_numpy(local),
-                                     int(local.max()) + 1)
+                                     int(local.max()) + 1, f)
             with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
                 u, _ = self.model(x, f, group=group)
             out[a:b] = u.float().cpu().numpy()

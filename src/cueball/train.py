@@ -99,12 +99,12 @@ def native_bf16(device: str | torch.device) -> bool:
 
 
 IOC_RELATION = RelationConfig(cushion=True, reach_frames=24.0, outcome=True, trust=True,
-                              own=True, push=True, rest=True)
+                              own=True, push=True, rest=True, steady=True)
 """Every preset's IOC relation: courses through one cushion too, 24 frames ahead (the horizon
 and the 4 frames past a contact that near-collision scores count), and the per-horizon contact
 head, trusting the outcome of the pairs that meet first and each ball's own course, a pushed
-ball's at t+1 ungated; a ball at rest stays so until a course meets it (docs/multiball.md, the
-ablation)."""
+ball's at t+1 ungated, a steady ball's at every horizon up to a heard contact; a ball at rest
+stays so until a course meets it (docs/multiball.md, the ablation)."""
 
 PRESETS: dict[str, Preset] = {
     # Seconds, for tests: tiny images, short windows, a few steps.
@@ -435,7 +435,7 @@ def flatten_worlds(batch: dict, history: int, device: str | torch.device) -> tup
             if k not in ("states", "ball_mask")}
     rows["states"] = {k: v.flatten(0, 1)[keep].to(device) for k, v in batch["states"].items()}
     worlds = torch.arange(n_b).repeat_interleave(n_n)[keep].to(device)
-    return rows, window_group(rows["states"], history, worlds, n_b)
+    return rows, window_group(rows["states"], history, worlds, n_b, rows.get("forces"))
 
 
 def _kill_switch() -> int | None:
