@@ -280,6 +280,10 @@ def test_a_training_batch_groups_what_stepping_groups(data):
     assert x.shape == (3, *run.window.input_shape())
     same = window_group(rows["states"], run.window.history, torch.zeros(3), 1)
     assert torch.equal(same.centers, group.centers)
+    # A history of 2 sees no step before the window's first, but every one after it.
+    short = window_group(rows["states"], 2, torch.zeros(3), 1)
+    assert (short.before[:, 0] == 0).all()
+    torch.testing.assert_close(short.before[:, 1:], short.displacements[:, :-1])
     # The group's table is the world's true one, also where the glimpses see walls moved out
     # of view (per-frame views, hide_share).
     hidden = dataclasses.replace(run.window, hide_share=1.0)

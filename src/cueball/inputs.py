@@ -238,10 +238,10 @@ def window_group(states: dict, history: int, worlds: torch.Tensor, n_worlds: int
     and its displacement the step from the frame before (zero where the window's frames before
     0 repeat frame 0, as at a sequence's first frame), its ``before`` the motion it left the
     step before with: that step's displacement plus its push (``forces`` ``(M, W, 2)`` N,
-    the contract's ``F / m``; zero with a history of 2, where it is not seen). A row whose
-    ball is padded (``ball_mask`` False) is not real. The worlds' tables are ``table`` where
-    the glimpses see per-frame views of it (``vertices`` ``(M, F, V, 2)``), else
-    ``vertices``."""
+    the contract's ``F / m``; zero at the first step with a history of 2, where it is not
+    seen). A row whose ball is padded (``ball_mask`` False) is not real. The worlds' tables are
+    ``table`` where the glimpses see per-frame views of it (``vertices`` ``(M, F, V, 2)``),
+    else ``vertices``."""
     if history < 2:
         raise ValueError("grouping rows needs history >= 2 (the frame before each step)")
     pos = states["positions"]
@@ -251,12 +251,13 @@ def window_group(states: dict, history: int, worlds: torch.Tensor, n_worlds: int
     track = pos[rows, :, ball]  # (M, F, 2)
     centers = track[:, history - 1:]  # (M, W, 2)
     displacements = centers - track[:, history - 2: n_f - 1]
-    before = (track[:, history - 2: n_f - 1] - track[:, history - 3: n_f - 2] if history >= 3
-              else torch.zeros_like(displacements))  # the step before each
-    if forces is not None and history >= 3:  # and the push at it: F / m
+    # The step before each: the window's own steps, and before its first the history's.
+    first = (track[:, history - 2: history - 1] - track[:, history - 3: history - 2]
+             if history >= 3 else torch.zeros_like(displacements[:, :1]))  # (M, 1, 2)
+    before = torch.cat([first, displacements[:, :-1]], 1)  # (M, W, 2)
+    if forces is not None:  # and the push at it: F / m
         r = states["radii"].to(pos.device)[rows, ball]
         mass = float(mass_for_radius(1.0)) * r[:, None, None] ** 2  # (M, 1, 1)
-        before = before.clone()
         before[:, 1:] += forces[:, :-1].to(before.device, before.dtype) / mass
     worlds = worlds.to(pos.device, torch.long).reshape(n_m)
     table = states.get("table", states["vertices"])  # the true table, not a glimpse's view
