@@ -78,7 +78,12 @@ def main() -> None:
     parser.add_argument("--own", action="store_true",
                         help="only the cpu preset's IOC step with and without each ball's own "
                              "course")
+    parser.add_argument("--rules", action="store_true",
+                        help="only the cpu preset's IOC step with and without rest and steady")
     args = parser.parse_args()
+    if args.rules:
+        rules()
+        return
     if args.precision:
         precision()
         return
@@ -149,6 +154,13 @@ def own(steps: int = 10) -> None:
     (as the preset has them) against the preset's IOC without them (``"own": false`` turns
     ``push`` off too)."""
     _ioc_ratio("with the own course", None, {"model": {"relation": {"own": False}}}, steps)
+
+
+def rules(steps: int = 10) -> None:
+    """The ``cpu`` preset's IOC step on 3-ball worlds with ``rest`` and ``steady`` (as the
+    preset has them; no weights) against the preset's IOC without them."""
+    _ioc_ratio("with rest and steady", None,
+               {"model": {"relation": {"rest": False, "steady": False}}}, steps)
 
 
 def _ioc_ratio(what: str, with_sets: dict | None, without_sets: dict | None,
