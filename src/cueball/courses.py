@@ -62,9 +62,9 @@ def rest_frames(frames: torch.Tensor, links: torch.Tensor, u: torch.Tensor,
     (``forces`` ``(B, N, W, 2)``) moves only once another ball meets it, so it rests up to the
     earliest contact ``frames`` ``(B, N, N, W, 1)`` of its pairs with the other real balls
     (``links`` ``(B, N, N)`` bool; for a pushed ball, the frames of its course after the
-    push) -> ``(B, N, W)``: 0 for a ball that moves, is pushed or
-    touches another; :data:`CONTACT_FRAMES` for one that no course meets. A chain (a ball
-    struck first by another, then sent into this one) is not foreseen."""
+    push) -> ``(B, N, W)``: 0 for a ball that moves, is pushed or touches another;
+    :data:`CONTACT_FRAMES` for one that no course meets. A chain (a ball struck first by
+    another, then sent into this one) is not foreseen."""
     none = torch.full_like(frames, CONTACT_FRAMES)
     earliest = torch.where(links[..., None, None], frames, none).amin(2)[..., 0]  # (B, N, W)
     return torch.where(resting(u, forces), earliest, torch.zeros_like(earliest))

@@ -11,9 +11,9 @@ import torch
 
 from cueball.checks import check_int, check_number
 from cueball.models import KINDS, Group
+from cueball.outcomes import after_push
 from cueball.render import COLORS, FrameRenderer, GlimpseRenderer, render_frames, render_glimpses
 from cueball.scene import SCENE_FIELDS, Scene
-from cueball.world import mass_for_radius
 
 __all__ = ["MODELS", "STATE_KEYS", "StepInputs", "WindowConfig", "render_inputs", "window_group"]
 
@@ -256,9 +256,8 @@ def window_group(states: dict, history: int, worlds: torch.Tensor, n_worlds: int
              if history >= 3 else torch.zeros_like(displacements[:, :1]))  # (M, 1, 2)
     before = torch.cat([first, displacements[:, :-1]], 1)  # (M, W, 2)
     if forces is not None:  # and the push at it: F / m
-        r = states["radii"].to(pos.device)[rows, ball]
-        mass = float(mass_for_radius(1.0)) * r[:, None, None] ** 2  # (M, 1, 1)
-        before[:, 1:] += forces[:, :-1].to(before.device, before.dtype) / mass
+        r = states["radii"].to(pos.device)[rows, ball]  # (M,)
+        before[:, 1:] = after_push(before[:, 1:], forces[:, :-1].to(before.device), r[:, None])
     worlds = worlds.to(pos.device, torch.long).reshape(n_m)
     table = states.get("table", states["vertices"])  # the true table, not a glimpse's view
     if table.dim() != 3:

@@ -144,11 +144,10 @@ class RelationConfig:
     steady: bool = False
     """With ``own``: a ball whose displacement is the motion it left its last step with (no
     contact and no wall in it: :func:`cueball.outcomes.steady`; ``Group.before``, the push of
-    that step included) follows its own
-    course, ungated, at every horizon up to its earliest heard contact and its second wall --
-    exact in the contract's frictionless world. A ball just after a contact or a bounce is left
-    to the learned gate: its last displacement spans the event, so its straight course is off.
-    No weights."""
+    that step included) follows its own course, ungated, at every horizon up to its earliest
+    heard contact and its second wall -- exact in the contract's frictionless world. A ball
+    just after a contact or a bounce is left to the learned gate: its last displacement spans
+    the event, so its straight course is off. No weights."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
@@ -434,7 +433,7 @@ class Interaction(nn.Module):
             meets = torch.minimum(frames, t) if rel.cushion else frames
             still = (resting(u, f) & group.grid(group.real)[..., None]).any()
             if still and (f != 0).any():  # a pushed ball's course is the one after the push
-                v = after_push(u, f * cfg.force_scale, r)
+                v = after_push(u, f * cfg.force_scale, r[:, :, None])
                 meets = contact_frames(d, v[:, None] - v[:, :, None], reach)
                 if rel.cushion:
                     meets = torch.minimum(meets, cushion_courses(

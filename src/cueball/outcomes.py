@@ -129,9 +129,10 @@ def _two_walls(at: torch.Tensor, v: torch.Tensor, radius: torch.Tensor, tables: 
 
 
 def after_push(u: torch.Tensor, forces: torch.Tensor, r: torch.Tensor) -> torch.Tensor:
-    """Each ball's motion once pushed: ``u`` px/frame and ``forces`` N ``(B, N, W, 2)``, radii
-    ``r`` ``(B, N)`` -> ``u + F / m`` ``(B, N, W, 2)`` (the contract's mass for its radius)."""
-    return u + forces.float() / (float(mass_for_radius(1.0)) * r[:, :, None, None] ** 2)
+    """Each ball's motion once pushed: ``u`` px/frame and ``forces`` N ``(..., 2)``, radii
+    ``r`` px broadcastable to ``u[..., 0]`` -> ``u + F / m`` ``(..., 2)`` (the contract's mass
+    for its radius)."""
+    return u + forces.to(u.dtype) / (float(mass_for_radius(1.0)) * r[..., None] ** 2)
 
 
 @torch.no_grad()
@@ -142,7 +143,7 @@ def own_course(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, forces: torch.
     (``u + F / m``, the contract's mass for its radius) ``(B, N, W, 2)``, the frames until it
     meets a wall ``(B, N, W)``, that wall's inward normal ``(B, N, W, 2)``, the frames until
     the next wall ``(B, N, W)`` and whether it is pushed now ``(B, N, W)`` bool."""
-    v = after_push(u, forces, r)
+    v = after_push(u, forces, r[:, :, None])
     return (v, *_two_walls(p, v, r[:, :, None], tables, table_mask), (forces != 0).any(-1))
 
 
