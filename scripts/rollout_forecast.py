@@ -10,47 +10,20 @@ the imagined frame (new glimpses, new messages), and so on, h - 1 times; its for
 the first step predicted at imagined frame t+k-1. Both are scored by ``cueball.evaluate``'s
 protocol on the same sequences (its reference path, frame by frame through the predictor
 interface). Printed: angle error (degrees) at t+1 / t+5 / t+10 / t+20, overall | near
-collisions, and the seconds each took.
+collisions, and the seconds each took. The rollout is ``cueball.predictors.RolloutForecast``
+(``cueball evaluate --model rollout:SPEC``).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
-from collections.abc import Sequence
-from typing import Any
-
-import numpy as np
 
 from cueball.dataset import BilliardsData
 from cueball.evaluate import evaluate
-from cueball.predictors import Predictor, get
-from cueball.world import World
+from cueball.predictors import RolloutForecast, get
 
 HORIZONS = (1, 5, 10, 20)
-
-
-class RolloutForecast(Predictor):
-    """``inner``'s forecasts rebuilt from its own one-step rollout from each observed frame."""
-
-    learned = True
-
-    def __init__(self, inner: Predictor) -> None:
-        self.inner, self.horizon, self.kind = inner, inner.horizon, f"rollout-{inner.kind}"
-
-    def reset(self, worlds: Sequence[World]) -> Any:
-        return self.inner.reset(worlds)
-
-    def step(self, state: Any, positions: np.ndarray,
-             forces: np.ndarray | None = None) -> tuple[np.ndarray, Any]:
-        u, after = self.inner.step(state, positions, forces)  # (B, N, h, 2)
-        out = u.copy()
-        pos, imagined, first = np.asarray(positions, np.float64), after, u[:, :, 0]
-        for k in range(1, self.horizon):
-            pos = pos + first  # the imagined frame t+k
-            v, imagined = self.inner.step(imagined, pos, None)
-            first = out[:, :, k] = v[:, :, 0]
-        return out, after  # the true observation's state goes on; the rollout is dropped
 
 
 def _row(r: dict) -> str:
@@ -69,7 +42,7 @@ def main() -> None:
     data = BilliardsData(args.data)
     model = get(args.model)
     seqs = range(min(args.sequences, data.n_sequences))
-    for name, pred in (("direct", model), ("rollout", RolloutForecast(model))):
+    for name, pred in (("direct", model), ("rollout", RolloutForecast(model, model.horizon))):
         t0 = time.perf_counter()
         r = evaluate(pred, data, sequences=seqs, fast=False)
         print(f"{name:8s} {_row(r)}   ({time.perf_counter() - t0:.0f} s)", flush=True)

@@ -256,6 +256,24 @@ def test_evaluating_a_model_on_its_own_training_worlds_is_refused(tmp_path, data
     err = capsys.readouterr().err
     assert "same family, ball count and seed" in err and "training data" in err
     assert not (tmp_path / "x.json").exists()
+    # its rollout too (the check reads the checkpoint behind "rollout:")
+    assert main(["evaluate", "--model", f"rollout:{model}", "--data", str(path),
+                 "--out", str(tmp_path / "x.json")]) == 2
+    assert "same family, ball count and seed" in capsys.readouterr().err
+
+
+def test_evaluate_command_scores_a_rollout(tmp_path, data):
+    """``--model rollout:cv``: CV's rollout is CV (constant motion composes), and the record
+    names the rollout's kind."""
+    out = tmp_path / "r.json"
+    path = data.shards[0].path.parent
+    assert main(["evaluate", "--model", "rollout:cv", "--data", str(path), "--out",
+                 str(out)]) == 0
+    rec = json.loads(out.read_text())
+    assert rec["model"] == "rollout:cv" and rec["config"]["predictor"] == "rollout-cv"
+    same = evaluate(ConstantVelocity(), data)
+    np.testing.assert_allclose(rec["overall"]["angle_deg"], same["overall"]["angle_deg"],
+                               atol=1e-9)
 
 
 def test_paper_suite_on_tiny_test_sets(tmp_path, monkeypatch, data):

@@ -237,7 +237,13 @@ def test_the_interaction_is_equivariant_and_ignores_padded_balls(relation):
                                        "own": True, "push": True, "rest": True},
                                       {"cushion": True, "outcome": True, "trust": True,
                                        "own": True, "push": True, "rest": True,
-                                       "steady": True}])
+                                       "steady": True},
+                                      {"cushion": True, "outcome": True, "trust": True,
+                                       "own": True, "push": True, "rest": True,
+                                       "steady": True, "exact": True},
+                                      {"cushion": True, "outcome": True, "trust": True,
+                                       "own": True, "push": True, "rest": True,
+                                       "steady": True, "exact": True, "recover": True}])
 def test_stepping_equals_the_teacher_forced_pass(data, relation):
     """evaluate's fast path (whole sequences, rows grouped by world) and stepping through the
     predictor interface (pairs grouped by world each frame) give the same scores."""

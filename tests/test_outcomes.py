@@ -18,6 +18,7 @@ from cueball.outcomes import (
     contact_outcome,
     first_contacts,
     own_course,
+    recovered,
     steady,
     walls_first,
 )
@@ -26,6 +27,7 @@ from cueball.train import configure, init_from, resolve, save_checkpoint
 from cueball.world import Table, World
 
 W, H = 200.0, 100.0
+TABLE = torch.tensor([[[0.0, 0.0], [W, 0.0], [W, H], [0.0, H]]])
 
 
 def _outcome(pos, vel, radii, motion=False):
@@ -410,14 +412,23 @@ def test_own_is_a_trusting_heads_and_grows_from_one(tmp_path):
     assert push.model.to_dict()["relation"]["push"] is True
     assert build(push.model).interaction.outcome.push
     _check_growth(tmp_path, ((own, push, True), (push, own, True), (base, push, True)))
-    # steady: likewise (nothing without own, no weights)
-    assert RelationConfig(outcome=True, trust=True, steady=True).steady is False
-    steady = configure(push, {"model": {"relation": {"steady": True}}})
-    assert "steady" not in push.model.to_dict()["relation"]
-    assert steady.model.to_dict()["relation"]["steady"] is True
+    # steady, exact and recover: likewise (each nothing without the one before, no weights)
+    steady = _flag_grows(tmp_path, push, "steady", {"outcome": True, "trust": True})
     assert build(steady.model).interaction.outcome.steady
-    _check_growth(tmp_path, ((push, steady, True), (steady, push, True)))
+    exact = _flag_grows(tmp_path, steady, "exact", {"outcome": True, "trust": True, "own": True})
+    assert build(exact.model).interaction.outcome.exact
+    _flag_grows(tmp_path, exact, "recover", {"outcome": True, "trust": True, "own": True})
 
+
+def _flag_grows(tmp_path, have, name: str, short: dict):
+    """A relation flag without weights, added to ``have``: off with the ``short`` of what it
+    needs, left out of a saved config when off, set when on; a model grows either way."""
+    assert getattr(RelationConfig(**short, **{name: True}), name) is False
+    want = configure(have, {"model": {"relation": {name: True}}})
+    assert name not in have.model.to_dict()["relation"]
+    assert want.model.to_dict()["relation"][name] is True
+    _check_growth(tmp_path, ((have, want, True), (want, have, True)))
+    return want
 
 def test_steady_balls_are_those_whose_step_did_not_change():
     """``steady``: a ball moving on as in the step before (to within STEADY_PX), not one
@@ -427,3 +438,37 @@ def test_steady_balls_are_those_whose_step_did_not_change():
     before = torch.tensor([[[[3.0, 1.0]], [[3.0, 1.0 + 2 * STEADY_PX]], [[2.0, 0.5]],
                             [[0.0, 0.0]]]])
     assert steady(u, before)[0, :, 0].tolist() == [True, False, False, True]
+
+
+def test_recovered_motion_is_the_simulators_through_a_bounce_and_a_contact():
+    """``recovered``: three balls on a 200 x 100 table, balls 0 and 1 meeting in frame 3 and
+    ball 2 bouncing off a wall in frame 7. At every frame each ball's motion is known and is the
+    simulator's velocity -- in the step of the event (its displacement the event's chord), the
+    step after (its step before the chord) and elsewhere. A ``before`` off by a pixel (a
+    wrong history) leaves the event's balls unknown, at their displacement."""
+    pos = np.array([[60.0, 50.0], [80.0, 54.0], [150.0, 20.0]])
+    vel = np.array([[4.0, 0.0], [0.5, 0.0], [3.3, -2.1]])
+    world = World(Table.rectangle(W, H, clearance=1.0), pos, radii=np.full(3, 6.0),
+                  velocities=vel)
+    roll = simulate(world, 12)
+    assert roll.events[:, 1:].tolist() == [[3, 0, 1], [7, 2, -1]]
+    p = roll.positions[0]
+    u = np.diff(p, axis=0, prepend=p[:1])  # (13, 3, 2): u[t] = p[t] - p[t - 1]
+
+    def at(t, before):
+        x = [torch.tensor(a, dtype=torch.float32)[None, :, None] for a in (p[t], u[t], before)]
+        motion, known = recovered(*x, torch.full((1, 3), 6.0), TABLE,
+                                  torch.ones((1, 4), dtype=torch.bool),
+                                  ~torch.eye(3, dtype=torch.bool)[None])
+        return motion[0, :, 0].numpy(), known[0, :, 0].numpy()
+
+    for t in range(2, 13):
+        motion, known = at(t, u[t - 1])
+        assert known.all(), t
+        np.testing.assert_allclose(motion, roll.velocities[0, t], atol=1e-4)
+    for t, balls in ((3, [0, 1]), (4, [0, 1]), (7, [2]), (8, [2])):
+        wrong = u[t - 1].copy()
+        wrong[balls, 1] += 1.0
+        motion, known = at(t, wrong)
+        assert not known[balls].any(), t
+        np.testing.assert_allclose(motion[balls], u[t, balls], atol=1e-5)

@@ -7,9 +7,10 @@ import torch
 from cueball.dataset import BilliardsData
 from cueball.families import sample_world
 from cueball.generate import GenerateConfig, generate
+from cueball.imagination import imagine
 from cueball.inputs import render_inputs
-from cueball.models import DisplacementNet
-from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle, get
+from cueball.models import DisplacementNet, build
+from cueball.predictors import ConstantVelocity, ModelPredictor, Oracle, RolloutForecast, get
 from cueball.train import resolve
 from cueball.windows import WindowDataset
 from cueball.world import Table, World
@@ -147,6 +148,37 @@ def test_worlds_with_fewer_balls_are_padded():
         assert u.shape == (2, 2, 5, 2) and np.all(u[0, 1] == 0), pred.kind
     with pytest.raises(ValueError, match="shape"):
         Oracle().step(Oracle().reset([a, b]), pos[:, :1], None)
+
+
+def test_a_rollout_forecast_is_its_predictors_own_imagination(data):
+    """``rollout:SPEC``: the Oracle's and CV's rollouts are their direct forecasts (exact
+    physics and constant motion compose); a model's forecast at the push is its imagination
+    of the frames after it (the same steps, a frame at a time), t+1 its direct forecast; and
+    along a sequence each frame's rollout starts from the true observations."""
+    oracle, rolled = _run(Oracle(horizon=20), data, [0, 1])[0], _run(get("rollout:oracle"),
+                                                                       data, [0, 1])[0]
+    np.testing.assert_allclose(rolled, oracle, atol=1e-6)
+    cv = get("rollout:cv", horizon=7)
+    assert (cv.kind, cv.horizon, cv.learned) == ("rollout-cv", 7, False)
+    np.testing.assert_allclose(_run(cv, data, [2])[0], _run(ConstantVelocity(7), data, [2])[0],
+                               atol=1e-9)
+    run = resolve("ioc", "debug", "x")
+    torch.manual_seed(0)
+    net = ModelPredictor(build(run.model), run.window)
+    shard = data.shards[0]
+    worlds = [shard.world(j) for j in (0, 1)]
+    pred = RolloutForecast(net, 12)
+    u, _ = pred.step(pred.reset(worlds), np.stack([w.positions for w in worlds]),
+                     np.stack([w.forces for w in worlds]))
+    im = imagine(net, worlds, 12)  # (B, 13, N, 2)
+    np.testing.assert_allclose(u, np.diff(im, axis=1).transpose(0, 2, 1, 3), atol=1e-5)
+    direct, _ = net.step(net.reset(worlds), np.stack([w.positions for w in worlds]),
+                         np.stack([w.forces for w in worlds]))
+    np.testing.assert_allclose(u[:, :, 0], direct[:, :, 0], atol=1e-6)
+    stepped = _run(RolloutForecast(net, 3), data, [0])[0]
+    np.testing.assert_allclose(stepped[..., 0, :], _run(net, data, [0])[0][..., 0, :], atol=1e-6)
+    with pytest.raises(ValueError, match="rollout of a rollout"):
+        get("rollout:rollout:cv")
 
 
 def test_get_and_bad_specs(tmp_path):

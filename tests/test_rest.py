@@ -233,3 +233,81 @@ def test_a_steady_ball_follows_its_course_exactly_and_no_other():
                                                 "table_mask")])
     with torch.no_grad():
         torch.testing.assert_close(sure(images, forces, group=old)[0], a)
+
+
+def _rule_twins(sets: dict, name: str):
+    """The debug IOC with ``sets`` and ``name`` off, its outcome head's learned terms made
+    non-zero, and the same weights with ``name`` on: (run, without, with)."""
+    run = configure(resolve("ioc", "debug", "x"),
+                    {"model": {"relation": {**sets, name: False}}})
+    torch.manual_seed(0)
+    net = build(run.model).eval()
+    with torch.no_grad():
+        for p in net.interaction.outcome.out.parameters():
+            p.normal_(0.0, 0.5, generator=torch.Generator().manual_seed(1))
+    sure = build(configure(run, {"model": {"relation": {name: True}}}).model).eval()
+    sure.load_state_dict(net.state_dict())
+    return run, net, sure
+
+
+def _forecasts(run, nets, pos, u, before) -> list[np.ndarray]:
+    """Each of ``nets``' forecasts ``(3, h, 2)`` for the 3 balls of one world on the W x H
+    table at centres ``pos``, displacements ``u`` and ``before`` ``(3, 2)`` (random glimpses,
+    no push)."""
+    cfg = run.model
+
+    def rows(x):
+        return torch.tensor(np.asarray(x), dtype=torch.float32)[:, None]  # (3, 1, 2)
+
+    group = Group(torch.arange(3), 1, 3, rows(pos), rows(u), torch.full((3,), 6.0),
+                  torch.ones(3, dtype=torch.bool), TABLE, torch.ones((1, 4), dtype=torch.bool),
+                  rows(before))
+    images = torch.rand((3, 1, cfg.in_channels, cfg.image_px, cfg.image_px),
+                        generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        return [net(images, torch.zeros((3, 1, 2)), group=group)[0][:, 0].numpy()
+                for net in nets]
+
+
+def test_exact_courses_are_the_simulators_and_carry_no_learned_term():
+    """``exact`` on the same weights, its head's learned terms made non-zero: balls 0 and 1,
+    steady, meet 2.48 frames on (off-centre); ball 2, 10 px from ball 0 (heard) but on no
+    course, has just changed its step. The two are forecast at the simulator's displacements at
+    every horizon, before and after the contact; ball 2 as without the rule; without it the two
+    are not exact."""
+    run, net, sure = _rule_twins({}, "exact")
+    assert run.model.relation.steady
+    pos = np.array([[60.0, 50.0], [80.0, 54.0], [62.0, 72.0]])
+    vel = np.array([[4.0, 0.0], [0.5, 0.0], [-0.2, 0.3]])
+    world = World(Table.rectangle(W, H, clearance=1.0), pos, radii=np.full(3, 6.0),
+                  velocities=vel)
+    roll = simulate(world, run.model.horizon)
+    assert [tuple(e[2:]) for e in roll.events] == [(0, 1)]  # the one contact, in frame 3
+    true = np.diff(roll.positions[0], axis=0).transpose(1, 0, 2)  # (3, h, 2)
+    before = vel.copy()
+    before[2] += [0.3, 0.0]  # ball 2's step changed
+    a, b = _forecasts(run, (net, sure), pos, vel, before)
+    np.testing.assert_allclose(b[:2], true[:2], atol=1e-4)
+    assert np.abs(a[:2] - true[:2]).max() > 1e-2
+    np.testing.assert_allclose(a[2], b[2], atol=1e-6)
+
+
+@pytest.mark.parametrize("t", [3, 4])
+def test_recovered_balls_are_forecast_exactly_after_an_event(t):
+    """``recover`` on the same weights (with ``exact``, the head's learned terms non-zero):
+    balls 0 and 1 meet in frame 3, ball 2 bounces off a wall in frame 7. Forecast at frame 3
+    (the contact's chord is the last displacement) and 4 (it is the step before), every ball
+    is at the simulator's displacements at every horizon; without ``recover`` the two that
+    met are not (their last step spans the contact)."""
+    run, net, sure = _rule_twins({"exact": True}, "recover")
+    world = World(Table.rectangle(W, H, clearance=1.0),
+                  np.array([[60.0, 50.0], [80.0, 54.0], [150.0, 20.0]]), radii=np.full(3, 6.0),
+                  velocities=np.array([[4.0, 0.0], [0.5, 0.0], [3.3, -2.1]]))
+    roll = simulate(world, t + run.model.horizon)
+    assert roll.events[:, 1:].tolist() == [[3, 0, 1], [7, 2, -1]]
+    p = roll.positions[0]
+    u = np.diff(p, axis=0, prepend=p[:1])  # u[t] = p[t] - p[t - 1]
+    a, b = _forecasts(run, (net, sure), p[t], u[t], u[t - 1])
+    true = u[t + 1: t + 1 + run.model.horizon].transpose(1, 0, 2)  # (3, h, 2)
+    np.testing.assert_allclose(b, true, atol=1e-4)
+    assert np.abs(a[:2] - true[:2]).max() > 1e-2

@@ -478,12 +478,13 @@ def init_from(model: DisplacementNet, path: str) -> None:
 
 def _grown_relation(have, want) -> bool:
     """``want`` is ``have`` with feature blocks or the outcome module (either kind) added, or
-    the own course added to a trusting one, and any locality reach, ``push``, ``rest`` or
-    ``steady`` (no weights)."""
+    the own course added to a trusting one, and any locality reach, ``push``, ``rest``,
+    ``steady``, ``exact`` or ``recover`` (no weights)."""
     same = dataclasses.replace(want, impact=have.impact, cushion=have.cushion,
                                reach_frames=have.reach_frames, outcome=have.outcome,
                                trust=have.trust, own=have.own, push=have.push,
-                               rest=have.rest, steady=have.steady)
+                               rest=have.rest, steady=have.steady, exact=have.exact,
+                               recover=have.recover)
     return (same == have and set(have.features) <= set(want.features)
             and want.outcome >= have.outcome and (not have.outcome or want.trust == have.trust)
             and want.own >= have.own)

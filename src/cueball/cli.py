@@ -216,7 +216,8 @@ def _add_evaluate(sub) -> None:
         "models and test sets (generated when missing) into a folder.",
     )
     p.add_argument("--model",
-                   help="checkpoint (.safetensors, a run folder, shipped:NAME), cv or oracle")
+                   help="checkpoint (.safetensors, a run folder, shipped:NAME), cv or oracle; "
+                        "rollout:SPEC for its forecasts rebuilt from its own rollout")
     p.add_argument("--data", type=Path, help="test dataset folder or shard file")
     p.add_argument("--out", type=Path, required=True,
                    help="results .json (or, with --suite, a folder)")

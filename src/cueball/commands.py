@@ -163,7 +163,7 @@ def cmd_evaluate(args: Namespace) -> int:
     from cueball.dataset import BilliardsData
     from cueball.evaluate import check_disjoint, evaluate, physics_of, result_record, table_rows
     from cueball.fileio import write_json
-    from cueball.predictors import get
+    from cueball.predictors import get, inner_spec
     from cueball.suite import run_suite
 
     if args.suite:
@@ -186,8 +186,8 @@ def cmd_evaluate(args: Namespace) -> int:
         raise ValueError(f"--out must be a .json file, got {args.out}")
     check_writable(args.out)
     data = BilliardsData(args.data)
-    if args.model not in ("cv", "oracle"):
-        check_disjoint(resolve_spec(args.model), data)
+    if inner_spec(args.model) not in ("cv", "oracle"):
+        check_disjoint(resolve_spec(inner_spec(args.model)), data)
     pred = get(args.model, device=args.device, physics=physics_of(data))
     n = data.n_sequences if args.sequences is None else min(args.sequences, data.n_sequences)
     scores = evaluate(pred, data, range(n), progress=True)

@@ -47,6 +47,7 @@ from cueball.outcomes import (
     contact_outcome,
     first_contacts,
     own_course,
+    recovered,
     steady,
     walls_first,
 )
@@ -148,16 +149,31 @@ class RelationConfig:
     heard contact and its second wall -- exact in the contract's frictionless world. A ball
     just after a contact or a bounce is left to the learned gate: its last displacement spans
     the event, so its straight course is off. No weights."""
+    exact: bool = False
+    """With ``steady``: where the contract's courses are exact, the forecast is them and no
+    learned term is added -- a steady ball's own course up to its earliest heard contact, and
+    from a first contact of two steady balls (:func:`cueball.outcomes.first_contacts`) that
+    contact's outcome, ungated, bounced in the next wall, up to the second wall. Needs
+    ``steady``; no weights."""
+    recover: bool = False
+    """With ``steady``: a ball whose last step or the step before held one wall bounce or one
+    elastic contact, and which moved as the contract says through it, counts as steady too, at
+    its motion after the event (:func:`cueball.outcomes.recovered`: its displacement spans the
+    event, so without this it is off its course for two steps after each). That motion replaces
+    its displacement in everything the interaction module reads. Needs ``steady``; no
+    weights."""
 
     def __post_init__(self) -> None:
         check_int("relation hidden", self.hidden, 1, 8192)
-        for name in ("impact", "cushion", "outcome", "trust", "own", "push", "rest", "steady"):
+        for name in ("impact", "cushion", "outcome", "trust", "own", "push", "rest", "steady",
+                     "exact", "recover"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"relation {name} must be true or false, "
                                  f"got {getattr(self, name)!r}")
         # each head needs the one before it (so "outcome": false alone turns all three off)
         for name, needs in (("trust", "outcome"), ("own", "trust"), ("push", "own"),
-                            ("steady", "own")):
+                            ("steady", "own"), ("exact", "steady"),
+                            ("recover", "steady")):
             object.__setattr__(self, name, getattr(self, name) and getattr(self, needs))
         check_number("relation position_scale", self.position_scale, 0, 1e6, low_open=True)
         check_number("relation reach_frames", self.reach_frames, 0, CONTACT_FRAMES,
@@ -171,7 +187,8 @@ class RelationConfig:
 
 
 ADDED_RELATION = {"cushion": False, "reach_frames": REACH_FRAMES, "outcome": False,
-                  "trust": False, "own": False, "push": False, "rest": False, "steady": False}
+                  "trust": False, "own": False, "push": False, "rest": False, "steady": False,
+                  "exact": False, "recover": False}
 """Relation fields added after models were shipped: left out of a saved config at these
 values, so that every config saved before reads, and checksums, as it always did."""
 
@@ -384,7 +401,7 @@ class Interaction(nn.Module):
         self.effect = nn.Linear(rel.hidden, cfg.encoder, bias=False)  # no message: no effect
         nn.init.zeros_(self.effect.weight)
         self.outcome = (Outcome(rel.hidden, cfg.horizon, cfg.velocity_scale, rel.trust, rel.own,
-                                rel.push, rel.steady) if rel.outcome else None)
+                                rel.push, rel.steady, rel.exact) if rel.outcome else None)
 
     def geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(B, N, N, W, G)``: what ball i (dim 1) sees of ball j (dim 2) per step (``G`` is
@@ -395,13 +412,18 @@ class Interaction(nn.Module):
         return geo, k
 
     def _geometry(self, group: Group, forces: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        """:meth:`geometry`, with ``outcome`` the pairs' :func:`contact_outcome` and with
-        ``rest`` the frames each ball rests ``(B, N, W)`` (:func:`rest_frames`; else None)."""
+        """:meth:`geometry`, with ``outcome`` the pairs' :func:`contact_outcome`, with ``rest``
+        the frames each ball rests ``(B, N, W)`` (:func:`rest_frames`; else None), and each
+        ball's motion now ``(B, N, W, 2)`` (its displacement, or ``recovered``'s)."""
         cfg, rel = self.config, self.config.relation
         scale = rel.position_scale
         p = group.grid(group.centers.float())  # (B, N, W, 2)
         u = group.grid(group.displacements.float())  # px/frame
         r = group.grid(group.radii.float())  # (B, N)
+        known = None
+        if rel.recover and group.before is not None:  # each ball's motion, past a last event
+            u, known = recovered(p, u, group.grid(group.before.float()), r, group.tables,
+                                 group.table_mask, _links(group, p.shape[1]))
         f = group.grid(forces.float()) / cfg.force_scale  # (B, N, W, 2)
         d = p[:, None] - p[:, :, None]  # (B, N, N, W, 2): p_j - p_i
         dist = d.norm(dim=-1, keepdim=True)  # (B, N, N, W, 1)
@@ -452,12 +474,13 @@ class Interaction(nn.Module):
                 own = None
                 if rel.own:
                     own = (*own_course(p, u, r, f * cfg.force_scale, group.tables,
-                                       group.table_mask), self._steady(group, u))
+                                       group.table_mask),
+                           self._steady(group, u) if known is None else known)
                 course = (*course, *walls_first(p, u, r, group.tables, group.table_mask,
                                                 frames, course[1],
                                                 *((via, t) if rel.cushion else (None, None)),
                                                 scale, cfg.velocity_scale), own)
-        return geo, k, course, rest
+        return geo, k, course, rest, u
 
     def _steady(self, group: Group, u: torch.Tensor) -> torch.Tensor | None:
         """With ``steady``: ``(B, N, W)`` bool, the balls whose displacement ``u`` ``(B, N, W,
@@ -475,7 +498,7 @@ class Interaction(nn.Module):
         the frames each row rests ``(M, W)`` (else None)."""
         zg = group.grid(z)  # (B, N, W, E)
         n = zg.shape[1]
-        geo, k, course, rest = self._geometry(group, forces)  # (B, N, N, W, G), (.., 1)
+        geo, k, course, rest, now = self._geometry(group, forces)  # (B, N, N, W, G), (.., 1)
         geo, k = geo.to(z.dtype), k.to(z.dtype)
         pair = torch.cat([zg[:, :, None].expand(-1, -1, n, -1, -1),
                           zg[:, None].expand(-1, n, -1, -1, -1), geo], -1)
@@ -486,14 +509,14 @@ class Interaction(nn.Module):
         if self.config.relation.trust:  # the pairs that meet first, of those heard
             course = (*course[:2], first_contacts(course[0], course[2], k * links > 0),
                       *course[3:])  # (frames, change, first, after, normal, until, own)
-        pending = None if course is None else (raw, *course[:2], k * links, *course[2:])
+        pending = None if course is None else (now, raw, *course[:2], k * links, *course[2:])
         return group.rows(self.effect(e)), pending, None if rest is None else group.rows(rest)
 
     def correct(self, pending: tuple, u: torch.Tensor, group: Group) -> torch.Tensor:
         """The outcome's corrections ``(M, W, h, 2)`` px/frame to the decoder's forecast ``u``
         ``(M, W, h, 2)``, from what :meth:`forward` returned."""
-        now = group.grid(group.displacements.to(u.dtype))  # (B, N, W, 2)
-        return group.rows(self.outcome(*pending, forecast=group.grid(u), now=now))
+        now, *pending = pending  # (B, N, W, 2): each ball's motion now
+        return group.rows(self.outcome(*pending, forecast=group.grid(u), now=now.to(u.dtype)))
 
 
 class InteractionNet(DisplacementNet):

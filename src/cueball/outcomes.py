@@ -28,6 +28,10 @@ a cushion does not count) up to the frame the ball meets a second wall after the
 motion after its push, mirrored in its next wall) until its earliest heard contact or its
 second wall, by a gate learned from the frames to those, the horizon, how much it hears and
 whether it moves; without it, a ball that no pair's course reaches keeps the decoder's forecast.
+With ``RelationConfig.exact`` the courses are taken as they are where the contract makes them
+exact (:func:`_exact`): a steady ball's own course before its earliest heard contact, and a first
+contact of two steady balls from its frame to the receiving ball's second wall, ungated, the own
+course stepping aside -- with no learned term added there.
 """
 
 from __future__ import annotations
@@ -35,12 +39,19 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from cueball.courses import CONTACT_FRAMES, impact, reflect, wall_frames, wall_hits
+from cueball.courses import (
+    CONTACT_FRAMES,
+    contact_frames,
+    impact,
+    reflect,
+    wall_frames,
+    wall_hits,
+)
 from cueball.world import mass_for_radius
 
 __all__ = ["OUTCOME_HIDDEN", "STEADY_PX", "TRUST_AFTER", "TRUST_BEFORE", "TRUST_OWN", "Outcome",
            "after_push", "contact_outcome", "earliest_heard", "first_contacts", "own_course",
-           "steady", "walls_first"]
+           "recovered", "steady", "walls_first"]
 
 OUTCOME_HIDDEN = 64
 """Width of the per-horizon layer of :class:`Outcome`."""
@@ -159,6 +170,63 @@ def steady(u: torch.Tensor, before: torch.Tensor) -> torch.Tensor:
     return (u - before).norm(dim=-1) < STEADY_PX
 
 
+@torch.no_grad()
+def recovered(p: torch.Tensor, u: torch.Tensor, before: torch.Tensor, r: torch.Tensor,
+              tables: torch.Tensor, table_mask: torch.Tensor, links: torch.Tensor
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Each ball's motion now where the contract gives it exactly (``RelationConfig.recover``):
+    centres ``p``, displacements ``u`` and the motions the balls left their last step with
+    ``before`` ``(B, N, W, 2)``, radii ``r`` ``(B, N)``, the tables, which pairs are real
+    ``links`` ``(B, N, N)`` -> the motion ``(B, N, W, 2)`` px/frame and whether it is known
+    ``(B, N, W)``. Known: a :func:`steady` ball (its motion ``u``); a ball whose displacement is
+    the chord of one wall bounce within its last step, from where it was (``p - u``) with
+    ``before`` (its motion then mirrored in that wall); or that of one elastic contact in it
+    with another ball whose displacement is that contact's chord too (``before`` plus the
+    contact's change). Elsewhere ``u``, not known."""
+    q = p - u  # (B, N, W, 2): where each ball was a step ago
+    known = steady(u, before)
+    t, normal = wall_hits(q, before, r[:, :, None], tables, table_mask)  # (B, N, W), (.., 2)
+    bounced = reflect(before, normal)
+    share = t.clamp(0, 1)[..., None]  # of the step before the wall
+    wall = (t < 1) & ((share * before + (1 - share) * bounced - u).norm(dim=-1) < STEADY_PX)
+    d = q[:, None] - q[:, :, None]  # (B, N, N, W, 2): j from i, a step ago
+    dv = before[:, None] - before[:, :, None]
+    r_other, r_self = r[:, None, :, None, None], r[:, :, None, None, None]
+    frames = contact_frames(d, dv, (r_other + r_self).expand(*d.shape[:-1], 1))
+    change = impact(d, dv, frames, r_other, r_self, 1.0)[..., 2:]  # (B, N, N, W, 2)
+    chord = before[:, :, None] + (1 - frames.clamp(0, 1)) * change
+    fits = ((frames < 1) & links[..., None, None] & (change.norm(dim=-1, keepdim=True) > 0)
+            & ((chord - u[:, :, None]).norm(dim=-1, keepdim=True) < STEADY_PX))
+    met = fits & fits.transpose(1, 2)  # (B, N, N, W, 1): both chords are this contact's
+    one = (met.sum(2) == 1)[..., 0] & ~known & ~wall  # (B, N, W)
+    after = (met * (before[:, :, None] + change)).sum(2)  # (B, N, W, 2)
+    motion = torch.where(wall[..., None] & ~known[..., None], bounced, u)
+    motion = torch.where(one[..., None], after, motion)
+    return motion, known | wall | one | _clean(q, u, before, r, tables, table_mask, links, d)
+
+
+def _clean(q: torch.Tensor, u: torch.Tensor, before: torch.Tensor, r: torch.Tensor,
+           tables: torch.Tensor, table_mask: torch.Tensor, links: torch.Tensor,
+           d: torch.Tensor) -> torch.Tensor:
+    """For :func:`recovered`: the balls whose step before held one wall bounce or one elastic
+    contact and whose last step was clean, so that ``u`` is their motion: followed back from
+    where they were (``q``) against ``u``, the event's chord is ``before``. ``d`` ``(B, N, N,
+    W, 2)``: each other ball from this one at ``q``."""
+    t, normal = wall_hits(q, -u, r[:, :, None], tables, table_mask)  # back to the wall
+    share = t.clamp(0, 1)[..., None]  # of the step before, after the bounce
+    wall = (t < 1) & ((share * u + (1 - share) * reflect(u, normal) - before).norm(dim=-1)
+                      < STEADY_PX)
+    back = u[:, :, None] - u[:, None]  # (B, N, N, W, 2): the other's motion, time reversed
+    r_other, r_self = r[:, None, :, None, None], r[:, :, None, None, None]
+    frames = contact_frames(d, back, (r_other + r_self).expand(*d.shape[:-1], 1))
+    change = impact(d, back, frames, r_other, r_self, 1.0)[..., 2:]  # the reversed contact's
+    chord = u[:, :, None] - (1 - frames.clamp(0, 1)) * change  # (B, N, N, W, 2)
+    fits = ((frames < 1) & links[..., None, None] & (change.norm(dim=-1, keepdim=True) > 0)
+            & ((chord - before[:, :, None]).norm(dim=-1, keepdim=True) < STEADY_PX))
+    met = fits & fits.transpose(1, 2)
+    return wall | (met.sum(2) == 1)[..., 0]
+
+
 def earliest_heard(frames: torch.Tensor, heard: torch.Tensor) -> torch.Tensor:
     """Each ball's earliest heard contact: pairs' contact ``frames`` ``(B, N, N, W, 1)``
     where ``heard`` -> ``(B, N, 1, W, 1)`` (:data:`CONTACT_FRAMES` where none is)."""
@@ -180,6 +248,21 @@ def first_contacts(frames: torch.Tensor, walls_first: torch.Tensor, heard: torch
             & (frames <= earliest.transpose(1, 2)))
 
 
+def _exact(still: torch.Tensor, first: torch.Tensor, on: torch.Tensor, rel: torch.Tensor,
+           frames: torch.Tensor, w: torch.Tensor, k: torch.Tensor, until: torch.Tensor
+           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Where :class:`Outcome`'s courses are exact (``RelationConfig.exact``), from which balls
+    are ``still`` (steady) ``(B, N, W)``: the first contacts of two steady balls ``(B, N, N,
+    W)``; per ball and horizon ``(B, N, W, h)``, whether such a contact's outcome holds (after
+    it, up to the second wall: ``on``) and whether the ball's own course does (steady, up to its
+    earliest heard contact and its second wall, ``until``)."""
+    pair = first[..., 0] & still[:, :, None] & still[:, None]
+    taken = (pair[..., None] & on & (rel > 0)).any(2)
+    contact = earliest_heard(frames.to(k.dtype), w[..., 0, :] > 0)[:, :, 0, :, 0]  # (B, N, W)
+    free = still[..., None] & (k <= contact[..., None]) & (k - 1 < until[..., None])
+    return pair, taken, free & ~taken
+
+
 class Outcome(nn.Module):
     """Per-horizon corrections from each pair's contact (module docstring): messages ``m``
     ``(B, N, N, W, H)``, the pairs' contact ``frames`` ``(B, N, N, W, 1)`` and ``change``
@@ -188,11 +271,12 @@ class Outcome(nn.Module):
 
     def __init__(self, hidden: int, horizon: int, velocity_scale: float,
                  trust: bool = False, own: bool = False, push: bool = False,
-                 steady: bool = False) -> None:
+                 steady: bool = False, exact: bool = False) -> None:
         super().__init__()
         self.horizon, self.velocity_scale, self.trust = horizon, velocity_scale, trust
         self.push = push  # a ball pushed now: its own course, ungated, at t+1 (RelationConfig)
         self.steady = steady  # a ball steady over its last step: its own course, ungated
+        self.exact = exact  # where the courses are exact: them, and no learned term
         self.pair = nn.Linear(hidden + 2, OUTCOME_HIDDEN)
         self.step = nn.Linear(2, OUTCOME_HIDDEN, bias=False)
         self.out = nn.Linear(OUTCOME_HIDDEN, 3)  # a (1) and b (2)
@@ -232,6 +316,13 @@ class Outcome(nn.Module):
             on = first & (rel <= until)  # (B, N, N, W, h): on course, to the second wall
             logit = TRUST_AFTER * share + TRUST_BEFORE * (1 - share)
             s = torch.sigmoid(o[..., 0] + logit) * on.to(m.dtype)  # (B, N, N, W, h)
+            learned = o[..., 1:] * vs * w  # (B, N, N, W, h, 2): the learned term
+            taken = None
+            if self.exact:  # a first contact of two steady balls: its outcome, all the way
+                pair, taken, free = _exact(own[5], first, on, rel, frames, w, k, own[3])
+                s = torch.where(pair[..., None], (pair[..., None] & on & (rel > 0)).to(s.dtype), s)
+                drop = pair[..., None] | (taken | free)[:, :, None]  # (B, N, N, W, h)
+                learned = learned.masked_fill(drop[..., None], 0.0)
             v = now.to(m.dtype)[:, :, None, :, None] + change[..., None, :]  # (.., 1, 2): after
             bounce = (rel - after).clamp(0, 1)[..., None]  # (B, N, N, W, h, 1): past the wall
             goal = (_past_wall(v, normal.to(m.dtype)[..., None, :], bounce)
@@ -240,8 +331,10 @@ class Outcome(nn.Module):
             pull, gates = (s[..., None] * (goal - forecast[:, :, None])).sum(2), s.sum(2)
             if self.own is not None:
                 pull_own, s_own = self._own(own, frames, w, k, forecast)
+                if taken is not None:  # the own course steps aside for an exact outcome
+                    pull_own, s_own = pull_own.masked_fill(taken[..., None], 0.0), s_own * ~taken
                 pull, gates = pull + pull_own, gates + s_own
-            return pull / gates.clamp_min(1)[..., None] + (o[..., 1:] * vs * w).sum(2)
+            return pull / gates.clamp_min(1)[..., None] + learned.sum(2)
         corr = o[..., :1] * change[..., None, :] + o[..., 1:] * vs  # (B, N, N, W, h, 2)
         return (corr * w).sum(2)
 

@@ -44,7 +44,8 @@ from cueball.physics import PhysicsConfig, pack, simulate_packed
 from cueball.scene import Scene
 from cueball.world import World, mass_for_radius
 
-__all__ = ["ConstantVelocity", "get", "INFERENCE_VERSION", "ModelPredictor", "Oracle", "Predictor"]
+__all__ = ["ConstantVelocity", "get", "INFERENCE_VERSION", "inner_spec", "ModelPredictor", "Oracle",
+           "Predictor", "ROLLOUT", "RolloutForecast"]
 
 INFERENCE_VERSION = 3
 """Bumped when what a learned predictor outputs for the same checkpoint and inputs changes (so
@@ -445,11 +446,59 @@ class ModelPredictor(Predictor):
         return out
 
 
+ROLLOUT = "rollout:"
+"""The prefix of a predictor spec whose forecasts are rebuilt from its own rollout."""
+
+
+class RolloutForecast(Predictor):
+    """Another predictor's forecasts rebuilt from its own one-step rollout (``rollout:SPEC``):
+    at each observed frame its forecast for t+1 is ``inner``'s; then it moves the balls by that
+    step, observes the imagined frame (new glimpses and messages) and takes the first step
+    forecast there as its forecast for t+2, and so on to ``horizon`` (which may pass
+    ``inner``'s). A chain of contacts that one look cannot foresee is then re-read frame by
+    frame, as :func:`cueball.imagination.imagine` does, at ``horizon`` times the cost. The
+    observed state goes on; the rollout's is dropped."""
+
+    def __init__(self, inner: Predictor, horizon: int) -> None:
+        if isinstance(inner, RolloutForecast):
+            raise ValueError("a rollout of a rollout: name the predictor after one 'rollout:'")
+        self.inner, self.horizon, self.learned = inner, int(horizon), inner.learned
+        self.kind = f"rollout-{inner.kind}"
+
+    def reset(self, worlds: Sequence[World]) -> Any:
+        return self.inner.reset(worlds)
+
+    def step(self, state: Any, positions: np.ndarray,
+             forces: np.ndarray | None = None) -> tuple[np.ndarray, Any]:
+        u, after = self.inner.step(state, positions, forces)  # (B, N, h_inner, 2)
+        out = np.zeros((*u.shape[:2], self.horizon, 2))
+        out[:, :, 0] = u[:, :, 0]
+        pos, imagined = np.asarray(positions, np.float64), after
+        for k in range(1, self.horizon):
+            pos = pos + out[:, :, k - 1]  # the imagined frame t+k
+            v, imagined = self.inner.step(imagined, pos, None)
+            out[:, :, k] = v[:, :, 0]
+        return out, after
+
+    def select(self, state: Any, keep: np.ndarray) -> Any:
+        return self.inner.select(state, keep)
+
+    def restart(self, state: Any, balls: np.ndarray) -> Any:
+        return self.inner.restart(state, balls)
+
+
+def inner_spec(spec: str) -> str:
+    """The predictor spec a ``rollout:`` spec rolls out (the spec itself otherwise)."""
+    return spec[len(ROLLOUT):] if spec.startswith(ROLLOUT) else spec
+
+
 def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
         physics: PhysicsConfig | None = None) -> Predictor:
     """A predictor by name: ``"cv"``, ``"oracle"``, ``"shipped:NAME"`` (a checkpoint shipped
-    with cueball, e.g. ``shipped:oc-rect-1b``) or the path of a trained checkpoint.
-    ``horizon`` applies to CV and the Oracle (a checkpoint has its own).
+    with cueball, e.g. ``shipped:oc-rect-1b``) or the path of a trained checkpoint; any of them
+    after ``rollout:`` for its forecasts rebuilt from its own rollout (:class:`RolloutForecast`,
+    ``horizon`` frames). ``horizon`` applies to CV, the Oracle and rollouts (a checkpoint has
+    its own).
 
     >>> from cueball.predictors import get
     >>> oc = get("shipped:oc-rect-1b")  # the 1-ball object-centric model, on CPU
@@ -461,6 +510,8 @@ def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
 
     :func:`cueball.imagination.imagine` rolls any of them out."""
     check_device(device)
+    if spec.startswith(ROLLOUT):
+        return RolloutForecast(get(inner_spec(spec), horizon, device, physics), horizon)
     if spec == "cv":
         return ConstantVelocity(horizon)
     if spec == "oracle":

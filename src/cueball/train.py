@@ -99,12 +99,15 @@ def native_bf16(device: str | torch.device) -> bool:
 
 
 IOC_RELATION = RelationConfig(cushion=True, reach_frames=24.0, outcome=True, trust=True,
-                              own=True, push=True, rest=True, steady=True)
+                              own=True, push=True, rest=True, steady=True, exact=True,
+                              recover=True)
 """Every preset's IOC relation: courses through one cushion too, 24 frames ahead (the horizon
 and the 4 frames past a contact that near-collision scores count), and the per-horizon contact
 head, trusting the outcome of the pairs that meet first and each ball's own course, a pushed
-ball's at t+1 ungated, a steady ball's at every horizon up to a heard contact; a ball at rest
-stays so until a course meets it (docs/multiball.md, the ablation)."""
+ball's at t+1 ungated, a steady ball's at every horizon up to a heard contact (a ball just past
+a bounce or a contact counted steady at its motion after it), and where those courses are
+exact (steady balls, their first contact) nothing learned added; a ball at rest stays so until
+a course meets it (docs/multiball.md, the ablation)."""
 
 PRESETS: dict[str, Preset] = {
     # Seconds, for tests: tiny images, short windows, a few steps.
