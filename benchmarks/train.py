@@ -79,8 +79,8 @@ def main() -> None:
                         help="only the cpu preset's IOC step with and without each ball's own "
                              "course")
     parser.add_argument("--rules", action="store_true",
-                        help="only the cpu preset's IOC step with and without rest, steady "
-                        "and exact")
+                        help="only the cpu preset's IOC step with and without rest, steady, "
+                        "exact and recover")
     args = parser.parse_args()
     if args.rules:
         rules()
@@ -158,10 +158,10 @@ def own(steps: int = 10) -> None:
 
 
 def rules(steps: int = 10) -> None:
-    """The ``cpu`` preset's IOC step on 3-ball worlds with ``rest``, ``steady`` and ``exact``
-    (as the preset has them; no weights) against the preset's IOC without them."""
-    _ioc_ratio("with rest, steady and exact", None,
-               {"model": {"relation": {"rest": False, "steady": False, "exact": False}}}, steps)
+    """The ``cpu`` preset's IOC step on 3-ball worlds with ``rest``, ``steady``, ``exact`` and
+    ``recover`` (as the preset has them; no weights) against the preset's IOC without them."""
+    _ioc_ratio("the rules", None, {"model": {"relation": {
+        "rest": False, "steady": False, "exact": False, "recover": False}}}, steps)
 
 
 def _ioc_ratio(what: str, with_sets: dict | None, without_sets: dict | None,
