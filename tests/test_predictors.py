@@ -177,6 +177,7 @@ def test_a_rollout_forecast_is_its_predictors_own_imagination(data):
     np.testing.assert_allclose(u[:, :, 0], direct[:, :, 0], atol=1e-6)
     stepped = _run(RolloutForecast(net, 3), data, [0])[0]
     np.testing.assert_allclose(stepped[..., 0, :], _run(net, data, [0])[0][..., 0, :], atol=1e-6)
+    assert RolloutForecast(net, 2).window is net.window  # what serve reads of a learned one
     with pytest.raises(ValueError, match="rollout of a rollout"):
         get("rollout:rollout:cv")
 

@@ -8,11 +8,18 @@ import numpy as np
 import pytest
 import torch
 
-from cueball.courses import CONTACT_FRAMES, contact_frames, cushion_courses, rest_frames
+from cueball.courses import (
+    CONTACT_FRAMES,
+    contact_frames,
+    cushion_courses,
+    impact,
+    rest_frames,
+)
 from cueball.dataset import BilliardsData
 from cueball.evaluate import evaluate
 from cueball.generate import GenerateConfig, generate
 from cueball.models import ADDED_RELATION, Group, RelationConfig, build
+from cueball.outcomes import at_contact, chain_meets, walls_first
 from cueball.physics import simulate
 from cueball.predictors import ModelPredictor
 from cueball.train import configure, init_from, resolve, save_checkpoint
@@ -311,3 +318,35 @@ def test_recovered_balls_are_forecast_exactly_after_an_event(t):
     true = u[t + 1: t + 1 + run.model.horizon].transpose(1, 0, 2)  # (3, h, 2)
     np.testing.assert_allclose(b, true, atol=1e-4)
     assert np.abs(a[:2] - true[:2]).max() > 1e-2
+
+
+def test_an_exact_outcome_stops_where_it_meets_a_third_ball():
+    """``exact`` and a chain: ball 0 strikes ball 1 in frame 2, which strikes ball 2 in frame 5
+    (``chain_meets`` puts that second contact in the simulator's frame). Up to it every ball is
+    forecast at the simulator's displacements; after it the rule claims nothing: balls 1 and 2
+    are forecast as without ``exact``."""
+    run, net, sure = _rule_twins({}, "exact")
+    pos = np.array([[60.0, 50.0], [76.0, 50.0], [100.0, 50.5]])
+    vel = np.array([[4.0, 0.0], [0.5, 0.0], [0.0, 0.3]])
+    world = World(Table.rectangle(W, H, clearance=1.0), pos, radii=np.full(3, 6.0),
+                  velocities=vel)
+    h = run.model.horizon
+    roll = simulate(world, h)
+    assert roll.events[:, 1:].tolist() == [[2, 0, 1], [5, 1, 2]]
+    true = np.diff(roll.positions[0], axis=0).transpose(1, 0, 2)  # (3, h, 2)
+    p, u = (torch.tensor(x, dtype=torch.float32)[None, :, None] for x in (pos, vel))
+    r = torch.full((1, 3), 6.0)
+    d, du = p[:, None] - p[:, :, None], u[:, None] - u[:, :, None]
+    frames = contact_frames(d, du, torch.full((*d.shape[:-1], 1), 12.0))
+    change = impact(d, du, frames, r[:, None, :, None, None], r[:, :, None, None, None], 1.0)
+    mask = torch.ones((1, 4), dtype=torch.bool)
+    _, after, normal, until = walls_first(p, u, r, TABLE, mask, frames, change[..., 2:])
+    at, t, _ = at_contact(p, u, frames)
+    meets = chain_meets(p, u, r, at, t, change[..., 2:], after, normal, until,
+                        ~torch.eye(3, dtype=torch.bool)[None])
+    second = float(meets[0, 1, 0, 2, 0, 0])  # ball 1, struck by 0, meets ball 2
+    assert 4 < second <= 5 and float(meets[0, 0, 1].min()) >= CONTACT_FRAMES
+    a, b = _forecasts(run, (net, sure), pos, vel, vel)
+    np.testing.assert_allclose(b[:, :4], true[:, :4], atol=1e-4)  # frames 1 .. 4
+    np.testing.assert_allclose(b[1:, 4:], a[1:, 4:], atol=1e-6)  # frame 5 on: as without
+    assert np.abs(a[:, :4] - true[:, :4]).max() > 1e-2

@@ -45,7 +45,8 @@ _PUBLIC = {
     "TASKS": ("cueball.tasks", "TASKS"),
 }
 """Public name -> (module, attribute): ``load`` is :func:`cueball.predictors.get` (a checkpoint
-file or folder, ``shipped:NAME``, ``cv`` or ``oracle`` -> a predictor)."""
+file or folder, ``shipped:NAME``, ``cv`` or ``oracle``, any of them after ``rollout:`` -> a
+predictor)."""
 
 __all__ = ["__version__", "make_env", *_PUBLIC]
 

@@ -186,9 +186,9 @@ def cmd_evaluate(args: Namespace) -> int:
         raise ValueError(f"--out must be a .json file, got {args.out}")
     check_writable(args.out)
     data = BilliardsData(args.data)
+    pred = get(args.model, device=args.device, physics=physics_of(data))
     if inner_spec(args.model) not in ("cv", "oracle"):
         check_disjoint(resolve_spec(inner_spec(args.model)), data)
-    pred = get(args.model, device=args.device, physics=physics_of(data))
     n = data.n_sequences if args.sequences is None else min(args.sequences, data.n_sequences)
     scores = evaluate(pred, data, range(n), progress=True)
     rec = result_record(args.model, str(args.data), scores, pred, data, n)

@@ -55,3 +55,10 @@ class Group:
     def rows(self, g: torch.Tensor) -> torch.Tensor:
         """``(n_worlds, n_balls, ...)`` -> rows ``(M, ...)``."""
         return g.flatten(0, 1)[self.index]
+
+    def links(self) -> torch.Tensor:
+        """``(n_worlds, n_balls, n_balls)`` bool: the pairs of two different real balls of a
+        world."""
+        real = self.grid(self.real)  # (B, N)
+        eye = torch.eye(self.n_balls, dtype=torch.bool, device=real.device)
+        return real[:, :, None] & real[:, None, :] & ~eye

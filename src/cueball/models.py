@@ -44,6 +44,8 @@ from cueball.group import Group
 from cueball.outcomes import (
     Outcome,
     after_push,
+    at_contact,
+    chain_meets,
     contact_outcome,
     first_contacts,
     own_course,
@@ -147,14 +149,14 @@ class RelationConfig:
     contact and no wall in it: :func:`cueball.outcomes.steady`; ``Group.before``, the push of
     that step included) follows its own course, ungated, at every horizon up to its earliest
     heard contact and its second wall -- exact in the contract's frictionless world. A ball
-    just after a contact or a bounce is left to the learned gate: its last displacement spans
-    the event, so its straight course is off. No weights."""
+    just after a contact or a bounce is left to the learned gate (unless ``recover``): its last
+    displacement spans the event, so its straight course is off. No weights."""
     exact: bool = False
-    """With ``steady``: where the contract's courses are exact, the forecast is them and no
-    learned term is added -- a steady ball's own course up to its earliest heard contact, and
-    from a first contact of two steady balls (:func:`cueball.outcomes.first_contacts`) that
-    contact's outcome, ungated, bounced in the next wall, up to the second wall. Needs
-    ``steady``; no weights."""
+    """With ``steady``: where the contract's courses are exact the forecast is them, nothing
+    learned added -- a steady ball's own course up to its earliest heard contact, and from a
+    first contact of two steady balls (:func:`cueball.outcomes.first_contacts`) its outcome,
+    ungated, bounced in the next wall, up to the second wall -- until an outcome meets a third
+    ball (:func:`cueball.outcomes.chain_meets`). Needs ``steady``; no weights."""
     recover: bool = False
     """With ``steady``: a ball whose last step or the step before held one wall bounce or one
     elastic contact, and which moved as the contract says through it, counts as steady too, at
@@ -371,13 +373,6 @@ closing speed (1) and the frames to contact (1). No absolute motion of the recei
 contact changes depends on the relative motion only."""
 
 
-def _links(group: Group, n: int) -> torch.Tensor:
-    """``(B, N, N)`` bool: the pairs of two different real balls of a world."""
-    real = group.grid(group.real)  # (B, N)
-    eye = torch.eye(n, dtype=torch.bool, device=real.device)
-    return real[:, :, None] & real[:, None, :] & ~eye
-
-
 class Interaction(nn.Module):
     """Pairwise messages between the balls of each world (an interaction network's relation
     step): ball i receives ``sum_j k_ij g_ij phi([z_i, z_j, geometry_ij])`` over the other real
@@ -423,7 +418,7 @@ class Interaction(nn.Module):
         known = None
         if rel.recover and group.before is not None:  # each ball's motion, past a last event
             u, known = recovered(p, u, group.grid(group.before.float()), r, group.tables,
-                                 group.table_mask, _links(group, p.shape[1]))
+                                 group.table_mask, group.links())
         f = group.grid(forces.float()) / cfg.force_scale  # (B, N, W, 2)
         d = p[:, None] - p[:, :, None]  # (B, N, N, W, 2): p_j - p_i
         dist = d.norm(dim=-1, keepdim=True)  # (B, N, N, W, 1)
@@ -460,7 +455,7 @@ class Interaction(nn.Module):
                 if rel.cushion:
                     meets = torch.minimum(meets, cushion_courses(
                         p, v, r, group.tables, group.table_mask, scale, cfg.velocity_scale)[1])
-            rest = rest_frames(meets, _links(group, n), u, f)
+            rest = rest_frames(meets, group.links(), u, f)
         course = None
         if rel.outcome:
             course = contact_outcome(d, du, frames, r_other, r_self,
@@ -476,10 +471,15 @@ class Interaction(nn.Module):
                     own = (*own_course(p, u, r, f * cfg.force_scale, group.tables,
                                        group.table_mask),
                            self._steady(group, u) if known is None else known)
-                course = (*course, *walls_first(p, u, r, group.tables, group.table_mask,
-                                                frames, course[1],
-                                                *((via, t) if rel.cushion else (None, None)),
-                                                scale, cfg.velocity_scale), own)
+                cushioned, vs = (via, t) if rel.cushion else (None, None), cfg.velocity_scale
+                walls = walls_first(p, u, r, group.tables, group.table_mask, frames, course[1],
+                                    *cushioned, scale, vs)
+                chain = None
+                if rel.exact:  # where each outcome meets a third ball; which bounced first
+                    at, t_at, bounced = at_contact(p, u, frames, *cushioned, scale, vs)
+                    chain = (chain_meets(p, u, r, at, t_at, course[1], *walls[1:],
+                                         group.links()), bounced)
+                course = (*course, *walls, own, chain)
         return geo, k, course, rest, u
 
     def _steady(self, group: Group, u: torch.Tensor) -> torch.Tensor | None:
@@ -504,11 +504,11 @@ class Interaction(nn.Module):
                           zg[:, None].expand(-1, n, -1, -1, -1), geo], -1)
         raw = self.message(pair)  # (B, N, N, W, H)
         m = raw * (k * torch.sigmoid(self.gate(raw)))  # local, and gated
-        links = _links(group, n)[..., None, None].to(m.dtype)  # (B, N, N, 1, 1)
+        links = group.links()[..., None, None].to(m.dtype)  # (B, N, N, 1, 1)
         e = (m * links).sum(2)  # (B, N, W, H)
         if self.config.relation.trust:  # the pairs that meet first, of those heard
             course = (*course[:2], first_contacts(course[0], course[2], k * links > 0),
-                      *course[3:])  # (frames, change, first, after, normal, until, own)
+                      *course[3:])  # (frames, change, first, after, normal, until, own, chain)
         pending = None if course is None else (now, raw, *course[:2], k * links, *course[2:])
         return group.rows(self.effect(e)), pending, None if rest is None else group.rows(rest)
 

@@ -31,7 +31,8 @@ whether it moves; without it, a ball that no pair's course reaches keeps the dec
 With ``RelationConfig.exact`` the courses are taken as they are where the contract makes them
 exact (:func:`_exact`): a steady ball's own course before its earliest heard contact, and a first
 contact of two steady balls from its frame to the receiving ball's second wall, ungated, the own
-course stepping aside -- with no learned term added there.
+course stepping aside -- with no learned term added there -- each only until a contact's outcome
+meets a third ball (:func:`chain_meets`), where the learned part takes over again.
 """
 
 from __future__ import annotations
@@ -50,8 +51,8 @@ from cueball.courses import (
 from cueball.world import mass_for_radius
 
 __all__ = ["OUTCOME_HIDDEN", "STEADY_PX", "TRUST_AFTER", "TRUST_BEFORE", "TRUST_OWN", "Outcome",
-           "after_push", "contact_outcome", "earliest_heard", "first_contacts", "own_course",
-           "recovered", "steady", "walls_first"]
+           "after_push", "at_contact", "chain_meets", "contact_outcome", "earliest_heard",
+           "first_contacts", "own_course", "recovered", "steady", "walls_first"]
 
 OUTCOME_HIDDEN = 64
 """Width of the per-horizon layer of :class:`Outcome`."""
@@ -110,7 +111,6 @@ def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch
     ``(B, N, N, W, 2)``, ``(B, N, N, W, 1)``."""
     hit, hit_normal = wall_hits(p, u, r[:, :, None], tables, table_mask)  # (B, N, W), (.., 2)
     w_i, w_j = hit[:, :, None, :, None], hit[:, None, :, :, None]  # (B, N, N, W, 1) each
-    at = p[:, :, None] + u[:, :, None] * frames  # (B, N, N, W, 2): the receiving ball at contact
     if via is not None:
         sooner, mine, wall = via_frames < frames, via[..., 7:8] > 0.5, via[..., 5:7]
         # a bouncing ball's first wall must be its course's: then that bounce is no wall first
@@ -118,14 +118,60 @@ def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch
         own_j = (hit_normal[:, None] * wall).sum(-1, keepdim=True) > 0.999
         w_i = torch.where(sooner & mine & own_i, torch.full_like(w_i, torch.inf), w_i)
         w_j = torch.where(sooner & ~mine & own_j, torch.full_like(w_j, torch.inf), w_j)
-        t = torch.where(sooner, via_frames, frames)
-        # where it bounced, the other's centre at contact less their offset, mirrored back
-        offset = via[..., 0:2] * position_scale + via[..., 2:4] * velocity_scale * t
-        bounced = p[:, None] + u[:, None] * t - reflect(offset, wall)
-        at = torch.where(sooner & mine, bounced, p[:, :, None] + u[:, :, None] * t)
+    at = at_contact(p, u, frames, via, via_frames, position_scale, velocity_scale)[0]
     v = u[:, :, None] + change  # (B, N, N, W, 2): the receiving ball after the contact
     after, normal, until = _two_walls(at, v, r[:, :, None, None], tables, table_mask)
     return torch.minimum(w_i, w_j), after[..., None], normal, until[..., None]
+
+
+def at_contact(p: torch.Tensor, u: torch.Tensor, frames: torch.Tensor,
+               via: torch.Tensor | None = None, via_frames: torch.Tensor | None = None,
+               position_scale: float = 1.0, velocity_scale: float = 1.0
+               ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per pair, at the contact of its course that meets first (straight, ``frames``, or
+    through one cushion, ``via`` / ``via_frames`` as for :func:`contact_outcome`): the
+    receiving ball's centre ``(B, N, N, W, 2)``, the frames to it ``(B, N, N, W, 1)`` and
+    whether the receiving ball bounced on the way ``(B, N, N, W, 1)``."""
+    straight = p[:, :, None] + u[:, :, None] * frames
+    if via is None:
+        return straight, frames, torch.zeros_like(frames, dtype=torch.bool)
+    sooner, mine, wall = via_frames < frames, via[..., 7:8] > 0.5, via[..., 5:7]
+    t = torch.where(sooner, via_frames, frames)
+    # where it bounced, the other's centre at contact less their offset, mirrored back
+    offset = via[..., 0:2] * position_scale + via[..., 2:4] * velocity_scale * t
+    bounced = p[:, None] + u[:, None] * t - reflect(offset, wall)
+    return (torch.where(sooner & mine, bounced, p[:, :, None] + u[:, :, None] * t), t,
+            sooner & mine)
+
+
+@torch.no_grad()
+def chain_meets(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, at: torch.Tensor,
+                t: torch.Tensor, change: torch.Tensor, after: torch.Tensor,
+                normal: torch.Tensor, until: torch.Tensor, links: torch.Tensor) -> torch.Tensor:
+    """Where a contact's outcome meets a third ball (``RelationConfig.exact`` holds it exact
+    only up to there): per pair (ball i receiving from j, at ``at`` ``(B, N, N, W, 2)`` after
+    ``t`` frames, its motion then ``u_i + change``) and per other real ball k, the frames from
+    now until ball i's course after the contact -- straight to its next wall (``after`` frames
+    on, of inward ``normal``), then mirrored there, up to the next (``until``) -- meets ball k
+    going straight from ``p`` with ``u`` -> ``(B, N, N, K, W, 1)`` (:data:`CONTACT_FRAMES`
+    where it does not, and for k = i or j)."""
+    v = (u[:, :, None] + change)[:, :, :, None]  # (B, N, N, 1, W, 2)
+    at, t = at[:, :, :, None], t[:, :, :, None]
+    after, until = after[:, :, :, None], until[:, :, :, None]  # (B, N, N, 1, W, 1)
+    reach = r[:, :, None, None, None, None] + r[:, None, None, :, None, None]  # (B, N, 1, K, 1, 1)
+    pk, uk = p[:, None, None], u[:, None, None]  # (B, 1, 1, K, W, 2)
+    first = contact_frames(pk + uk * t - at, uk - v, reach)  # (B, N, N, K, W, 1)
+    met = torch.isfinite(after)
+    to_wall = torch.where(met, after, torch.zeros_like(after))
+    second = contact_frames(pk + uk * (t + to_wall) - (at + v * to_wall),
+                            uk - reflect(v, normal[:, :, :, None]), reach)
+    meet = torch.where(first < after, t + first,
+                       torch.where(met & (second < until - after), t + after + second,
+                                   torch.full_like(first, CONTACT_FRAMES)))
+    n = p.shape[1]
+    eye = torch.eye(n, dtype=torch.bool, device=p.device)
+    third = links[:, :, None, :] & ~eye[None, None]  # (B, N, N, K): k is real, not i, not j
+    return torch.where(third[..., None, None], meet, torch.full_like(meet, CONTACT_FRAMES))
 
 
 def _two_walls(at: torch.Tensor, v: torch.Tensor, radius: torch.Tensor, tables: torch.Tensor,
@@ -249,18 +295,28 @@ def first_contacts(frames: torch.Tensor, walls_first: torch.Tensor, heard: torch
 
 
 def _exact(still: torch.Tensor, first: torch.Tensor, on: torch.Tensor, rel: torch.Tensor,
-           frames: torch.Tensor, w: torch.Tensor, k: torch.Tensor, until: torch.Tensor
-           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+           frames: torch.Tensor, w: torch.Tensor, k: torch.Tensor, until: torch.Tensor,
+           chain: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, ...]:
     """Where :class:`Outcome`'s courses are exact (``RelationConfig.exact``), from which balls
-    are ``still`` (steady) ``(B, N, W)``: the first contacts of two steady balls ``(B, N, N,
-    W)``; per ball and horizon ``(B, N, W, h)``, whether such a contact's outcome holds (after
-    it, up to the second wall: ``on``) and whether the ball's own course does (steady, up to its
-    earliest heard contact and its second wall, ``until``)."""
-    pair = first[..., 0] & still[:, :, None] & still[:, None]
-    taken = (pair[..., None] & on & (rel > 0)).any(2)
+    are ``still`` per horizon ``(B, N, W, h)`` (steady, and not pushed now but at t+1, where
+    the push is all there is) and the ``chain`` (:func:`chain_meets`, and which receiving balls
+    bounced before their contact): per pair and horizon ``(B, N, N, W, h)`` the first contacts
+    of two such balls, and whether its outcome holds (after the contact -- after the frame of
+    it where the receiving ball bounced first -- up to the second wall, ``on``, and the frame
+    its course meets a third ball); per ball and horizon ``(B, N, W, h)``, whether such an
+    outcome is taken and whether the ball's own course holds (up to its earliest heard contact,
+    its second wall, ``until``, and the frame a contact's outcome meets it)."""
+    meets, bounced = chain
+    pair = first & still[:, :, None] & still[:, None]  # (B, N, N, W, h)
+    # where the receiving ball bounced first, the frame of the contact mixes the motion before
+    # it, which the outcome's goal does not hold: no claim there
+    holds = pair & on & (rel > 0) & (k <= meets.amin(3)) & ~(bounced & (rel < 1))
+    taken = holds.any(2)
     contact = earliest_heard(frames.to(k.dtype), w[..., 0, :] > 0)[:, :, 0, :, 0]  # (B, N, W)
-    free = still[..., None] & (k <= contact[..., None]) & (k - 1 < until[..., None])
-    return pair, taken, free & ~taken
+    struck = torch.where(first[:, :, :, None], meets, CONTACT_FRAMES).amin(2).amin(1)[..., 0]
+    free = (still & (k <= contact[..., None]) & (k - 1 < until[..., None])
+            & (k <= struck[..., None]))
+    return pair, holds, taken, free & ~taken
 
 
 class Outcome(nn.Module):
@@ -293,8 +349,8 @@ class Outcome(nn.Module):
                 w: torch.Tensor, first: torch.Tensor | None = None,
                 after: torch.Tensor | None = None, normal: torch.Tensor | None = None,
                 until: torch.Tensor | None = None, own: tuple | None = None,
-                forecast: torch.Tensor | None = None, now: torch.Tensor | None = None
-                ) -> torch.Tensor:
+                chain: tuple | None = None, forecast: torch.Tensor | None = None,
+                now: torch.Tensor | None = None) -> torch.Tensor:
         """With ``trust``, also which pairs meet ``first`` ``(B, N, N, W, 1)`` (before a wall
         or another ball: :func:`first_contacts`; only they pull); the frames ``after`` the
         contact until the receiving ball meets a wall, that wall's ``normal``
@@ -302,7 +358,8 @@ class Outcome(nn.Module):
         the next wall (no pull beyond; all :func:`walls_first`); the decoder's ``forecast``
         ``(B, N, W, h, 2)`` and the balls' motion ``now`` ``(B, N, W, 2)``, px/frame. With
         ``own``, each ball's :func:`own_course` too, which pulls up to the frame of its
-        earliest heard contact or its second wall."""
+        earliest heard contact or its second wall; with ``exact``, the ``chain``
+        (:func:`chain_meets` and which receiving balls bounced first: :func:`at_contact`)."""
         vs = self.velocity_scale
         k = torch.arange(1, self.horizon + 1, device=m.device, dtype=m.dtype)  # (h,)
         rel = k - frames.to(m.dtype)  # (B, N, N, W, h): frames of t+k after the contact
@@ -319,9 +376,11 @@ class Outcome(nn.Module):
             learned = o[..., 1:] * vs * w  # (B, N, N, W, h, 2): the learned term
             taken = None
             if self.exact:  # a first contact of two steady balls: its outcome, all the way
-                pair, taken, free = _exact(own[5], first, on, rel, frames, w, k, own[3])
-                s = torch.where(pair[..., None], (pair[..., None] & on & (rel > 0)).to(s.dtype), s)
-                drop = pair[..., None] | (taken | free)[:, :, None]  # (B, N, N, W, h)
+                still = own[5][..., None] & (~own[4][..., None] | (k == 1))  # (B, N, W, h)
+                pair, holds, taken, free = _exact(still, first, on, rel, frames, w, k, own[3],
+                                                  chain)
+                s = torch.where(holds, 1.0, torch.where(pair & (rel <= 0), 0.0, s))
+                drop = holds | (taken | free)[:, :, None]  # (B, N, N, W, h)
                 learned = learned.masked_fill(drop[..., None], 0.0)
             v = now.to(m.dtype)[:, :, None, :, None] + change[..., None, :]  # (.., 1, 2): after
             bounce = (rel - after).clamp(0, 1)[..., None]  # (B, N, N, W, h, 1): past the wall

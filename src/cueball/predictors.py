@@ -480,11 +480,23 @@ class RolloutForecast(Predictor):
             out[:, :, k] = v[:, :, 0]
         return out, after
 
+    def step_frames(self, state: Any, positions: np.ndarray) -> tuple[np.ndarray, Any]:
+        if self.horizon == 1:  # a one-frame rollout is the inner forecast: its batched path
+            return self.inner.step_frames(state, positions)
+        return super().step_frames(state, positions)
+
     def select(self, state: Any, keep: np.ndarray) -> Any:
         return self.inner.select(state, keep)
 
     def restart(self, state: Any, balls: np.ndarray) -> Any:
         return self.inner.restart(state, balls)
+
+    def __getattr__(self, name: str) -> Any:
+        """What else a caller reads of a learned predictor (``window``, ``views``, ``model``,
+        ``device``) is the inner one's."""
+        if name == "inner":  # not set yet (e.g. while copying): no recursion
+            raise AttributeError(name)
+        return getattr(self.inner, name)
 
 
 def inner_spec(spec: str) -> str:
@@ -511,7 +523,7 @@ def get(spec: str, horizon: int = 20, device: str | torch.device = "cpu",
     :func:`cueball.imagination.imagine` rolls any of them out."""
     check_device(device)
     if spec.startswith(ROLLOUT):
-        return RolloutForecast(get(inner_spec(spec), horizon, device, physics), horizon)
+        return RolloutForecast(get(inner_spec(spec), 1, device, physics), horizon)
     if spec == "cv":
         return ConstantVelocity(horizon)
     if spec == "oracle":
