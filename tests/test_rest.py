@@ -350,3 +350,16 @@ def test_an_exact_outcome_stops_where_it_meets_a_third_ball():
     np.testing.assert_allclose(b[:, :4], true[:, :4], atol=1e-4)  # frames 1 .. 4
     np.testing.assert_allclose(b[1:, 4:], a[1:, 4:], atol=1e-6)  # frame 5 on: as without
     assert np.abs(a[:, :4] - true[:, :4]).max() > 1e-2
+
+
+def test_a_trusting_model_without_the_tables_is_refused_plainly():
+    """A trusting IOC (``recover`` and the walls after a contact read the table) given rows
+    without their worlds' tables raises a clear error, not one from deep inside."""
+    run, net, _ = _rule_twins({}, "exact")
+    cfg = run.model
+    rows = torch.zeros((3, 1, 2))
+    group = Group(torch.arange(3), 1, 3, rows, rows, torch.full((3,), 6.0),
+                  torch.ones(3, dtype=torch.bool), before=rows)
+    images = torch.zeros((3, 1, cfg.in_channels, cfg.image_px, cfg.image_px))
+    with pytest.raises(ValueError, match="needs the worlds' tables"):
+        net(images, torch.zeros((3, 1, 2)), group=group)

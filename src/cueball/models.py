@@ -415,6 +415,9 @@ class Interaction(nn.Module):
         p = group.grid(group.centers.float())  # (B, N, W, 2)
         u = group.grid(group.displacements.float())  # px/frame
         r = group.grid(group.radii.float())  # (B, N)
+        if rel.trust and group.tables is None:  # (recover and walls_first read the walls)
+            raise ValueError("an ioc model with trust=True needs the worlds' tables "
+                             "(Group.tables)")
         known = None
         if rel.recover and group.before is not None:  # each ball's motion, past a last event
             u, known = recovered(p, u, group.grid(group.before.float()), r, group.tables,
@@ -463,9 +466,6 @@ class Interaction(nn.Module):
                                      cfg.velocity_scale,
                                      u[:, :, None].expand_as(du) if rel.trust else None)
             if rel.trust:  # when either ball meets a wall, but the bounce of the course
-                if group.tables is None:
-                    raise ValueError("an ioc model with trust=True needs the worlds' tables "
-                                     "(Group.tables)")
                 own = None
                 if rel.own:
                     own = (*own_course(p, u, r, f * cfg.force_scale, group.tables,

@@ -132,9 +132,9 @@ def at_contact(p: torch.Tensor, u: torch.Tensor, frames: torch.Tensor,
     through one cushion, ``via`` / ``via_frames`` as for :func:`contact_outcome`): the
     receiving ball's centre ``(B, N, N, W, 2)``, the frames to it ``(B, N, N, W, 1)`` and
     whether the receiving ball bounced on the way ``(B, N, N, W, 1)``."""
-    straight = p[:, :, None] + u[:, :, None] * frames
     if via is None:
-        return straight, frames, torch.zeros_like(frames, dtype=torch.bool)
+        return (p[:, :, None] + u[:, :, None] * frames, frames,
+                torch.zeros_like(frames, dtype=torch.bool))
     sooner, mine, wall = via_frames < frames, via[..., 7:8] > 0.5, via[..., 5:7]
     t = torch.where(sooner, via_frames, frames)
     # where it bounced, the other's centre at contact less their offset, mirrored back
@@ -228,49 +228,41 @@ def recovered(p: torch.Tensor, u: torch.Tensor, before: torch.Tensor, r: torch.T
     the chord of one wall bounce within its last step, from where it was (``p - u``) with
     ``before`` (its motion then mirrored in that wall); or that of one elastic contact in it
     with another ball whose displacement is that contact's chord too (``before`` plus the
-    contact's change). Elsewhere ``u``, not known."""
+    contact's change); or a ball whose step before held one such event, followed back against
+    ``u``, and whose last step was clean (its motion ``u``). Elsewhere ``u``, not known."""
     q = p - u  # (B, N, W, 2): where each ball was a step ago
-    known = steady(u, before)
-    t, normal = wall_hits(q, before, r[:, :, None], tables, table_mask)  # (B, N, W), (.., 2)
-    bounced = reflect(before, normal)
-    share = t.clamp(0, 1)[..., None]  # of the step before the wall
-    wall = (t < 1) & ((share * before + (1 - share) * bounced - u).norm(dim=-1) < STEADY_PX)
     d = q[:, None] - q[:, :, None]  # (B, N, N, W, 2): j from i, a step ago
-    dv = before[:, None] - before[:, :, None]
+    known = steady(u, before)
+    wall, bounced, one, after = _one_event(q, d, before, u, r, tables, table_mask, links)
+    one = one & ~known & ~wall
+    motion = torch.where(wall[..., None] & ~known[..., None], bounced, u)
+    motion = torch.where(one[..., None], after, motion)
+    # the step before, followed back against u (time reversed): its chord is -before
+    wall_before, _, one_before, _ = _one_event(q, d, -u, -before, r, tables, table_mask, links)
+    return motion, known | wall | one | wall_before | one_before
+
+
+def _one_event(q: torch.Tensor, d: torch.Tensor, v: torch.Tensor, chord: torch.Tensor,
+               r: torch.Tensor, tables: torch.Tensor, table_mask: torch.Tensor,
+               links: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """For :func:`recovered`: balls leaving ``q`` ``(B, N, W, 2)`` (``d`` each other ball from
+    this one there) with motions ``v``, whose step is to be ``chord``: where one wall bounce
+    within the step gives that chord ``(B, N, W)`` and the motion after it; where one elastic
+    contact with a ball whose step is that contact's chord too does ``(B, N, W)``, and the
+    motion after it ``(B, N, W, 2)``."""
+    t, normal = wall_hits(q, v, r[:, :, None], tables, table_mask)  # (B, N, W), (.., 2)
+    bounced = reflect(v, normal)
+    share = t.clamp(0, 1)[..., None]  # of the step before the wall
+    wall = (t < 1) & ((share * v + (1 - share) * bounced - chord).norm(dim=-1) < STEADY_PX)
+    dv = v[:, None] - v[:, :, None]
     r_other, r_self = r[:, None, :, None, None], r[:, :, None, None, None]
     frames = contact_frames(d, dv, (r_other + r_self).expand(*d.shape[:-1], 1))
     change = impact(d, dv, frames, r_other, r_self, 1.0)[..., 2:]  # (B, N, N, W, 2)
-    chord = before[:, :, None] + (1 - frames.clamp(0, 1)) * change
     fits = ((frames < 1) & links[..., None, None] & (change.norm(dim=-1, keepdim=True) > 0)
-            & ((chord - u[:, :, None]).norm(dim=-1, keepdim=True) < STEADY_PX))
+            & ((v[:, :, None] + (1 - frames.clamp(0, 1)) * change - chord[:, :, None])
+               .norm(dim=-1, keepdim=True) < STEADY_PX))
     met = fits & fits.transpose(1, 2)  # (B, N, N, W, 1): both chords are this contact's
-    one = (met.sum(2) == 1)[..., 0] & ~known & ~wall  # (B, N, W)
-    after = (met * (before[:, :, None] + change)).sum(2)  # (B, N, W, 2)
-    motion = torch.where(wall[..., None] & ~known[..., None], bounced, u)
-    motion = torch.where(one[..., None], after, motion)
-    return motion, known | wall | one | _clean(q, u, before, r, tables, table_mask, links, d)
-
-
-def _clean(q: torch.Tensor, u: torch.Tensor, before: torch.Tensor, r: torch.Tensor,
-           tables: torch.Tensor, table_mask: torch.Tensor, links: torch.Tensor,
-           d: torch.Tensor) -> torch.Tensor:
-    """For :func:`recovered`: the balls whose step before held one wall bounce or one elastic
-    contact and whose last step was clean, so that ``u`` is their motion: followed back from
-    where they were (``q``) against ``u``, the event's chord is ``before``. ``d`` ``(B, N, N,
-    W, 2)``: each other ball from this one at ``q``."""
-    t, normal = wall_hits(q, -u, r[:, :, None], tables, table_mask)  # back to the wall
-    share = t.clamp(0, 1)[..., None]  # of the step before, after the bounce
-    wall = (t < 1) & ((share * u + (1 - share) * reflect(u, normal) - before).norm(dim=-1)
-                      < STEADY_PX)
-    back = u[:, :, None] - u[:, None]  # (B, N, N, W, 2): the other's motion, time reversed
-    r_other, r_self = r[:, None, :, None, None], r[:, :, None, None, None]
-    frames = contact_frames(d, back, (r_other + r_self).expand(*d.shape[:-1], 1))
-    change = impact(d, back, frames, r_other, r_self, 1.0)[..., 2:]  # the reversed contact's
-    chord = u[:, :, None] - (1 - frames.clamp(0, 1)) * change  # (B, N, N, W, 2)
-    fits = ((frames < 1) & links[..., None, None] & (change.norm(dim=-1, keepdim=True) > 0)
-            & ((chord - before[:, :, None]).norm(dim=-1, keepdim=True) < STEADY_PX))
-    met = fits & fits.transpose(1, 2)
-    return wall | (met.sum(2) == 1)[..., 0]
+    return wall, bounced, (met.sum(2) == 1)[..., 0], (met * (v[:, :, None] + change)).sum(2)
 
 
 def earliest_heard(frames: torch.Tensor, heard: torch.Tensor) -> torch.Tensor:
