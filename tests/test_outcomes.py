@@ -15,6 +15,7 @@ from cueball.outcomes import (
     TRUST_BEFORE,
     TRUST_OWN,
     Outcome,
+    at_contact,
     contact_outcome,
     first_contacts,
     own_course,
@@ -315,6 +316,14 @@ def test_the_walls_after_a_contact_are_timed_from_the_contact_of_the_course_met(
                                roll.velocities[0, hit + 1, 0], atol=1e-4)
     heard = (met < 40) & ~torch.eye(2, dtype=torch.bool)[None, :, :, None, None]
     assert walls[0, 0, 1, 0, 0].item() > contact and first_contacts(met, walls, heard)[0, 0, 1]
+    # the receiving balls' centres handed in (as the exact head does) give the same bits
+    at = at_contact(p, u, frames, via, t, 100.0, 10.0)[0]
+    handed = walls_first(p, u, r, table, mask, frames, change, via, t, 100.0, 10.0, at=at)
+    for a, b in zip(handed, (walls, after, normal, until), strict=True):
+        assert torch.equal(a, b)
+    # and the centre handed in is the one used: another centre moves the walls after contact
+    moved = walls_first(p, u, r, table, mask, frames, change, via, t, 100.0, 10.0, at=at + 5.0)
+    assert not torch.equal(moved[1], after)
 
 
 def test_a_balls_own_course_is_its_push_and_its_walls():

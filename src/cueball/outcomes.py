@@ -99,8 +99,8 @@ def contact_outcome(d: torch.Tensor, du: torch.Tensor, frames: torch.Tensor,
 def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch.Tensor,
                 table_mask: torch.Tensor, frames: torch.Tensor, change: torch.Tensor,
                 via: torch.Tensor | None = None, via_frames: torch.Tensor | None = None,
-                position_scale: float = 1.0, velocity_scale: float = 1.0
-                ) -> tuple[torch.Tensor, ...]:
+                position_scale: float = 1.0, velocity_scale: float = 1.0,
+                at: torch.Tensor | None = None) -> tuple[torch.Tensor, ...]:
     """When walls come, for the trusting head, per pair: the frames until either ball meets
     a wall going straight, but the bounce of the pair's course through a cushion where that
     course meets first (``via`` / ``via_frames`` as for :func:`contact_outcome`); from the
@@ -108,7 +108,9 @@ def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch
     with its ``change``, meets a wall, that wall's inward normal, and the frames until it
     meets the next wall after that bounce. Centres ``p``, motions ``u`` ``(B, N, W, 2)``,
     radii ``r`` ``(B, N)``, the tables -> ``(B, N, N, W, 1)``, ``(B, N, N, W, 1)``,
-    ``(B, N, N, W, 2)``, ``(B, N, N, W, 1)``."""
+    ``(B, N, N, W, 2)``, ``(B, N, N, W, 1)``. ``at``: the receiving balls' centres at contact
+    where the caller has them already (:func:`at_contact`'s first tensor, for the same
+    arguments); computed here otherwise."""
     hit, hit_normal = wall_hits(p, u, r[:, :, None], tables, table_mask)  # (B, N, W), (.., 2)
     w_i, w_j = hit[:, :, None, :, None], hit[:, None, :, :, None]  # (B, N, N, W, 1) each
     if via is not None:
@@ -118,7 +120,8 @@ def walls_first(p: torch.Tensor, u: torch.Tensor, r: torch.Tensor, tables: torch
         own_j = (hit_normal[:, None] * wall).sum(-1, keepdim=True) > 0.999
         w_i = torch.where(sooner & mine & own_i, torch.full_like(w_i, torch.inf), w_i)
         w_j = torch.where(sooner & ~mine & own_j, torch.full_like(w_j, torch.inf), w_j)
-    at = at_contact(p, u, frames, via, via_frames, position_scale, velocity_scale)[0]
+    if at is None:
+        at = at_contact(p, u, frames, via, via_frames, position_scale, velocity_scale)[0]
     v = u[:, :, None] + change  # (B, N, N, W, 2): the receiving ball after the contact
     after, normal, until = _two_walls(at, v, r[:, :, None, None], tables, table_mask)
     return torch.minimum(w_i, w_j), after[..., None], normal, until[..., None]
