@@ -472,16 +472,13 @@ class Interaction(nn.Module):
                                        group.table_mask),
                            self._steady(group, u) if known is None else known)
                 cushioned, vs = (via, t) if rel.cushion else (None, None), cfg.velocity_scale
-                # the receiving balls at contact: computed once, for walls_first and the chain
-                contact = at_contact(p, u, frames, *cushioned, scale, vs) if rel.exact else None
+                # exact: the receiving balls at contact, once, for walls_first and chain_meets
+                at, t_at, bounced = (at_contact(p, u, frames, *cushioned, scale, vs)
+                                     if rel.exact else (None, None, None))
                 walls = walls_first(p, u, r, group.tables, group.table_mask, frames, course[1],
-                                    *cushioned, scale, vs,
-                                    at=None if contact is None else contact[0])
-                chain = None
-                if contact is not None:  # where each outcome meets a third ball; which bounced
-                    at, t_at, bounced = contact
-                    chain = (chain_meets(p, u, r, at, t_at, course[1], *walls[1:],
-                                         group.links()), bounced)
+                                    *cushioned, scale, vs, at=at)
+                chain = (chain_meets(p, u, r, at, t_at, course[1], *walls[1:], group.links()),
+                         bounced) if rel.exact else None
                 course = (*course, *walls, own, chain)
         return geo, k, course, rest, u
 
