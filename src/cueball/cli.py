@@ -362,9 +362,10 @@ def _add_reproduce(sub) -> None:
         "the stages that finished with the same inputs and configuration (OUT/stages.json).",
     )
     p.add_argument("--preset", choices=REPRODUCE_PRESETS, default="cpu",
-                   help="cpu (a 2-core CPU; sized for 200 min, measured 332 min on one "
-                        "without native bf16 at half the speed of one that ran it without the "
-                        "IOC stages in 164), paper (a GPU), debug (seconds)")
+                   help="cpu (a 2-core CPU; sized for 200 min: measured 197 min on one "
+                        "with native bf16, 332 on one without it at half the speed of one "
+                        "that ran it without the IOC stages in 164), paper (a GPU), debug "
+                        "(seconds)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--stages", help="comma-separated stages or groups to run "
                    f"({', '.join(REPRODUCE_GROUPS)}, or names such as train-oc-2b); default all")

@@ -158,9 +158,10 @@ PRESETS = {
                              population=4, generations=2, suite_sequences=3,
                              imagine_sequences=3, imagine_frames=8, video_frames=8,
                              workers=1),
-    # A 2-core CPU, sized for 200 minutes (332 measured on 2026-12-24 on one without native bf16,
-    # which trains in float32, at half the speed of the one that ran it without the IOC stages in
-    # 164; docs/generalisation.md): FC's later stages are shorter, as it trains slower.
+    # A 2-core CPU, sized for 200 minutes (197 measured on 2026-12-25 on one with native bf16;
+    # 332 on 2026-12-24 on one without it, which trains in float32, at half the speed of the one
+    # that ran it without the IOC stages in 164; docs/generalisation.md): FC's later stages are
+    # shorter, as it trains slower.
     "cpu": ReproducePreset("cpu", sequences=10_000,
                            steps={"oc-1b": 4000, "oc-2b": 1500, "oc-3b": 6000, "fc-1b": 5000,
                                   "fc-2b": 800, "fc-3b": 800, "oc-mixed-1b": 6000,
